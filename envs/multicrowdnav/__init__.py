@@ -1,0 +1,44 @@
+"""MultiCrowdNav: a fast multi-robot crowd navigation simulator (PettingZoo ParallelEnv).
+
+>>> import multicrowdnav
+>>> env = multicrowdnav.parallel_env("R5H20", render_mode="rgb_array")
+>>> observations, infos = env.reset(seed=0)
+"""
+
+from .config import (
+    HUMAN_POLICIES,
+    MODES,
+    SCENARIOS,
+    HumanConfig,
+    MultiCrowdNavConfig,
+    RewardConfig,
+    RobotConfig,
+    config_from_dict,
+    make_config,
+    parse_env_id,
+)
+from .env import MultiCrowdNavEnv, parallel_env
+from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ACTIVE",
+    "COLLIDED",
+    "HUMAN_POLICIES",
+    "MODES",
+    "REACHED_GOAL",
+    "SCENARIOS",
+    "STATUS_NAMES",
+    "TIMED_OUT",
+    "HumanConfig",
+    "MultiCrowdNavConfig",
+    "MultiCrowdNavEnv",
+    "RewardConfig",
+    "RobotConfig",
+    "World",
+    "config_from_dict",
+    "make_config",
+    "parallel_env",
+    "parse_env_id",
+]

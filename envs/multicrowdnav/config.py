@@ -1,0 +1,396 @@
+"""Validated, frozen configuration of the MultiCrowdNav simulator.
+
+Every default follows the MultiSoc paper and CrowdNav++ (see ``REFERENCE.md`` §1). Configs are frozen,
+keyword-only dataclasses; each field is range-checked when the object is built and a bad value raises
+:class:`ValueError` naming the parameter, the value and what is allowed. :func:`config_from_dict` builds a
+(nested) config from plain mappings, e.g. a YAML file, and rejects unknown keys with a suggestion.
+
+Environment ids of the form ``R<robots>H<humans>`` (``R1H20``, ``R5H20``, ``R3H0``...) name the paper's
+setting with those counts: :func:`make_config` turns an id plus keyword overrides into a config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+HUMAN_POLICIES = ("orca", "sf", "orca+sf", "orca+fov")
+SCENARIOS = ("circle_crossing", "multi_robot")
+MODES = ("episode", "respawn")
+FINISHED_ROBOT_MOTIONS = ("goal_seeking", "stop", "constant_velocity")
+
+#: Radius of the circle humans spawn on [m], as in CrowdNav++: 6 * sqrt(2).
+CIRCLE_RADIUS = 6.0 * math.sqrt(2.0)
+
+
+def _check_range(
+    name: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_inclusive: bool = True,
+    high_inclusive: bool = True,
+) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite real number in the given interval."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}={value!r} must be a real number")
+    if not math.isfinite(value):
+        raise ValueError(f"{name}={value!r} must be finite")
+    lo_ok = low is None or (value >= low if low_inclusive else value > low)
+    hi_ok = high is None or (value <= high if high_inclusive else value < high)
+    if not (lo_ok and hi_ok):
+        left = "(-inf" if low is None else ("[" if low_inclusive else "(") + f"{low:g}"
+        right = "inf)" if high is None else f"{high:g}" + ("]" if high_inclusive else ")")
+        raise ValueError(f"{name}={value!r} is out of range; allowed: {left}, {right}")
+
+
+def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name}={value!r} must be an integer")
+    if value < low or (high is not None and value > high):
+        hi = "inf" if high is None else str(high)
+        raise ValueError(f"{name}={value!r} is out of range; allowed: integers in [{low}, {hi}]")
+
+
+def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        hint = difflib.get_close_matches(str(value), choices, n=1)
+        extra = f" Did you mean {hint[0]!r}?" if hint else ""
+        raise ValueError(f"{name}={value!r} is not allowed; choose one of {list(choices)}.{extra}")
+
+
+def _check_bool(name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name}={value!r} must be a bool")
+
+
+def _check_pair(name: str, value: Any, low: float, high: float | None = None) -> None:
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise ValueError(f"{name}={value!r} must be a pair (min, max)")
+    _check_range(f"{name}[0]", value[0], low, high)
+    _check_range(f"{name}[1]", value[1], low, high)
+    if value[0] > value[1]:
+        raise ValueError(f"{name}={value!r} must satisfy min <= max")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotConfig:
+    """Robot attributes and sensor.
+
+    :param radius: robot radius [m]
+    :param v_pref: preferred (and maximum) speed [m/s]; actions are clipped to this norm
+    :param fov_deg: field-of-view angle around the heading [deg], in (0, 360]
+    :param sensor_range: sensing range measured surface to surface [m]
+    :param kinematics: only ``"holonomic"`` (action = velocity (vx, vy), instantaneous)
+    """
+
+    radius: float = 0.3
+    v_pref: float = 1.0
+    fov_deg: float = 360.0
+    sensor_range: float = 5.0
+    kinematics: str = "holonomic"
+
+    def __post_init__(self) -> None:
+        _check_range("robot.radius", self.radius, 0.0, 5.0, low_inclusive=False)
+        _check_range("robot.v_pref", self.v_pref, 0.0, 10.0, low_inclusive=False)
+        _check_range("robot.fov_deg", self.fov_deg, 0.0, 360.0, low_inclusive=False)
+        _check_range("robot.sensor_range", self.sensor_range, 0.0, 1e3)
+        _check_choice("robot.kinematics", self.kinematics, ("holonomic",))
+
+
+@dataclass(frozen=True, kw_only=True)
+class HumanConfig:
+    """Human attributes, sensing and motion models.
+
+    :param policy: ``"orca"``, ``"sf"`` (social force), ``"orca+sf"`` (each human draws ORCA or SF with
+        probability ``mix_orca_probability``) or ``"orca+fov"`` (ORCA whose neighbours are limited to the
+        human's own field of view ``limited_fov_deg``)
+    :param radius: human radius [m] (when ``randomize_attributes`` is False)
+    :param v_pref: preferred speed [m/s] (when ``randomize_attributes`` is False)
+    :param randomize_attributes: draw radius and v_pref per human from ``radius_range``/``v_pref_range``
+    :param sensor_range: human-human sensing range, surface to surface [m]
+    :param fov_deg: human field of view [deg] for the plain policies (360: all around)
+    :param limited_fov_deg: field of view [deg] of ``"orca+fov"`` humans
+    :param see_robots: if True robots are neighbours of humans; by default humans ignore robots
+    :param mix_orca_probability: probability that a human of an ``"orca+sf"`` crowd runs ORCA
+    :param neighbor_dist: ORCA neighbour search distance between centres [m]
+    :param max_neighbors: ORCA maximum number of neighbours
+    :param time_horizon: ORCA time horizon [s]
+    :param safety_space: extra radius used by ORCA on top of radius + 0.01 [m]
+    :param sf_a: social-force repulsion strength A [m/s^2]
+    :param sf_b: social-force repulsion range B [m]
+    :param sf_ki: social-force goal-attraction gain KI [1/s]
+    :param goal_tolerance: a human whose centre is closer than this to its goal gets a new goal [m];
+        ``None`` means its radius
+    :param goal_noise: uniform noise half-width on each axis of a new goal [m]
+    """
+
+    policy: str = "orca"
+    radius: float = 0.3
+    v_pref: float = 1.0
+    randomize_attributes: bool = False
+    radius_range: tuple[float, float] = (0.3, 0.5)
+    v_pref_range: tuple[float, float] = (0.5, 1.5)
+    sensor_range: float = 7.0
+    fov_deg: float = 360.0
+    limited_fov_deg: float = 180.0
+    see_robots: bool = False
+    mix_orca_probability: float = 0.5
+    neighbor_dist: float = 10.0
+    max_neighbors: int = 10
+    time_horizon: float = 5.0
+    safety_space: float = 0.15
+    sf_a: float = 2.0
+    sf_b: float = 1.0
+    sf_ki: float = 1.0
+    goal_tolerance: float | None = None
+    goal_noise: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_choice("human.policy", self.policy, HUMAN_POLICIES)
+        _check_range("human.radius", self.radius, 0.0, 5.0, low_inclusive=False)
+        _check_range("human.v_pref", self.v_pref, 0.0, 10.0, low_inclusive=False)
+        _check_bool("human.randomize_attributes", self.randomize_attributes)
+        _check_pair("human.radius_range", self.radius_range, 1e-3, 5.0)
+        _check_pair("human.v_pref_range", self.v_pref_range, 1e-3, 10.0)
+        # normalise lists from YAML into tuples so configs stay hashable
+        object.__setattr__(self, "radius_range", tuple(float(v) for v in self.radius_range))
+        object.__setattr__(self, "v_pref_range", tuple(float(v) for v in self.v_pref_range))
+        _check_range("human.sensor_range", self.sensor_range, 0.0, 1e3)
+        _check_range("human.fov_deg", self.fov_deg, 0.0, 360.0, low_inclusive=False)
+        _check_range("human.limited_fov_deg", self.limited_fov_deg, 0.0, 360.0, low_inclusive=False)
+        _check_bool("human.see_robots", self.see_robots)
+        _check_range("human.mix_orca_probability", self.mix_orca_probability, 0.0, 1.0)
+        _check_range("human.neighbor_dist", self.neighbor_dist, 0.0, 1e3)
+        _check_int("human.max_neighbors", self.max_neighbors, 0, 1000)
+        _check_range("human.time_horizon", self.time_horizon, 0.0, 1e3, low_inclusive=False)
+        _check_range("human.safety_space", self.safety_space, 0.0, 5.0)
+        _check_range("human.sf_a", self.sf_a, 0.0, 1e3)
+        _check_range("human.sf_b", self.sf_b, 0.0, 1e3, low_inclusive=False)
+        _check_range("human.sf_ki", self.sf_ki, 0.0, 1e3)
+        if self.goal_tolerance is not None:
+            _check_range("human.goal_tolerance", self.goal_tolerance, 0.0, 10.0, low_inclusive=False)
+        _check_range("human.goal_noise", self.goal_noise, 0.0, 10.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardConfig:
+    """Reward of the paper (REFERENCE §1), computed on the state after the action.
+
+    :param collision_penalty: r_c, given on collision with any entity (surface distance < 0)
+    :param potential_factor: weight of the progress term ``d_goal(t-1) - d_goal(t)``
+    :param discomfort_dist: surface distance below which the discomfort term applies [m]
+    :param discomfort_factor: discomfort term is ``(d_min - discomfort_dist) * discomfort_factor``
+    :param prediction_penalty: add ``min_{i,k} [hit k-th prediction of i] * r_c / 2**(k + 1)``
+    :param goal_reward: reward for reaching the goal (0 in the paper's multi-robot setting; CrowdNav++ uses
+        10 for a single robot)
+    """
+
+    collision_penalty: float = -20.0
+    potential_factor: float = 2.0
+    discomfort_dist: float = 0.25
+    discomfort_factor: float = 2.5
+    prediction_penalty: bool = True
+    goal_reward: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_range("reward.collision_penalty", self.collision_penalty, -1e4, 0.0)
+        _check_range("reward.potential_factor", self.potential_factor, 0.0, 1e4)
+        _check_range("reward.discomfort_dist", self.discomfort_dist, 0.0, 10.0)
+        _check_range("reward.discomfort_factor", self.discomfort_factor, 0.0, 1e4)
+        _check_bool("reward.prediction_penalty", self.prediction_penalty)
+        _check_range("reward.goal_reward", self.goal_reward, -1e4, 1e4)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MultiCrowdNavConfig:
+    """Complete configuration of one MultiCrowdNav environment.
+
+    :param n_robots: number of robots R (>= 1)
+    :param n_humans: number of humans H (>= 0)
+    :param scenario: ``"circle_crossing"`` (humans cross a circle, robots random) or ``"multi_robot"``
+        (robots only; requires ``n_humans == 0``)
+    :param mode: ``"episode"`` (paper test protocol: finished robots leave the agent list but keep moving
+        as obstacles; the episode ends when all robots finished) or ``"respawn"`` (training: a finished
+        robot immediately gets a new start and goal; see :class:`~multicrowdnav.env.MultiCrowdNavEnv`)
+    :param time_step: simulation step dt [s]
+    :param max_steps: time limit in steps; reaching it is a truncation
+    :param max_observed: number of observation slots for other entities (nearest first)
+    :param n_predictions: constant-velocity prediction horizon in steps
+    :param circle_radius: radius of the human spawn circle [m]
+    :param spawn_noise: uniform noise half-width on each axis of human spawn positions [m]
+    :param spawn_margin: extra clearance between spawned starts (and goals) on top of the radii [m]
+    :param robot_area: robots spawn in [-robot_area, robot_area]^2 [m]
+    :param robot_min_travel: minimum start-goal distance of a robot [m]
+    :param finished_robot_motion: how robots that finished move in ``episode`` mode: ``"goal_seeking"``
+        (straight to their goal at v_pref, so they hover there), ``"stop"`` or ``"constant_velocity"``
+    :param robot: robot attributes
+    :param human: human attributes and motion model
+    :param reward: reward terms
+    """
+
+    n_robots: int = 1
+    n_humans: int = 20
+    scenario: str = "circle_crossing"
+    mode: str = "episode"
+    time_step: float = 0.25
+    max_steps: int = 150
+    max_observed: int = 20
+    n_predictions: int = 5
+    circle_radius: float = CIRCLE_RADIUS
+    spawn_noise: float = 1.0
+    spawn_margin: float = 0.25
+    robot_area: float = CIRCLE_RADIUS
+    robot_min_travel: float = 6.0
+    finished_robot_motion: str = "goal_seeking"
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    human: HumanConfig = field(default_factory=HumanConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        _check_int("n_robots", self.n_robots, 1, 1000)
+        _check_int("n_humans", self.n_humans, 0, 5000)
+        _check_choice("scenario", self.scenario, SCENARIOS)
+        if self.scenario == "multi_robot" and self.n_humans != 0:
+            raise ValueError(f"n_humans={self.n_humans} is not allowed with scenario='multi_robot'; use 0")
+        _check_choice("mode", self.mode, MODES)
+        _check_range("time_step", self.time_step, 0.0, 10.0, low_inclusive=False)
+        _check_int("max_steps", self.max_steps, 1)
+        _check_int("max_observed", self.max_observed, 0, 10000)
+        _check_int("n_predictions", self.n_predictions, 0, 100)
+        _check_range("circle_radius", self.circle_radius, 0.0, 1e3, low_inclusive=False)
+        _check_range("spawn_noise", self.spawn_noise, 0.0, 1e2)
+        _check_range("spawn_margin", self.spawn_margin, 0.0, 10.0)
+        _check_range("robot_area", self.robot_area, 0.0, 1e3, low_inclusive=False)
+        _check_range("robot_min_travel", self.robot_min_travel, 0.0, 1e3)
+        if self.robot_min_travel > 2.0 * math.sqrt(2.0) * self.robot_area * 0.95:
+            raise ValueError(
+                f"robot_min_travel={self.robot_min_travel!r} cannot be met inside robot_area="
+                f"{self.robot_area!r}; allowed: below {2.0 * math.sqrt(2.0) * self.robot_area * 0.95:.3g}"
+            )
+        _check_choice("finished_robot_motion", self.finished_robot_motion, FINISHED_ROBOT_MOTIONS)
+        for name, cls in (("robot", RobotConfig), ("human", HumanConfig), ("reward", RewardConfig)):
+            value = getattr(self, name)
+            if isinstance(value, Mapping):
+                object.__setattr__(self, name, config_from_dict(cls, value, prefix=f"{name}."))
+            elif not isinstance(value, cls):
+                raise ValueError(f"{name}={value!r} must be a {cls.__name__} or a mapping of its fields")
+
+    @property
+    def n_entities(self) -> int:
+        """Total number of simulated entities (robots first, then humans)."""
+        return self.n_robots + self.n_humans
+
+    @property
+    def n_nodes(self) -> int:
+        """Number of node slots in a robot observation: the robot itself plus ``max_observed``."""
+        return 1 + self.max_observed
+
+    def replace(self, **overrides: Any) -> MultiCrowdNavConfig:
+        """Return a copy with some fields replaced (nested configs accept mappings of overrides)."""
+        return make_config(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict of every field (YAML/JSON friendly)."""
+        return dataclasses.asdict(self)
+
+
+def _suggest_unknown(cls: type, keys: set[str], prefix: str) -> None:
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in sorted(keys):
+        hint = difflib.get_close_matches(key, names, n=1)
+        extra = f" Did you mean {prefix}{hint[0]!r}?" if hint else ""
+        raise ValueError(f"unknown config key {prefix}{key!r} for {cls.__name__}.{extra} Known keys: {names}")
+
+
+def config_from_dict(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
+    """Build the config dataclass ``cls`` from a mapping, rejecting unknown keys with a suggestion.
+
+    :param cls: one of the config dataclasses of this module
+    :param values: field values; nested configs may be given as mappings
+    :param prefix: used in error messages for nested configs
+    """
+    if not isinstance(values, Mapping):
+        raise ValueError(f"{prefix or cls.__name__} must be a mapping, got {values!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(values) - names
+    if unknown:
+        _suggest_unknown(cls, unknown, prefix)
+    return cls(**dict(values))
+
+
+_ENV_ID = re.compile(r"^R(\d+)H(\d+)$")
+
+
+def parse_env_id(env_id: str) -> tuple[int, int]:
+    """Parse ``"R<robots>H<humans>"`` into ``(n_robots, n_humans)``.
+
+    :raises ValueError: if the id does not have that form
+    """
+    match = _ENV_ID.match(str(env_id))
+    if match is None:
+        raise ValueError(
+            f"env_id={env_id!r} is not a MultiCrowdNav id; allowed: 'R<robots>H<humans>' such as 'R5H20'"
+        )
+    return int(match.group(1)), int(match.group(2))
+
+
+def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any) -> MultiCrowdNavConfig:
+    """Build a config from an env id (or a config) and keyword overrides.
+
+    Nested fields can be overridden with a mapping (``human={"policy": "sf"}``) or with a dotted key in a
+    mapping passed by ``**`` (``**{"human.policy": "sf"}``).
+
+    :param base: ``"R5H20"``-style id, an existing config, or None for the defaults
+    :param overrides: top-level fields of :class:`MultiCrowdNavConfig`
+    """
+    if base is None:
+        fields: dict[str, Any] = {}
+    elif isinstance(base, MultiCrowdNavConfig):
+        fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    else:
+        n_robots, n_humans = parse_env_id(base)
+        fields = {"n_robots": n_robots, "n_humans": n_humans}
+        if n_humans == 0:
+            fields["scenario"] = "multi_robot"
+    nested: dict[str, dict[str, Any]] = {}
+    top: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if "." in key:
+            head, tail = key.split(".", 1)
+            nested.setdefault(head, {})[tail] = value
+        else:
+            top[key] = value
+    unknown = (set(top) | set(nested)) - {f.name for f in dataclasses.fields(MultiCrowdNavConfig)}
+    if unknown:
+        _suggest_unknown(MultiCrowdNavConfig, unknown, "")
+    for name, cls in (("robot", RobotConfig), ("human", HumanConfig), ("reward", RewardConfig)):
+        current = fields.get(name)
+        update = dict(nested.pop(name, {}))
+        if name in top:
+            value = top.pop(name)
+            if isinstance(value, Mapping):
+                update = {**dict(value), **update}
+            else:
+                current = value
+        if update:
+            start = dataclasses.asdict(current) if isinstance(current, cls) else {}
+            unknown_nested = set(update) - {f.name for f in dataclasses.fields(cls)}
+            if unknown_nested:
+                _suggest_unknown(cls, unknown_nested, f"{name}.")
+            fields[name] = cls(**{**start, **update})
+        elif current is not None:
+            fields[name] = current
+    if nested:
+        _suggest_unknown(MultiCrowdNavConfig, set(nested), "")
+    fields.update(top)
+    if "n_humans" in top and top["n_humans"] > 0 and "scenario" not in top:
+        if fields.get("scenario") == "multi_robot":
+            fields["scenario"] = "circle_crossing"
+    return MultiCrowdNavConfig(**fields)

@@ -1,0 +1,251 @@
+"""Scenarios: how a MultiCrowdNav world is spawned, rewarded and terminated.
+
+:class:`CircleCrossing` is the paper's scenario: humans start on a circle (with noise) and walk to the
+antipode, getting a new goal on the circle when they arrive; robots start and aim at random points of a
+square. :class:`MultiRobot` is the same with robots only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import MultiCrowdNavConfig
+from .world import ACTIVE, COLLIDED, HUMAN, REACHED_GOAL, World
+
+#: rejection-sampling tries per entity before the spawn region is widened
+_TRIES_BEFORE_WIDENING = 200
+#: how much the spawn noise (or robot area) grows each time it is widened [m]
+_WIDENING_STEP = 0.5
+
+
+@dataclass
+class RewardTerms:
+    """Per-robot reward and events of one step (arrays of shape (n_robots,)).
+
+    :param reward: total reward
+    :param collided: surface distance to some entity < 0
+    :param collided_with_human: the nearest overlapping entity is a human
+    :param reached_goal: distance to the goal below the robot's radius (and no collision)
+    :param intrusion: within the discomfort distance of a human or inside a human's predicted path
+    :param min_distance: surface distance to the nearest entity [m]
+    :param min_human_distance: surface distance to the nearest human [m] (inf without humans)
+    """
+
+    reward: np.ndarray
+    collided: np.ndarray
+    collided_with_human: np.ndarray
+    reached_goal: np.ndarray
+    intrusion: np.ndarray
+    min_distance: np.ndarray
+    min_human_distance: np.ndarray
+
+
+class CircleCrossing:
+    """The paper's circle-crossing scenario.
+
+    :param config: environment configuration
+    """
+
+    def __init__(self, config: MultiCrowdNavConfig) -> None:
+        self.config = config
+
+    # ------------------------------------------------------------------ spawning
+    def reset_world(self, world: World, rng: np.random.Generator) -> None:
+        """Draw attributes, starts and goals of every entity; zero velocities."""
+        cfg = self.config
+        world.step_count = 0
+        world.velocity[:] = 0.0
+        world.radius[world.robots] = cfg.robot.radius
+        world.v_pref[world.robots] = cfg.robot.v_pref
+        if cfg.human.randomize_attributes:
+            world.radius[world.humans] = rng.uniform(*cfg.human.radius_range, size=world.n_humans)
+            world.v_pref[world.humans] = rng.uniform(*cfg.human.v_pref_range, size=world.n_humans)
+        else:
+            world.radius[world.humans] = cfg.human.radius
+            world.v_pref[world.humans] = cfg.human.v_pref
+        placed = np.zeros(world.n_entities, dtype=bool)
+        for j in range(world.n_robots):
+            self._place_robot(world, j, rng, placed)
+            placed[j] = True
+        for i in range(world.n_robots, world.n_entities):
+            self._place_human(world, i, rng, placed)
+            placed[i] = True
+        world.prev_position[:] = world.position
+        world.face_goals(slice(None))
+        world.robot_status[:] = ACTIVE
+        world.robot_start[:] = world.position[world.robots]
+        world.robot_path_length[:] = 0.0
+        world.robot_steps[:] = 0
+
+    def _clear(self, world: World, i: int, point: np.ndarray, others: np.ndarray, of: np.ndarray) -> bool:
+        """True when ``point`` keeps the spawn margin from the points ``of[others]``."""
+        if not others.any():
+            return True
+        delta = of[others] - point
+        gap = np.sqrt(np.einsum("ij,ij->i", delta, delta)) - world.radius[others] - world.radius[i]
+        return bool(np.all(gap >= self.config.spawn_margin))
+
+    def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
+        """Random start and goal in the square, ``robot_min_travel`` apart, clear of placed entities."""
+        cfg = self.config
+        area = cfg.robot_area
+        placed_robots = placed.copy()
+        placed_robots[world.humans] = False
+        for attempt in range(10**6):
+            if attempt and attempt % _TRIES_BEFORE_WIDENING == 0:
+                area += _WIDENING_STEP
+            start = rng.uniform(-area, area, size=2)
+            goal = rng.uniform(-area, area, size=2)
+            if np.hypot(*(goal - start)) < cfg.robot_min_travel:
+                continue
+            if self._clear(world, j, start, placed, world.position) and self._clear(
+                world, j, goal, placed_robots, world.goal
+            ):
+                world.position[j] = start
+                world.goal[j] = goal
+                return
+        raise RuntimeError("could not place a robot")  # unreachable: the area keeps growing
+
+    def _place_human(self, world: World, i: int, rng: np.random.Generator, placed: np.ndarray) -> None:
+        """On the circle at a uniform angle plus noise; the goal is the antipode."""
+        cfg = self.config
+        noise = cfg.spawn_noise
+        placed_humans = placed & (world.kind == HUMAN)
+        for attempt in range(10**6):
+            if attempt and attempt % _TRIES_BEFORE_WIDENING == 0:
+                noise += _WIDENING_STEP
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            start = cfg.circle_radius * np.array([math.cos(angle), math.sin(angle)])
+            start += rng.uniform(-noise, noise, size=2)
+            goal = -start
+            if self._clear(world, i, start, placed, world.position) and self._clear(
+                world, i, goal, placed_humans, world.goal
+            ):
+                world.position[i] = start
+                world.goal[i] = goal
+                return
+        raise RuntimeError("could not place a human")  # unreachable: the noise keeps growing
+
+    def respawn_robot(self, world: World, j: int, rng: np.random.Generator) -> None:
+        """Give robot ``j`` a new start and goal (``respawn`` mode), clear of every other entity."""
+        placed = np.ones(world.n_entities, dtype=bool)
+        placed[j] = False
+        self._place_robot(world, j, rng, placed)
+        world.prev_position[j] = world.position[j]
+        world.velocity[j] = 0.0
+        world.face_goals(np.array([j]))
+        world.robot_status[j] = ACTIVE
+        world.robot_start[j] = world.position[j]
+        world.robot_path_length[j] = 0.0
+        world.robot_steps[j] = 0
+
+    def update_human_goals(self, world: World, rng: np.random.Generator) -> np.ndarray:
+        """Humans that reached their goal get a new one on the circle (random angle plus noise).
+
+        :return: indices of the humans (entity indices) that got a new goal
+        """
+        cfg = self.config
+        humans = world.humans
+        delta = world.goal[humans] - world.position[humans]
+        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        tolerance = world.radius[humans] if cfg.human.goal_tolerance is None else cfg.human.goal_tolerance
+        arrived = np.flatnonzero(dist < tolerance) + world.n_robots
+        for i in arrived:
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            goal = cfg.circle_radius * np.array([math.cos(angle), math.sin(angle)])
+            world.goal[i] = goal + rng.uniform(-cfg.human.goal_noise, cfg.human.goal_noise, size=2)
+        return arrived
+
+    # ------------------------------------------------------------------ reward
+    def reward(
+        self,
+        world: World,
+        prev_goal_distance: np.ndarray,
+        predictions: np.ndarray,
+        sees: np.ndarray,
+    ) -> RewardTerms:
+        """Reward of every robot on the state after the action (REFERENCE §1).
+
+        :param world: state after the step
+        :param prev_goal_distance: (n_robots,) distance to the goal before the step [m]
+        :param predictions: (n, K, 2) constant-velocity predictions from the state after the step [m]
+        :param sees: (n, n) visibility after the step; the prediction penalty only uses what a robot sees
+        """
+        rcfg = self.config.reward
+        n_robots = world.n_robots
+        robots = world.robots
+        delta = world.position[robots, None, :] - world.position[None, :, :]
+        gap = np.sqrt(np.einsum("rnk,rnk->rn", delta, delta))
+        gap -= world.radius[robots, None] + world.radius[None, :]
+        gap[np.arange(n_robots), np.arange(n_robots)] = np.inf
+        nearest = np.argmin(gap, axis=1) if world.n_entities > 1 else np.zeros(n_robots, dtype=np.int64)
+        min_distance = gap[np.arange(n_robots), nearest]
+        collided = min_distance < 0.0
+        collided_with_human = collided & (world.kind[nearest] == HUMAN)
+        min_human_distance = (
+            gap[:, world.humans].min(axis=1) if world.n_humans else np.full(n_robots, np.inf)
+        )
+
+        goal_delta = world.goal[robots] - world.position[robots]
+        goal_distance = np.sqrt(np.einsum("ij,ij->i", goal_delta, goal_delta))
+        reached_goal = (goal_distance < world.radius[robots]) & ~collided
+
+        # prediction penalty: robot j's position overlaps entity i's k-th predicted position
+        n_pred = predictions.shape[1]
+        if n_pred:
+            pdelta = world.position[robots, None, None, :] - predictions[None, :, :, :]
+            pdist = np.sqrt(np.einsum("rnkd,rnkd->rnk", pdelta, pdelta))
+            hits = pdist < (world.radius[robots, None, None] + world.radius[None, :, None])
+            hits[np.arange(n_robots), np.arange(n_robots), :] = False
+            # weight r_c / 2^(k+1) for k = 1..K
+            weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, n_pred + 1) + 1)
+            seen = sees[robots]
+            pred_penalty = np.where(hits & seen[:, :, None], weights[None, None, :], 0.0).min(axis=(1, 2))
+            in_human_path = hits[:, world.humans, :].any(axis=(1, 2))
+        else:
+            pred_penalty = np.zeros(n_robots)
+            in_human_path = np.zeros(n_robots, dtype=bool)
+        if not rcfg.prediction_penalty:
+            pred_penalty = np.zeros(n_robots)
+
+        discomfort = np.where(
+            (min_distance >= 0.0) & (min_distance < rcfg.discomfort_dist),
+            (min_distance - rcfg.discomfort_dist) * rcfg.discomfort_factor,
+            0.0,
+        )
+        progress = rcfg.potential_factor * (prev_goal_distance - goal_distance)
+        reward = progress + pred_penalty + discomfort + np.where(reached_goal, rcfg.goal_reward, 0.0)
+        reward = np.where(collided, rcfg.collision_penalty, reward)
+        intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
+        return RewardTerms(
+            reward=reward,
+            collided=collided,
+            collided_with_human=collided_with_human,
+            reached_goal=reached_goal,
+            intrusion=intrusion,
+            min_distance=min_distance,
+            min_human_distance=min_human_distance,
+        )
+
+    @staticmethod
+    def new_status(terms: RewardTerms) -> np.ndarray:
+        """(n_robots,) status a robot reaches this step if active: collision first, then the goal."""
+        status = np.full(terms.reward.shape, ACTIVE, dtype=np.int8)
+        status[terms.reached_goal] = REACHED_GOAL
+        status[terms.collided] = COLLIDED
+        return status
+
+
+class MultiRobot(CircleCrossing):
+    """Robots only: random starts and goals in the square, no humans."""
+
+
+SCENARIO_CLASSES = {"circle_crossing": CircleCrossing, "multi_robot": MultiRobot}
+
+
+def make_scenario(config: MultiCrowdNavConfig) -> CircleCrossing:
+    """The scenario named by ``config.scenario``."""
+    return SCENARIO_CLASSES[config.scenario](config)

@@ -1,0 +1,82 @@
+"""Sensing: fields of view, the visibility matrix and surface distances.
+
+Entity ``i`` *sees* entity ``k`` when the surface-to-surface distance ``|p_i - p_k| - r_i - r_k`` is at
+most ``i``'s sensor range and the direction from ``i`` to ``k``'s centre lies within ``i``'s field of
+view, an angle centred on ``i``'s heading. Every entity sees itself. For robot ``j`` the paper's
+visibility matrix is ``M^j[i, k] = sees[i, k] and sees[j, i]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def _visibility_matrix(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    half_fov: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    n = position.shape[0]
+    for i in range(n):
+        full_circle = half_fov[i] >= math.pi - 1e-12
+        cos_half = math.cos(half_fov[i])
+        hx = math.cos(heading[i])
+        hy = math.sin(heading[i])
+        out[i, i] = True
+        for k in range(n):
+            if k == i:
+                continue
+            dx = position[k, 0] - position[i, 0]
+            dy = position[k, 1] - position[i, 1]
+            dist = math.sqrt(dx * dx + dy * dy)
+            if dist - radius[i] - radius[k] > sensor_range[i]:
+                out[i, k] = False
+            elif full_circle or dist == 0.0:
+                out[i, k] = True
+            else:
+                out[i, k] = (hx * dx + hy * dy) >= cos_half * dist
+
+
+def visibility_matrix(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    fov: np.ndarray,
+) -> np.ndarray:
+    """Who sees whom.
+
+    :param position: (n, 2) positions [m]
+    :param heading: (n,) headings [rad]
+    :param radius: (n,) radii [m]
+    :param sensor_range: (n,) sensing range of each observer, surface to surface [m]
+    :param fov: (n,) field-of-view angle of each observer [rad], in (0, 2 pi]
+    :return: (n, n) bool, ``[i, k]`` True when ``i`` sees ``k`` (diagonal True)
+    """
+    n = position.shape[0]
+    out = np.empty((n, n), dtype=np.bool_)
+    _visibility_matrix(position, heading, radius, sensor_range, 0.5 * fov, out)
+    return out
+
+
+def surface_distances(position: np.ndarray, radius: np.ndarray, rows: slice | np.ndarray) -> np.ndarray:
+    """Surface-to-surface distances from some entities to all of them.
+
+    :param position: (n, 2) positions [m]
+    :param radius: (n,) radii [m]
+    :param rows: the ``m`` entities to measure from
+    :return: (m, n) distances ``|p_i - p_k| - r_i - r_k`` [m]; negative means overlap. The entries of an
+        entity with itself are ``+inf``.
+    """
+    index = np.arange(position.shape[0])[rows]
+    delta = position[index, None, :] - position[None, :, :]
+    dist = np.sqrt(np.einsum("mnk,mnk->mn", delta, delta)) - radius[index, None] - radius[None, :]
+    dist[np.arange(index.size), index] = np.inf
+    return dist

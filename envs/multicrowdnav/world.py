@@ -1,0 +1,125 @@
+"""World state of MultiCrowdNav: named arrays for every simulated entity.
+
+Entities are stored robots first, then humans: entity ``i`` is robot ``i`` for ``i < n_robots`` and
+human ``i - n_robots`` otherwise. :attr:`World.robots` and :attr:`World.humans` are the two index
+ranges; the ``robot_*`` properties are views, so writing through them updates the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Values of :attr:`World.robot_status`.
+ACTIVE, REACHED_GOAL, COLLIDED, TIMED_OUT = 0, 1, 2, 3
+STATUS_NAMES = ("active", "reached_goal", "collided", "timed_out")
+
+#: Values of :attr:`World.kind`.
+ROBOT, HUMAN = 0, 1
+
+
+@dataclass
+class World:
+    """State of all entities, in SI units, with ``n = n_robots + n_humans`` rows.
+
+    :param n_robots: number of robots (entities ``0 .. n_robots - 1``)
+    :param n_humans: number of humans (entities ``n_robots .. n - 1``)
+    :param time_step: simulation step dt [s]
+    """
+
+    n_robots: int
+    n_humans: int
+    time_step: float
+    #: (n, 2) positions [m]
+    position: np.ndarray = field(init=False)
+    #: (n, 2) positions one step earlier [m], for the constant-velocity estimate
+    prev_position: np.ndarray = field(init=False)
+    #: (n, 2) velocities applied during the last step [m/s]
+    velocity: np.ndarray = field(init=False)
+    #: (n, 2) goal positions [m]
+    goal: np.ndarray = field(init=False)
+    #: (n,) radii [m]
+    radius: np.ndarray = field(init=False)
+    #: (n,) preferred (maximum) speeds [m/s]
+    v_pref: np.ndarray = field(init=False)
+    #: (n,) headings [rad]: direction of the last non-zero velocity, else towards the goal
+    heading: np.ndarray = field(init=False)
+    #: (n,) int8 entity kind, :data:`ROBOT` or :data:`HUMAN`
+    kind: np.ndarray = field(init=False)
+    #: (n_robots,) int8 robot status (:data:`ACTIVE`, :data:`REACHED_GOAL`, ...)
+    robot_status: np.ndarray = field(init=False)
+    #: (n_robots, 2) start of each robot's current episode [m]
+    robot_start: np.ndarray = field(init=False)
+    #: (n_robots,) path length travelled in the current robot episode [m]
+    robot_path_length: np.ndarray = field(init=False)
+    #: (n_robots,) steps spent in the current robot episode
+    robot_steps: np.ndarray = field(init=False)
+    #: number of env steps since reset
+    step_count: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        n = self.n_robots + self.n_humans
+        self.position = np.zeros((n, 2))
+        self.prev_position = np.zeros((n, 2))
+        self.velocity = np.zeros((n, 2))
+        self.goal = np.zeros((n, 2))
+        self.radius = np.zeros(n)
+        self.v_pref = np.zeros(n)
+        self.heading = np.zeros(n)
+        self.kind = np.full(n, HUMAN, dtype=np.int8)
+        self.kind[: self.n_robots] = ROBOT
+        self.robot_status = np.zeros(self.n_robots, dtype=np.int8)
+        self.robot_start = np.zeros((self.n_robots, 2))
+        self.robot_path_length = np.zeros(self.n_robots)
+        self.robot_steps = np.zeros(self.n_robots, dtype=np.int64)
+
+    @property
+    def n_entities(self) -> int:
+        return self.n_robots + self.n_humans
+
+    @property
+    def robots(self) -> slice:
+        """Entity index range of the robots."""
+        return slice(0, self.n_robots)
+
+    @property
+    def humans(self) -> slice:
+        """Entity index range of the humans."""
+        return slice(self.n_robots, self.n_robots + self.n_humans)
+
+    @property
+    def is_robot(self) -> np.ndarray:
+        """(n,) bool mask of robots."""
+        return self.kind == ROBOT
+
+    @property
+    def time(self) -> float:
+        """Simulated time since reset [s]."""
+        return self.step_count * self.time_step
+
+    @property
+    def estimated_velocity(self) -> np.ndarray:
+        """(n, 2) constant-velocity estimate ``(p_t - p_{t-1}) / dt`` [m/s], what robots can measure."""
+        return (self.position - self.prev_position) / self.time_step
+
+    def predict(self, n_predictions: int) -> np.ndarray:
+        """Constant-velocity prediction ``p_{t+k} = p_t + k dt v_est`` for ``k = 1..n_predictions``.
+
+        :param n_predictions: prediction horizon in steps
+        :return: (n, n_predictions, 2) predicted positions [m]
+        """
+        displacement = self.position - self.prev_position  # = dt * v_est
+        steps = np.arange(1, n_predictions + 1, dtype=np.float64)
+        return self.position[:, None, :] + steps[None, :, None] * displacement[:, None, :]
+
+    def update_heading(self) -> None:
+        """Heading follows the velocity; an entity standing still keeps its heading."""
+        speed_sq = np.einsum("ij,ij->i", self.velocity, self.velocity)
+        moving = speed_sq > 1e-12
+        self.heading[moving] = np.arctan2(self.velocity[moving, 1], self.velocity[moving, 0])
+
+    def face_goals(self, index: np.ndarray | slice) -> None:
+        """Point the heading of the given entities towards their goals (used at spawn)."""
+        delta = self.goal[index] - self.position[index]
+        self.heading[index] = np.arctan2(delta[..., 1], delta[..., 0])

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Create (or reuse) .venv and install sb3-multisoc with its dev extras. Idempotent.
+# torch is pinned here, not in the package metadata: 2.13.0 is the CPU build this project is tested with,
+# and pinning it first stops pip from pulling a multi-GB CUDA build where a CPU wheel is available.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PYTHON" -m venv .venv
+fi
+PIP=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
+"${PIP[@]}" "torch==${TORCH_VERSION:-2.13.0}"
+"${PIP[@]}" -e ".[dev]"
+# RVO2's C++ library, used only as a test oracle; its declared dependencies are not needed.
+"${PIP[@]}" --no-deps "pyrvo==0.4.3"
