@@ -41,13 +41,13 @@ __all__ = ["orca_velocities"]
 _EPSILON = 1e-5
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _det(ax: float, ay: float, bx: float, by: float) -> float:
     """Determinant (2-D cross product) of the column vectors ``a`` and ``b``."""
     return ax * by - ay * bx
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _linear_program1(
     lines: np.ndarray,
     line_no: int,
@@ -112,7 +112,7 @@ def _linear_program1(
     return True, px + t * dx, py + t * dy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _linear_program2(
     lines: np.ndarray,
     n_lines: int,
@@ -156,7 +156,7 @@ def _linear_program2(
     return n_lines, rx, ry
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _linear_program3(
     lines: np.ndarray,
     n_lines: int,
@@ -226,7 +226,7 @@ def _linear_program3(
     return rx, ry
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _orca_kernel(
     position: np.ndarray,
     velocity: np.ndarray,
