@@ -125,6 +125,7 @@ def _to_pixels(xy: np.ndarray, settings: RenderSettings) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=4096)
 def _blend(color: RGB, towards: RGB, amount: float) -> RGB:
     """Colour ``(1 - amount) * color + amount * towards``, rounded to ints."""
     return tuple(int(round(c + (t - c) * amount)) for c, t in zip(color, towards, strict=True))  # type: ignore[return-value]
@@ -218,8 +219,20 @@ def _sample_segments(
     return points, segment
 
 
+def _paint(canvas: np.ndarray, points: np.ndarray, color: RGB) -> None:
+    """Set the given pixels of ``canvas`` to ``color``, ignoring those outside the image.
+
+    :param canvas: (height, width, 3) uint8 image, modified in place
+    :param points: (P, 2) int pixel coordinates (x, y)
+    :param color: RGB colour
+    """
+    x, y = points[:, 0], points[:, 1]
+    inside = (x >= 0) & (x < canvas.shape[1]) & (y >= 0) & (y < canvas.shape[0])
+    canvas[y[inside], x[inside]] = color
+
+
 def _stroke(
-    draw: ImageDraw.ImageDraw,
+    canvas: np.ndarray,
     start: np.ndarray,
     end: np.ndarray,
     color: RGB,
@@ -228,9 +241,9 @@ def _stroke(
     phase: np.ndarray | None = None,
     dash: tuple[float, float] | None = None,
 ) -> None:
-    """Draw many (optionally dashed) segments of one colour with a single ``ImageDraw.point`` call.
+    """Paint many (optionally dashed) segments of one colour at once.
 
-    :param draw: target drawing context
+    :param canvas: (height, width, 3) uint8 image, modified in place
     :param start: (S, 2) segment starts [px]
     :param end: (S, 2) segment ends [px]
     :param color: RGB colour
@@ -240,9 +253,9 @@ def _stroke(
     """
     if len(start) == 0:
         return
-    points, _ = _sample_segments(start, end, width, draw.im.size, phase=phase, dash=dash)
-    if len(points):
-        draw.point(points.ravel().tolist(), fill=color)
+    size = (canvas.shape[1], canvas.shape[0])
+    points, _ = _sample_segments(start, end, width, size, phase=phase, dash=dash)
+    _paint(canvas, points, color)
 
 
 def _polyline_segments(
@@ -311,13 +324,33 @@ _UNIT_STAR = np.stack([_STAR_RADII * np.cos(_STAR_ANGLES), -_STAR_RADII * np.sin
 
 
 @functools.lru_cache(maxsize=8)
+def _background(settings: RenderSettings) -> np.ndarray:
+    """Read-only (height, width, 3) uint8 white image with the light grid and a border."""
+    image = Image.new("RGB", (settings.width, settings.height), WHITE)
+    draw = ImageDraw.Draw(image)
+    width, height = settings.width, settings.height
+    step_px = settings.grid_spacing * settings.scale
+    if settings.grid_spacing > 0 and step_px >= 4.0:
+        for axis, size in ((0, width), (1, height)):
+            k_max = int((0.5 * size) // step_px)
+            for k in range(-k_max, k_max + 1):
+                c = 0.5 * size + k * step_px
+                line = [c, 0, c, height] if axis == 0 else [0, c, width, c]
+                draw.line(line, fill=GRID_COLOR, width=1)
+    draw.rectangle([0, 0, width - 1, height - 1], outline=BORDER_COLOR, width=1)
+    array = np.array(image)
+    array.flags.writeable = False
+    return array
+
+
+@functools.lru_cache(maxsize=8)
 def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
     """PIL's default font at ``size`` px (the bitmap fallback when FreeType is unavailable)."""
     return ImageFont.load_default(size=size)
 
 
 def _draw_trails(
-    draw: ImageDraw.ImageDraw,
+    canvas: np.ndarray,
     trail: np.ndarray,
     world: World,
     colors: Sequence[RGB],
@@ -326,7 +359,7 @@ def _draw_trails(
 ) -> None:
     """Draw past trajectories, joined to the current positions, fading towards white with age.
 
-    :param draw: target drawing context
+    :param canvas: (height, width, 3) uint8 image, modified in place
     :param trail: (T, n, 2) past positions, oldest first [m] (already cut to ``settings.trail_length``)
     :param world: current state (positions, v_pref and time step for the teleport test)
     :param colors: (n,) base colour of each entity
@@ -347,7 +380,7 @@ def _draw_trails(
     color_id = np.array([palette.index(c) for c in colors], dtype=np.int64)  # (n,)
     age = np.repeat(np.arange(n_steps - 1, -1, -1), n)  # (T * n,) 0 = newest segment
     tone = ((n_steps - 1 - age) * len(palette) + np.tile(color_id, n_steps))[valid]  # oldest tones first
-    points, segment = _sample_segments(start, end, width, draw.im.size)
+    points, segment = _sample_segments(start, end, width, (canvas.shape[1], canvas.shape[0]))
     if len(points) == 0:
         return
     point_tone = tone[segment]
@@ -357,8 +390,8 @@ def _draw_trails(
     for chunk, tone_chunk in zip(np.split(points, bounds), np.split(point_tone, bounds), strict=True):
         t = int(tone_chunk[0])
         chunk_age = n_steps - 1 - t // len(palette)
-        amount = 0.3 + 0.65 * chunk_age / max(settings.trail_length, 1)
-        draw.point(chunk.ravel().tolist(), fill=_blend(palette[t % len(palette)], WHITE, amount))
+        amount = 0.15 + 0.75 * chunk_age / max(settings.trail_length, 1)
+        _paint(canvas, chunk, _blend(palette[t % len(palette)], WHITE, round(amount, 4)))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -431,8 +464,7 @@ def render_frame(
 
     width, height, scale = settings.width, settings.height, settings.scale
     stroke = max(1, round(min(width, height) / 400))  # default line width [px]: 2 at 640 px
-    image = Image.new("RGB", (width, height), WHITE)
-    draw = ImageDraw.Draw(image)
+    canvas = _background(settings).copy()  # line work is painted with numpy, shapes and text with PIL
 
     centers = _to_pixels(world.position, settings)  # (n, 2) px
     radii = np.maximum(world.radius * scale, 1.0)  # (n,) px
@@ -444,21 +476,9 @@ def render_frame(
         HUMAN_SEEN if s else HUMAN_UNSEEN for s in seen[n_robots:].tolist()
     ]
 
-    # --- grid and border
-    if settings.grid_spacing > 0:
-        step_px = settings.grid_spacing * scale
-        if step_px >= 4.0:
-            for axis, size in ((0, width), (1, height)):
-                k_max = int((0.5 * size) // step_px)
-                for k in range(-k_max, k_max + 1):
-                    c = 0.5 * size + k * step_px
-                    line = [c, 0, c, height] if axis == 0 else [0, c, width, c]
-                    draw.line(line, fill=GRID_COLOR, width=1)
-    draw.rectangle([0, 0, width - 1, height - 1], outline=BORDER_COLOR, width=1)
-
-    # --- trails: every segment sampled at once, then one point call per tone, oldest tone first
+    # --- trails: every segment sampled at once, then painted tone by tone, oldest first
     if trail is not None and settings.trail_length > 0 and len(trail) > 0:
-        _draw_trails(draw, trail[-settings.trail_length :], world, colors, settings, stroke)
+        _draw_trails(canvas, trail[-settings.trail_length :], world, colors, settings, stroke)
 
     robot_idx = np.flatnonzero(active & visible[:n_robots])
 
@@ -468,9 +488,14 @@ def render_frame(
         paths = _fov_paths(centers[robot_idx], fov_radius, world.heading[robot_idx], robot_fov_deg)
         dash = (7.0 * stroke, 5.0 * stroke)
         start, end, phase = _polyline_segments(paths, dash, closed=True)
-        _stroke(draw, start, end, FOV_COLOR, stroke, phase=phase, dash=dash)
+        _stroke(canvas, start, end, FOV_COLOR, stroke, phase=phase, dash=dash)
         goal_px = _to_pixels(world.goal[robot_idx], settings)
-        _stroke(draw, centers[robot_idx], goal_px, GOAL_LINE_BLUE, stroke, dash=(5.0 * stroke, 4.0 * stroke))
+        _stroke(
+            canvas, centers[robot_idx], goal_px, GOAL_LINE_BLUE, stroke, dash=(5.0 * stroke, 4.0 * stroke)
+        )
+
+    image = Image.fromarray(canvas)
+    draw = ImageDraw.Draw(image)
 
     # --- goal stars of all robots
     star_radius = max(6.0, 0.3 * scale)
