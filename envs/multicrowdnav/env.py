@@ -154,13 +154,7 @@ class MultiCrowdNavEnv(ParallelEnv):
             candidate = self._sees & self._human_targets
             world.velocity[world.humans] = self.human_policy.compute_velocities(world, candidate)
         world.velocity[world.robots] = robot_velocity
-        world.prev_position[:] = world.position
-        world.position += world.velocity * cfg.time_step
-        world.step_count += 1
-        world.update_heading()
-        speed = np.sqrt(np.einsum("ij,ij->i", robot_velocity, robot_velocity))
-        world.robot_path_length[active] += speed[active] * cfg.time_step
-        world.robot_steps[active] += 1
+        world.integrate(active)
         if world.n_humans:
             self.scenario.update_human_goals(world, self._rng)
         self._sense()
@@ -235,13 +229,18 @@ class MultiCrowdNavEnv(ParallelEnv):
         if missing:
             raise KeyError(f"actions missing for live agents {missing}")
         velocity = np.zeros((world.n_robots, 2))
-        for name, action in actions.items():
-            a = np.asarray(action, dtype=np.float64)
-            if a.shape != (2,):
-                raise ValueError(f"action of {name} has shape {a.shape}; expected (2,) velocity (vx, vy) [m/s]")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"action of {name} is {a.tolist()}; it must be finite (no NaN/inf)")
-            velocity[self._agent_index[name]] = a
+        try:
+            stacked = np.array([actions[name] for name in self.agents], dtype=np.float64)
+        except (ValueError, TypeError):
+            stacked = None  # ragged or non-numeric: the loop below names the culprit
+        if stacked is None or stacked.shape != (len(self.agents), 2) or not np.isfinite(stacked).all():
+            for name in self.agents:
+                a = np.asarray(actions[name])
+                if a.shape != (2,):
+                    raise ValueError(f"action of {name} has shape {a.shape}; expected (2,) velocity (vx, vy) [m/s]")
+                if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
+                    raise ValueError(f"action of {name} is {a.tolist()}; it must be finite (no NaN/inf)")
+        velocity[[self._agent_index[name] for name in self.agents]] = stacked
         speed = np.sqrt(np.einsum("ij,ij->i", velocity, velocity))
         v_pref = world.v_pref[world.robots]
         velocity *= (np.minimum(1.0, v_pref / np.maximum(speed, 1e-12)))[:, None]

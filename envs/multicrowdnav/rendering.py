@@ -9,7 +9,7 @@ constant-velocity predictions as small open circles and past trajectories as fad
 
 Only :mod:`PIL.ImageDraw` and numpy are used (no matplotlib): a frame with 5 robots and 20 humans at
 640x640 takes a few milliseconds. All line work (dashed circles, sectors, goal lines, trails) is sampled
-along the segments with numpy and drawn with one :meth:`PIL.ImageDraw.ImageDraw.point` call per colour.
+along the segments and painted into the image array with numpy; discs, stars and text use PIL.
 
 World coordinates are metres with x to the right and y up; the view is the square
 ``[-extent, extent]^2`` centred on the origin (a non-square image shows more along its longer side).
@@ -123,6 +123,19 @@ def _to_pixels(xy: np.ndarray, settings: RenderSettings) -> np.ndarray:
     out[..., 0] = 0.5 * settings.width + xy[..., 0] * scale
     out[..., 1] = 0.5 * settings.height - xy[..., 1] * scale
     return out
+
+
+def _in_view(points: np.ndarray, margin: np.ndarray | float, settings: RenderSettings) -> np.ndarray:
+    """Mask of finite pixel positions (..., 2) that lie within ``margin`` [px] of the image.
+
+    Used to skip shapes that cannot touch the image (PIL would clip them anyway, but far-away or
+    non-finite coordinates are not safe to hand to it).
+    """
+    x, y = points[..., 0], points[..., 1]
+    with np.errstate(invalid="ignore"):
+        return (
+            (x >= -margin) & (x <= settings.width + margin) & (y >= -margin) & (y <= settings.height + margin)
+        )
 
 
 @functools.lru_cache(maxsize=4096)
@@ -377,21 +390,27 @@ def _draw_trails(
     start = path_px[:-1].reshape(-1, 2)[valid]
     end = path_px[1:].reshape(-1, 2)[valid]
     palette = sorted(set(colors))
+    n_tones = n_steps * len(palette)
     color_id = np.array([palette.index(c) for c in colors], dtype=np.int64)  # (n,)
-    age = np.repeat(np.arange(n_steps - 1, -1, -1), n)  # (T * n,) 0 = newest segment
-    tone = ((n_steps - 1 - age) * len(palette) + np.tile(color_id, n_steps))[valid]  # oldest tones first
-    points, segment = _sample_segments(start, end, width, (canvas.shape[1], canvas.shape[0]))
-    if len(points) == 0:
+    # tone = step * len(palette) + colour: larger tones are newer and win where trails overlap
+    tone = (np.repeat(np.arange(n_steps), n) * len(palette) + np.tile(color_id, n_steps))[valid]
+    table = np.empty((n_tones, 3), dtype=np.uint8)  # RGB of each tone
+    for t in range(n_tones):
+        age = n_steps - 1 - t // len(palette)  # 0 = newest segment
+        amount = 0.15 + 0.75 * age / max(settings.trail_length, 1)
+        table[t] = _blend(palette[t % len(palette)], WHITE, round(amount, 4))
+
+    height, width_px = canvas.shape[:2]
+    points, segment = _sample_segments(start, end, width, (width_px, height))
+    x, y = points[:, 0].astype(np.int64), points[:, 1].astype(np.int64)
+    inside = (x >= 0) & (x < width_px) & (y >= 0) & (y < height)
+    if not inside.any():
         return
-    point_tone = tone[segment]
-    order = np.argsort(point_tone, kind="stable")
-    points, point_tone = points[order], point_tone[order]
-    bounds = np.flatnonzero(np.diff(point_tone)) + 1
-    for chunk, tone_chunk in zip(np.split(points, bounds), np.split(point_tone, bounds), strict=True):
-        t = int(tone_chunk[0])
-        chunk_age = n_steps - 1 - t // len(palette)
-        amount = 0.15 + 0.75 * chunk_age / max(settings.trail_length, 1)
-        _paint(canvas, chunk, _blend(palette[t % len(palette)], WHITE, round(amount, 4)))
+    # keep, for every covered pixel, only its newest tone (sort by pixel, then tone)
+    key = np.sort((y[inside] * width_px + x[inside]) * n_tones + tone[segment[inside]])
+    pixel = key // n_tones
+    last = np.append(pixel[1:] != pixel[:-1], True)
+    canvas.reshape(-1, 3)[pixel[last]] = table[key[last] % n_tones]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -468,7 +487,7 @@ def render_frame(
 
     centers = _to_pixels(world.position, settings)  # (n, 2) px
     radii = np.maximum(world.radius * scale, 1.0)  # (n,) px
-    visible = np.all(np.isfinite(centers), axis=1) & np.isfinite(radii)
+    visible = np.isfinite(radii) & _in_view(centers, radii, settings)
     status = np.asarray(world.robot_status)
     active = status == ACTIVE  # (n_robots,)
 
@@ -501,7 +520,7 @@ def render_frame(
     star_radius = max(6.0, 0.3 * scale)
     goals_px = _to_pixels(world.goal[:n_robots], settings)
     for i in range(n_robots):
-        if not np.all(np.isfinite(goals_px[i])):
+        if not _in_view(goals_px[i], star_radius, settings):
             continue
         polygon = (goals_px[i] + star_radius * _UNIT_STAR).ravel().tolist()
         if active[i]:
@@ -516,9 +535,8 @@ def render_frame(
         k_count = predictions.shape[1]
         for i in np.flatnonzero(shown).tolist():
             r = radii[i]
-            boxes = np.concatenate([pred_px[i] - r, pred_px[i] + r], axis=1)  # (K, 4)
-            finite = np.all(np.isfinite(boxes), axis=1)
-            for k in np.flatnonzero(finite).tolist():
+            boxes = np.concatenate([pred_px[i] - r, pred_px[i] + r], axis=1)  # (K, 4) ellipse boxes
+            for k in np.flatnonzero(_in_view(pred_px[i], r, settings)).tolist():
                 tone = _blend(colors[i], WHITE, 0.45 + 0.35 * k / max(k_count - 1, 1))
                 draw.ellipse(boxes[k].tolist(), outline=tone, width=1)
 
@@ -527,7 +545,6 @@ def render_frame(
     for i in range(n_robots, n):
         if visible[i]:
             draw.ellipse(boxes[i], fill=colors[i])
-    heading_tick_width = max(1, stroke)
     for i in range(n_robots):
         if not visible[i]:
             continue
@@ -536,11 +553,11 @@ def render_frame(
             cx, cy = centers[i]
             r = radii[i]
             c, s = math.cos(world.heading[i]), -math.sin(world.heading[i])
-            if r >= 4.0:
+            if r >= 4.0 and math.isfinite(c) and math.isfinite(s):
                 draw.line(
                     [cx + 0.45 * r * c, cy + 0.45 * r * s, cx + 0.95 * r * c, cy + 0.95 * r * s],
                     fill=ROBOT_OUTLINE,
-                    width=heading_tick_width,
+                    width=stroke,
                 )
         else:
             outline = {REACHED_GOAL: REACHED_OUTLINE, COLLIDED: COLLIDED_RED}.get(

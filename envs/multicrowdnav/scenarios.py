@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .config import MultiCrowdNavConfig
@@ -41,6 +42,116 @@ class RewardTerms:
     intrusion: np.ndarray
     min_distance: np.ndarray
     min_human_distance: np.ndarray
+
+
+@numba.njit(cache=True)
+def _reward_geometry(
+    n_robots: int,
+    position: np.ndarray,
+    radius: np.ndarray,
+    goal: np.ndarray,
+    kind: np.ndarray,
+    predictions: np.ndarray,
+    sees: np.ndarray,
+    weights: np.ndarray,
+    min_distance: np.ndarray,
+    nearest: np.ndarray,
+    min_human_distance: np.ndarray,
+    goal_distance: np.ndarray,
+    pred_penalty: np.ndarray,
+    in_human_path: np.ndarray,
+) -> None:
+    """Per-robot distances and prediction hits on the state after the step (outputs filled in place).
+
+    ``min_distance``/``nearest``: surface distance to and index of the nearest other entity (inf/-1 if
+    alone); ``min_human_distance``: the same over humans; ``pred_penalty``: min over seen entities ``i`` and
+    ``k`` of ``weights[k]`` where robot ``j`` overlaps ``i``'s k-th prediction (0 if none);
+    ``in_human_path``: robot overlaps some human's predicted position.
+    """
+    n = position.shape[0]
+    n_pred = predictions.shape[1]
+    for j in range(n_robots):
+        best = np.inf
+        best_k = -1
+        best_human = np.inf
+        penalty = 0.0
+        in_path = False
+        pjx = position[j, 0]
+        pjy = position[j, 1]
+        for i in range(n):
+            if i == j:
+                continue
+            dx = position[i, 0] - pjx
+            dy = position[i, 1] - pjy
+            gap = math.sqrt(dx * dx + dy * dy) - radius[i] - radius[j]
+            if gap < best:
+                best = gap
+                best_k = i
+            is_human = kind[i] == HUMAN
+            if is_human and gap < best_human:
+                best_human = gap
+            reach = radius[i] + radius[j]
+            for k in range(n_pred):
+                ex = predictions[i, k, 0] - pjx
+                ey = predictions[i, k, 1] - pjy
+                if ex * ex + ey * ey < reach * reach:
+                    if is_human:
+                        in_path = True
+                    if sees[j, i] and weights[k] < penalty:
+                        penalty = weights[k]
+        min_distance[j] = best
+        nearest[j] = best_k
+        min_human_distance[j] = best_human
+        gx = goal[j, 0] - pjx
+        gy = goal[j, 1] - pjy
+        goal_distance[j] = math.sqrt(gx * gx + gy * gy)
+        pred_penalty[j] = penalty
+        in_human_path[j] = in_path
+
+
+@numba.njit(cache=True)
+def _combine_reward(
+    collision_penalty: float,
+    potential_factor: float,
+    discomfort_dist: float,
+    discomfort_factor: float,
+    use_prediction_penalty: bool,
+    goal_reward: float,
+    prev_goal_distance: np.ndarray,
+    goal_distance: np.ndarray,
+    min_distance: np.ndarray,
+    pred_penalty: np.ndarray,
+    reached_goal: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``r_c`` on collision, else progress + prediction penalty + discomfort (+ goal reward)."""
+    for j in range(out.shape[0]):
+        if min_distance[j] < 0.0:
+            out[j] = collision_penalty
+            continue
+        r = potential_factor * (prev_goal_distance[j] - goal_distance[j])
+        if use_prediction_penalty:
+            r += pred_penalty[j]
+        if min_distance[j] < discomfort_dist:
+            r += (min_distance[j] - discomfort_dist) * discomfort_factor
+        if reached_goal[j]:
+            r += goal_reward
+        out[j] = r
+
+
+@numba.njit(cache=True)
+def _arrived(position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: int, tolerance: float) -> np.ndarray:
+    """Indices ``i >= start`` closer to their goal than ``tolerance`` (their radius if negative)."""
+    out = np.empty(position.shape[0] - start, dtype=np.int64)
+    count = 0
+    for i in range(start, position.shape[0]):
+        dx = goal[i, 0] - position[i, 0]
+        dy = goal[i, 1] - position[i, 1]
+        tol = radius[i] if tolerance < 0.0 else tolerance
+        if dx * dx + dy * dy < tol * tol:
+            out[count] = i
+            count += 1
+    return out[:count]
 
 
 class CircleCrossing:
@@ -148,11 +259,8 @@ class CircleCrossing:
         :return: indices of the humans (entity indices) that got a new goal
         """
         cfg = self.config
-        humans = world.humans
-        delta = world.goal[humans] - world.position[humans]
-        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        tolerance = world.radius[humans] if cfg.human.goal_tolerance is None else cfg.human.goal_tolerance
-        arrived = np.flatnonzero(dist < tolerance) + world.n_robots
+        tolerance = -1.0 if cfg.human.goal_tolerance is None else cfg.human.goal_tolerance
+        arrived = _arrived(world.position, world.goal, world.radius, world.n_robots, tolerance)
         for i in arrived:
             angle = rng.uniform(0.0, 2.0 * math.pi)
             goal = cfg.circle_radius * np.array([math.cos(angle), math.sin(angle)])
@@ -176,49 +284,26 @@ class CircleCrossing:
         """
         rcfg = self.config.reward
         n_robots = world.n_robots
-        robots = world.robots
-        delta = world.position[robots, None, :] - world.position[None, :, :]
-        gap = np.sqrt(np.einsum("rnk,rnk->rn", delta, delta))
-        gap -= world.radius[robots, None] + world.radius[None, :]
-        gap[np.arange(n_robots), np.arange(n_robots)] = np.inf
-        nearest = np.argmin(gap, axis=1) if world.n_entities > 1 else np.zeros(n_robots, dtype=np.int64)
-        min_distance = gap[np.arange(n_robots), nearest]
+        min_distance = np.empty(n_robots)
+        nearest = np.empty(n_robots, dtype=np.int64)
+        min_human_distance = np.empty(n_robots)
+        goal_distance = np.empty(n_robots)
+        pred_penalty = np.empty(n_robots)
+        in_human_path = np.empty(n_robots, dtype=np.bool_)
+        weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, predictions.shape[1] + 1) + 1.0)
+        _reward_geometry(
+            world.n_robots, world.position, world.radius, world.goal, world.kind, predictions, sees, weights,
+            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path,
+        )
         collided = min_distance < 0.0
         collided_with_human = collided & (world.kind[nearest] == HUMAN)
-        min_human_distance = (
-            gap[:, world.humans].min(axis=1) if world.n_humans else np.full(n_robots, np.inf)
+        reached_goal = (goal_distance < world.radius[: world.n_robots]) & ~collided
+        reward = np.empty(n_robots)
+        _combine_reward(
+            rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
+            rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance, goal_distance, min_distance,
+            pred_penalty, reached_goal, reward,
         )
-
-        goal_delta = world.goal[robots] - world.position[robots]
-        goal_distance = np.sqrt(np.einsum("ij,ij->i", goal_delta, goal_delta))
-        reached_goal = (goal_distance < world.radius[robots]) & ~collided
-
-        # prediction penalty: robot j's position overlaps entity i's k-th predicted position
-        n_pred = predictions.shape[1]
-        if n_pred:
-            pdelta = world.position[robots, None, None, :] - predictions[None, :, :, :]
-            pdist = np.sqrt(np.einsum("rnkd,rnkd->rnk", pdelta, pdelta))
-            hits = pdist < (world.radius[robots, None, None] + world.radius[None, :, None])
-            hits[np.arange(n_robots), np.arange(n_robots), :] = False
-            # weight r_c / 2^(k+1) for k = 1..K
-            weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, n_pred + 1) + 1)
-            seen = sees[robots]
-            pred_penalty = np.where(hits & seen[:, :, None], weights[None, None, :], 0.0).min(axis=(1, 2))
-            in_human_path = hits[:, world.humans, :].any(axis=(1, 2))
-        else:
-            pred_penalty = np.zeros(n_robots)
-            in_human_path = np.zeros(n_robots, dtype=bool)
-        if not rcfg.prediction_penalty:
-            pred_penalty = np.zeros(n_robots)
-
-        discomfort = np.where(
-            (min_distance >= 0.0) & (min_distance < rcfg.discomfort_dist),
-            (min_distance - rcfg.discomfort_dist) * rcfg.discomfort_factor,
-            0.0,
-        )
-        progress = rcfg.potential_factor * (prev_goal_distance - goal_distance)
-        reward = progress + pred_penalty + discomfort + np.where(reached_goal, rcfg.goal_reward, 0.0)
-        reward = np.where(collided, rcfg.collision_penalty, reward)
         intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
         return RewardTerms(
             reward=reward,

@@ -7,8 +7,10 @@ ranges; the ``robot_*`` properties are views, so writing through them updates th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 #: Values of :attr:`World.robot_status`.
@@ -109,17 +111,58 @@ class World:
         :param n_predictions: prediction horizon in steps
         :return: (n, n_predictions, 2) predicted positions [m]
         """
-        displacement = self.position - self.prev_position  # = dt * v_est
-        steps = np.arange(1, n_predictions + 1, dtype=np.float64)
-        return self.position[:, None, :] + steps[None, :, None] * displacement[:, None, :]
+        out = np.empty((self.n_entities, n_predictions, 2))
+        _predict(self.position, self.prev_position, out)
+        return out
 
-    def update_heading(self) -> None:
-        """Heading follows the velocity; an entity standing still keeps its heading."""
-        speed_sq = np.einsum("ij,ij->i", self.velocity, self.velocity)
-        moving = speed_sq > 1e-12
-        self.heading[moving] = np.arctan2(self.velocity[moving, 1], self.velocity[moving, 0])
+    def integrate(self, active_robots: np.ndarray) -> None:
+        """Advance one step with the current :attr:`velocity`: move, update headings and robot odometry.
+
+        :param active_robots: (n_robots,) bool, robots whose path length and step count advance
+        """
+        _integrate(
+            self.position, self.prev_position, self.velocity, self.heading, self.time_step,
+            active_robots, self.robot_path_length, self.robot_steps,
+        )
+        self.step_count += 1
 
     def face_goals(self, index: np.ndarray | slice) -> None:
         """Point the heading of the given entities towards their goals (used at spawn)."""
         delta = self.goal[index] - self.position[index]
         self.heading[index] = np.arctan2(delta[..., 1], delta[..., 0])
+
+
+@numba.njit(cache=True)
+def _predict(position: np.ndarray, prev_position: np.ndarray, out: np.ndarray) -> None:
+    for i in range(position.shape[0]):
+        dx = position[i, 0] - prev_position[i, 0]
+        dy = position[i, 1] - prev_position[i, 1]
+        for k in range(out.shape[1]):
+            out[i, k, 0] = position[i, 0] + (k + 1) * dx
+            out[i, k, 1] = position[i, 1] + (k + 1) * dy
+
+
+@numba.njit(cache=True)
+def _integrate(
+    position: np.ndarray,
+    prev_position: np.ndarray,
+    velocity: np.ndarray,
+    heading: np.ndarray,
+    time_step: float,
+    active_robots: np.ndarray,
+    robot_path_length: np.ndarray,
+    robot_steps: np.ndarray,
+) -> None:
+    for i in range(position.shape[0]):
+        vx = velocity[i, 0]
+        vy = velocity[i, 1]
+        prev_position[i, 0] = position[i, 0]
+        prev_position[i, 1] = position[i, 1]
+        position[i, 0] += vx * time_step
+        position[i, 1] += vy * time_step
+        speed_sq = vx * vx + vy * vy
+        if speed_sq > 1e-12:  # an entity standing still keeps its heading
+            heading[i] = math.atan2(vy, vx)
+        if i < active_robots.shape[0] and active_robots[i]:
+            robot_path_length[i] += math.sqrt(speed_sq) * time_step
+            robot_steps[i] += 1

@@ -227,6 +227,160 @@ def _linear_program3(
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _select_neighbors(
+    i: int,
+    position: np.ndarray,
+    candidate: np.ndarray,
+    range_sq: float,
+    nb_index: np.ndarray,
+    nb_dist_sq: np.ndarray,
+) -> int:
+    """Fill ``nb_index``/``nb_dist_sq`` with the nearest candidate neighbours of agent ``i``.
+
+    Agents are scanned in index order and inserted into a list sorted by squared distance (ascending;
+    equal distances keep scan order). Once the list holds ``len(nb_index)`` agents, the range shrinks to
+    the farthest kept one, so only strictly nearer agents enter afterwards, displacing the farthest.
+
+    :param i: index of the agent
+    :param position: (n, 2) positions [m]
+    :param candidate: (n, n) bool candidate matrix; row ``i`` is used, the diagonal is ignored
+    :param range_sq: squared neighbour distance [m^2]; an agent enters only if strictly nearer
+    :param nb_index: (m,) int64 output, neighbour indices nearest first; ``m`` is the maximum count
+    :param nb_dist_sq: (m,) float64 output, their squared centre distances [m^2]
+    :return: number of neighbours found (<= m)
+    """
+    m = nb_index.shape[0]
+    if m == 0:
+        return 0
+    n = position.shape[0]
+    xi = position[i, 0]
+    yi = position[i, 1]
+    count = 0
+    for k in range(n):
+        if k == i or not candidate[i, k]:
+            continue
+        dx = position[k, 0] - xi
+        dy = position[k, 1] - yi
+        dist_sq = dx * dx + dy * dy
+        if not dist_sq < range_sq:
+            continue
+        if count < m:
+            count += 1
+        slot = count - 1
+        while slot > 0 and dist_sq < nb_dist_sq[slot - 1]:
+            nb_dist_sq[slot] = nb_dist_sq[slot - 1]
+            nb_index[slot] = nb_index[slot - 1]
+            slot -= 1
+        nb_dist_sq[slot] = dist_sq
+        nb_index[slot] = k
+        if count == m:
+            range_sq = nb_dist_sq[m - 1]
+    return count
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _build_orca_lines(
+    i: int,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    radius: np.ndarray,
+    nb_index: np.ndarray,
+    count: int,
+    inv_time_horizon: float,
+    inv_time_step: float,
+    lines: np.ndarray,
+) -> int:
+    """Write the ORCA half-plane of agent ``i`` for each of its neighbours, in neighbour order.
+
+    A line is stored as ``(point_x, point_y, direction_x, direction_y)`` [m/s]: the permitted velocities
+    lie to the left of the unit direction through the point ``v_i + u / 2``. A neighbour whose line is
+    undefined (overlap with ``w = v_rel - p_rel / time_step`` exactly zero, e.g. coincident agents with
+    equal velocities) gets no line.
+
+    :param i: index of the agent
+    :param position: (n, 2) positions [m]
+    :param velocity: (n, 2) current velocities [m/s]
+    :param radius: (n,) radii [m]
+    :param nb_index: (m,) neighbour indices; the first ``count`` are used
+    :param count: number of neighbours
+    :param inv_time_horizon: ``1 / time_horizon`` [1/s]
+    :param inv_time_step: ``1 / time_step`` [1/s]
+    :param lines: (m, 4) output buffer
+    :return: number of lines written (<= count)
+    """
+    xi = position[i, 0]
+    yi = position[i, 1]
+    vix = velocity[i, 0]
+    viy = velocity[i, 1]
+    ri = radius[i]
+    n_lines = 0
+    for s in range(count):
+        k = nb_index[s]
+        rel_px = position[k, 0] - xi
+        rel_py = position[k, 1] - yi
+        rel_vx = vix - velocity[k, 0]
+        rel_vy = viy - velocity[k, 1]
+        dist_sq = rel_px * rel_px + rel_py * rel_py
+        combined = ri + radius[k]
+        combined_sq = combined * combined
+
+        if dist_sq > combined_sq:
+            # No collision: velocity obstacle truncated at the time horizon. w is the relative velocity
+            # seen from the centre of the cut-off circle.
+            wx = rel_vx - inv_time_horizon * rel_px
+            wy = rel_vy - inv_time_horizon * rel_py
+            w_len_sq = wx * wx + wy * wy
+            dot1 = wx * rel_px + wy * rel_py
+            if dot1 < 0.0 and dot1 * dot1 > combined_sq * w_len_sq:
+                # Nearest boundary point is on the cut-off circle.
+                w_len = math.sqrt(w_len_sq)
+                unit_x = wx / w_len
+                unit_y = wy / w_len
+                dir_x = unit_y
+                dir_y = -unit_x
+                scale = combined * inv_time_horizon - w_len
+                ux = scale * unit_x
+                uy = scale * unit_y
+            else:
+                # Nearest boundary point is on one of the two legs of the cone.
+                leg = math.sqrt(dist_sq - combined_sq)
+                if _det(rel_px, rel_py, wx, wy) > 0.0:
+                    # Left leg: rel_p rotated by the half-opening angle, counter-clockwise.
+                    dir_x = (rel_px * leg - rel_py * combined) / dist_sq
+                    dir_y = (rel_px * combined + rel_py * leg) / dist_sq
+                else:
+                    # Right leg: rel_p rotated clockwise, then reversed.
+                    dir_x = -(rel_px * leg + rel_py * combined) / dist_sq
+                    dir_y = -(rel_py * leg - rel_px * combined) / dist_sq
+                dot2 = rel_vx * dir_x + rel_vy * dir_y
+                ux = dot2 * dir_x - rel_vx
+                uy = dot2 * dir_y - rel_vy
+        else:
+            # Overlap: velocity obstacle truncated at the time step (resolve within one step).
+            wx = rel_vx - inv_time_step * rel_px
+            wy = rel_vy - inv_time_step * rel_py
+            w_len_sq = wx * wx + wy * wy
+            if w_len_sq == 0.0:
+                # Undefined line direction (e.g. coincident agents with equal velocity): skip.
+                continue
+            w_len = math.sqrt(w_len_sq)
+            unit_x = wx / w_len
+            unit_y = wy / w_len
+            dir_x = unit_y
+            dir_y = -unit_x
+            scale = combined * inv_time_step - w_len
+            ux = scale * unit_x
+            uy = scale * unit_y
+
+        lines[n_lines, 0] = vix + 0.5 * ux
+        lines[n_lines, 1] = viy + 0.5 * uy
+        lines[n_lines, 2] = dir_x
+        lines[n_lines, 3] = dir_y
+        n_lines += 1
+    return n_lines
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _orca_kernel(
     position: np.ndarray,
     velocity: np.ndarray,
@@ -244,117 +398,29 @@ def _orca_kernel(
     n = position.shape[0]
     out = velocity.copy()
     m = min(max_neighbors, max(n - 1, 0))
-    nb_index = np.empty(max(m, 1), dtype=np.int64)
-    nb_dist_sq = np.empty(max(m, 1), dtype=np.float64)
-    lines = np.empty((max(m, 1), 4), dtype=np.float64)
-    projected = np.empty((max(m, 1), 4), dtype=np.float64)
+    nb_index = np.empty(m, dtype=np.int64)
+    nb_dist_sq = np.empty(m, dtype=np.float64)
+    lines = np.empty((m, 4), dtype=np.float64)
+    projected = np.empty((m, 4), dtype=np.float64)
     inv_time_horizon = 1.0 / time_horizon
     inv_time_step = 1.0 / time_step
-    range_sq0 = neighbor_dist * neighbor_dist
+    range_sq = neighbor_dist * neighbor_dist
 
     for i in range(n):
         if not update[i]:
             continue
-        xi = position[i, 0]
-        yi = position[i, 1]
-
-        # --- Neighbours: sorted insertion, range shrinks once the list is full. ---
-        count = 0
-        range_sq = range_sq0
-        if m > 0:
-            for k in range(n):
-                if k == i or not candidate[i, k]:
-                    continue
-                ddx = position[k, 0] - xi
-                ddy = position[k, 1] - yi
-                dist_sq = ddx * ddx + ddy * ddy
-                if not dist_sq < range_sq:
-                    continue
-                if count < m:
-                    count += 1
-                slot = count - 1
-                while slot > 0 and dist_sq < nb_dist_sq[slot - 1]:
-                    nb_dist_sq[slot] = nb_dist_sq[slot - 1]
-                    nb_index[slot] = nb_index[slot - 1]
-                    slot -= 1
-                nb_dist_sq[slot] = dist_sq
-                nb_index[slot] = k
-                if count == m:
-                    range_sq = nb_dist_sq[count - 1]
-
-        # --- ORCA half-planes, one per neighbour, in neighbour order. ---
-        vix = velocity[i, 0]
-        viy = velocity[i, 1]
-        ri = radius[i]
-        n_lines = 0
-        for s in range(count):
-            k = nb_index[s]
-            rel_px = position[k, 0] - xi
-            rel_py = position[k, 1] - yi
-            rel_vx = vix - velocity[k, 0]
-            rel_vy = viy - velocity[k, 1]
-            dist_sq = rel_px * rel_px + rel_py * rel_py
-            combined = ri + radius[k]
-            combined_sq = combined * combined
-
-            if dist_sq > combined_sq:
-                # No collision: velocity obstacle truncated at the time horizon.
-                wx = rel_vx - inv_time_horizon * rel_px
-                wy = rel_vy - inv_time_horizon * rel_py
-                w_len_sq = wx * wx + wy * wy
-                dot1 = wx * rel_px + wy * rel_py
-                if dot1 < 0.0 and dot1 * dot1 > combined_sq * w_len_sq:
-                    # Nearest boundary point is on the cut-off circle.
-                    w_len = math.sqrt(w_len_sq)
-                    unit_x = wx / w_len
-                    unit_y = wy / w_len
-                    dir_x = unit_y
-                    dir_y = -unit_x
-                    scale = combined * inv_time_horizon - w_len
-                    ux = scale * unit_x
-                    uy = scale * unit_y
-                else:
-                    # Nearest boundary point is on one of the legs of the cone.
-                    leg = math.sqrt(dist_sq - combined_sq)
-                    if _det(rel_px, rel_py, wx, wy) > 0.0:
-                        dir_x = (rel_px * leg - rel_py * combined) / dist_sq
-                        dir_y = (rel_px * combined + rel_py * leg) / dist_sq
-                    else:
-                        dir_x = -(rel_px * leg + rel_py * combined) / dist_sq
-                        dir_y = -(-rel_px * combined + rel_py * leg) / dist_sq
-                    dot2 = rel_vx * dir_x + rel_vy * dir_y
-                    ux = dot2 * dir_x - rel_vx
-                    uy = dot2 * dir_y - rel_vy
-            else:
-                # Overlap: velocity obstacle truncated at the time step.
-                wx = rel_vx - inv_time_step * rel_px
-                wy = rel_vy - inv_time_step * rel_py
-                w_len_sq = wx * wx + wy * wy
-                if w_len_sq == 0.0:
-                    # Undefined line direction (e.g. coincident agents with equal velocity): skip.
-                    continue
-                w_len = math.sqrt(w_len_sq)
-                unit_x = wx / w_len
-                unit_y = wy / w_len
-                dir_x = unit_y
-                dir_y = -unit_x
-                scale = combined * inv_time_step - w_len
-                ux = scale * unit_x
-                uy = scale * unit_y
-
-            lines[n_lines, 0] = vix + 0.5 * ux
-            lines[n_lines, 1] = viy + 0.5 * uy
-            lines[n_lines, 2] = dir_x
-            lines[n_lines, 3] = dir_y
-            n_lines += 1
-
-        # --- Linear programs. ---
+        count = _select_neighbors(i, position, candidate, range_sq, nb_index, nb_dist_sq)
+        n_lines = _build_orca_lines(
+            i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines
+        )
         speed = max_speed[i]
-        fail, rx, ry = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
+        fail, vx, vy = _linear_program2(
+            lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False
+        )
         if fail < n_lines:
-            rx, ry = _linear_program3(lines, n_lines, fail, speed, rx, ry, projected)
-        out[i, 0] = rx
-        out[i, 1] = ry
+            vx, vy = _linear_program3(lines, n_lines, fail, speed, vx, vy, projected)
+        out[i, 0] = vx
+        out[i, 1] = vy
     return out
 
 

@@ -8,8 +8,10 @@ of RVO2).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
+import numba
 import numpy as np
 
 from ..config import HumanConfig
@@ -21,17 +23,30 @@ from .social_force import social_force_velocities
 ORCA_RADIUS_EPSILON = 0.01
 
 
-def preferred_velocity(world: World, index: slice | np.ndarray) -> np.ndarray:
+def preferred_velocity(world: World, index: slice) -> np.ndarray:
     """Velocity towards the goal at v_pref: ``v_pref * d / |d|``, or ``v_pref * d`` within 1 m of the goal.
 
     :param world: world state
-    :param index: entities to compute it for
+    :param index: contiguous range of entities to compute it for
     :return: (m, 2) preferred velocities [m/s]
     """
-    delta = world.goal[index] - world.position[index]
-    dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-    scale = world.v_pref[index] / np.maximum(dist, 1.0)
-    return delta * scale[:, None]
+    start, stop, _ = index.indices(world.n_entities)
+    out = np.empty((stop - start, 2))
+    _preferred_velocity(world.position, world.goal, world.v_pref, start, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _preferred_velocity(
+    position: np.ndarray, goal: np.ndarray, v_pref: np.ndarray, start: int, out: np.ndarray
+) -> None:
+    for r in range(out.shape[0]):
+        i = start + r
+        dx = goal[i, 0] - position[i, 0]
+        dy = goal[i, 1] - position[i, 1]
+        scale = v_pref[i] / max(math.sqrt(dx * dx + dy * dy), 1.0)
+        out[r, 0] = dx * scale
+        out[r, 1] = dy * scale
 
 
 class HumanPolicy(ABC):

@@ -1,0 +1,138 @@
+"""MultiCrowdNav throughput: full env steps/s and the human-update cost next to RVO2's C++ doStep.
+
+For each setting the script runs the PettingZoo env in ``respawn`` mode with random actions (what training
+does: observations, rewards and infos of every robot included, resets when the time limit hits), then
+times the human update alone (``HumanPolicy.compute_velocities`` on mid-episode states) and RVO2's
+``doStep`` (the ``pyrvo`` wheel) for the same humans, in the same run. Figures are medians over repeats.
+
+    python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--json]
+
+Targets (one core): R1H20 >= 5,000 env steps/s, R5H20 >= 3,000, ORCA update of 20 humans within 3x of
+RVO2's doStep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+import multicrowdnav
+
+SETTINGS = ("R1H20", "R5H20", "R10H20", "R3H0", "R20H0", "R5H50")
+
+
+def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0) -> float:
+    env = multicrowdnav.parallel_env(env_id, mode="respawn")
+    rng = np.random.default_rng(seed)
+    actions_pool = rng.uniform(-1.0, 1.0, size=(256, env.config.n_robots, 2)).astype(np.float32)
+    env.reset(seed=seed)
+    rates = []
+    step = 0
+    for repeat in range(repeats + 1):  # the first repeat warms up (numba dispatch, caches)
+        start = time.perf_counter()
+        for _ in range(n_steps):
+            if not env.agents:
+                env.reset()
+            pool = actions_pool[step % 256]
+            env.step({agent: pool[j] for j, agent in enumerate(env.agents)})
+            step += 1
+        if repeat:
+            rates.append(n_steps / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> tuple[float, float | None]:
+    """Median microseconds of one human update: ours, and RVO2's doStep for the same humans (or None)."""
+    env = multicrowdnav.parallel_env(env_id, mode="respawn")
+    env.reset(seed=seed)
+    for _ in range(40):  # reach a mid-episode state where humans interact
+        env.step({agent: np.zeros(2, dtype=np.float32) for agent in env.agents})
+    world = env.world
+    if world.n_humans == 0:
+        return 0.0, None
+    candidate = env.visibility & env._human_targets
+    ours = []
+    for _ in range(repeats + 1):
+        start = time.perf_counter()
+        for _ in range(n_calls):
+            env.human_policy.compute_velocities(world, candidate)
+        ours.append((time.perf_counter() - start) / n_calls * 1e6)
+    try:
+        import pyrvo
+    except ImportError:
+        return statistics.median(ours[1:]), None
+    hc = env.config.human
+    sim = pyrvo.RVOSimulator(
+        env.config.time_step, hc.neighbor_dist, hc.max_neighbors, hc.time_horizon, hc.time_horizon,
+        hc.radius + 0.01 + hc.safety_space, hc.v_pref,
+    )
+    humans = list(range(world.n_robots, world.n_entities))
+    positions = [tuple(world.position[i]) for i in humans]
+    velocities = [tuple(world.velocity[i]) for i in humans]
+    for i, p, v in zip(humans, positions, velocities):
+        agent = sim.add_agent(p)
+        sim.set_agent_velocity(agent, v)
+        delta = world.goal[i] - world.position[i]
+        sim.set_agent_pref_velocity(agent, tuple(delta / max(1.0, float(np.hypot(*delta)))))
+
+    def restore() -> None:
+        # doStep moves the agents: put them back so that every call solves the same dense scene
+        for agent, (p, v) in enumerate(zip(positions, velocities)):
+            sim.set_agent_position(agent, p)
+            sim.set_agent_velocity(agent, v)
+
+    theirs = []
+    for _ in range(repeats + 1):
+        start = time.perf_counter()
+        for _ in range(n_calls):
+            restore()
+            sim.do_step()
+        with_step = time.perf_counter() - start
+        start = time.perf_counter()
+        for _ in range(n_calls):
+            restore()
+        theirs.append((with_step - (time.perf_counter() - start)) / n_calls * 1e6)
+    return statistics.median(ours[1:]), statistics.median(theirs[1:])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3000, help="env steps per repeat")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--settings", nargs="*", default=list(SETTINGS))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    rows = []
+    for env_id in args.settings:
+        rate = env_steps_per_second(env_id, args.steps, args.repeats)
+        ours, rvo2 = human_update_us(env_id, max(args.steps // 3, 200), args.repeats)
+        n_robots, _ = multicrowdnav.parse_env_id(env_id)
+        rows.append(
+            {
+                "setting": env_id,
+                "env_steps_per_s": rate,
+                "agent_steps_per_s": rate * n_robots,
+                "human_update_us": ours,
+                "rvo2_do_step_us": rvo2,
+                "ratio_to_rvo2": None if not rvo2 else ours / rvo2,
+            }
+        )
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    print(f"{'setting':<8} {'env steps/s':>12} {'agent steps/s':>14} {'humans [us]':>12} {'RVO2 [us]':>10} {'ratio':>6}")
+    for row in rows:
+        rvo2 = "-" if row["rvo2_do_step_us"] is None else f"{row['rvo2_do_step_us']:.1f}"
+        ratio = "-" if row["ratio_to_rvo2"] is None else f"{row['ratio_to_rvo2']:.2f}"
+        print(
+            f"{row['setting']:<8} {row['env_steps_per_s']:>12,.0f} {row['agent_steps_per_s']:>14,.0f} "
+            f"{row['human_update_us']:>12.1f} {rvo2:>10} {ratio:>6}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,215 @@
+"""Multi-robot ParallelEnv -> Stable-Baselines3 VecEnv, one parameter-shared sub-env per robot.
+
+Built on SuperSuit: :func:`supersuit.pettingzoo_env_to_vec_env_v1` turns each copy of the simulator into
+a vector env with one slot per robot, and SuperSuit's CPU constructor (the engine of
+``concat_vec_envs_v1``) concatenates ``n_copies`` of them, optionally in ``num_cpus`` processes.
+:class:`MultiRobotVecEnv` then fixes what SB3 needs and SuperSuit 3.11 gets wrong (REFERENCE §7):
+
+* ``seed()`` exists (``RecurrentPPO(..., seed=s)`` works) and every copy gets its own random stream,
+  also with ``num_cpus > 1`` (SuperSuit's ``seed + i`` offsets overlap across processes, and its copies are
+  clones with identical RNG state);
+* a time-limit truncation is reported as ``done`` with ``info["TimeLimit.truncated"] = True`` and a
+  ``terminal_observation``, so SB3 bootstraps instead of treating it as a terminal state;
+* in ``respawn`` mode a robot that finishes ends *its* sub-env episode (``done`` for that slot only,
+  ``terminal_observation`` from the simulator), so recurrent states reset exactly then;
+* ``reset_infos`` has one dict per sub-env; ``render_mode`` and ``render()`` work.
+
+Only ``mode="respawn"`` can be vectorised: in ``episode`` mode robots leave the agent list, which a fixed
+set of sub-envs cannot express (evaluate those on the ParallelEnv directly).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import supersuit
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from supersuit.vector import MakeCPUAsyncConstructor
+
+from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
+
+#: seeds sent through SuperSuit are multiplied by this, so that its small per-copy offsets can be removed
+SEED_STRIDE = 2**20
+
+
+class _SeededCopy(MultiCrowdNavEnv):
+    """One copy of the simulator that turns a seed from SuperSuit into a stream unique to the copy.
+
+    SuperSuit adds small offsets to the seed it forwards (``seed + i``, or ``seed + process + i``); the
+    base seed is ``seed // SEED_STRIDE`` and the copy's stream is ``SeedSequence([base, copy_index])``.
+    """
+
+    def __init__(self, config: MultiCrowdNavConfig, copy_index: int, render_mode: str | None) -> None:
+        super().__init__(config, render_mode=render_mode)
+        self.copy_index = copy_index
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            entropy = np.random.SeedSequence([int(seed) // SEED_STRIDE, self.copy_index])
+            seed = int(entropy.generate_state(1, dtype=np.uint64)[0])
+        return super().reset(seed=seed, options=options)
+
+
+def _copy_fn(config: MultiCrowdNavConfig, copy_index: int, render_mode: str | None) -> Callable[[], Any]:
+    def make() -> Any:
+        return supersuit.pettingzoo_env_to_vec_env_v1(_SeededCopy(config, copy_index, render_mode))
+
+    return make
+
+
+class MultiRobotVecEnv(VecEnv):
+    """SB3 VecEnv over ``n_copies`` simulators with one sub-env per robot (``num_envs = copies x robots``).
+
+    Sub-env ``c * n_robots + j`` is robot ``j`` of copy ``c``.
+
+    :param config: simulator config (``mode`` must be ``"respawn"``)
+    :param n_copies: number of simulator copies
+    :param num_cpus: 0 or 1 to step every copy in this process, more to use that many worker processes
+    :param render_mode: None or ``"rgb_array"`` (renders copy 0)
+    """
+
+    def __init__(
+        self,
+        config: MultiCrowdNavConfig,
+        n_copies: int = 1,
+        num_cpus: int = 0,
+        render_mode: str | None = None,
+    ) -> None:
+        if config.mode != "respawn":
+            raise ValueError(
+                f"mode={config.mode!r} cannot be vectorised: robots that finish leave the agent list; "
+                "allowed: 'respawn' (evaluate 'episode' mode on the ParallelEnv, as sb3-multisoc evaluate does)"
+            )
+        if isinstance(n_copies, bool) or not isinstance(n_copies, int) or n_copies < 1:
+            raise ValueError(f"n_copies={n_copies!r} must be an integer >= 1")
+        if isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or num_cpus < 0:
+            raise ValueError(f"num_cpus={num_cpus!r} must be an integer >= 0")
+        self.config = config
+        self.n_copies = n_copies
+        self.n_robots = config.n_robots
+        probe = MultiCrowdNavEnv(config)
+        observation_space = probe.observation_space(probe.possible_agents[0])
+        action_space = probe.action_space(probe.possible_agents[0])
+        fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)]
+        self.venv = MakeCPUAsyncConstructor(min(num_cpus, n_copies))(fns, observation_space, action_space)
+        super().__init__(n_copies * config.n_robots, observation_space, action_space)
+        self.render_mode = render_mode
+        self._base_seed: int | None = None
+        self._actions: np.ndarray | None = None
+
+    # -------------------------------------------------------------- VecEnv API
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        """Seed the next :meth:`reset`; copies draw distinct streams from ``SeedSequence([seed, copy])``."""
+        self._base_seed = None if seed is None else int(seed)
+        return [self._base_seed] * self.num_envs
+
+    def reset(self) -> VecEnvObs:
+        seed = None if self._base_seed is None else self._base_seed * SEED_STRIDE
+        self._base_seed = None
+        observations, infos = self.venv.reset(seed=seed)
+        self.reset_infos = self._fix_infos(infos)
+        return observations
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        observations, rewards, terminations, truncations, infos = self.venv.step(self._actions)
+        infos = self._fix_infos(infos)
+        terminations = np.asarray(terminations, dtype=bool).copy()
+        truncations = np.asarray(truncations, dtype=bool)
+        for i, info in enumerate(infos):
+            if info.get("robot_episode_done"):
+                # the robot finished (goal or collision) and was respawned: a real terminal transition
+                terminations[i] = True
+        dones = terminations | truncations
+        for i in np.flatnonzero(dones):
+            infos[i]["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
+            if "terminal_observation" not in infos[i]:
+                raise RuntimeError(f"sub-env {i} finished without a terminal_observation")
+        return observations, np.asarray(rewards, dtype=np.float32), dones, infos
+
+    def _fix_infos(self, infos: Any) -> list[dict[str, Any]]:
+        """One dict per sub-env (SuperSuit's multi-process ``reset_infos`` come back nested)."""
+        if isinstance(infos, (list, tuple)) and len(infos) == self.num_envs and all(
+            isinstance(info, dict) for info in infos
+        ):
+            return [dict(info) for info in infos]
+        flat: list[dict[str, Any]] = []
+        for item in infos if isinstance(infos, (list, tuple)) else []:
+            flat.extend(item if isinstance(item, (list, tuple)) else [item])
+        if len(flat) == self.num_envs and all(isinstance(info, dict) for info in flat):
+            return [dict(info) for info in flat]
+        return [{} for _ in range(self.num_envs)]
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """Frame of copy 0 (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        return self.venv.render()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [self.render()]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self, attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"set_attr({attr_name!r}) is not supported: sub-envs are robots of shared simulators")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list:
+        raise AttributeError(f"env_method({method_name!r}) is not supported: sub-envs are robots of shared simulators")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_vec_env(
+    env_id: str | MultiCrowdNavConfig = "R5H20",
+    n_copies: int = 16,
+    *,
+    num_cpus: int = 0,
+    seed: int | None = None,
+    render_mode: str | None = None,
+    monitor: bool = True,
+    **env_kwargs: Any,
+) -> VecEnv:
+    """Build the training VecEnv: ``n_copies`` simulators, one SB3 sub-env per robot.
+
+    :param env_id: ``R<robots>H<humans>`` id or a config; ``mode`` defaults to ``"respawn"``
+    :param n_copies: simulator copies (the paper's 16 rollout threads)
+    :param num_cpus: worker processes (0: all copies in this process)
+    :param seed: seed of the first reset (``RecurrentPPO(seed=...)`` reseeds it too)
+    :param render_mode: None or ``"rgb_array"``
+    :param monitor: wrap in :class:`~stable_baselines3.common.vec_env.VecMonitor` (per-robot episode stats)
+    :param env_kwargs: config overrides, e.g. ``human={"policy": "sf"}``
+    """
+    env_kwargs.setdefault("mode", "respawn")
+    config = make_config(env_id, **env_kwargs)
+    venv: VecEnv = MultiRobotVecEnv(config, n_copies=n_copies, num_cpus=num_cpus, render_mode=render_mode)
+    if seed is not None:
+        venv.seed(seed)
+    if monitor:
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        venv = VecMonitor(venv, info_keywords=("final_status",))
+    return venv
+
+
+#: observation keys that VecNormalize may normalise (masks and the visibility matrix must stay 0/1)
+NORMALIZE_OBS_KEYS = ("ego", "nodes")
+
+
+def make_vec_normalize(venv: VecEnv, **kwargs: Any) -> VecEnv:
+    """``VecNormalize`` that leaves ``node_mask`` and ``visibility`` untouched."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    kwargs.setdefault("norm_obs_keys", list(NORMALIZE_OBS_KEYS))
+    return VecNormalize(venv, **kwargs)
