@@ -90,28 +90,45 @@ def test_one_step_replay_matches_rvo2(circle: dict[str, np.ndarray]) -> None:
     assert errors.max() <= 1e-4, f"step {worst}: max |v - v_rvo2| = {errors.max():.2e} m/s"
 
 
-def test_free_run_matches_rvo2(circle: dict[str, np.ndarray]) -> None:
-    goals, ref_pos = circle["goals"], circle["positions"]
-    p = ref_pos[0].copy()
+def _circle_free_run(p0: np.ndarray, goals: np.ndarray, steps: int = 100) -> np.ndarray:
+    """Run the fixture's scenario with this kernel; returns the (steps + 1, n, 2) trajectory [m]."""
+    p = p0.copy()
     v = np.zeros_like(p)
     traj = [p.copy()]
-    for _ in range(100):
+    for _ in range(steps):
         v = _circle_step(p, v, _pref_velocity(goals, p))
         p = p + v * DT
         traj.append(p.copy())
-    traj_arr = np.array(traj)
-    assert np.isfinite(traj_arr).all()
-    # The scenario is chaotic (x3 per step), so only the first steps can be compared point-wise.
-    assert np.abs(traj_arr[:6] - ref_pos[:6]).max() <= 1e-3
-    # Aggregate statistics.
-    assert np.linalg.norm(traj_arr[-1] - goals, axis=1).max() <= 1e-2
-    min_dist = min(_min_pair_distance(q) for q in traj_arr)
+    return np.array(traj)
+
+
+def test_free_run_first_steps_match_rvo2(circle: dict[str, np.ndarray]) -> None:
+    traj = _circle_free_run(circle["positions"][0], circle["goals"], steps=5)
+    assert np.abs(traj - circle["positions"][:6]).max() <= 1e-3
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_free_run_statistics_match_rvo2(circle: dict[str, np.ndarray], seed: int) -> None:
+    """Aggregate statistics of 100 free-run steps.
+
+    The start is moved by N(0, 1e-6) m. From the exact, nearly symmetric start the crowd can lock up in
+    the centre for good, and whether it does depends on rounding noise: RVO2 (float32) escapes from the
+    fixture's start but locks up from the same circle rotated by 0.2 or 0.3 rad, this float64 kernel
+    locks up at 0 and 0.3 rad and escapes at 0.2 rad. With the 1e-6 m perturbation both escape; RVO2
+    runs perturbed so arrive between steps 52 and 91 with mean arrival steps 67-76 (the fixture's own
+    run, 61-95 with mean 77.5, escaped late).
+    """
+    goals = circle["goals"]
+    rng = np.random.default_rng(seed)
+    traj = _circle_free_run(circle["positions"][0] + rng.normal(0.0, 1e-6, goals.shape), goals)
+    assert np.isfinite(traj).all()
+    dist_to_goal = np.linalg.norm(traj - goals, axis=2)
+    assert dist_to_goal[-1].max() <= 1e-2
+    min_dist = min(_min_pair_distance(q) for q in traj)
     assert 0.5 <= min_dist <= 0.6, min_dist
-    arrival = np.argmax(np.linalg.norm(traj_arr - goals, axis=2) < 1e-3, axis=0)
-    ref_arrival = np.argmax(np.linalg.norm(ref_pos - goals, axis=2) < 1e-3, axis=0)
-    assert (arrival > 0).all()
-    assert abs(int(arrival.max()) - int(ref_arrival.max())) <= 10
-    assert abs(float(arrival.mean()) - float(ref_arrival.mean())) <= 5
+    arrival = np.argmax(dist_to_goal < 1e-3, axis=0)
+    assert (arrival > 40).all()
+    assert 60 <= arrival.mean() <= 80, arrival
 
 
 def test_circle_crowd_stays_nearly_collision_free(circle: dict[str, np.ndarray]) -> None:

@@ -93,8 +93,8 @@ def test_goal_seeking_finished_robot_approaches_its_goal_at_v_pref():
 def test_finished_robot_remains_an_obstacle():
     env = _env(finished_robot_motion="stop")
     _place(env, 0, [0.0, 0.0], [0.4, 0.0])
-    _place(env, 1, [1.25, 0.0], [-50.0, 0.0])
-    env.step(_zero_actions(env, robot_0=[1.0, 0.0]))  # robot 0 done at (0.25, 0); robot 1 still clear
+    _place(env, 1, [1.0, 0.0], [-50.0, 0.0])
+    env.step(_zero_actions(env, robot_0=[1.0, 0.0]))  # robot 0 done at (0.25, 0); robot 1 0.15 away
     assert env.agents == ["robot_1"]
     _, rewards, terminations, _, infos = env.step({"robot_1": [-1.0, 0.0]})  # robot 1 now at 0.75
     assert rewards == {"robot_1": -20.0}
@@ -173,6 +173,19 @@ def test_time_limit_after_one_robot_finished():
     assert env.agents == []
 
 
+def test_reaching_the_goal_on_the_last_step_is_reported_as_reached():
+    env = _env(max_steps=2)
+    env.step(_zero_actions(env))
+    _place(env, 0, [0.0, 0.0], [0.4, 0.0])
+    _, _, terminations, truncations, infos = env.step(_zero_actions(env, robot_0=[1.0, 0.0]))
+    assert terminations["robot_0"] is True
+    assert infos["robot_0"]["status"] == "reached_goal"
+    assert infos["robot_1"]["status"] == "timed_out"
+    assert truncations["robot_1"] is True and terminations["robot_1"] is False
+    assert env.world.robot_status.tolist() == [REACHED_GOAL, TIMED_OUT]
+    assert env.agents == []
+
+
 def test_episode_ends_when_every_robot_finished():
     env = _env()
     _place(env, 0, [0.0, 0.0], [0.4, 0.0])
@@ -234,7 +247,6 @@ def test_respawn_robot_reaching_its_goal_stays_and_gets_a_new_episode():
     assert info["status"] == "active"
     assert info["path_length"] == pytest.approx(0.5)  # the finished episode's
     assert info["travel_time"] == pytest.approx(0.5)
-    assert info["episode_return"] == pytest.approx(rewards["robot_0"] + 2 * 0.0 + 0.0, abs=10.0)
     assert "robot_episode_done" not in infos["robot_1"]
     # terminal observation: matches the space and shows the robot at its goal
     terminal = info["terminal_observation"]
@@ -250,8 +262,11 @@ def test_respawn_robot_reaching_its_goal_stays_and_gets_a_new_episode():
     assert w.robot_status[0] == 0
     np.testing.assert_allclose(obs["robot_0"]["ego"][0:2], w.position[0], atol=1e-5)
     assert np.hypot(*obs["robot_0"]["ego"][4:6]) >= env.config.robot_min_travel - 1e-4
-    # the next step counts from the new start
-    _, _, _, _, infos = env.step(_zero_actions(env, robot_0=[1.0, 0.0]))
+    # the next step counts from the new start (no progress reward for the respawn jump)
+    d_before = np.hypot(*(w.goal[0] - w.position[0]))
+    _, rewards, _, _, infos = env.step(_zero_actions(env, robot_0=[1.0, 0.0]))
+    d_after = np.hypot(*(w.goal[0] - w.position[0]))
+    assert rewards["robot_0"] == pytest.approx(2.0 * (d_before - d_after))
     assert infos["robot_0"]["path_length"] == pytest.approx(0.25)
     assert infos["robot_0"]["travel_time"] == pytest.approx(0.25)
     assert "robot_episode_done" not in infos["robot_0"]
@@ -268,7 +283,7 @@ def test_respawn_episode_return_sums_the_robot_episode_rewards():
             break
     assert infos["robot_0"]["final_status"] == "reached_goal"
     assert infos["robot_0"]["episode_return"] == pytest.approx(total)
-    assert total == pytest.approx(2 * 1.0)  # 4 steps of 0.25 m; reached at 0.25 m from the goal
+    assert total == pytest.approx(2 * 1.25)  # 5 steps of 0.25 m; reached 0.15 m from the goal
 
 
 def test_respawn_after_a_collision_clear_of_the_others():

@@ -204,7 +204,7 @@ class MultiCrowdNavEnv(ParallelEnv):
                 self._sense()
             if truncate:
                 for j in live:
-                    if world.robot_status[j] == ACTIVE:
+                    if not finished_now[j]:
                         infos[self.possible_agents[j]]["final_status"] = STATUS_NAMES[TIMED_OUT]
             obs, _, n_unobserved = self._observe(np.array(live, dtype=np.int64))
             observations = self._split(obs, live)

@@ -15,12 +15,16 @@ reproduce, step for step, what the reference library RVO2 2.0.x computes for age
    takes half of the responsibility: the permitted half-plane passes through ``v_i + u / 2`` and is
    bounded by a line whose direction keeps the permitted side on its left.
 3. **Linear program.** The new velocity is the point of the max-speed disc inside all half-planes that is
-   nearest to the preferred velocity (incremental 2-D LP, lines added in neighbour order). If
-   the half-planes have no common point in the disc, a 3-D LP finds the velocity that minimises the
-   largest violation of the remaining constraints.
+   nearest to the preferred velocity (incremental 2-D LP, lines added in neighbour order). If the
+   half-planes have no common point in the disc, a 3-D LP finds the velocity of the disc that minimises
+   the largest violation of the half-planes.
 
-All arithmetic is float64 (RVO2 uses float32), so results agree with RVO2 to about 1e-5 m/s except where
-float32 rounding flips a branch.
+All arithmetic is float64 (RVO2 uses float32). Neighbour lists and ORCA lines agree with RVO2 to float32
+precision and velocities to about 1e-5 m/s. The exception is the fallback LP: it intersects nearly
+parallel lines far from the origin, where float32 loses most digits, so in dense random scenes about one
+in two hundred agents that need it gets a different velocity from RVO2 (then this kernel's velocity
+respects the speed limit and is at least as good by the fallback's own criterion, while RVO2's may even
+exceed the speed limit).
 
 **Coincident agents.** If the relative velocity ``w`` that defines an overlapping pair's line is exactly
 zero (typically two agents at the same position with the same velocity) the line has no direction. RVO2
@@ -414,9 +418,7 @@ def _orca_kernel(
             i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines
         )
         speed = max_speed[i]
-        fail, vx, vy = _linear_program2(
-            lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False
-        )
+        fail, vx, vy = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
         if fail < n_lines:
             vx, vy = _linear_program3(lines, n_lines, fail, speed, vx, vy, projected)
         out[i, 0] = vx

@@ -1,0 +1,371 @@
+"""MultiSocPolicy: the MultiSoc graph-attention recurrent policy for sb3-contrib's RecurrentPPO.
+
+Pipeline for robot ``j`` (paper Fig. 4): node MLP -> Edge-Selector (multi-head attention + hard
+Gumbel-softmax, at most ``n_head`` edges per node) -> Crowd Coordinator (one GAT layer on the sparse graph,
+read at the ego node) ; Intrinsic Coordinator (MLP on the ego vector) -> concatenation ``v_const`` -> GRU ->
+actor (Gaussian mean, state-independent log-std) and critic heads.
+
+The features extractor (:class:`MultiSocExtractor`) computes ``v_const``; :class:`MultiSocPolicy` extends
+:class:`~sb3_contrib.common.recurrent.policies.RecurrentActorCriticPolicy` with a GRU (or LSTM) shared by
+actor and critic, trained by both losses, and runs each minibatch's sequences in one RNN call.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+
+from .layers import CrowdCoordinator, EdgeSelector, mlp
+
+#: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
+ARCHITECTURES: dict[str, dict[str, int]] = {
+    "paper": {
+        "node_hidden": 128,
+        "node_size": 512,
+        "n_head": 4,
+        "gat_hidden": 128,
+        "gat_width": 256,
+        "gat_heads": 8,
+        "ego_hidden": 256,
+        "embed_size": 64,
+        "rnn_hidden": 128,
+        "head_width": 256,
+    },
+    "compact": {
+        "node_hidden": 64,
+        "node_size": 64,
+        "n_head": 4,
+        "gat_hidden": 64,
+        "gat_width": 64,
+        "gat_heads": 4,
+        "ego_hidden": 64,
+        "embed_size": 32,
+        "rnn_hidden": 64,
+        "head_width": 64,
+    },
+}
+
+#: Gumbel temperature schedule of the paper's table: start 5, base 0.05, min 0.03
+DEFAULT_GUMBEL_SCHEDULE = {"start": 5.0, "base": 0.05, "min": 0.03}
+
+#: the ego robot's own node slot in the observation
+EGO_ROW = slice(0, 1)
+
+
+def _check_observation_space(observation_space: spaces.Space) -> None:
+    needed = {"ego", "nodes", "node_mask", "visibility"}
+    if not isinstance(observation_space, spaces.Dict) or not needed <= set(observation_space.spaces):
+        raise ValueError(
+            f"observation_space={observation_space} is not a MultiCrowdNav observation; "
+            f"MultiSocPolicy needs a Dict with keys {sorted(needed)}"
+        )
+
+
+class MultiSocExtractor(BaseFeaturesExtractor):
+    """Edge-Selector + Crowd Coordinator + Intrinsic Coordinator -> ``v_const`` (width ``2 * embed_size``).
+
+    Only the ego row of the graph is computed past the shared node attention (a one-layer GAT read at the
+    ego node depends only on the ego's neighbourhood), and node slots that are padding in the whole batch
+    are cut off; both shortcuts are exact (see the tests).
+
+    :param observation_space: MultiCrowdNav observation space
+    :param node_hidden: hidden width of the node MLP
+    :param node_size: node embedding width, also the Edge-Selector attention width
+    :param n_head: Edge-Selector heads N_head (edges kept per node)
+    :param gat_hidden: hidden width of the GAT node MLP
+    :param gat_width: GAT width
+    :param gat_heads: GAT heads
+    :param ego_hidden: hidden width of the Intrinsic Coordinator
+    :param embed_size: width of each half of ``v_const``
+    :param temperature: initial Gumbel temperature (a callback anneals it)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        node_hidden: int = 128,
+        node_size: int = 512,
+        n_head: int = 4,
+        gat_hidden: int = 128,
+        gat_width: int = 256,
+        gat_heads: int = 8,
+        ego_hidden: int = 256,
+        embed_size: int = 64,
+        temperature: float = DEFAULT_GUMBEL_SCHEDULE["start"],
+    ) -> None:
+        _check_observation_space(observation_space)
+        super().__init__(observation_space, features_dim=2 * embed_size)
+        node_features = observation_space["nodes"].shape[-1]
+        ego_features = observation_space["ego"].shape[0]
+        self.node_mlp = mlp([node_features, node_hidden, node_size])
+        self.edge_selector = EdgeSelector(node_size, node_size, n_head)
+        self.crowd_coordinator = CrowdCoordinator(node_size, gat_hidden, gat_width, gat_heads)
+        self.crowd_embed = nn.Sequential(nn.Linear(gat_width, embed_size), nn.ReLU())
+        self.intrinsic_coordinator = mlp([ego_features, ego_hidden, embed_size])
+        self.register_buffer("temperature", th.tensor(float(temperature)))
+        #: sample edges with Gumbel noise (training and rollouts); False: argmax edges (evaluation)
+        self.stochastic_edges = True
+
+    @contextlib.contextmanager
+    def deterministic_edges(self, enabled: bool = True) -> Iterator[None]:
+        """Within the block, edges are the argmax of the selector's logits (no Gumbel noise)."""
+        previous = self.stochastic_edges
+        self.stochastic_edges = previous and not enabled
+        try:
+            yield
+        finally:
+            self.stochastic_edges = previous
+
+    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        return self.forward_rows(observations, EGO_ROW)[:, 0]
+
+    def forward_rows(self, observations: dict[str, th.Tensor], rows: slice, trim: bool = True) -> th.Tensor:
+        """``v_const`` for the given node rows: (B, R, 2 * embed_size). The policy uses the ego row.
+
+        :param observations: batched observation tensors
+        :param rows: node rows to compute (``slice(None)`` for the straightforward all-rows computation)
+        :param trim: drop the trailing node slots that are padding in the whole batch
+        """
+        nodes = observations["nodes"]
+        node_mask = observations["node_mask"]
+        visibility = observations["visibility"]
+        if trim:
+            filled = node_mask.amax(dim=0) > 0
+            n_keep = int(filled.nonzero().max().item()) + 1 if bool(filled.any()) else 1
+            nodes, node_mask, visibility = nodes[:, :n_keep], node_mask[:, :n_keep], visibility[:, :n_keep, :n_keep]
+        # padded slots see nothing and are seen by nothing
+        visibility = visibility * node_mask.unsqueeze(1) * node_mask.unsqueeze(2)
+        embedded = self.node_mlp(nodes)
+        attended, adjacency, _ = self.edge_selector(
+            embedded, visibility, rows, self.temperature, self.stochastic_edges
+        )
+        crowd = self.crowd_embed(self.crowd_coordinator(attended, adjacency, rows))
+        ego = self.intrinsic_coordinator(observations["ego"]).unsqueeze(1).expand(-1, crowd.shape[1], -1)
+        return th.cat([crowd, ego], dim=-1)
+
+    def selected_edges(self, observations: dict[str, th.Tensor], rows: slice = EGO_ROW) -> th.Tensor:
+        """(B, R, N) 0/1 adjacency the selector samples for ``rows`` (for tests and visualisation)."""
+        visibility = observations["visibility"] * observations["node_mask"].unsqueeze(1)
+        visibility = visibility * observations["node_mask"].unsqueeze(2)
+        embedded = self.node_mlp(observations["nodes"])
+        _, adjacency, _ = self.edge_selector(embedded, visibility, rows, self.temperature, self.stochastic_edges)
+        return adjacency.detach()
+
+
+class MultiSocPolicy(RecurrentActorCriticPolicy):
+    """MultiSoc for RecurrentPPO: ``RecurrentPPO("MultiSocPolicy", env)`` once ``sb3_multisoc`` is imported.
+
+    :param observation_space: MultiCrowdNav Dict observation space
+    :param action_space: Box action space (velocity)
+    :param lr_schedule: learning-rate schedule
+    :param architecture: ``"paper"`` or ``"compact"``: default sizes (see :data:`ARCHITECTURES`); any size can
+        also be given as its own keyword (``node_size``, ``n_head``, ``gat_width``, ``rnn_hidden``, ...)
+    :param rnn_type: ``"gru"`` (the paper) or ``"lstm"``
+    :param gumbel_schedule: ``{"start", "base", "min"}`` temperatures followed by
+        :class:`~sb3_multisoc.callbacks.GumbelTemperatureCallback`; saved with the model
+    :param activation_fn: activation of the actor and critic heads (Tanh, as in the paper)
+    :param sizes: architecture sizes overriding the preset
+    :param kwargs: other :class:`RecurrentActorCriticPolicy` arguments (``ortho_init``, ``log_std_init``,
+        ``optimizer_class``, ``optimizer_kwargs``, ...)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        architecture: str = "paper",
+        rnn_type: str = "gru",
+        gumbel_schedule: dict[str, float] | None = None,
+        activation_fn: type[nn.Module] = nn.Tanh,
+        node_hidden: int | None = None,
+        node_size: int | None = None,
+        n_head: int | None = None,
+        gat_hidden: int | None = None,
+        gat_width: int | None = None,
+        gat_heads: int | None = None,
+        ego_hidden: int | None = None,
+        embed_size: int | None = None,
+        rnn_hidden: int | None = None,
+        head_width: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        _check_observation_space(observation_space)
+        if architecture not in ARCHITECTURES:
+            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(ARCHITECTURES)}")
+        if rnn_type not in ("gru", "lstm"):
+            raise ValueError(f"rnn_type={rnn_type!r} is not allowed; choose 'gru' or 'lstm'")
+        given = {
+            "node_hidden": node_hidden, "node_size": node_size, "n_head": n_head, "gat_hidden": gat_hidden,
+            "gat_width": gat_width, "gat_heads": gat_heads, "ego_hidden": ego_hidden, "embed_size": embed_size,
+            "rnn_hidden": rnn_hidden, "head_width": head_width,
+        }
+        sizes = dict(ARCHITECTURES[architecture])
+        for name, value in given.items():
+            if value is not None:
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise ValueError(f"{name}={value!r} must be a positive integer")
+                sizes[name] = value
+        schedule = {**DEFAULT_GUMBEL_SCHEDULE, **(gumbel_schedule or {})}
+        unknown = set(schedule) - set(DEFAULT_GUMBEL_SCHEDULE)
+        if unknown:
+            raise ValueError(f"gumbel_schedule has unknown keys {sorted(unknown)}; allowed: start, base, min")
+        if not 0 < schedule["min"] <= schedule["base"] <= schedule["start"]:
+            raise ValueError(f"gumbel_schedule={schedule} must satisfy 0 < min <= base <= start")
+        for forbidden in ("features_extractor_class", "shared_lstm", "enable_critic_lstm", "lstm_hidden_size"):
+            if forbidden in kwargs:
+                raise ValueError(f"{forbidden} is set by MultiSocPolicy; use its own arguments instead")
+        self.architecture = architecture
+        self.rnn_type = rnn_type
+        self.gumbel_schedule = schedule
+        self.sizes = sizes
+        extractor_kwargs = {
+            k: sizes[k]
+            for k in ("node_hidden", "node_size", "n_head", "gat_hidden", "gat_width", "gat_heads", "ego_hidden")
+        }
+        extractor_kwargs["embed_size"] = sizes["embed_size"]
+        extractor_kwargs["temperature"] = schedule["start"]
+        kwargs.setdefault("net_arch", {"pi": [sizes["head_width"]] * 2, "vf": [sizes["head_width"]] * 2})
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            activation_fn=activation_fn,
+            features_extractor_class=MultiSocExtractor,
+            features_extractor_kwargs=extractor_kwargs,
+            share_features_extractor=True,
+            lstm_hidden_size=sizes["rnn_hidden"],
+            n_lstm_layers=1,
+            shared_lstm=True,
+            enable_critic_lstm=False,
+            **kwargs,
+        )
+        if rnn_type == "gru":
+            # RecurrentPPO sizes its state buffers from lstm_actor.num_layers / hidden_size; a GRU has both
+            self.lstm_actor = nn.GRU(self.features_dim, sizes["rnn_hidden"], num_layers=1)
+        # the parent built the optimizer before the swap: rebuild it so the new RNN is trained
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        for key in ("features_extractor_class", "features_extractor_kwargs", "share_features_extractor",
+                    "lstm_hidden_size", "n_lstm_layers", "shared_lstm", "enable_critic_lstm", "lstm_kwargs"):
+            data.pop(key, None)
+        data.update(
+            architecture=self.architecture,
+            rnn_type=self.rnn_type,
+            gumbel_schedule=dict(self.gumbel_schedule),
+            **self.sizes,
+        )
+        return data
+
+    @property
+    def extractor(self) -> MultiSocExtractor:
+        return self.features_extractor  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ recurrent core
+    def _run_rnn(
+        self, features: th.Tensor, states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        """RNN over the (padded) sequences of a batch, in one call when resets only happen at t = 0.
+
+        RecurrentPPO cuts its minibatch sequences at episode starts, so within a sequence a reset can only
+        be at its first step; then resetting the initial state and running the whole sequence at once is
+        exactly the step-by-step loop. Other inputs fall back to the loop.
+
+        :param features: (n_seq * T, F) features, sequence-major
+        :param states: ``(h, c)`` each (1, n_seq, hidden); ``c`` is unused by a GRU
+        :param episode_starts: (n_seq * T,) 1 where a new episode starts
+        :return: (n_seq * T, hidden) outputs and the final ``(h, c)``
+        """
+        rnn = self.lstm_actor
+        n_seq = states[0].shape[1]
+        sequence = features.reshape(n_seq, -1, rnn.input_size).swapaxes(0, 1)  # (T, n_seq, F)
+        starts = episode_starts.reshape(n_seq, -1).swapaxes(0, 1)  # (T, n_seq)
+        is_gru = isinstance(rnn, nn.GRU)
+        if bool(th.all(starts[1:] == 0.0)):
+            keep = (1.0 - starts[0]).view(1, n_seq, 1)
+            if is_gru:
+                output, h = rnn(sequence, keep * states[0])
+                new_states = (h, states[1])
+            else:
+                output, new_states = rnn(sequence, (keep * states[0], keep * states[1]))
+        else:
+            outputs = []
+            h, c = states
+            for step, start in zip(sequence, starts, strict=True):
+                keep = (1.0 - start).view(1, n_seq, 1)
+                if is_gru:
+                    out, h = rnn(step.unsqueeze(0), keep * h)
+                else:
+                    out, (h, c) = rnn(step.unsqueeze(0), (keep * h, keep * c))
+                outputs.append(out)
+            output = th.cat(outputs)
+            new_states = (h, c)
+        return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), new_states
+
+    def _latents(
+        self, obs: th.Tensor, states: RNNStates | tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        features = self.extract_features(obs)
+        pi_states = states.pi if isinstance(states, RNNStates) else states
+        return self._run_rnn(features, pi_states, episode_starts)
+
+    def forward(
+        self, obs: th.Tensor, lstm_states: RNNStates, episode_starts: th.Tensor, deterministic: bool = False
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, RNNStates]:
+        latent, states = self._latents(obs, lstm_states, episode_starts)
+        distribution = self._get_action_dist_from_latent(self.mlp_extractor.forward_actor(latent))
+        values = self.value_net(self.mlp_extractor.forward_critic(latent))
+        actions = distribution.get_actions(deterministic=deterministic)
+        log_prob = distribution.log_prob(actions)
+        actions = actions.reshape((-1, *self.action_space.shape))
+        return actions, values, log_prob, RNNStates(states, states)
+
+    def get_distribution(self, obs: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor):
+        latent, states = self._latents(obs, lstm_states, episode_starts)
+        return self._get_action_dist_from_latent(self.mlp_extractor.forward_actor(latent)), states
+
+    def predict_values(
+        self, obs: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor
+    ) -> th.Tensor:
+        latent, _ = self._latents(obs, lstm_states, episode_starts)
+        return self.value_net(self.mlp_extractor.forward_critic(latent))
+
+    def evaluate_actions(
+        self, obs: th.Tensor, actions: th.Tensor, lstm_states: RNNStates, episode_starts: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        latent, _ = self._latents(obs, lstm_states, episode_starts)
+        distribution = self._get_action_dist_from_latent(self.mlp_extractor.forward_actor(latent))
+        values = self.value_net(self.mlp_extractor.forward_critic(latent))
+        return values, distribution.log_prob(actions), distribution.entropy()
+
+    def _predict(
+        self,
+        observation: th.Tensor,
+        lstm_states: tuple[th.Tensor, th.Tensor],
+        episode_starts: th.Tensor,
+        deterministic: bool = False,
+    ) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
+        # deterministic actions also take the selector's argmax edges
+        with self.extractor.deterministic_edges(deterministic):
+            return super()._predict(observation, lstm_states, episode_starts, deterministic)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        """As :meth:`RecurrentActorCriticPolicy.predict`; ``deterministic=True`` also fixes the edges."""
+        return super().predict(observation, state, episode_start, deterministic)
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return int(sum(np.prod(p.shape) for p in module.parameters() if p.requires_grad))
