@@ -73,7 +73,7 @@ def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> t
     humans = list(range(world.n_robots, world.n_entities))
     positions = [tuple(world.position[i]) for i in humans]
     velocities = [tuple(world.velocity[i]) for i in humans]
-    for i, p, v in zip(humans, positions, velocities):
+    for i, p, v in zip(humans, positions, velocities, strict=True):
         agent = sim.add_agent(p)
         sim.set_agent_velocity(agent, v)
         delta = world.goal[i] - world.position[i]
@@ -81,7 +81,7 @@ def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> t
 
     def restore() -> None:
         # doStep moves the agents: put them back so that every call solves the same dense scene
-        for agent, (p, v) in enumerate(zip(positions, velocities)):
+        for agent, (p, v) in enumerate(zip(positions, velocities, strict=True)):
             sim.set_agent_position(agent, p)
             sim.set_agent_velocity(agent, v)
 
@@ -124,7 +124,8 @@ def main() -> None:
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'setting':<8} {'env steps/s':>12} {'agent steps/s':>14} {'humans [us]':>12} {'RVO2 [us]':>10} {'ratio':>6}")
+    header = f"{'setting':<8} {'env steps/s':>12} {'agent steps/s':>14} {'humans [us]':>12} {'RVO2 [us]':>10}"
+    print(f"{header} {'ratio':>6}")
     for row in rows:
         rvo2 = "-" if row["rvo2_do_step_us"] is None else f"{row['rvo2_do_step_us']:.1f}"
         ratio = "-" if row["ratio_to_rvo2"] is None else f"{row['ratio_to_rvo2']:.2f}"

@@ -1,3 +1,31 @@
-"""sb3-multisoc: Stable-Baselines3 plugin for multi-robot social navigation on MultiCrowdNav."""
+"""sb3-multisoc: Stable-Baselines3 plugin for multi-robot social navigation on MultiCrowdNav.
+
+Importing the package registers ``"MultiSocPolicy"`` as a RecurrentPPO policy alias::
+
+    import sb3_multisoc
+    from sb3_contrib import RecurrentPPO
+
+    env = sb3_multisoc.make_vec_env("R5H20", n_copies=16)
+    model = RecurrentPPO("MultiSocPolicy", env, callback=...)
+"""
+
+from sb3_contrib import RecurrentPPO
+
+from .callbacks import GumbelTemperatureCallback, gumbel_temperature
+from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy
+from .vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
 
 __version__ = "0.1.0"
+
+RecurrentPPO.policy_aliases["MultiSocPolicy"] = MultiSocPolicy
+
+__all__ = [
+    "ARCHITECTURES",
+    "GumbelTemperatureCallback",
+    "MultiRobotVecEnv",
+    "MultiSocExtractor",
+    "MultiSocPolicy",
+    "gumbel_temperature",
+    "make_vec_env",
+    "make_vec_normalize",
+]

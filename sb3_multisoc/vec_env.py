@@ -95,8 +95,10 @@ class MultiRobotVecEnv(VecEnv):
         action_space = probe.action_space(probe.possible_agents[0])
         fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)]
         self.venv = MakeCPUAsyncConstructor(min(num_cpus, n_copies))(fns, observation_space, action_space)
-        super().__init__(n_copies * config.n_robots, observation_space, action_space)
+        # VecEnv.__init__ reads render_mode through get_attr, which needs num_envs
         self.render_mode = render_mode
+        self.num_envs = n_copies * config.n_robots
+        super().__init__(n_copies * config.n_robots, observation_space, action_space)
         self._base_seed: int | None = None
         self._actions: np.ndarray | None = None
 

@@ -91,7 +91,7 @@ def test_two_sf_humans_facing_each_other_are_pushed_apart():
     assert together[0, 0] - together[1, 0] < vel[0, 0] - vel[1, 0]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, database=None)
 @given(
     st.tuples(st.floats(-3, 3), st.floats(-3, 3)),
     st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
@@ -114,7 +114,7 @@ def test_sf_repulsion_points_away_from_the_neighbour(other, v0, v1):
     np.testing.assert_allclose(push, magnitude * away, rtol=1e-9, atol=1e-12)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, database=None)
 @given(st.integers(0, 10_000), st.integers(2, 12))
 def test_sf_speed_never_exceeds_v_pref(seed, n):
     rng = np.random.default_rng(seed)

@@ -196,3 +196,15 @@ def test_observations_are_finite_float32_and_inside_the_space(mode):
             terminal = infos[name].get("terminal_observation")
             if terminal is not None:
                 assert space.contains(terminal)
+
+
+def test_zero_slots_and_zero_predictions():
+    env = MultiCrowdNavEnv("R2H6", max_observed=0, n_predictions=0, robot={"sensor_range": 100.0})
+    observations, infos = env.reset(seed=1)
+    space = env.observation_space("robot_0")
+    for name, obs in observations.items():
+        assert obs["nodes"].shape == (1, 4)
+        np.testing.assert_array_equal(obs["nodes"][0], [0.0, 0.0, 1.0, 0.0])
+        np.testing.assert_array_equal(obs["visibility"], [[1.0]])
+        assert infos[name]["n_unobserved"] == 7
+        assert space.contains(obs)

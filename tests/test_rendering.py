@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
+
 from multicrowdnav.rendering import (
     COLLIDED_RED,
     FOV_COLOR,
@@ -22,7 +24,6 @@ from multicrowdnav.rendering import (
     write_video,
 )
 from multicrowdnav.world import ACTIVE, COLLIDED, REACHED_GOAL, World
-from PIL import Image
 
 # No grid, so that "background" means plain white in the pixel checks.
 PLAIN = RenderSettings(grid_spacing=0.0)

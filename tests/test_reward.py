@@ -368,3 +368,15 @@ def test_env_uses_visibility_from_the_state_after_the_step():
     w = env.world
     sees = visibility_matrix(w.position, w.heading, w.radius, np.full(4, 5.0), np.full(4, 2 * np.pi))
     assert _terms(env, sees=sees).reward[0] == pytest.approx(-5.0)
+
+
+def test_lone_robot_has_no_distance_terms():
+    env = MultiCrowdNavEnv("R1H0")
+    env.reset(seed=0)
+    w = env.world
+    _place(env, 0, [0.0, 0.0], goal=[3.0, 0.0])
+    t = _terms(env, [3.5])
+    assert t.min_distance[0] == np.inf and t.min_human_distance[0] == np.inf
+    assert not t.collided[0] and not t.intrusion[0]
+    assert t.reward[0] == pytest.approx(1.0)
+    assert w.n_entities == 1

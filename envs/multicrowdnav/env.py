@@ -13,7 +13,6 @@ from pettingzoo import ParallelEnv
 
 from .config import MultiCrowdNavConfig, make_config
 from .humans import human_fov_deg, make_human_policy
-from .humans.policies import preferred_velocity
 from .observation import build_observations, observation_space
 from .scenarios import make_scenario
 from .sensing import visibility_matrix
@@ -179,6 +178,7 @@ class MultiCrowdNavEnv(ParallelEnv):
                 name = self.possible_agents[j]
                 if finished_now[j]:
                     terminations[name] = True
+                    truncations[name] = False  # one end flag: it finished, whatever the clock says
                 elif truncate:
                     world.robot_status[j] = TIMED_OUT
                     infos[name]["status"] = STATUS_NAMES[TIMED_OUT]

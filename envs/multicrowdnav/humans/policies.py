@@ -58,7 +58,7 @@ class HumanPolicy(ABC):
     def __init__(self, config: HumanConfig) -> None:
         self.config = config
 
-    def reset(self, world: World, rng: np.random.Generator) -> None:
+    def reset(self, world: World, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook
         """Called after the world is spawned; stateful or randomised policies draw here."""
 
     @abstractmethod
@@ -106,8 +106,10 @@ class SocialForcePolicy(HumanPolicy):
 
     def _social_force(self, world: World, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
         cfg = self.config
-        pref = np.zeros_like(world.velocity)
-        pref[world.humans] = preferred_velocity(world, world.humans)
+        # social force pulls at full speed v_pref * e_goal all the way (no slow-down near the goal as in ORCA)
+        delta = world.goal - world.position
+        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        pref = delta * (world.v_pref / np.maximum(dist, 1e-12))[:, None]
         velocity = social_force_velocities(
             world.position,
             world.velocity,

@@ -1,0 +1,314 @@
+"""RecurrentPPO training throughput, policy latency, parameters and FLOPs on the CPU, in one run.
+
+For each policy (``MultiSocPolicy`` with ``architecture="compact"`` and ``"paper"``, and sb3-contrib's stock
+``MultiInputLstmPolicy`` with its default sizes) the script builds ``RecurrentPPO`` on
+``make_vec_env("R5H20", n_copies=16, seed=0)`` (num_envs = 16 copies x 5 robots = 80 sub-envs) with the
+paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n_steps=50`` (a rollout buffer of
+50 x 80 = 4000 agent-steps), ``batch_size=2000`` (2 minibatches), 5 epochs, lr 4e-5, gamma 0.99, GAE lambda
+0.95, clip 0.2, entropy 0, value coefficient 0.5, max grad norm 0.5. It then measures:
+
+1. end-to-end training throughput: ``model.learn(rollouts * 4000)`` after a warm-up ``learn`` of
+   ``--warmup-rollouts`` rollouts; agent-steps/s = ``num_timesteps`` delta / wall time (rollouts *and* PPO
+   updates). The wall time is split into rollout collection (a callback timing ``_on_rollout_start`` ->
+   ``_on_rollout_end``, bootstrap value and GAE included) and PPO updates (``model.train`` timed by a wrapper);
+   the rest of ``learn`` (setup, logging) is reported as overhead.
+2. policy latency: median ms of ``model.policy.predict(obs, state, episode_start, deterministic=True)`` on a
+   batch of 80 observations (one vec-env step) and on a batch of 1, carrying the recurrent state;
+3. trainable parameters and FLOPs of one batch-1 ``policy.forward`` (features extractor + RNN + heads), counted
+   with ``torch.utils.flop_counter.FlopCounterMode`` (matmul-type ops, 2 FLOPs per multiply-add). That counter
+   has no formula for the fused CPU LSTM kernel, so LSTM FLOPs are added analytically (forward hooks); GRUs are
+   counted by the counter itself. The MultiSoc extractor trims padded node slots, so its FLOPs are those of the
+   benchmark observation used (robot 0 of copy 0 after ``reset``).
+
+Torch runs ``--threads`` intra-op threads (default 2, the cores of the reference machine); the script prints
+the count torch reports. SB3 would otherwise leave torch's own default in place.
+
+Usage::
+
+    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 2]
+        [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--json]
+
+Targets (2-core CPU): MultiSoc compact >= 3,000 agent-steps/s end to end, MultiSoc paper >= 300 agent-steps/s,
+compact >= 8x fewer FLOPs per forward than paper.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch as th
+from sb3_contrib import RecurrentPPO
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+import sb3_multisoc
+
+#: policy key -> (RecurrentPPO policy alias, policy_kwargs, label)
+POLICIES: dict[str, tuple[str, dict[str, Any], str]] = {
+    "compact": ("MultiSocPolicy", {"architecture": "compact"}, "MultiSoc compact"),
+    "paper": ("MultiSocPolicy", {"architecture": "paper"}, "MultiSoc paper"),
+    "lstm": ("MultiInputLstmPolicy", {}, "MultiInputLstm (stock)"),
+}
+
+#: end-to-end agent-steps/s targets
+TARGETS = {"compact": 3000.0, "paper": 300.0}
+#: compact must need at least this many times fewer FLOPs per forward than paper
+FLOPS_RATIO_TARGET = 8.0
+
+#: PPO settings of the paper (REFERENCE §4) scaled to the benchmark
+PPO_SETTINGS: dict[str, Any] = {
+    "n_steps": 50,
+    "batch_size": 2000,
+    "n_epochs": 5,
+    "learning_rate": 4e-5,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+    "vf_coef": 0.5,
+    "max_grad_norm": 0.5,
+}
+
+
+class RolloutTimer(BaseCallback):
+    """Wall time of each rollout collection (``_on_rollout_start`` -> ``_on_rollout_end``)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.durations: list[float] = []
+        self._start = 0.0
+
+    def _on_rollout_start(self) -> None:
+        self._start = time.perf_counter()
+
+    def _on_rollout_end(self) -> None:
+        self.durations.append(time.perf_counter() - self._start)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def _time_train(model: RecurrentPPO) -> list[float]:
+    """Wrap ``model.train`` (the PPO update) so that each call's wall time is appended to the returned list."""
+    durations: list[float] = []
+    train: Callable[[], None] = model.train
+
+    def timed_train() -> None:
+        start = time.perf_counter()
+        train()
+        durations.append(time.perf_counter() - start)
+
+    model.train = timed_train  # type: ignore[method-assign]
+    return durations
+
+
+def _callbacks(model: RecurrentPPO, timer: RolloutTimer) -> BaseCallback:
+    if hasattr(model.policy, "gumbel_schedule"):  # what a MultiSoc training run uses
+        return CallbackList([sb3_multisoc.GumbelTemperatureCallback(), timer])
+    return timer
+
+
+def measure_training(model: RecurrentPPO, rollouts: int, warmup_rollouts: int) -> dict[str, float]:
+    rollout_size = model.n_steps * model.env.num_envs
+    updates = _time_train(model)
+    if warmup_rollouts > 0:
+        model.learn(warmup_rollouts * rollout_size, callback=_callbacks(model, RolloutTimer()))
+    updates.clear()
+    timer = RolloutTimer()
+    before = model.num_timesteps
+    start = time.perf_counter()
+    model.learn(rollouts * rollout_size, callback=_callbacks(model, timer), reset_num_timesteps=warmup_rollouts == 0)
+    wall = time.perf_counter() - start
+    steps = model.num_timesteps - before
+    rollout_s = sum(timer.durations)
+    update_s = sum(updates)
+    return {
+        "agent_steps": int(steps),
+        "wall_s": wall,
+        "agent_steps_per_s": steps / wall,
+        "rollout_s": rollout_s,
+        "rollout_agent_steps_per_s": steps / rollout_s if rollout_s > 0 else float("nan"),
+        "update_s": update_s,
+        "update_s_per_rollout": update_s / max(1, len(updates)),
+        "n_updates": len(updates),
+        "overhead_s": wall - rollout_s - update_s,
+    }
+
+
+def _zero_state(policy: Any, batch: int) -> tuple[np.ndarray, np.ndarray]:
+    n_layers, _, hidden = policy.lstm_hidden_state_shape
+    return np.zeros((n_layers, batch, hidden), np.float32), np.zeros((n_layers, batch, hidden), np.float32)
+
+
+def predict_latency_ms(policy: Any, obs: dict[str, np.ndarray], reps: int, warmup: int = 5) -> float:
+    """Median ms of one deterministic ``policy.predict`` call, carrying the recurrent state between calls."""
+    batch = next(iter(obs.values())).shape[0]
+    state = _zero_state(policy, batch)
+    episode_start = np.zeros(batch, dtype=bool)
+    times = []
+    with th.no_grad():
+        for i in range(warmup + reps):
+            start = time.perf_counter()
+            _, state = policy.predict(obs, state, episode_start, deterministic=True)
+            if i >= warmup:
+                times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e3
+
+
+def _lstm_flops(module: nn.LSTM, inputs: tuple[Any, ...]) -> int:
+    x = inputs[0]
+    steps = x.shape[0] * x.shape[1] if x.dim() == 3 else x.shape[0]
+    hidden = module.hidden_size
+    total = 0
+    for layer in range(module.num_layers):
+        width = module.input_size if layer == 0 else hidden * (2 if module.bidirectional else 1)
+        total += 2 * 4 * hidden * (width + hidden)
+    return total * steps * (2 if module.bidirectional else 1)
+
+
+def forward_flops(policy: Any, obs: dict[str, np.ndarray]) -> int:
+    """FLOPs of one ``policy.forward`` on ``obs`` (matmul-type ops; LSTMs analytically, see the docstring)."""
+    obs_tensor, _ = policy.obs_to_tensor(obs)
+    batch = next(iter(obs.values())).shape[0]
+    h, c = (th.as_tensor(s, device=policy.device) for s in _zero_state(policy, batch))
+    states = RNNStates((h, c), (h.clone(), c.clone()))
+    episode_starts = th.zeros(batch, device=policy.device)
+    lstm_flops = [0]
+    hooks = [
+        m.register_forward_hook(lambda m, inp, out: lstm_flops.__setitem__(0, lstm_flops[0] + _lstm_flops(m, inp)))
+        for m in policy.modules()
+        if isinstance(m, nn.LSTM)
+    ]
+    policy.set_training_mode(False)
+    try:
+        with th.no_grad(), FlopCounterMode(display=False) as counter:
+            policy.forward(obs_tensor, states, episode_starts, deterministic=True)
+    finally:
+        for hook in hooks:
+            hook.remove()
+    return int(counter.get_total_flops()) + lstm_flops[0]
+
+
+def count_parameters(module: nn.Module) -> int:
+    return int(sum(p.numel() for p in module.parameters() if p.requires_grad))
+
+
+def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
+    alias, policy_kwargs, label = POLICIES[key]
+    env = sb3_multisoc.make_vec_env(args.env, n_copies=args.n_copies, seed=args.seed)
+    try:
+        model = RecurrentPPO(
+            alias, env, policy_kwargs=policy_kwargs or None, seed=args.seed, device="cpu", verbose=0, **PPO_SETTINGS
+        )
+        result: dict[str, Any] = {"policy": key, "label": label, "num_envs": env.num_envs}
+        result["parameters"] = count_parameters(model.policy)
+        obs80 = {k: np.asarray(v) for k, v in env.reset().items()}
+        obs1 = {k: v[:1] for k, v in obs80.items()}
+        env.seed(args.seed)  # the probe reset above used the seed: give it back to learn()'s first reset
+        result["flops_b1"] = forward_flops(model.policy, obs1)
+        result["latency_b80_ms"] = predict_latency_ms(model.policy, obs80, args.latency_reps)
+        result["latency_b1_ms"] = predict_latency_ms(model.policy, obs1, args.latency_reps)
+        result.update(measure_training(model, args.rollouts, args.warmup_rollouts))
+    finally:
+        env.close()
+    return result
+
+
+def _fmt(value: float, digits: int = 0) -> str:
+    return "n/a" if value is None or value != value else f"{value:,.{digits}f}"
+
+
+def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
+    print(
+        f"torch {meta['torch']} on {meta['machine']}: {meta['torch_threads']} intra-op threads "
+        f"(--threads {meta['threads_requested']}), {meta['torch_interop_threads']} inter-op"
+    )
+    print(
+        f"env {meta['env']} x {meta['n_copies']} copies = {meta['num_envs']} sub-envs; rollout "
+        f"{meta['n_steps']} x {meta['num_envs']} = {meta['rollout_size']} agent-steps; batch {meta['batch_size']}, "
+        f"{meta['n_epochs']} epochs; {meta['warmup_rollouts']} warm-up + {meta['rollouts']} timed rollout(s)"
+    )
+    header = (
+        f"{'policy':<24}{'params':>11}{'MFLOP/fwd':>11}{'b80 ms':>9}{'b1 ms':>8}"
+        f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'overhead s':>12}  target"
+    )
+    print(header)
+    print("-" * len(header))
+    for r in results:
+        target = TARGETS.get(r["policy"])
+        if target is None:
+            verdict = "-"
+        else:
+            verdict = f">= {target:,.0f} {'PASS' if r['agent_steps_per_s'] >= target else 'FAIL'}"
+        print(
+            f"{r['label']:<24}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>11.2f}{r['latency_b80_ms']:>9.2f}"
+            f"{r['latency_b1_ms']:>8.2f}{_fmt(r['agent_steps_per_s']):>13}{_fmt(r['rollout_agent_steps_per_s']):>15}"
+            f"{_fmt(r['update_s_per_rollout'], 2):>15}{_fmt(r['overhead_s'], 2):>12}  {verdict}"
+        )
+    ratio = meta.get("flops_ratio_paper_over_compact")
+    if ratio is not None:
+        verdict = "PASS" if ratio >= FLOPS_RATIO_TARGET else "FAIL"
+        print(f"FLOPs per batch-1 forward, paper / compact: {ratio:.1f}x (target >= {FLOPS_RATIO_TARGET:.0f}x) {verdict}")
+    print(
+        "train a-s/s: agent-steps/s of learn() end to end (rollouts + PPO updates); rollout a-s/s: collection "
+        "only; update s/roll: one PPO update (5 epochs over a rollout)"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts (each followed by its update)")
+    parser.add_argument("--warmup-rollouts", type=int, default=1, help="rollouts of the untimed warm-up learn")
+    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+    parser.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
+    parser.add_argument("--env", default="R5H20", help="MultiCrowdNav env id")
+    parser.add_argument("--n-copies", type=int, default=16, help="simulator copies (num_envs = copies x robots)")
+    parser.add_argument("--latency-reps", type=int, default=50, help="timed predict calls per latency figure")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
+    args = parser.parse_args(argv)
+    if args.rollouts < 1 or args.warmup_rollouts < 0 or args.threads < 1 or args.latency_reps < 1:
+        parser.error("--rollouts, --threads and --latency-reps must be >= 1, --warmup-rollouts >= 0")
+
+    th.set_num_threads(args.threads)
+    results = [run_policy(key, args) for key in args.policies]
+    num_envs = results[0]["num_envs"]
+    meta: dict[str, Any] = {
+        "torch": th.__version__,
+        "machine": f"{platform.machine()} ({platform.processor() or platform.system()})",
+        "threads_requested": args.threads,
+        "torch_threads": th.get_num_threads(),
+        "torch_interop_threads": th.get_num_interop_threads(),
+        "env": args.env,
+        "n_copies": args.n_copies,
+        "num_envs": num_envs,
+        "rollout_size": PPO_SETTINGS["n_steps"] * num_envs,
+        "rollouts": args.rollouts,
+        "warmup_rollouts": args.warmup_rollouts,
+        **PPO_SETTINGS,
+    }
+    by_key = {r["policy"]: r for r in results}
+    if "compact" in by_key and "paper" in by_key:
+        meta["flops_ratio_paper_over_compact"] = by_key["paper"]["flops_b1"] / by_key["compact"]["flops_b1"]
+    for key, target in TARGETS.items():
+        if key in by_key:
+            by_key[key]["target_agent_steps_per_s"] = target
+            by_key[key]["meets_target"] = by_key[key]["agent_steps_per_s"] >= target
+    if args.json:
+        print(json.dumps({"meta": meta, "results": results}, indent=2))
+    else:
+        print_table(results, meta)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

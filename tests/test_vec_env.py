@@ -1,0 +1,162 @@
+"""The multi-robot -> SB3 VecEnv bridge, with the real SuperSuit and the real RecurrentPPO."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sb3_contrib import RecurrentPPO
+from stable_baselines3.common.vec_env import VecMonitor
+
+import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
+from multicrowdnav import make_config
+from sb3_multisoc.vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
+
+#: robots that reach their goals within a few steps when driven straight at them
+EASY = {"robot_area": 3.0, "robot_min_travel": 1.0, "max_steps": 30}
+
+
+def goal_actions(obs: dict[str, np.ndarray]) -> np.ndarray:
+    to_goal = obs["ego"][:, 4:6]
+    dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+    return (to_goal / np.maximum(dist, 1e-9) * np.minimum(1.0, dist / 0.25)).astype(np.float32)
+
+
+def test_layout_and_distinct_copy_seeds() -> None:
+    venv = make_vec_env("R3H4", n_copies=3, seed=7, monitor=False)
+    assert venv.num_envs == 9
+    obs = venv.reset()
+    starts = obs["ego"][:, :2].reshape(3, 3, 2)
+    assert not np.allclose(starts[0], starts[1]) and not np.allclose(starts[1], starts[2])
+    venv.close()
+
+
+def test_seeding_is_reproducible_and_independent_of_processes() -> None:
+    first = make_vec_env("R2H3", n_copies=4, seed=11, monitor=False)
+    again = make_vec_env("R2H3", n_copies=4, seed=11, monitor=False)
+    multi = make_vec_env("R2H3", n_copies=4, num_cpus=2, seed=11, monitor=False)
+    other = make_vec_env("R2H3", n_copies=4, seed=12, monitor=False)
+    try:
+        obs = [v.reset()["ego"] for v in (first, again, multi, other)]
+        np.testing.assert_array_equal(obs[0], obs[1])
+        np.testing.assert_array_equal(obs[0], obs[2])
+        assert not np.allclose(obs[0], obs[3])
+        # copies in different processes do not share streams either
+        per_copy = obs[2][:, :2].reshape(4, 2, 2)
+        for a in range(4):
+            for b in range(a + 1, 4):
+                assert not np.allclose(per_copy[a], per_copy[b])
+        actions = np.zeros((8, 2), dtype=np.float32)
+        for _ in range(5):
+            step_single = first.step(actions)
+            step_multi = multi.step(actions)
+        np.testing.assert_array_equal(step_single[0]["nodes"], step_multi[0]["nodes"])
+        np.testing.assert_array_equal(step_single[1], step_multi[1])
+    finally:
+        for v in (first, again, multi, other):
+            v.close()
+
+
+def test_recurrent_ppo_seed_works() -> None:
+    venv = make_vec_env("R2H2", n_copies=2, max_steps=10)
+    model = RecurrentPPO("MultiInputLstmPolicy", venv, n_steps=8, batch_size=16, seed=5, n_epochs=1)
+    model.learn(32)
+    assert model.num_timesteps >= 32
+
+
+def test_time_limit_is_a_truncation_with_terminal_observation() -> None:
+    venv = make_vec_env("R2H3", n_copies=2, seed=0, max_steps=6, monitor=False, robot={"v_pref": 0.01})
+    venv.reset()
+    for step in range(6):
+        obs, rewards, dones, infos = venv.step(np.zeros((4, 2), dtype=np.float32))
+        if step < 5:
+            assert not dones.any()
+    assert dones.all()
+    for info in infos:
+        assert info["TimeLimit.truncated"] is True
+        assert venv.observation_space.contains(info["terminal_observation"])
+        assert info["final_status"] == "timed_out"
+    # the returned observation is the first of the next episode
+    assert not np.allclose(obs["ego"][:, :2], infos[0]["terminal_observation"]["ego"][:2])
+
+
+def test_respawned_robot_ends_only_its_own_episode() -> None:
+    venv = make_vec_env("R3H0", n_copies=2, seed=1, monitor=False, **EASY)
+    obs = venv.reset()
+    seen_done = np.zeros(6, dtype=bool)
+    for _ in range(29):
+        obs, rewards, dones, infos = venv.step(goal_actions(obs))
+        for i in np.flatnonzero(dones):
+            seen_done[i] = True
+            info = infos[i]
+            assert info["robot_episode_done"] and info["final_status"] in ("reached_goal", "collided")
+            assert info["TimeLimit.truncated"] is False
+            terminal = info["terminal_observation"]
+            if info["final_status"] == "reached_goal":
+                assert np.linalg.norm(terminal["ego"][4:6]) < 0.3  # it was at its goal
+            assert np.linalg.norm(obs["ego"][i, 4:6]) >= 1.0  # and now has a new one
+        for i in np.flatnonzero(~dones):
+            assert "terminal_observation" not in infos[i]
+    assert seen_done.all()
+
+
+def test_episode_starts_follow_robot_boundaries_in_recurrent_ppo() -> None:
+    venv = make_vec_env("R2H0", n_copies=2, seed=3, monitor=False, **{**EASY, "max_steps": 6})
+    recorded: list[np.ndarray] = []
+    original = venv.step_wait
+
+    def recording_step_wait():
+        out = original()
+        recorded.append(out[2].copy())
+        return out
+
+    venv.step_wait = recording_step_wait  # type: ignore[method-assign]
+    model = RecurrentPPO("MultiSocPolicy", venv, n_steps=16, batch_size=32, seed=0, n_epochs=1,
+                         policy_kwargs={"architecture": "compact"})
+    model.learn(16 * venv.num_envs)
+    dones = np.array(recorded)
+    # the buffer was flattened env-major for the update: back to (n_steps, n_envs)
+    starts = model.rollout_buffer.episode_starts.reshape(venv.num_envs, 16).T
+    np.testing.assert_array_equal(starts[1:], dones[:-1].astype(np.float32))
+    assert dones.any()
+
+
+def test_render_mode_and_render() -> None:
+    venv = make_vec_env("R2H3", n_copies=2, seed=0, render_mode="rgb_array")
+    assert venv.render_mode == "rgb_array"
+    venv.reset()
+    frame = venv.render()
+    assert frame.shape == (640, 640, 3) and frame.dtype == np.uint8
+    assert make_vec_env("R1H1", n_copies=1).render() is None
+
+
+def test_vec_monitor_per_robot_episodes() -> None:
+    venv = make_vec_env("R3H0", n_copies=1, seed=2, **EASY)
+    assert isinstance(venv, VecMonitor)
+    obs = venv.reset()
+    episodes = []
+    for _ in range(29):
+        obs, rewards, dones, infos = venv.step(goal_actions(obs))
+        episodes += [info["episode"] for info in infos if "episode" in info]
+    assert len(episodes) >= 3
+    for episode in episodes:
+        assert episode["l"] >= 1 and np.isfinite(episode["r"])
+        assert episode["final_status"] in ("reached_goal", "collided")
+
+
+def test_vec_normalize_keeps_masks() -> None:
+    venv = make_vec_normalize(make_vec_env("R2H6", n_copies=2, seed=0))
+    obs = venv.reset()
+    for _ in range(5):
+        obs, *_ = venv.step(np.zeros((4, 2), dtype=np.float32))
+    assert set(np.unique(obs["node_mask"])) <= {0.0, 1.0}
+    assert set(np.unique(obs["visibility"])) <= {0.0, 1.0}
+    assert np.isfinite(obs["nodes"]).all() and np.isfinite(obs["ego"]).all()
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="mode='episode'"):
+        MultiRobotVecEnv(make_config("R2H2"))
+    with pytest.raises(ValueError, match="n_copies"):
+        make_vec_env("R2H2", n_copies=0)
+    with pytest.raises(ValueError, match="num_cpus"):
+        make_vec_env("R2H2", num_cpus=-1)
