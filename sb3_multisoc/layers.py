@@ -102,6 +102,8 @@ class EdgeSelector(nn.Module):
         mean = sample.mean(dim=2)  # m_ij, (B, R, N)
         hard_mean = hard.mean(dim=2)
         adjacency = (hard_mean > 0).to(mean.dtype) + (mean - mean.detach())
+        # a padded row (it sees nothing) has no edges
+        adjacency = adjacency * (visibility[:, rows].amax(dim=-1, keepdim=True) > 0)
         return features, adjacency, hard
 
 

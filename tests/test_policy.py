@@ -1,0 +1,244 @@
+"""MultiSocPolicy: edge selection, invariances, exact shortcuts, recurrent core, save/load and seeding."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+from sb3_contrib import RecurrentPPO
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+import sb3_multisoc
+from multicrowdnav import MultiCrowdNavEnv
+from sb3_multisoc.callbacks import GumbelTemperatureCallback, gumbel_temperature
+from sb3_multisoc.policies import MultiSocExtractor, MultiSocPolicy, count_parameters
+from sb3_multisoc.vec_env import make_vec_env
+
+
+def collect_observations(env_id: str = "R4H12", n_steps: int = 12, seed: int = 0, **kwargs) -> dict[str, th.Tensor]:
+    """A batch of real observations of every robot over a short random rollout."""
+    env = MultiCrowdNavEnv(env_id, mode="respawn", **kwargs)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    batch = {key: [] for key in obs["robot_0"]}
+    for _ in range(n_steps):
+        for agent in env.agents:
+            for key, value in obs[agent].items():
+                batch[key].append(value)
+        obs, *_ = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+    return {key: th.as_tensor(np.stack(values)) for key, values in batch.items()}
+
+
+def make_extractor(space, **kwargs) -> MultiSocExtractor:
+    th.manual_seed(0)
+    sizes = {"node_hidden": 32, "node_size": 32, "n_head": 4, "gat_hidden": 32, "gat_width": 32, "gat_heads": 4,
+             "ego_hidden": 32, "embed_size": 16}
+    return MultiSocExtractor(space, **{**sizes, **kwargs}).eval()
+
+
+@pytest.fixture(scope="module")
+def env_space():
+    return MultiCrowdNavEnv("R4H12").observation_space("robot_0")
+
+
+@pytest.fixture(scope="module")
+def observations():
+    return collect_observations()
+
+
+def test_alias_registered() -> None:
+    assert RecurrentPPO.policy_aliases["MultiSocPolicy"] is MultiSocPolicy
+    assert sb3_multisoc.MultiSocPolicy is MultiSocPolicy
+
+
+@pytest.mark.parametrize("n_head", [1, 2, 4])
+def test_at_most_n_head_edges_among_visible(env_space, observations, n_head: int) -> None:
+    extractor = make_extractor(env_space, n_head=n_head, node_size=24)
+    edges = extractor.selected_edges(observations, rows=slice(None))
+    visible = observations["visibility"] * observations["node_mask"][:, None, :] * observations["node_mask"][:, :, None]
+    assert set(th.unique(edges).tolist()) <= {0.0, 1.0}
+    assert (edges <= visible).all(), "an edge to an entity that is not visible"
+    filled = observations["node_mask"] > 0
+    per_node = edges.sum(-1)
+    assert (per_node[filled] >= 1).all() and (per_node[filled] <= n_head).all()
+    # with enough visible neighbours, several heads do pick distinct edges somewhere
+    if n_head > 1:
+        assert (per_node[filled] > 1).any()
+
+
+def test_gradient_reaches_the_selector(env_space, observations) -> None:
+    extractor = make_extractor(env_space).train()
+    out = extractor(observations)
+    out.pow(2).sum().backward()
+    for name in ("edge_logits", "qkv"):
+        grad = getattr(extractor.edge_selector, name).weight.grad
+        assert grad is not None and grad.abs().sum() > 0, f"no gradient on edge_selector.{name}"
+
+
+def test_ego_row_shortcut_and_trimming_are_exact(env_space, observations) -> None:
+    extractor = make_extractor(env_space)
+    with th.no_grad(), extractor.deterministic_edges():
+        full = extractor.forward_rows(observations, slice(None), trim=False)[:, 0]
+        ego_only = extractor.forward_rows(observations, slice(0, 1), trim=False)[:, 0]
+        trimmed = extractor(observations)
+    assert (observations["node_mask"].sum(1) < observations["node_mask"].shape[1]).any(), "no padding to trim"
+    th.testing.assert_close(ego_only, full, rtol=0, atol=1e-6)
+    th.testing.assert_close(trimmed, full, rtol=0, atol=1e-6)
+
+
+def test_padding_invariance(env_space, observations) -> None:
+    extractor = make_extractor(env_space)
+    extra = 9
+    padded = {
+        "ego": observations["ego"],
+        "nodes": th.nn.functional.pad(observations["nodes"], (0, 0, 0, extra)),
+        "node_mask": th.nn.functional.pad(observations["node_mask"], (0, extra)),
+        "visibility": th.nn.functional.pad(observations["visibility"], (0, extra, 0, extra)),
+    }
+    # garbage in padded node features must not matter either
+    padded["nodes"][:, -extra:] = th.randn_like(padded["nodes"][:, -extra:]) * 100
+    with th.no_grad(), extractor.deterministic_edges():
+        base = extractor.forward_rows(observations, slice(0, 1), trim=False)
+        more = extractor.forward_rows(padded, slice(0, 1), trim=False)
+    th.testing.assert_close(more, base, rtol=0, atol=1e-5)
+
+
+def test_permutation_invariance_of_the_action_distribution(env_space, observations) -> None:
+    venv = make_vec_env("R4H12", n_copies=1, monitor=False)
+    model = RecurrentPPO("MultiSocPolicy", venv, seed=0, policy_kwargs={"architecture": "compact"})
+    policy = model.policy.eval()
+    n_slots = observations["nodes"].shape[1]
+    g = th.Generator().manual_seed(1)
+    order = th.cat([th.zeros(1, dtype=th.long), 1 + th.randperm(n_slots - 1, generator=g)])
+    permuted = {
+        "ego": observations["ego"],
+        "nodes": observations["nodes"][:, order],
+        "node_mask": observations["node_mask"][:, order],
+        "visibility": observations["visibility"][:, order][:, :, order],
+    }
+    batch = observations["ego"].shape[0]
+    states = (th.zeros(1, batch, policy.lstm_output_dim), th.zeros(1, batch, policy.lstm_output_dim))
+    starts = th.ones(batch)
+    with th.no_grad(), policy.extractor.deterministic_edges():
+        dist_a, _ = policy.get_distribution(observations, states, starts)
+        dist_b, _ = policy.get_distribution(permuted, states, starts)
+    th.testing.assert_close(dist_b.distribution.mean, dist_a.distribution.mean, rtol=0, atol=1e-5)
+    th.testing.assert_close(dist_b.distribution.stddev, dist_a.distribution.stddev)
+
+
+@pytest.mark.parametrize("rnn_type", ["gru", "lstm"])
+def test_one_call_sequences_equal_the_step_loop(env_space, rnn_type: str) -> None:
+    th.manual_seed(0)
+    policy = MultiSocPolicy(env_space, MultiCrowdNavEnv("R1H1").action_space("robot_0"), lambda _: 1e-3,
+                            architecture="compact", rnn_type=rnn_type)
+    n_seq, length, width = 5, 7, policy.features_dim
+    features = th.randn(n_seq * length, width)
+    states = (th.randn(1, n_seq, policy.lstm_output_dim), th.randn(1, n_seq, policy.lstm_output_dim))
+    starts = th.zeros(n_seq, length)
+    starts[[0, 2, 3], 0] = 1.0  # RecurrentPPO sequences may only start an episode at t = 0
+    fast, fast_states = policy._run_rnn(features, states, starts.flatten())
+    # reference: the step-by-step loop, forced by a reset inside a sequence that then is undone
+    loop_starts = starts.clone()
+    loop_starts[4, 3] = 1.0
+    slow, _ = policy._run_rnn(features, states, loop_starts.flatten())
+    # sequences without the forced reset are identical; the loop is the reference semantics
+    th.testing.assert_close(fast.view(n_seq, length, -1)[:4], slow.view(n_seq, length, -1)[:4], rtol=0, atol=1e-6)
+    if rnn_type == "lstm":
+        stock, stock_states = RecurrentActorCriticPolicy._process_sequence(
+            features, states, starts.flatten(), policy.lstm_actor
+        )
+        th.testing.assert_close(fast, stock, rtol=0, atol=1e-6)
+        th.testing.assert_close(fast_states[0], stock_states[0], rtol=0, atol=1e-6)
+    assert isinstance(policy.lstm_actor, th.nn.GRU if rnn_type == "gru" else th.nn.LSTM)
+
+
+def test_rnn_is_trained_and_sizes(env_space) -> None:
+    action_space = MultiCrowdNavEnv("R1H1").action_space("robot_0")
+    paper = MultiSocPolicy(env_space, action_space, lambda _: 1e-3, architecture="paper")
+    compact = MultiSocPolicy(env_space, action_space, lambda _: 1e-3, architecture="compact")
+    optimised = {id(p) for group in paper.optimizer.param_groups for p in group["params"]}
+    assert all(id(p) in optimised for p in paper.lstm_actor.parameters())
+    assert all(id(p) in optimised for p in paper.parameters())
+    assert 1.5e6 < count_parameters(paper) < 2.5e6
+    assert count_parameters(compact) * 8 < count_parameters(paper)
+    custom = MultiSocPolicy(env_space, action_space, lambda _: 1e-3, architecture="compact", n_head=2, rnn_hidden=32)
+    assert custom.extractor.edge_selector.n_heads == 2 and custom.lstm_actor.hidden_size == 32
+
+
+def test_bad_policy_arguments(env_space) -> None:
+    action_space = MultiCrowdNavEnv("R1H1").action_space("robot_0")
+    with pytest.raises(ValueError, match="architecture"):
+        MultiSocPolicy(env_space, action_space, lambda _: 1e-3, architecture="huge")
+    with pytest.raises(ValueError, match="rnn_type"):
+        MultiSocPolicy(env_space, action_space, lambda _: 1e-3, rnn_type="transformer")
+    with pytest.raises(ValueError, match="n_head"):
+        MultiSocPolicy(env_space, action_space, lambda _: 1e-3, n_head=0)
+    with pytest.raises(ValueError, match="gumbel_schedule"):
+        MultiSocPolicy(env_space, action_space, lambda _: 1e-3, gumbel_schedule={"start": 0.01, "base": 1.0})
+    with pytest.raises(ValueError, match="observation_space"):
+        MultiSocPolicy(action_space, action_space, lambda _: 1e-3)
+
+
+def test_temperature_schedule_and_callback() -> None:
+    assert gumbel_temperature(0.0, 5.0, 0.05, 0.03) == pytest.approx(5.0)
+    assert gumbel_temperature(0.1, 5.0, 0.05, 0.03) == pytest.approx(0.05)
+    assert gumbel_temperature(1.0, 5.0, 0.05, 0.03) == pytest.approx(0.03)
+    values = [gumbel_temperature(p, 5.0, 0.05, 0.03) for p in np.linspace(0, 1, 50)]
+    assert all(a >= b for a, b in zip(values, values[1:], strict=False))
+    venv = make_vec_env("R2H3", n_copies=1, max_steps=20)
+    model = RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0,
+                         policy_kwargs={"architecture": "compact", "gumbel_schedule": {"start": 2.0}})
+    model.learn(64, callback=GumbelTemperatureCallback())
+    tau = float(model.policy.extractor.temperature)
+    assert 0.03 <= tau < 2.0
+    assert model.policy.gumbel_schedule == {"start": 2.0, "base": 0.05, "min": 0.03}
+
+
+def _train(seed: int, steps: int = 64) -> RecurrentPPO:
+    venv = make_vec_env("R2H3", n_copies=2, max_steps=20)
+    model = RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=16, n_epochs=2, seed=seed,
+                         policy_kwargs={"architecture": "compact"})
+    return model.learn(steps)
+
+
+def test_same_seed_same_parameters() -> None:
+    a, b, c = _train(3), _train(3), _train(4)
+    for (name, pa), pb in zip(a.policy.state_dict().items(), b.policy.state_dict().values(), strict=True):
+        assert th.equal(pa, pb), name
+    assert any(not th.equal(pa, pc) for pa, pc in zip(a.policy.parameters(), c.policy.parameters(), strict=True))
+
+
+def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
+    model = _train(0)
+    path = tmp_path / "multisoc.zip"
+    model.save(path)
+    obs = collect_observations("R2H3", n_steps=3)
+    np.savez(tmp_path / "obs.npz", **{k: v.numpy() for k, v in obs.items()})
+    batch = obs["ego"].shape[0]
+    expected, _ = model.predict({k: v.numpy() for k, v in obs.items()}, episode_start=np.ones(batch),
+                                deterministic=True)
+    script = textwrap.dedent(
+        f"""
+        import numpy as np
+        from sb3_contrib import RecurrentPPO
+        import sb3_multisoc  # noqa: F401
+        model = RecurrentPPO.load({str(path)!r})
+        obs = dict(np.load({str(tmp_path / "obs.npz")!r}))
+        actions, _ = model.predict(obs, episode_start=np.ones({batch}), deterministic=True)
+        np.save({str(tmp_path / "actions.npy")!r}, actions)
+        print(type(model.policy).__name__, type(model.policy.lstm_actor).__name__)
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert "MultiSocPolicy GRU" in out.stdout
+    np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
+    # resume: load with an env and keep learning
+    loaded = RecurrentPPO.load(path, env=make_vec_env("R2H3", n_copies=2, max_steps=20))
+    before = loaded.num_timesteps
+    loaded.learn(32, reset_num_timesteps=False)
+    assert loaded.num_timesteps >= before + 32
