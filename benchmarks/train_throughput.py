@@ -8,10 +8,14 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
 0.95, clip 0.2, entropy 0, value coefficient 0.5, max grad norm 0.5. It then measures:
 
 1. end-to-end training throughput: ``model.learn(rollouts * 4000)`` after a warm-up ``learn`` of
-   ``--warmup-rollouts`` rollouts; agent-steps/s = ``num_timesteps`` delta / wall time (rollouts *and* PPO
-   updates). The wall time is split into rollout collection (a callback timing ``_on_rollout_start`` ->
-   ``_on_rollout_end``, bootstrap value and GAE included) and PPO updates (``model.train`` timed by a wrapper);
-   the rest of ``learn`` (setup, logging) is reported as overhead.
+   ``--warmup-rollouts`` rollouts (their PPO updates run 1 epoch instead of 5: every code path is warmed at a
+   fifth of the cost); agent-steps/s = ``num_timesteps`` delta / wall time (rollouts *and* PPO updates).
+   Timed rollouts: ``--rollouts`` for every policy, or by default 2 for compact and 1 for the two heavy policies
+   (one paper-size PPO update takes over a minute on 2 cores; this keeps the default run near 5 minutes).
+   The wall time is split into rollout collection (a callback timing ``_on_rollout_start`` ->
+   ``_on_rollout_end``, bootstrap value and GAE included) and PPO updates (``model.train`` timed by a
+   wrapper); the rest of ``learn`` (setup, logging) is ``overhead_s`` in the JSON. The table also gives the
+   process CPU time / wall time of the timed ``learn`` (about ``--threads`` when the machine is otherwise idle).
 2. policy latency: median ms of ``model.policy.predict(obs, state, episode_start, deterministic=True)`` on a
    batch of 80 observations (one vec-env step) and on a batch of 1, carrying the recurrent state;
 3. trainable parameters and FLOPs of one batch-1 ``policy.forward`` (features extractor + RNN + heads), counted
@@ -21,11 +25,12 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
    benchmark observation used (robot 0 of copy 0 after ``reset``).
 
 Torch runs ``--threads`` intra-op threads (default 2, the cores of the reference machine); the script prints
-the count torch reports. SB3 would otherwise leave torch's own default in place.
+the count torch reports (SB3 would otherwise leave torch's own default in place) and the load average before and
+after the run, since other processes on the machine distort every figure.
 
 Usage::
 
-    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 2]
+    python benchmarks/train_throughput.py [--rollouts N] [--warmup-rollouts 1] [--threads 2]
         [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--json]
 
 Targets (2-core CPU): MultiSoc compact >= 3,000 agent-steps/s end to end, MultiSoc paper >= 300 agent-steps/s,
@@ -36,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -58,6 +64,11 @@ POLICIES: dict[str, tuple[str, dict[str, Any], str]] = {
     "paper": ("MultiSocPolicy", {"architecture": "paper"}, "MultiSoc paper"),
     "lstm": ("MultiInputLstmPolicy", {}, "MultiInputLstm (stock)"),
 }
+
+#: timed rollouts per policy when --rollouts is not given
+DEFAULT_ROLLOUTS = {"compact": 2, "paper": 1, "lstm": 1}
+#: PPO epochs of the warm-up updates
+WARMUP_EPOCHS = 1
 
 #: end-to-end agent-steps/s targets
 TARGETS = {"compact": 3000.0, "paper": 300.0}
@@ -121,20 +132,28 @@ def measure_training(model: RecurrentPPO, rollouts: int, warmup_rollouts: int) -
     rollout_size = model.n_steps * model.env.num_envs
     updates = _time_train(model)
     if warmup_rollouts > 0:
-        model.learn(warmup_rollouts * rollout_size, callback=_callbacks(model, RolloutTimer()))
+        n_epochs, model.n_epochs = model.n_epochs, WARMUP_EPOCHS
+        try:
+            model.learn(warmup_rollouts * rollout_size, callback=_callbacks(model, RolloutTimer()))
+        finally:
+            model.n_epochs = n_epochs
     updates.clear()
     timer = RolloutTimer()
     before = model.num_timesteps
+    cpu_start = time.process_time()
     start = time.perf_counter()
     model.learn(rollouts * rollout_size, callback=_callbacks(model, timer), reset_num_timesteps=warmup_rollouts == 0)
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     steps = model.num_timesteps - before
     rollout_s = sum(timer.durations)
     update_s = sum(updates)
     return {
+        "rollouts": rollouts,
         "agent_steps": int(steps),
         "wall_s": wall,
         "agent_steps_per_s": steps / wall,
+        "cpu_s": cpu,
         "rollout_s": rollout_s,
         "rollout_agent_steps_per_s": steps / rollout_s if rollout_s > 0 else float("nan"),
         "update_s": update_s,
@@ -217,7 +236,8 @@ def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
         result["flops_b1"] = forward_flops(model.policy, obs1)
         result["latency_b80_ms"] = predict_latency_ms(model.policy, obs80, args.latency_reps)
         result["latency_b1_ms"] = predict_latency_ms(model.policy, obs1, args.latency_reps)
-        result.update(measure_training(model, args.rollouts, args.warmup_rollouts))
+        rollouts = args.rollouts if args.rollouts is not None else DEFAULT_ROLLOUTS[key]
+        result.update(measure_training(model, rollouts, args.warmup_rollouts))
     finally:
         env.close()
     return result
@@ -235,11 +255,17 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     print(
         f"env {meta['env']} x {meta['n_copies']} copies = {meta['num_envs']} sub-envs; rollout "
         f"{meta['n_steps']} x {meta['num_envs']} = {meta['rollout_size']} agent-steps; batch {meta['batch_size']}, "
-        f"{meta['n_epochs']} epochs; {meta['warmup_rollouts']} warm-up + {meta['rollouts']} timed rollout(s)"
+        f"{meta['n_epochs']} epochs; {meta['warmup_rollouts']} warm-up rollout(s) ({meta['warmup_epochs']}-epoch "
+        f"update) then timed rollouts {meta['rollouts']}"
+    )
+    print(
+        "load average (1/5/15 min) before: " + "/".join(f"{x:.2f}" for x in meta["load_average_before"])
+        + ", after: " + "/".join(f"{x:.2f}" for x in meta["load_average_after"])
+        + f"; whole run {meta['total_s']:.0f} s"
     )
     header = (
         f"{'policy':<24}{'params':>11}{'MFLOP/fwd':>11}{'b80 ms':>9}{'b1 ms':>8}"
-        f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'overhead s':>12}  target"
+        f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'cpu/wall':>9}  target"
     )
     print(header)
     print("-" * len(header))
@@ -252,21 +278,26 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         print(
             f"{r['label']:<24}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>11.2f}{r['latency_b80_ms']:>9.2f}"
             f"{r['latency_b1_ms']:>8.2f}{_fmt(r['agent_steps_per_s']):>13}{_fmt(r['rollout_agent_steps_per_s']):>15}"
-            f"{_fmt(r['update_s_per_rollout'], 2):>15}{_fmt(r['overhead_s'], 2):>12}  {verdict}"
+            f"{_fmt(r['update_s_per_rollout'], 2):>15}{r['cpu_s'] / r['wall_s']:>9.2f}  {verdict}"
         )
     ratio = meta.get("flops_ratio_paper_over_compact")
     if ratio is not None:
         verdict = "PASS" if ratio >= FLOPS_RATIO_TARGET else "FAIL"
-        print(f"FLOPs per batch-1 forward, paper / compact: {ratio:.1f}x (target >= {FLOPS_RATIO_TARGET:.0f}x) {verdict}")
+        print(f"FLOPs per batch-1 forward, paper / compact: {ratio:.1f}x (target >= {FLOPS_RATIO_TARGET:.0f}x) "
+              f"{verdict}")
     print(
         "train a-s/s: agent-steps/s of learn() end to end (rollouts + PPO updates); rollout a-s/s: collection "
-        "only; update s/roll: one PPO update (5 epochs over a rollout)"
+        "only; update s/roll: one PPO update (5 epochs over a rollout); cpu/wall: process CPU time / wall time of "
+        "the timed learn() (well below --threads: the process waited for the CPU, e.g. other load)"
     )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts (each followed by its update)")
+    parser.add_argument(
+        "--rollouts", type=int, default=None,
+        help="timed rollouts, each followed by its update (default: compact 2, paper 1, lstm 1)",
+    )
     parser.add_argument("--warmup-rollouts", type=int, default=1, help="rollouts of the untimed warm-up learn")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     parser.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
@@ -276,10 +307,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
     args = parser.parse_args(argv)
-    if args.rollouts < 1 or args.warmup_rollouts < 0 or args.threads < 1 or args.latency_reps < 1:
+    bad_rollouts = args.rollouts is not None and args.rollouts < 1
+    if bad_rollouts or args.warmup_rollouts < 0 or args.threads < 1 or args.latency_reps < 1:
         parser.error("--rollouts, --threads and --latency-reps must be >= 1, --warmup-rollouts >= 0")
 
     th.set_num_threads(args.threads)
+    load_before = os.getloadavg()
+    start = time.perf_counter()
     results = [run_policy(key, args) for key in args.policies]
     num_envs = results[0]["num_envs"]
     meta: dict[str, Any] = {
@@ -292,8 +326,12 @@ def main(argv: list[str] | None = None) -> int:
         "n_copies": args.n_copies,
         "num_envs": num_envs,
         "rollout_size": PPO_SETTINGS["n_steps"] * num_envs,
-        "rollouts": args.rollouts,
+        "rollouts": {r["policy"]: r["rollouts"] for r in results},
         "warmup_rollouts": args.warmup_rollouts,
+        "warmup_epochs": WARMUP_EPOCHS,
+        "load_average_before": load_before,
+        "load_average_after": os.getloadavg(),
+        "total_s": time.perf_counter() - start,
         **PPO_SETTINGS,
     }
     by_key = {r["policy"]: r for r in results}

@@ -1,26 +1,303 @@
-"""The ``sb3-multisoc`` command line."""
+"""The ``sb3-multisoc`` command line: train, evaluate, render, plot, grid and demo.
+
+    sb3-multisoc train --algo recurrent_ppo --env R5H20 [-conf FILE] [-n N] [--seed S] [-params k:v ...]
+                       [--env-kwargs k:v ...] [-i model.zip] [--eval-freq N] [--save-freq N] [-tb]
+    sb3-multisoc evaluate MODEL --robots R --humans H --human-policy orca --episodes 1000 --seed 1000
+    sb3-multisoc render MODEL --robots R --humans H --out episode.gif
+    sb3-multisoc plot logs/recurrent_ppo/R5H20_1
+    sb3-multisoc grid grid.yml
+    sb3-multisoc demo
+
+MODEL is a ``.zip`` saved by training or the name of a built-in controller (``goal``).
+"""
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
+import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from multicrowdnav import HUMAN_POLICIES
+
+FORMATS = ("table", "json", "csv")
+
+#: columns of the paper's tables, with their headers
+TABLE_COLUMNS = (
+    ("success_rate", "Success"),
+    ("collision_rate", "Collision"),
+    ("timeout_rate", "Timeout"),
+    ("intrusion_ratio", "Intrusion"),
+    ("travel_time", "Time [s]"),
+    ("travel_length", "Length [m]"),
+    ("reward", "Reward"),
+    ("min_human_distance", "Min dist [m]"),
+    ("spl", "SPL"),
+)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from error
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(float(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from error
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
+    return value
+
+
+def format_row(metrics: dict[str, float]) -> str:
+    """One markdown-style row of the paper's table."""
+    cells = []
+    for key, _ in TABLE_COLUMNS:
+        value = metrics.get(key, math.nan)
+        if key.endswith("rate") or key == "intrusion_ratio":
+            cells.append("-" if math.isnan(value) else f"{100 * value:.1f}%")
+        else:
+            cells.append("-" if math.isnan(value) else f"{value:.2f}")
+    return "| " + " | ".join(cells) + " |"
+
+
+def table_header() -> str:
+    return "| " + " | ".join(h for _, h in TABLE_COLUMNS) + " |\n|" + "---|" * len(TABLE_COLUMNS)
+
+
+def _env_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    from .zoo import parse_pairs
+
+    overrides: dict[str, Any] = parse_pairs(getattr(args, "env_kwargs", None), "--env-kwargs")
+    overrides["max_steps"] = args.max_steps
+    human = dict(overrides.pop("human", {}) or {})
+    human["policy"] = args.human_policy
+    overrides["human"] = human
+    return overrides
+
+
+def _env_id(args: argparse.Namespace) -> str:
+    return f"R{args.robots}H{args.humans}"
+
+
+def _check_n_head(model: str, n_head: int | None) -> None:
+    if n_head is None or not model.endswith(".zip"):
+        return
+    from .controllers import load_model
+
+    policy = load_model(model).policy
+    trained = getattr(policy, "sizes", {}).get("n_head")
+    if trained is not None and trained != n_head:
+        raise ValueError(f"--n-head {n_head} does not match the model, trained with n_head={trained}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .controllers import make_controller_factory
+    from .evaluation import evaluate
+
+    factory = make_controller_factory(args.model)
+    _check_n_head(args.model, args.n_head)
+    result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
+                      **_env_overrides(args))
+    metrics = result.metrics
+    out_dir = Path(args.model).parent if args.model.endswith(".zip") else Path(args.out_dir)
+    stem = f"eval_{Path(args.model).stem}_{_env_id(args)}_{args.human_policy.replace('+', '-')}_seed{args.seed}"
+    if not args.no_save:
+        from .training import atomic_write_text
+
+        out_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out_dir / f"{stem}.json", result.to_json() + "\n")
+        rows = result.outcome_rows()
+        tmp = out_dir / f".{stem}.csv.tmp"
+        with open(tmp, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        tmp.replace(out_dir / f"{stem}.csv")
+    if args.format == "json":
+        clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}
+        print(json.dumps(clean))
+    elif args.format == "csv":
+        keys = [k for k, _ in TABLE_COLUMNS]
+        print(",".join(keys))
+        print(",".join(f"{metrics[k]:.6g}" for k in keys))
+    else:
+        print(f"{args.model} on {_env_id(args)} ({args.human_policy}), {args.episodes} episodes, seed {args.seed}")
+        print(table_header())
+        print(format_row(metrics))
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from multicrowdnav import MultiCrowdNavEnv
+    from multicrowdnav.rendering import write_video
+
+    from .controllers import make_controller_factory
+
+    controller = make_controller_factory(args.model)()
+    env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
+    observations, _ = env.reset(seed=args.seed)
+    controller.reset(env.possible_agents)
+    frames = [env.render()]
+    final: dict[str, str] = {}
+    while env.agents:
+        actions = controller.act({a: observations[a] for a in env.agents})
+        observations, _, terminations, truncations, infos = env.step(actions)
+        for agent, info in infos.items():
+            if terminations[agent] or truncations[agent]:
+                final[agent] = info["status"]
+        frames.append(env.render())
+    path = write_video(frames, args.out, fps=args.fps)
+    print(", ".join(f"{a}: {s}" for a, s in sorted(final.items())))
+    print(f"wrote {path} ({len(frames)} frames)")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from .training import train
+    from .zoo import parse_pairs
+
+    train(
+        algo=args.algo,
+        env=args.env,
+        config_file=args.conf,
+        n_timesteps=args.n_timesteps,
+        seed=args.seed,
+        hyperparams=parse_pairs(args.params, "-params"),
+        env_kwargs=parse_pairs(args.env_kwargs, "--env-kwargs"),
+        trained_agent=args.trained_agent,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        save_freq=args.save_freq,
+        log_folder=args.log_folder,
+        tensorboard=args.tensorboard,
+        progress=args.progress,
+        num_cpus=args.num_cpus,
+        verbose=args.verbose,
+        argv=list(argv),
+    )
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .reporting import plot_run
+
+    path = plot_run(Path(args.run), Path(args.out) if args.out else None)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_grid(args: argparse.Namespace) -> int:
+    from .reporting import run_grid
+
+    table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers)
+    print(table)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .reporting import demo
+
+    demo(out=Path(args.out), seed=args.seed, episodes=args.episodes)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3-multisoc", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def scene(p: argparse.ArgumentParser, episodes: bool) -> None:
+        p.add_argument("model", help="a .zip model or a built-in controller name (goal)")
+        p.add_argument("--robots", type=_positive_int, default=5)
+        p.add_argument("--humans", type=_non_negative_int, default=20)
+        p.add_argument("--human-policy", default="orca", choices=HUMAN_POLICIES)
+        p.add_argument("--seed", type=int, default=1000)
+        p.add_argument("--max-steps", type=_positive_int, default=150)
+        p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V", help="other env config overrides")
+        if episodes:
+            p.add_argument("--episodes", type=_positive_int, default=1000)
+            p.add_argument("--n-workers", type=_positive_int, default=1, help="processes (same results)")
+            p.add_argument("--n-head", type=_positive_int, default=None,
+                           help="check that the model was trained with this Edge-Selector density")
+            p.add_argument("--format", choices=FORMATS, default="table", help="what goes to stdout")
+            p.add_argument("--out-dir", default="evaluations", help="where results of built-in controllers go")
+            p.add_argument("--no-save", action="store_true", help="do not write the CSV/JSON files")
+
+    ev = sub.add_parser("evaluate", help="the paper's test protocol; prints the row of its tables")
+    scene(ev, episodes=True)
+
+    rd = sub.add_parser("render", help="render one episode to .gif or .mp4")
+    scene(rd, episodes=False)
+    rd.add_argument("--out", default="episode.gif")
+    rd.add_argument("--fps", type=float, default=8.0)
+
+    tr = sub.add_parser("train", help="train with a zoo-style YAML config")
+    tr.add_argument("--algo", default="recurrent_ppo")
+    tr.add_argument("--env", default="R5H20", help="env id or entry of the YAML file")
+    tr.add_argument("-conf", "--conf-file", dest="conf", default=None, help="YAML file (default zoo_configs/<algo>.yml)")
+    tr.add_argument("-n", "--n-timesteps", type=_non_negative_int, default=None, help="agent-steps budget")
+    tr.add_argument("--seed", type=int, default=None)
+    tr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V")
+    tr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V")
+    tr.add_argument("-i", "--trained-agent", default=None, help="resume from this .zip")
+    tr.add_argument("--eval-freq", type=_non_negative_int, default=0, help="agent-steps between evaluations")
+    tr.add_argument("--eval-episodes", type=_positive_int, default=20)
+    tr.add_argument("--save-freq", type=_non_negative_int, default=0, help="agent-steps between checkpoints")
+    tr.add_argument("-f", "--log-folder", default="logs")
+    tr.add_argument("-tb", "--tensorboard", action="store_true", help="also log to TensorBoard")
+    tr.add_argument("--progress", action="store_true", help="show a progress bar")
+    tr.add_argument("--num-cpus", type=_non_negative_int, default=0, help="worker processes for the copies")
+    tr.add_argument("--verbose", type=int, default=1)
+
+    pl = sub.add_parser("plot", help="learning curves of a run as a PNG")
+    pl.add_argument("run", help="run directory (logs/<algo>/<env>_<id>)")
+    pl.add_argument("--out", default=None, help="PNG path (default <run>/learning_curves.png)")
+
+    gr = sub.add_parser("grid", help="evaluate (and optionally train) a grid of conditions; markdown table")
+    gr.add_argument("grid", help="grid YAML file")
+    gr.add_argument("--out", default=None, help="markdown file to write")
+    gr.add_argument("--n-workers", type=_positive_int, default=1)
+
+    de = sub.add_parser("demo", help="the built-in default: evaluate (or quickly train) a model, table and GIF")
+    de.add_argument("--out", default="demo_episode.gif")
+    de.add_argument("--seed", type=int, default=1000)
+    de.add_argument("--episodes", type=_positive_int, default=50)
+    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="sb3-multisoc", description="Multi-robot social navigation with SB3")
-    sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser(
-        "demo",
-        help="run the built-in default: one R3H20 episode with straight-to-goal robots, printed and rendered",
-    )
-    demo.add_argument("--out", default="demo_episode.gif", help="where to write the rendered episode")
-    demo.add_argument("--seed", type=int, default=0)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command == "demo":
-        from multicrowdnav.cli import main as simulate_main
-
-        return simulate_main(["simulate", "--env", "R3H20", "--seed", str(args.seed), "--out", args.out])
+    try:
+        if args.command == "evaluate":
+            return cmd_evaluate(args)
+        if args.command == "render":
+            return cmd_render(args)
+        if args.command == "train":
+            return cmd_train(args, argv)
+        if args.command == "plot":
+            return cmd_plot(args)
+        if args.command == "grid":
+            return cmd_grid(args)
+        if args.command == "demo":
+            return cmd_demo(args)
+    except ValueError as error:
+        parser.exit(2, f"sb3-multisoc {args.command}: error: {error}\n")
+    except KeyboardInterrupt:
+        return 130
     return 0
 
 

@@ -1,0 +1,135 @@
+"""Controllers for evaluation and rendering: trained SB3 models and built-in robot controllers."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multicrowdnav.controllers import goal_seeking_action
+
+
+class ModelController:
+    """Deterministic actions of a trained SB3 model (recurrent or not), one hidden state per robot.
+
+    :param model: a loaded SB3 / sb3-contrib model
+    :param deterministic: use the mean action (the paper's test protocol)
+    :param normalizer: a ``VecNormalize`` whose observation statistics the model was trained with
+    """
+
+    def __init__(self, model: Any, deterministic: bool = True, normalizer: Any = None) -> None:
+        self.model = model
+        self.deterministic = deterministic
+        self.normalizer = normalizer
+        self._states: np.ndarray | tuple[np.ndarray, ...] | None = None
+        self._started: dict[str, bool] = {}
+        self._index: dict[str, int] = {}
+        self.recurrent = hasattr(model.policy, "lstm_hidden_state_shape")
+
+    @classmethod
+    def from_path(cls, path: str | Path, deterministic: bool = True) -> ModelController:
+        """Load a ``.zip`` saved by RecurrentPPO (or PPO) and wrap it, with the ``vecnormalize.pkl`` beside
+        it (``best_vecnormalize.pkl`` for ``best_model.zip``) when there is one."""
+        path = Path(path)
+        stats = path.parent / ("best_vecnormalize.pkl" if path.stem == "best_model" else "vecnormalize.pkl")
+        normalizer = None
+        if stats.is_file():
+            import pickle
+
+            with open(stats, "rb") as handle:
+                normalizer = pickle.load(handle)
+            normalizer.training = False
+        return cls(load_model(path), deterministic, normalizer)
+
+    def reset(self, agents: Sequence[str]) -> None:
+        self._index = {agent: i for i, agent in enumerate(agents)}
+        self._started = dict.fromkeys(agents, True)
+        if self.recurrent:
+            n_layers, _, hidden = self.model.policy.lstm_hidden_state_shape
+            zeros = np.zeros((n_layers, len(agents), hidden), dtype=np.float32)
+            self._states = (zeros, zeros.copy())
+
+    def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        agents = list(observations)
+        batch = {key: np.stack([observations[a][key] for a in agents]) for key in observations[agents[0]]}
+        if self.normalizer is not None:
+            batch = self.normalizer.normalize_obs(batch)
+        rows = [self._index[a] for a in agents]
+        starts = np.array([self._started[a] for a in agents], dtype=bool)
+        if self.recurrent:
+            assert self._states is not None
+            state = tuple(s[:, rows] for s in self._states)
+            actions, new_state = self.model.predict(batch, state=state, episode_start=starts,
+                                                    deterministic=self.deterministic)
+            for full, part in zip(self._states, new_state, strict=True):
+                full[:, rows] = part
+        else:
+            actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+        for a in agents:
+            self._started[a] = False
+        return {a: np.asarray(actions[i], dtype=np.float32) for i, a in enumerate(agents)}
+
+
+class GoalSeekingController:
+    """Straight to the goal at v_pref, ignoring everyone (a lower bound for any planner)."""
+
+    def reset(self, agents: Sequence[str]) -> None:
+        pass
+
+    def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        return {agent: goal_seeking_action(obs) for agent, obs in observations.items()}
+
+
+#: built-in controllers usable wherever a model path is (``sb3-multisoc evaluate goal ...``)
+BUILTIN_CONTROLLERS: dict[str, Callable[[], Any]] = {
+    "goal": GoalSeekingController,
+}
+
+
+def load_model(path: str | Path) -> Any:
+    """Load an SB3 ``.zip``; the algorithm is read from the file (RecurrentPPO or PPO).
+
+    :raises ValueError: when the file is missing, truncated or not an SB3 model
+    """
+    import zipfile
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"model={str(path)!r} does not exist")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            data = archive.read("data").decode() if "data" in names else ""
+    except (zipfile.BadZipFile, OSError, UnicodeDecodeError) as error:
+        raise ValueError(f"model={str(path)!r} is not a readable SB3 .zip file ({error})") from error
+    if "policy.pth" not in names or not data:
+        raise ValueError(f"model={str(path)!r} is a zip file but not an SB3 model (no data/policy.pth)")
+    import sb3_multisoc  # noqa: F401  (registers the policies)
+
+    if "Recurrent" in data or "MultiSoc" in data or "AttnGraph" in data:
+        from sb3_contrib import RecurrentPPO
+
+        algo: Any = RecurrentPPO
+    else:
+        from stable_baselines3 import PPO
+
+        algo = PPO
+    try:
+        return algo.load(path, device="cpu")
+    except Exception as error:  # noqa: BLE001 - a corrupt archive can fail in many ways inside SB3/torch
+        raise ValueError(f"model={str(path)!r} could not be loaded: {type(error).__name__}: {error}") from error
+
+
+def make_controller_factory(model: str | Path) -> Callable[[], Any]:
+    """A picklable factory: the name of a built-in controller, or a path to a ``.zip`` model."""
+    name = str(model)
+    if name in BUILTIN_CONTROLLERS:
+        return BUILTIN_CONTROLLERS[name]
+    if name.endswith(".zip") or Path(name).exists():
+        return functools.partial(ModelController.from_path, name)
+    raise ValueError(
+        f"model={name!r} is neither a .zip file nor a built-in controller; built-ins: {sorted(BUILTIN_CONTROLLERS)}"
+    )

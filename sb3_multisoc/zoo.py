@@ -1,0 +1,179 @@
+"""rl-baselines3-zoo style hyperparameter files: loading, validation and model construction.
+
+A file in ``zoo_configs/`` (one per algorithm, e.g. ``recurrent_ppo.yml``) maps entry names to
+hyperparameters. An entry name is an env id (``R5H20``) or any name with an ``env`` key giving the id
+(``R5H20-compact: {env: R5H20, ...}``); ``default`` applies to ids without an entry. Keys follow the zoo:
+``n_timesteps``, ``policy``, ``n_envs`` (simulator copies), ``policy_kwargs`` and ``env_kwargs`` (YAML
+mappings), ``normalize`` (bool or VecNormalize kwargs), ``callback`` (dotted class path, list of them, or
+``{path: kwargs}`` mappings), schedules such as ``lin_3e-4``, and every keyword of the algorithm's
+constructor. Classes are given as dotted paths and resolved by import, never ``eval``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import inspect
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+#: algorithms the launcher knows, by zoo name
+ALGOS = {
+    "recurrent_ppo": "sb3_contrib.RecurrentPPO",
+    "ppo": "stable_baselines3.PPO",
+}
+
+#: keys of a zoo entry that are not constructor arguments of the algorithm
+ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "env_kwargs", "normalize", "callback", "env", "frame_stack"}
+
+#: the directory of the YAML files shipped with the project (beside the package in a source checkout)
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+
+
+def resolve(path: str) -> Any:
+    """Import ``"package.module.Name"`` and return ``Name`` (no ``eval``).
+
+    :raises ValueError: if the module or attribute does not exist
+    """
+    if not isinstance(path, str) or "." not in path:
+        raise ValueError(f"{path!r} is not a dotted path such as 'sb3_multisoc.callbacks.GumbelTemperatureCallback'")
+    module_name, _, attribute = path.rpartition(".")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"cannot import {module_name!r} for {path!r}: {error}") from error
+    if not hasattr(module, attribute):
+        hint = difflib.get_close_matches(attribute, dir(module), n=1)
+        extra = f" Did you mean {module_name}.{hint[0]}?" if hint else ""
+        raise ValueError(f"{module_name!r} has no attribute {attribute!r}.{extra}")
+    return getattr(module, attribute)
+
+
+def parse_schedule(value: Any) -> Any:
+    """``lin_3e-4`` -> linear schedule from 3e-4 to 0 (as in the zoo); numbers pass through."""
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            initial = float(value[4:])
+        except ValueError as error:
+            raise ValueError(f"schedule {value!r} must look like 'lin_3e-4'") from error
+
+        def schedule(progress_remaining: float) -> float:
+            return progress_remaining * initial
+
+        schedule.__name__ = value
+        return schedule
+    return value
+
+
+def algo_class(algo: str) -> type:
+    if algo not in ALGOS:
+        hint = difflib.get_close_matches(algo, list(ALGOS), n=1)
+        extra = f" Did you mean {hint[0]!r}?" if hint else ""
+        raise ValueError(f"--algo={algo!r} is not supported; choose one of {sorted(ALGOS)}.{extra}")
+    import sb3_multisoc  # noqa: F401  (registers the policy aliases)
+
+    return resolve(ALGOS[algo])
+
+
+def allowed_keys(algo: str) -> set[str]:
+    """Constructor keywords of the algorithm plus the zoo's own keys."""
+    params = inspect.signature(algo_class(algo).__init__).parameters
+    return (set(params) - {"self", "env", "policy", "kwargs", "_init_setup_model"}) | ZOO_KEYS
+
+
+def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = None) -> tuple[str, dict[str, Any]]:
+    """Read the entry for ``entry`` (an env id or a named entry) from the algorithm's YAML file.
+
+    :return: ``(env_id, hyperparams)``
+    :raises ValueError: for a missing file/entry or unknown keys (with a suggestion)
+    """
+    path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
+    if not path.is_file():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    with open(path) as handle:
+        table = yaml.safe_load(handle) or {}
+    if not isinstance(table, Mapping):
+        raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
+    if entry in table:
+        params = dict(table[entry])
+    elif "default" in table:
+        params = dict(table["default"])
+    else:
+        hint = difflib.get_close_matches(entry, list(table), n=1)
+        extra = f" Did you mean {hint[0]!r}?" if hint else ""
+        raise ValueError(f"no entry {entry!r} (and no 'default') in {str(path)!r}.{extra}")
+    validate_keys(algo, params, where=f"{path.name}:{entry}")
+    env_id = str(params.pop("env", entry))
+    return env_id, params
+
+
+def validate_keys(algo: str, params: Mapping[str, Any], where: str = "hyperparams") -> None:
+    allowed = allowed_keys(algo)
+    for key in params:
+        if key not in allowed:
+            hint = difflib.get_close_matches(key, sorted(allowed), n=1)
+            extra = f" Did you mean {hint[0]!r}?" if hint else ""
+            raise ValueError(f"unknown hyperparameter {key!r} in {where}.{extra}")
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value ``k:v`` -> YAML scalar/list/mapping (``0.1``, ``true``, ``[64, 64]``, ``{a: 1}``)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ValueError(f"cannot parse value {text!r}: {error}") from error
+
+
+def parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
+    """``["lr:0.1", "policy_kwargs:{n_head: 2}"]`` -> dict; a dotted key sets a nested field."""
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        if ":" not in pair:
+            raise ValueError(f"{what} {pair!r} must look like key:value")
+        key, _, value = pair.partition(":")
+        out[key.strip()] = parse_value(value)
+    return out
+
+
+def build_callbacks(spec: Any) -> list[Any]:
+    """Callbacks from the zoo's ``callback`` value (path, list of paths, or ``{path: kwargs}``)."""
+    if spec is None:
+        return []
+    items = spec if isinstance(spec, list) else [spec]
+    callbacks = []
+    for item in items:
+        if isinstance(item, str):
+            callbacks.append(resolve(item)())
+        elif isinstance(item, Mapping) and len(item) == 1:
+            (path, kwargs), = item.items()
+            callbacks.append(resolve(path)(**(kwargs or {})))
+        else:
+            raise ValueError(f"callback entry {item!r} must be a dotted path or a {{path: kwargs}} mapping")
+    return callbacks
+
+
+def resolve_policy_kwargs(policy_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Dotted class paths in ``activation_fn``/``optimizer_class`` become classes."""
+    kwargs = dict(policy_kwargs or {})
+    for key in ("activation_fn", "optimizer_class", "features_extractor_class"):
+        if isinstance(kwargs.get(key), str):
+            kwargs[key] = resolve(kwargs[key])
+    return kwargs
+
+
+def model_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Constructor kwargs for the algorithm from validated hyperparams (schedules parsed)."""
+    kwargs = {k: v for k, v in params.items() if k not in ZOO_KEYS}
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+        if key in kwargs:
+            kwargs[key] = parse_schedule(kwargs[key])
+    if "policy_kwargs" in kwargs:
+        kwargs["policy_kwargs"] = resolve_policy_kwargs(kwargs["policy_kwargs"])
+    return kwargs
+
+
+def make_callable(value: Any) -> Callable[[float], float]:
+    return value if callable(value) else (lambda _: float(value))

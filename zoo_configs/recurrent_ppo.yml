@@ -1,0 +1,68 @@
+# RecurrentPPO hyperparameters, rl-baselines3-zoo format: one entry per env preset, `default` for the rest.
+# n_envs counts simulator copies (the paper's rollout threads); each copy adds one sub-env per robot.
+# Paper (Table "MAPPO hyperparameters"): 16 threads, rollout 50, 2 minibatches, 5 epochs, lr 4e-5,
+# clip 0.2, entropy 0, value coef 0.5, gamma 0.99, GAE 0.95, grad norm 0.5, 20M env steps.
+default: &paper
+  policy: MultiSocPolicy
+  n_timesteps: !!float 2e7
+  n_envs: 16
+  n_steps: 50
+  batch_size: 4000        # 2 minibatches per rollout with 5 robots x 16 copies x 50 steps
+  n_epochs: 5
+  learning_rate: !!float 4e-5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  normalize: false
+  policy_kwargs:
+    architecture: paper
+    n_head: 4
+  env_kwargs:
+    mode: respawn
+  callback:
+    - sb3_multisoc.callbacks.GumbelTemperatureCallback
+
+R1H20:
+  <<: *paper
+  batch_size: 800
+
+R5H20:
+  <<: *paper
+
+R6H6:
+  <<: *paper
+  batch_size: 4800
+
+R3H0:
+  <<: *paper
+  batch_size: 2400
+
+# CPU-friendly: the compact architecture and a larger learning rate
+R5H20-compact:
+  <<: *paper
+  env: R5H20
+  n_timesteps: !!float 2e6
+  learning_rate: lin_3e-4
+  policy_kwargs:
+    architecture: compact
+
+# a tiny budget for smoke tests and the demo
+R2H0-tiny:
+  policy: MultiSocPolicy
+  env: R2H0
+  n_timesteps: 2048
+  n_envs: 4
+  n_steps: 32
+  batch_size: 128
+  n_epochs: 2
+  learning_rate: !!float 1e-3
+  policy_kwargs:
+    architecture: compact
+  env_kwargs:
+    mode: respawn
+    robot_area: 4.0
+    robot_min_travel: 3.0
+    max_steps: 40
