@@ -246,7 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train with a zoo-style YAML config")
     tr.add_argument("--algo", default="recurrent_ppo")
     tr.add_argument("--env", default="R5H20", help="env id or entry of the YAML file")
-    tr.add_argument("-conf", "--conf-file", dest="conf", default=None, help="YAML file (default zoo_configs/<algo>.yml)")
+    tr.add_argument("-conf", "--conf-file", dest="conf", default=None,
+                    help="YAML file (default zoo_configs/<algo>.yml)")
     tr.add_argument("-n", "--n-timesteps", type=_non_negative_int, default=None, help="agent-steps budget")
     tr.add_argument("--seed", type=int, default=None)
     tr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V")

@@ -52,7 +52,8 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     ax_success.set_title("evaluation")
     rows = [r for r in progress if r.get("rollout/ep_rew_mean") not in (None, "")]
     if rows:
-        ax_return.plot([float(r["time/total_timesteps"]) for r in rows], [float(r["rollout/ep_rew_mean"]) for r in rows])
+        steps = [float(r["time/total_timesteps"]) for r in rows]
+        ax_return.plot(steps, [float(r["rollout/ep_rew_mean"]) for r in rows])
     else:
         ax_return.text(0.5, 0.5, "no finished training episodes yet", ha="center", va="center")
     ax_return.set_xlabel("agent-steps")

@@ -90,6 +90,7 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     :return: ``(env_id, hyperparams)``
     :raises ValueError: for a missing file/entry or unknown keys (with a suggestion)
     """
+    algo_class(algo)  # an unknown algorithm is reported as such, not as a missing file
     path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")

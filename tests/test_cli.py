@@ -1,0 +1,132 @@
+"""End-to-end command-line runs on tiny budgets, zoo configs, and errors for bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_multisoc.vec_env import make_vec_env
+from sb3_multisoc.zoo import CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
+
+TINY = ["--env", "R2H0-tiny", "--seed", "0", "--verbose", "0"]
+
+
+def cli(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, check=check, timeout=600)
+
+
+@pytest.mark.slow
+def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
+    cli("train", *TINY, "-n", "1024", "--save-freq", "512", "--eval-freq", "1024", "--eval-episodes", "3", "-tb",
+        cwd=tmp_path)
+    run = tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_1"
+    for name in ("config.yml", "args.yml", "command.txt", "versions.yml", "progress.csv", "evaluations.csv",
+                 "R2H0.zip", "best_model.zip"):
+        assert (run / name).is_file(), name
+    assert sorted(p.name for p in (run / "checkpoints").glob("*.zip")) == ["model_1024_steps.zip",
+                                                                          "model_512_steps.zip"]
+    assert yaml.safe_load((run / "config.yml").read_text())["n_timesteps"] == 1024
+    assert "train" in (run / "command.txt").read_text()
+    assert list(run.glob("events.out.tfevents.*")), "no TensorBoard events"
+    # resume from a checkpoint into a new run directory
+    cli("train", *TINY, "-n", "256", "-i", str(run / "checkpoints" / "model_512_steps.zip"), cwd=tmp_path)
+    resumed = tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_2"
+    from sb3_contrib import RecurrentPPO
+
+    assert RecurrentPPO.load(resumed / "R2H0.zip").num_timesteps >= 512 + 256
+    # evaluate with other robot/human counts than trained on
+    out = cli("evaluate", str(run / "R2H0.zip"), "--robots", "3", "--humans", "6", "--episodes", "3",
+              "--format", "json", cwd=tmp_path)
+    metrics = json.loads(out.stdout)
+    for key in ("success_rate", "collision_rate", "timeout_rate", "intrusion_ratio", "travel_time",
+                "travel_length", "reward"):
+        assert key in metrics
+    assert metrics["success_rate"] + metrics["collision_rate"] + metrics["timeout_rate"] == pytest.approx(1.0)
+    assert list(run.glob("eval_R2H0_R3H6_orca_seed1000.*"))
+    out = cli("render", str(run / "R2H0.zip"), "--robots", "2", "--humans", "3", "--max-steps", "12", "--out",
+              str(tmp_path / "ep.gif"), cwd=tmp_path)
+    assert (tmp_path / "ep.gif").stat().st_size > 1000
+    cli("plot", str(run), cwd=tmp_path)
+    assert (run / "learning_curves.png").stat().st_size > 1000
+
+
+def test_evaluate_builtin_formats(tmp_path: Path) -> None:
+    table = cli("evaluate", "goal", "--robots", "2", "--humans", "4", "--episodes", "2", "--no-save", cwd=tmp_path)
+    assert "Success" in table.stdout and "%" in table.stdout
+    csv = cli("evaluate", "goal", "--robots", "2", "--humans", "4", "--episodes", "2", "--format", "csv",
+              "--human-policy", "orca+sf", "--out-dir", str(tmp_path / "ev"), cwd=tmp_path)
+    assert csv.stdout.splitlines()[0].startswith("success_rate,")
+    assert (tmp_path / "ev" / "eval_goal_R2H4_orca-sf_seed1000.json").is_file()
+
+
+def test_grid_writes_a_markdown_table(tmp_path: Path) -> None:
+    grid = tmp_path / "grid.yml"
+    grid.write_text(yaml.safe_dump({
+        "episodes": 2, "seed": 1000, "models": {"goal": "goal"},
+        "conditions": {"R1H4": {"robots": 1, "humans": 4}, "R2H0": {"robots": 2, "humans": 0}},
+    }))
+    out = cli("grid", str(grid), "--out", str(tmp_path / "table.md"), cwd=tmp_path)
+    text = (tmp_path / "table.md").read_text()
+    assert "| R1H4 (orca) | goal |" in text and "| R2H0 (orca) | goal |" in text
+    assert "Success" in out.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["evaluate", "missing.zip", "--episodes", "1"], "does not exist"),
+        (["evaluate", "rocket", "--episodes", "1"], "built-in"),
+        (["evaluate", "goal", "--episodes", "0"], "must be >= 1"),
+        (["evaluate", "goal", "--human-policy", "zombies"], "invalid choice"),
+        (["evaluate", "goal", "--episodes", "1", "--env-kwargs", "max_stepz:3"], "max_steps"),
+        (["train", "--env", "R2H0-tiny", "-params", "learning_rat:0.1"], "learning_rate"),
+        (["train", "--algo", "ppp", "--env", "R2H0-tiny"], "ppo"),
+        (["train", "--env", "R2H0-tiny", "--env-kwargs", "robot:{fov_deg: 500}"], "robot.fov_deg"),
+        (["train", "--env", "R2H0-tiny", "-i", "nope.zip"], "no such model"),
+    ],
+)
+def test_bad_arguments_give_clear_errors(tmp_path: Path, args: list[str], message: str) -> None:
+    result = cli(*args, cwd=tmp_path, check=False)
+    assert result.returncode != 0
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_bad_config_file(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yml"
+    bad.write_text("R2H0:\n  n_step: 16\n")
+    result = cli("train", "--env", "R2H0", "-conf", str(bad), cwd=tmp_path, check=False)
+    assert result.returncode == 2 and "n_steps" in result.stderr
+
+
+def _entries() -> list[tuple[str, str]]:
+    out = []
+    for path in sorted(CONFIG_DIR.glob("*.yml")):
+        for entry in yaml.safe_load(path.read_text()):
+            out.append((path.stem, entry))
+    return out
+
+
+@pytest.mark.parametrize(("algo", "entry"), _entries())
+def test_every_zoo_entry_builds_its_model(algo: str, entry: str) -> None:
+    env_id, params = load_hyperparams(algo, entry)
+    env_kwargs = dict(params.get("env_kwargs") or {})
+    env_id = "R2H3" if entry == "default" else env_id
+    venv = make_vec_env(env_id, n_copies=1, **env_kwargs)
+    model = algo_class(algo)(params["policy"], venv, **model_kwargs(params))
+    assert model.policy is not None
+    venv.close()
+
+
+def test_schedules() -> None:
+    schedule = parse_schedule("lin_3e-4")
+    assert schedule(1.0) == pytest.approx(3e-4) and schedule(0.5) == pytest.approx(1.5e-4)
+    assert parse_schedule(0.1) == 0.1
+    with pytest.raises(ValueError, match="lin_"):
+        parse_schedule("lin_fast")
