@@ -11,6 +11,8 @@ import numpy as np
 
 from multicrowdnav.controllers import goal_seeking_action
 
+from .classical import ORCARobotController, SocialForceRobotController
+
 
 class ModelController:
     """Deterministic actions of a trained SB3 model (recurrent or not), one hidden state per robot.
@@ -86,6 +88,8 @@ class GoalSeekingController:
 #: built-in controllers usable wherever a model path is (``sb3-multisoc evaluate goal ...``)
 BUILTIN_CONTROLLERS: dict[str, Callable[[], Any]] = {
     "goal": GoalSeekingController,
+    "orca": ORCARobotController,
+    "sf": SocialForceRobotController,
 }
 
 

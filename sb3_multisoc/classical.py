@@ -1,0 +1,272 @@
+"""Classical robot controllers (ORCA, social force) that act from each robot's own observation only.
+
+They are drop-in replacements for a trained model wherever a :class:`~sb3_multisoc.evaluation.Controller`
+is accepted (``sb3-multisoc evaluate orca ...``, ``evaluate(ORCARobotController, "R5H20")``) and see
+exactly what a learned policy sees: the filled node slots of the observation (see
+:mod:`multicrowdnav.observation`), nothing else. Each robot plans on its own, in its own frame:
+
+* positions: columns ``0:2`` of the filled rows of ``nodes`` (slot 0 is the robot itself, at the origin);
+* velocities: the robot's own from ``ego[2:4]``; every other entity's from its first constant-velocity
+  prediction, ``(nodes[:, 2:4] - nodes[:, 0:2]) / time_step`` (zero when the observation has no
+  predictions);
+* radii: the robot's own from ``ego[7]``; the observation carries no radius for the others, so they all get
+  ``other_radius``;
+* preferred velocity: straight to the goal (``ego[4:6]``) at ``v_pref`` (``ego[8]``), slowing down within
+  the last step so as not to overshoot it (as :func:`multicrowdnav.controllers.goal_seeking_action`).
+
+Both classes are their own picklable factories (``evaluate(..., n_workers=4)`` pickles the class); use
+:func:`functools.partial` for other parameters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from multicrowdnav.humans import orca_velocities, social_force_velocities
+
+__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "goal_velocity", "observed_scene"]
+
+
+class ObservedScene:
+    """The scene one robot reconstructs from its observation, in its own frame (robot at the origin).
+
+    :param position: (n, 2) positions relative to the robot [m]; row 0 is the robot
+    :param velocity: (n, 2) velocities [m/s]; row 0 is the robot's own, the others are estimated
+    :param is_human: (n,) bool, the ``is_human`` label of each row
+    :param goal: (2,) the robot's goal relative to its position [m]
+    :param radius: the robot's radius [m]
+    :param v_pref: the robot's preferred (maximum) speed [m/s]
+    """
+
+    __slots__ = ("goal", "is_human", "position", "radius", "v_pref", "velocity")
+
+    def __init__(
+        self,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        is_human: np.ndarray,
+        goal: np.ndarray,
+        radius: float,
+        v_pref: float,
+    ) -> None:
+        self.position = position
+        self.velocity = velocity
+        self.is_human = is_human
+        self.goal = goal
+        self.radius = radius
+        self.v_pref = v_pref
+
+    @property
+    def n(self) -> int:
+        """Number of entities in the scene, the robot included."""
+        return self.position.shape[0]
+
+
+def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> ObservedScene:
+    """Reconstruct the robot-relative scene of one robot from its observation alone.
+
+    Only the filled slots (``node_mask > 0``) are used; padding rows are ignored whatever they hold.
+
+    :param observation: one robot's observation (``ego``, ``nodes``, ``node_mask``, ...)
+    :param time_step: step between the current and the first predicted position [s]
+    :return: the scene (see :class:`ObservedScene`)
+    """
+    ego = np.asarray(observation["ego"], dtype=np.float64)
+    nodes = np.asarray(observation["nodes"], dtype=np.float64)
+    filled = np.asarray(observation["node_mask"]) > 0.5
+    filled[0] = True  # slot 0 is always the robot itself
+    rows = nodes[filled]
+    n_predictions = (nodes.shape[1] - 2) // 2 - 1
+    position = rows[:, 0:2].copy()
+    if n_predictions >= 1:
+        velocity = (rows[:, 2:4] - rows[:, 0:2]) / time_step
+    else:
+        velocity = np.zeros_like(position)
+    velocity[0] = ego[2:4]
+    return ObservedScene(
+        position=position,
+        velocity=velocity,
+        is_human=rows[:, -1] > 0.5,
+        goal=ego[4:6].copy(),
+        radius=float(ego[7]),
+        v_pref=float(ego[8]),
+    )
+
+
+def goal_velocity(goal: np.ndarray, v_pref: float, time_step: float) -> np.ndarray:
+    """Straight to the goal at ``v_pref``, slower when the goal is less than one step away.
+
+    :param goal: (2,) goal relative to the robot [m]
+    :param v_pref: preferred speed [m/s]
+    :param time_step: step [s]
+    :return: (2,) float64 preferred velocity [m/s]
+    """
+    dist = math.hypot(float(goal[0]), float(goal[1]))
+    if dist == 0.0:
+        return np.zeros(2)
+    return goal * (min(v_pref, dist / time_step) / dist)
+
+
+def _check_positive(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0.0 and math.isfinite(value)):
+        raise ValueError(f"{name}={value!r} is not allowed; expected a finite number > 0")
+    return float(value)
+
+
+def _check_non_negative(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0.0 and math.isfinite(value)):
+        raise ValueError(f"{name}={value!r} is not allowed; expected a finite number >= 0")
+    return float(value)
+
+
+class _ObservationController:
+    """Base of the per-robot classical controllers: ``act`` maps every observation to one velocity.
+
+    :param time_step: step between observations and between current and first predicted positions [s]
+    :param other_radius: radius assumed for every observed entity [m]
+    """
+
+    def __init__(self, time_step: float, other_radius: float) -> None:
+        self.time_step = _check_positive("time_step", time_step)
+        self.other_radius = _check_non_negative("other_radius", other_radius)
+
+    def reset(self, agents: Sequence[str]) -> None:
+        """Stateless: nothing to reset."""
+
+    def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """One velocity action per live robot, each computed from that robot's observation only.
+
+        :param observations: agent name -> observation
+        :return: agent name -> (2,) float32 velocity [m/s]
+        """
+        return {agent: self.velocity(obs) for agent, obs in observations.items()}
+
+    def velocity(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The action of one robot.
+
+        :param observation: that robot's observation
+        :return: (2,) float32 velocity [m/s]
+        """
+        scene = observed_scene(observation, self.time_step)
+        return self._plan(scene).astype(np.float32)
+
+    def _plan(self, scene: ObservedScene) -> np.ndarray:
+        raise NotImplementedError
+
+
+class ORCARobotController(_ObservationController):
+    """Every robot runs ORCA towards its goal among the entities it observes.
+
+    The robot is agent 0 of a small ORCA problem holding the filled observation slots; only it is updated
+    (``multicrowdnav.humans.orca_velocities`` with RVO2 2.0 semantics). Radii are enlarged by
+    ``safety_space``; the speed limit is the robot's ``v_pref``.
+
+    Responsibility: ORCA is reciprocal, so each agent takes half of the avoidance of every neighbour. Humans
+    ignore robots by default, so a robot sharing half the effort with a human that does not reciprocate
+    avoids it less than it should; it re-plans every step, which recovers part of it. Full responsibility
+    towards non-reacting neighbours is not offered: the half is fixed inside the ORCA kernel and cannot be
+    obtained cleanly by changing the inputs of ``orca_velocities`` (the avoidance vector ``u`` depends
+    non-linearly on the relative velocity, and the robot's own velocity is shared by all of its
+    half-planes). ``safety_space`` is the knob for a wider berth.
+
+    :param time_step: step of the env and of the first prediction [s] (the env's ``time_step``)
+    :param other_radius: radius assumed for every observed entity [m]
+    :param neighbor_dist: neighbour cut-off on the centre distance [m]
+    :param max_neighbors: maximum number of neighbours (nearest first)
+    :param time_horizon: ORCA time horizon [s]
+    :param safety_space: margin added to every radius [m]
+    """
+
+    def __init__(
+        self,
+        time_step: float = 0.25,
+        other_radius: float = 0.3,
+        neighbor_dist: float = 10.0,
+        max_neighbors: int = 10,
+        time_horizon: float = 5.0,
+        safety_space: float = 0.1,
+    ) -> None:
+        super().__init__(time_step, other_radius)
+        self.neighbor_dist = _check_non_negative("neighbor_dist", neighbor_dist)
+        if isinstance(max_neighbors, bool) or not isinstance(max_neighbors, int) or max_neighbors < 0:
+            raise ValueError(f"max_neighbors={max_neighbors!r} is not allowed; expected an integer >= 0")
+        self.max_neighbors = max_neighbors
+        self.time_horizon = _check_positive("time_horizon", time_horizon)
+        self.safety_space = _check_non_negative("safety_space", safety_space)
+
+    def _plan(self, scene: ObservedScene) -> np.ndarray:
+        n = scene.n
+        pref = np.zeros((n, 2))
+        pref[0] = goal_velocity(scene.goal, scene.v_pref, self.time_step)
+        radius = np.full(n, self.other_radius + self.safety_space)
+        radius[0] = scene.radius + self.safety_space
+        update = np.zeros(n, dtype=bool)
+        update[0] = True
+        velocity = orca_velocities(
+            scene.position,
+            scene.velocity,
+            pref,
+            radius,
+            np.full(n, scene.v_pref),
+            np.ones((n, n), dtype=bool),
+            update,
+            self.neighbor_dist,
+            self.max_neighbors,
+            self.time_horizon,
+            self.time_step,
+        )
+        return velocity[0]
+
+
+class SocialForceRobotController(_ObservationController):
+    """Every robot follows the social force model towards its goal, repelled by the entities it observes.
+
+    ``v <- clip(v + dt (KI (v_goal - v) + sum_k A exp((r + r_k - d_k) / B) n_k), v_pref)`` with the robot's
+    current velocity ``v`` from ``ego[2:4]`` (``multicrowdnav.humans.social_force_velocities``, the model
+    the humans use). ``v_goal`` is the preferred velocity of the module docstring.
+
+    :param time_step: integration step, the env's ``time_step`` [s]
+    :param other_radius: radius assumed for every observed entity [m]
+    :param a: repulsion strength A [m/s^2]
+    :param b: repulsion range B [m]
+    :param ki: goal attraction gain KI [1/s]
+    """
+
+    def __init__(
+        self,
+        time_step: float = 0.25,
+        other_radius: float = 0.3,
+        a: float = 2.0,
+        b: float = 1.0,
+        ki: float = 1.0,
+    ) -> None:
+        super().__init__(time_step, other_radius)
+        self.a = _check_non_negative("a", a)
+        self.b = _check_positive("b", b)
+        self.ki = _check_non_negative("ki", ki)
+
+    def _plan(self, scene: ObservedScene) -> np.ndarray:
+        n = scene.n
+        pref = np.zeros((n, 2))
+        pref[0] = goal_velocity(scene.goal, scene.v_pref, self.time_step)
+        radius = np.full(n, self.other_radius)
+        radius[0] = scene.radius
+        update = np.zeros(n, dtype=bool)
+        update[0] = True
+        velocity = social_force_velocities(
+            scene.position,
+            scene.velocity,
+            pref,
+            radius,
+            np.full(n, scene.v_pref),
+            np.ones((n, n), dtype=bool),
+            update,
+            a=self.a,
+            b=self.b,
+            ki=self.ki,
+            time_step=self.time_step,
+        )
+        return velocity[0]
