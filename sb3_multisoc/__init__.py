@@ -1,6 +1,6 @@
 """sb3-multisoc: Stable-Baselines3 plugin for multi-robot social navigation on MultiCrowdNav.
 
-Importing the package registers ``"MultiSocPolicy"`` as a RecurrentPPO policy alias::
+Importing the package registers ``"MultiSocPolicy"`` and ``"AttnGraphPolicy"`` as RecurrentPPO policy aliases::
 
     import sb3_multisoc
     from sb3_contrib import RecurrentPPO
@@ -11,20 +11,25 @@ Importing the package registers ``"MultiSocPolicy"`` as a RecurrentPPO policy al
 
 from sb3_contrib import RecurrentPPO
 
+from .attngraph import AttnGraphExtractor, AttnGraphPolicy
 from .callbacks import GumbelTemperatureCallback, gumbel_temperature
-from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy
+from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy, RecurrentGraphPolicy
 from .vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
 
 __version__ = "0.1.0"
 
 RecurrentPPO.policy_aliases["MultiSocPolicy"] = MultiSocPolicy
+RecurrentPPO.policy_aliases["AttnGraphPolicy"] = AttnGraphPolicy
 
 __all__ = [
     "ARCHITECTURES",
+    "AttnGraphExtractor",
+    "AttnGraphPolicy",
     "GumbelTemperatureCallback",
     "MultiRobotVecEnv",
     "MultiSocExtractor",
     "MultiSocPolicy",
+    "RecurrentGraphPolicy",
     "gumbel_temperature",
     "make_vec_env",
     "make_vec_normalize",

@@ -162,22 +162,26 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         return adjacency.detach()
 
 
-class MultiSocPolicy(RecurrentActorCriticPolicy):
-    """MultiSoc for RecurrentPPO: ``RecurrentPPO("MultiSocPolicy", env)`` once ``sb3_multisoc`` is imported.
+class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
+    """Graph features extractor -> RNN shared by actor and critic -> Gaussian actor and value heads.
+
+    The base of :class:`MultiSocPolicy` and :class:`~sb3_multisoc.attngraph.AttnGraphPolicy`. Subclasses set
+    :attr:`extractor_class`, the size presets :attr:`architectures` (the keys passed to the extractor, plus
+    ``rnn_hidden`` and ``head_width``), and may add extractor arguments in :meth:`_extra_extractor_kwargs`.
+    The RNN is trained by both the actor and the critic losses (one optimizer, as in the paper).
 
     :param observation_space: MultiCrowdNav Dict observation space
     :param action_space: Box action space (velocity)
     :param lr_schedule: learning-rate schedule
-    :param architecture: ``"paper"`` or ``"compact"``: default sizes (see :data:`ARCHITECTURES`); any size can
-        also be given as its own keyword (``node_size``, ``n_head``, ``gat_width``, ``rnn_hidden``, ...)
+    :param architecture: name of a size preset; any size can also be given as its own keyword
     :param rnn_type: ``"gru"`` (the paper) or ``"lstm"``
-    :param gumbel_schedule: ``{"start", "base", "min"}`` temperatures followed by
-        :class:`~sb3_multisoc.callbacks.GumbelTemperatureCallback`; saved with the model
     :param activation_fn: activation of the actor and critic heads (Tanh, as in the paper)
-    :param sizes: architecture sizes overriding the preset
-    :param kwargs: other :class:`RecurrentActorCriticPolicy` arguments (``ortho_init``, ``log_std_init``,
-        ``optimizer_class``, ``optimizer_kwargs``, ...)
+    :param kwargs: sizes overriding the preset, then other :class:`RecurrentActorCriticPolicy` arguments
+        (``ortho_init``, ``log_std_init``, ``optimizer_class``, ``optimizer_kwargs``, ``net_arch``, ...)
     """
+
+    extractor_class: type[BaseFeaturesExtractor]
+    architectures: dict[str, dict[str, int]]
 
     def __init__(
         self,
@@ -186,62 +190,36 @@ class MultiSocPolicy(RecurrentActorCriticPolicy):
         lr_schedule: Schedule,
         architecture: str = "paper",
         rnn_type: str = "gru",
-        gumbel_schedule: dict[str, float] | None = None,
         activation_fn: type[nn.Module] = nn.Tanh,
-        node_hidden: int | None = None,
-        node_size: int | None = None,
-        n_head: int | None = None,
-        gat_hidden: int | None = None,
-        gat_width: int | None = None,
-        gat_heads: int | None = None,
-        ego_hidden: int | None = None,
-        embed_size: int | None = None,
-        rnn_hidden: int | None = None,
-        head_width: int | None = None,
         **kwargs: Any,
     ) -> None:
         _check_observation_space(observation_space)
-        if architecture not in ARCHITECTURES:
-            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(ARCHITECTURES)}")
+        if architecture not in self.architectures:
+            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(self.architectures)}")
         if rnn_type not in ("gru", "lstm"):
             raise ValueError(f"rnn_type={rnn_type!r} is not allowed; choose 'gru' or 'lstm'")
-        given = {
-            "node_hidden": node_hidden, "node_size": node_size, "n_head": n_head, "gat_hidden": gat_hidden,
-            "gat_width": gat_width, "gat_heads": gat_heads, "ego_hidden": ego_hidden, "embed_size": embed_size,
-            "rnn_hidden": rnn_hidden, "head_width": head_width,
-        }
-        sizes = dict(ARCHITECTURES[architecture])
-        for name, value in given.items():
+        sizes = dict(self.architectures[architecture])
+        for name in list(sizes):
+            value = kwargs.pop(name, None)
             if value is not None:
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ValueError(f"{name}={value!r} must be a positive integer")
                 sizes[name] = value
-        schedule = {**DEFAULT_GUMBEL_SCHEDULE, **(gumbel_schedule or {})}
-        unknown = set(schedule) - set(DEFAULT_GUMBEL_SCHEDULE)
-        if unknown:
-            raise ValueError(f"gumbel_schedule has unknown keys {sorted(unknown)}; allowed: start, base, min")
-        if not 0 < schedule["min"] <= schedule["base"] <= schedule["start"]:
-            raise ValueError(f"gumbel_schedule={schedule} must satisfy 0 < min <= base <= start")
         for forbidden in ("features_extractor_class", "shared_lstm", "enable_critic_lstm", "lstm_hidden_size"):
             if forbidden in kwargs:
-                raise ValueError(f"{forbidden} is set by MultiSocPolicy; use its own arguments instead")
+                raise ValueError(f"{forbidden} is set by {type(self).__name__}; use its own arguments instead")
         self.architecture = architecture
         self.rnn_type = rnn_type
-        self.gumbel_schedule = schedule
         self.sizes = sizes
-        extractor_kwargs = {
-            k: sizes[k]
-            for k in ("node_hidden", "node_size", "n_head", "gat_hidden", "gat_width", "gat_heads", "ego_hidden")
-        }
-        extractor_kwargs["embed_size"] = sizes["embed_size"]
-        extractor_kwargs["temperature"] = schedule["start"]
+        extractor_kwargs = {k: v for k, v in sizes.items() if k not in ("rnn_hidden", "head_width")}
+        extractor_kwargs.update(self._extra_extractor_kwargs())
         kwargs.setdefault("net_arch", {"pi": [sizes["head_width"]] * 2, "vf": [sizes["head_width"]] * 2})
         super().__init__(
             observation_space,
             action_space,
             lr_schedule,
             activation_fn=activation_fn,
-            features_extractor_class=MultiSocExtractor,
+            features_extractor_class=self.extractor_class,
             features_extractor_kwargs=extractor_kwargs,
             share_features_extractor=True,
             lstm_hidden_size=sizes["rnn_hidden"],
@@ -256,22 +234,20 @@ class MultiSocPolicy(RecurrentActorCriticPolicy):
         # the parent built the optimizer before the swap: rebuild it so the new RNN is trained
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
+    def _extra_extractor_kwargs(self) -> dict[str, Any]:
+        return {}
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         for key in ("features_extractor_class", "features_extractor_kwargs", "share_features_extractor",
                     "lstm_hidden_size", "n_lstm_layers", "shared_lstm", "enable_critic_lstm", "lstm_kwargs"):
             data.pop(key, None)
-        data.update(
-            architecture=self.architecture,
-            rnn_type=self.rnn_type,
-            gumbel_schedule=dict(self.gumbel_schedule),
-            **self.sizes,
-        )
+        data.update(architecture=self.architecture, rnn_type=self.rnn_type, **self.sizes)
         return data
 
     @property
-    def extractor(self) -> MultiSocExtractor:
-        return self.features_extractor  # type: ignore[return-value]
+    def extractor(self) -> BaseFeaturesExtractor:
+        return self.features_extractor
 
     # ------------------------------------------------------------------ recurrent core
     def _run_rnn(
@@ -350,6 +326,58 @@ class MultiSocPolicy(RecurrentActorCriticPolicy):
         values = self.value_net(self.mlp_extractor.forward_critic(latent))
         return values, distribution.log_prob(actions), distribution.entropy()
 
+
+
+class MultiSocPolicy(RecurrentGraphPolicy):
+    """MultiSoc for RecurrentPPO: ``RecurrentPPO("MultiSocPolicy", env)`` once ``sb3_multisoc`` is imported.
+
+    :param observation_space: MultiCrowdNav Dict observation space
+    :param action_space: Box action space (velocity)
+    :param lr_schedule: learning-rate schedule
+    :param architecture: ``"paper"`` or ``"compact"``: default sizes (see :data:`ARCHITECTURES`); any size can
+        also be given as its own keyword (``node_size``, ``n_head``, ``gat_width``, ``rnn_hidden``, ...)
+    :param rnn_type: ``"gru"`` (the paper) or ``"lstm"``
+    :param gumbel_schedule: ``{"start", "base", "min"}`` temperatures followed by
+        :class:`~sb3_multisoc.callbacks.GumbelTemperatureCallback`; saved with the model
+    :param kwargs: sizes and other :class:`RecurrentGraphPolicy` arguments
+    """
+
+    extractor_class = MultiSocExtractor
+    architectures = ARCHITECTURES
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        architecture: str = "paper",
+        rnn_type: str = "gru",
+        gumbel_schedule: dict[str, float] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        schedule = {**DEFAULT_GUMBEL_SCHEDULE, **(gumbel_schedule or {})}
+        unknown = set(schedule) - set(DEFAULT_GUMBEL_SCHEDULE)
+        if unknown:
+            raise ValueError(f"gumbel_schedule has unknown keys {sorted(unknown)}; allowed: start, base, min")
+        if not all(isinstance(v, (int, float)) for v in schedule.values()) or not (
+            0 < schedule["min"] <= schedule["base"] <= schedule["start"]
+        ):
+            raise ValueError(f"gumbel_schedule={schedule} must satisfy 0 < min <= base <= start")
+        self.gumbel_schedule = {k: float(v) for k, v in schedule.items()}
+        super().__init__(observation_space, action_space, lr_schedule, architecture, rnn_type, **kwargs)
+
+    def _extra_extractor_kwargs(self) -> dict[str, Any]:
+        return {"temperature": self.gumbel_schedule["start"]}
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["gumbel_schedule"] = dict(self.gumbel_schedule)
+        return data
+
+    @property
+    def extractor(self) -> MultiSocExtractor:
+        return self.features_extractor  # type: ignore[return-value]
+
     def _predict(
         self,
         observation: th.Tensor,
@@ -360,10 +388,6 @@ class MultiSocPolicy(RecurrentActorCriticPolicy):
         # deterministic actions also take the selector's argmax edges
         with self.extractor.deterministic_edges(deterministic):
             return super()._predict(observation, lstm_states, episode_starts, deterministic)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
-        """As :meth:`RecurrentActorCriticPolicy.predict`; ``deterministic=True`` also fixes the edges."""
-        return super().predict(observation, state, episode_start, deterministic)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -87,3 +87,21 @@ R3H10-demo:
     architecture: compact
   env_kwargs:
     mode: respawn
+
+# AttnGraph-style baseline (Liu et al. 2023) with the same PPO settings as MultiSoc
+R1H20-attngraph:
+  <<: *paper
+  env: R1H20
+  policy: AttnGraphPolicy
+  batch_size: 800
+  policy_kwargs:
+    architecture: paper
+  callback: null
+
+R5H20-attngraph:
+  <<: *paper
+  env: R5H20
+  policy: AttnGraphPolicy
+  policy_kwargs:
+    architecture: paper
+  callback: null
