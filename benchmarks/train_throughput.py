@@ -10,8 +10,8 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
 1. end-to-end training throughput: ``model.learn(rollouts * 4000)`` after a warm-up ``learn`` of
    ``--warmup-rollouts`` rollouts (their PPO updates run 1 epoch instead of 5: every code path is warmed at a
    fifth of the cost); agent-steps/s = ``num_timesteps`` delta / wall time (rollouts *and* PPO updates).
-   Timed rollouts: ``--rollouts`` for every policy, or by default 2 for compact and 1 for the two heavy policies
-   (one paper-size PPO update takes over a minute on 2 cores; this keeps the default run near 5 minutes).
+   Default: 1 warm-up and 2 timed rollouts (8000 agent-steps) per policy; the whole run takes about 3 minutes
+   on an idle 2-core machine (the paper-size PPO updates, about 35 s each, dominate).
    The wall time is split into rollout collection (a callback timing ``_on_rollout_start`` ->
    ``_on_rollout_end``, bootstrap value and GAE included) and PPO updates (``model.train`` timed by a
    wrapper); the rest of ``learn`` (setup, logging) is ``overhead_s`` in the JSON. The table also gives the
@@ -30,7 +30,7 @@ after the run, since other processes on the machine distort every figure.
 
 Usage::
 
-    python benchmarks/train_throughput.py [--rollouts N] [--warmup-rollouts 1] [--threads 2]
+    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 2]
         [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--json]
 
 Targets (2-core CPU): MultiSoc compact >= 3,000 agent-steps/s end to end, MultiSoc paper >= 300 agent-steps/s,
@@ -65,8 +65,6 @@ POLICIES: dict[str, tuple[str, dict[str, Any], str]] = {
     "lstm": ("MultiInputLstmPolicy", {}, "MultiInputLstm (stock)"),
 }
 
-#: timed rollouts per policy when --rollouts is not given
-DEFAULT_ROLLOUTS = {"compact": 2, "paper": 1, "lstm": 1}
 #: PPO epochs of the warm-up updates
 WARMUP_EPOCHS = 1
 
@@ -236,8 +234,7 @@ def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
         result["flops_b1"] = forward_flops(model.policy, obs1)
         result["latency_b80_ms"] = predict_latency_ms(model.policy, obs80, args.latency_reps)
         result["latency_b1_ms"] = predict_latency_ms(model.policy, obs1, args.latency_reps)
-        rollouts = args.rollouts if args.rollouts is not None else DEFAULT_ROLLOUTS[key]
-        result.update(measure_training(model, rollouts, args.warmup_rollouts))
+        result.update(measure_training(model, args.rollouts, args.warmup_rollouts))
     finally:
         env.close()
     return result
@@ -256,7 +253,7 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         f"env {meta['env']} x {meta['n_copies']} copies = {meta['num_envs']} sub-envs; rollout "
         f"{meta['n_steps']} x {meta['num_envs']} = {meta['rollout_size']} agent-steps; batch {meta['batch_size']}, "
         f"{meta['n_epochs']} epochs; {meta['warmup_rollouts']} warm-up rollout(s) ({meta['warmup_epochs']}-epoch "
-        f"update) then timed rollouts {meta['rollouts']}"
+        f"update) then {meta['rollouts']} timed rollout(s)"
     )
     print(
         "load average (1/5/15 min) before: " + "/".join(f"{x:.2f}" for x in meta["load_average_before"])
@@ -294,10 +291,7 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--rollouts", type=int, default=None,
-        help="timed rollouts, each followed by its update (default: compact 2, paper 1, lstm 1)",
-    )
+    parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts (each followed by its update)")
     parser.add_argument("--warmup-rollouts", type=int, default=1, help="rollouts of the untimed warm-up learn")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     parser.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
@@ -307,8 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
     args = parser.parse_args(argv)
-    bad_rollouts = args.rollouts is not None and args.rollouts < 1
-    if bad_rollouts or args.warmup_rollouts < 0 or args.threads < 1 or args.latency_reps < 1:
+    if args.rollouts < 1 or args.warmup_rollouts < 0 or args.threads < 1 or args.latency_reps < 1:
         parser.error("--rollouts, --threads and --latency-reps must be >= 1, --warmup-rollouts >= 0")
 
     th.set_num_threads(args.threads)
@@ -326,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
         "n_copies": args.n_copies,
         "num_envs": num_envs,
         "rollout_size": PPO_SETTINGS["n_steps"] * num_envs,
-        "rollouts": {r["policy"]: r["rollouts"] for r in results},
+        "rollouts": args.rollouts,
         "warmup_rollouts": args.warmup_rollouts,
         "warmup_epochs": WARMUP_EPOCHS,
         "load_average_before": load_before,

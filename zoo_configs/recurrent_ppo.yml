@@ -67,22 +67,23 @@ R2H0-tiny:
     robot_min_travel: 3.0
     max_steps: 40
 
-# the shipped demo model (sb3_multisoc/pretrained/demo.zip): compact MultiSoc, 3 robots among 10 ORCA humans
-R3H10-demo:
+# the shipped demo model (sb3_multisoc/pretrained/demo.zip): compact MultiSoc, 3 robots among 5 ORCA humans
+R3H5-demo:
   policy: MultiSocPolicy
-  env: R3H10
+  env: R3H5
   n_timesteps: !!float 3e6
   n_envs: 16
   n_steps: 50
   batch_size: 1200
   n_epochs: 5
-  learning_rate: !!float 1e-3
+  learning_rate: !!float 5e-4
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
+  normalize: true
   policy_kwargs:
     architecture: compact
   env_kwargs:

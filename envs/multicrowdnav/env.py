@@ -161,8 +161,9 @@ class MultiCrowdNavEnv(ParallelEnv):
         terms = self.scenario.reward(world, prev_goal_distance, self._predictions, self._sees)
         rewards_all = np.where(active, terms.reward, 0.0)
         self._robot_return += rewards_all
-        finished_now = active & (self.scenario.new_status(terms) != ACTIVE)
-        world.robot_status[finished_now] = self.scenario.new_status(terms)[finished_now]
+        status = self.scenario.new_status(terms)
+        finished_now = active & (status != ACTIVE)
+        world.robot_status[finished_now] = status[finished_now]
         truncate = world.step_count >= cfg.max_steps
 
         live = [self._agent_index[a] for a in self.agents]
