@@ -179,6 +179,27 @@ def make_actions(
 
 
 # ---------------------------------------------------------------------- checks
+_SCALARS = (str, bool, int, type(None))
+
+
+def _all_finite(value: Any) -> bool:
+    """True when every number inside ``value`` (dicts, lists, arrays, scalars) is finite (fast path)."""
+    t = type(value)
+    if t is float:
+        return math.isfinite(value)
+    if t in _SCALARS:
+        return True
+    if t is dict:
+        for item in value.values():
+            if not _all_finite(item):
+                return False
+        return True
+    if t is np.ndarray:
+        return value.dtype.kind not in "fc" or bool(np.isfinite(value.sum(dtype=np.complex128 if value.dtype.kind
+                                                                            == "c" else np.float64)))
+    return _nonfinite_path(value, "") is None
+
+
 def _nonfinite_path(value: Any, path: str) -> str | None:
     """Path of the first NaN/inf number inside ``value`` (dicts, lists, arrays, scalars), else None."""
     if isinstance(value, float):
@@ -202,6 +223,13 @@ def _nonfinite_path(value: Any, path: str) -> str | None:
             return path
         return None
     return f"{path} (unexpected type {type(value).__name__})"
+
+
+def check_finite(value: Any, name: str) -> str | None:
+    """None when every number in ``value`` is finite, else which one is not."""
+    if _all_finite(value):
+        return None
+    return f"{_nonfinite_path(value, name)} is not finite"
 
 
 def check_observations(

@@ -99,7 +99,7 @@ def run_episode(controller: Controller, env: MultiCrowdNavEnv, seed: int, episod
         actions = controller.act({agent: observations[agent] for agent in env.agents})
         observations, rewards, terminations, truncations, infos = env.step(actions)
         for agent, info in infos.items():
-            j = env._agent_index[agent]
+            j = env.robot_index(agent)
             returns[j] += rewards[agent]
             intrusions[j] += bool(info["intrusion"])
             if info["min_human_distance"] is not None:

@@ -160,3 +160,22 @@ def test_bad_arguments() -> None:
         make_vec_env("R2H2", n_copies=0)
     with pytest.raises(ValueError, match="num_cpus"):
         make_vec_env("R2H2", num_cpus=-1)
+
+
+def test_robot_finishing_on_the_time_limit_step_is_terminal_with_its_own_final_observation() -> None:
+    def steps_to_goal(max_steps: int):
+        venv = make_vec_env("R1H0", n_copies=1, seed=4, monitor=False, **{**EASY, "max_steps": max_steps})
+        obs = venv.reset()
+        for step in range(1, max_steps + 1):
+            obs, _, dones, infos = venv.step(goal_actions(obs))
+            if dones[0]:
+                return step, infos[0]
+        raise AssertionError("never done")
+
+    k, first = steps_to_goal(40)
+    assert first["final_status"] == "reached_goal" and k < 40
+    step, info = steps_to_goal(k)  # now the goal is reached exactly on the time-limit step
+    assert step == k
+    assert info["final_status"] == "reached_goal"
+    assert info["TimeLimit.truncated"] is False  # a real terminal transition: no bootstrap
+    assert np.linalg.norm(info["terminal_observation"]["ego"][4:6]) < 0.3

@@ -106,6 +106,10 @@ class MultiCrowdNavEnv(ParallelEnv):
         self._check_agent(agent)
         return self._action_space
 
+    def robot_index(self, agent: str) -> int:
+        """Entity index of a robot agent (``"robot_3"`` -> 3)."""
+        return self._check_agent(agent)
+
     def _check_agent(self, agent: str) -> int:
         if agent not in self._agent_index:
             raise KeyError(f"agent={agent!r} is not an agent of this env; allowed: {self.possible_agents}")
@@ -190,19 +194,21 @@ class MultiCrowdNavEnv(ParallelEnv):
                 infos[self.possible_agents[j]]["n_unobserved"] = int(n_unobserved[r])
             self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         else:
-            respawned = np.flatnonzero(finished_now)
-            if respawned.size:
-                terminal, _, _ = self._observe(respawned)
-                for r, j in enumerate(respawned):
+            finished = np.flatnonzero(finished_now)
+            if finished.size:
+                terminal, _, _ = self._observe(finished)
+                for r, j in enumerate(finished):
                     info = infos[self.possible_agents[j]]
                     info["robot_episode_done"] = True
                     info["final_status"] = info["status"]
                     info["episode_return"] = float(self._robot_return[j])
                     info["terminal_observation"] = {k: v[r] for k, v in terminal.items()}
-                    self.scenario.respawn_robot(world, int(j), self._rng)
-                    self._robot_return[j] = 0.0
-                    info["status"] = STATUS_NAMES[ACTIVE]
-                self._sense()
+                    if not truncate:  # at the time limit every robot ends here: nothing to respawn into
+                        self.scenario.respawn_robot(world, int(j), self._rng)
+                        self._robot_return[j] = 0.0
+                        info["status"] = STATUS_NAMES[ACTIVE]
+                if not truncate:
+                    self._sense()
             if truncate:
                 for j in live:
                     if not finished_now[j]:
