@@ -114,7 +114,8 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         "n_humans": n_humans,
         "scenario": scenario,
         "mode": str(rng.choice(["episode", "respawn"])),
-        "max_steps": int(np.exp(rng.uniform(0.0, math.log(300.0)))),
+        "max_steps": int(np.exp(rng.uniform(0.0, math.log(30.0)))) if rng.random() < 0.15 else int(
+            rng.integers(40, 301)),
         "max_observed": int(rng.integers(0, 41)) if rng.random() < 0.6 else 20,
         "n_predictions": 5 if rng.random() < 0.5 else int(rng.integers(0, 9)),
         "time_step": 0.25 if rng.random() < 0.7 else float(rng.uniform(0.05, 0.5)),
@@ -232,10 +233,25 @@ def check_finite(value: Any, name: str) -> str | None:
     return f"{_nonfinite_path(value, name)} is not finite"
 
 
+def check_infos(infos: dict[str, dict[str, Any]]) -> str | None:
+    """:func:`check_finite` for step infos, skipping ``terminal_observation`` (checked as an observation)."""
+    for agent, info in infos.items():
+        for key, value in info.items():
+            t = type(value)
+            if t is float:
+                if not math.isfinite(value):
+                    return f"infos.{agent}.{key}={value} is not finite"
+            elif t in _SCALARS or key == "terminal_observation":
+                continue
+            elif not _all_finite(value):
+                return f"{_nonfinite_path(value, f'infos.{agent}.{key}')} is not finite"
+    return None
+
+
 def check_observations(
     observations: dict[str, dict[str, np.ndarray]], space: Any, expected_agents: list[str] | None = None
 ) -> str | None:
-    """Vectorised version of ``space.contains`` for every agent plus finiteness and mask consistency.
+    """Vectorised ``space.contains`` for every agent, plus finiteness and mask consistency.
 
     :return: a description of the first problem, or None
     """
@@ -244,37 +260,39 @@ def check_observations(
     if not observations:
         return None
     agents = list(observations)
+    for a in agents:
+        if observations[a].keys() != space.spaces.keys():
+            return f"observation keys of {a}: {sorted(observations[a])}, space {sorted(space.spaces)}"
     stacked = {}
     for key, sub in space.spaces.items():
         try:
             arr = np.stack([observations[a][key] for a in agents])
-        except (KeyError, ValueError) as error:
-            return f"observation key {key!r}: {error}"
+        except ValueError as error:
+            return f"observation {key!r}: {error}"
         if arr.dtype != np.float32:
             return f"observation {key!r} has dtype {arr.dtype}"
         if arr.shape[1:] != sub.shape:
             return f"observation {key!r} has shape {arr.shape[1:]}, space {sub.shape}"
-        if not np.isfinite(arr).all():
+        # a float64 sum of float32 values is finite exactly when every value is
+        if not math.isfinite(float(arr.sum(dtype=np.float64))):
             bad = agents[int(np.flatnonzero(~np.isfinite(arr.reshape(len(agents), -1)).all(axis=1))[0])]
             return f"observation {key!r} of {bad} is not finite"
-        if np.any(arr < sub.low) or np.any(arr > sub.high):
+        if arr.size and (float(arr.min()) < float(sub.low.min()) or float(arr.max()) > float(sub.high.max())):
             return f"observation {key!r} outside [{sub.low.min()}, {sub.high.max()}]"
         stacked[key] = arr
-    if set(observations[agents[0]]) != set(space.spaces):
-        return f"observation keys {sorted(observations[agents[0]])}, space {sorted(space.spaces)}"
     mask = stacked["node_mask"]
-    if not np.all((mask == 0.0) | (mask == 1.0)):
+    filled = mask.astype(bool)
+    if not np.array_equal(mask, filled.astype(np.float32)):
         return "node_mask is not 0/1"
-    if not np.all(mask[:, 0] == 1.0):
+    if not filled[:, 0].all():
         return "slot 0 (the robot itself) is not filled"
-    empty = mask == 0.0
-    if np.any(stacked["nodes"][empty] != 0.0):
+    if not filled.all() and stacked["nodes"][~filled].any():
         return "padding node rows are not zero"
     vis = stacked["visibility"]
-    if np.any(vis.transpose(0, 2, 1)[empty] != 0.0) or np.any(vis[empty] != 0.0):
+    pair = filled[:, :, None] & filled[:, None, :]
+    if vis[~pair].any():
         return "visibility of padding slots is not zero"
-    diag = np.diagonal(vis, axis1=1, axis2=2)
-    if np.any(diag != mask):
+    if not np.array_equal(np.diagonal(vis, axis1=1, axis2=2), mask):
         return "visibility diagonal differs from node_mask"
     return None
 
@@ -319,6 +337,8 @@ class SoakResult:
     peak_rss_mb: float = 0.0
     envs_alive_after_release: int = 0
     seconds: float = 0.0
+    #: the slowest configurations: (seconds, steps, "R..H.." and mode)
+    slowest: list[tuple[float, int, str]] = field(default_factory=list)
 
     @property
     def steps_per_second(self) -> float:
@@ -341,6 +361,8 @@ class SoakResult:
             + " ".join(f"{v:.0f}" for v in self.rss_trace_mb) + ")",
             f"envs alive after release:     {self.envs_alive_after_release:,} of {self.configs:,}",
             f"throughput:                   {self.steps_per_second:,.0f} env steps/s ({self.seconds:.1f} s)",
+            "slowest configurations:       " + ", ".join(f"{name} {steps} steps in {sec:.1f} s"
+                                                         for sec, steps, name in self.slowest[:3]),
             f"failures:                     {self.failures}",
         ]
         for detail in self.failure_details:
@@ -410,9 +432,10 @@ def soak(
         space = env.observation_space(env.possible_agents[0])
         v_pref = float(config.robot.v_pref)
         is_orca = config.human.policy == "orca" and config.n_humans >= 2
-        n_episodes = int(rng.integers(1, 5))
+        n_episodes = int(rng.integers(1, 4))
         budget = min(max_config_steps, steps - result.steps)
         config_steps = 0
+        config_start = time.perf_counter()
         for episode in range(n_episodes):
             if config_steps >= budget:
                 break
@@ -422,7 +445,7 @@ def soak(
                 observations, infos = env.reset(seed=int(rng.integers(2**31)) if rng.random() < 0.8 else None)
                 result.episodes += 1
                 problem = check_observations(observations, space, env.possible_agents)
-                problem = problem or _nonfinite_path(infos, "reset infos")
+                problem = problem or check_finite(infos, "reset infos")
                 if problem:
                     fail(problem, overrides, episode, step_index)
                     break
@@ -445,21 +468,22 @@ def soak(
                     if problem is None and not (set(terminations) == set(truncations) == set(agents)):
                         problem = "terminations/truncations do not cover the live agents"
                     if problem is None:
-                        problem = _nonfinite_path(infos, "infos")
+                        problem = check_infos(infos)
                     if problem is None:
+                        terminal = {}
                         for a, info in infos.items():
-                            terminal = info.get("terminal_observation")
-                            if terminal is not None:
-                                problem = check_observations({a: terminal}, space)
-                                if problem:
-                                    problem = f"terminal_observation: {problem}"
-                                    break
+                            if "terminal_observation" in info:
+                                terminal[a] = info["terminal_observation"]
                             if info.get("collision") is not None and (
                                 terminations.get(a) or info.get("robot_episode_done")
                             ):
                                 result.collisions += 1
                             if info.get("reached_goal") and (terminations.get(a) or info.get("robot_episode_done")):
                                 result.goals += 1
+                        if terminal:
+                            problem = check_observations(terminal, space)
+                            if problem:
+                                problem = f"terminal_observation: {problem}"
                     world = env.world
                     if problem is None and not (np.isfinite(world.position).all() and np.isfinite(
                             world.velocity).all() and np.isfinite(world.heading).all()):
@@ -493,6 +517,9 @@ def soak(
                      episode, step_index)
                 break
         del env
+        name = f"R{config.n_robots}H{config.n_humans} {config.mode} {config.human.policy}"
+        result.slowest.append((time.perf_counter() - config_start, config_steps, name))
+        result.slowest = sorted(result.slowest, reverse=True)[:10]
         if progress_every and time.perf_counter() - last_print > progress_every:
             last_print = time.perf_counter()
             rate = result.steps / (last_print - start)

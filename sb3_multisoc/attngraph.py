@@ -16,7 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from .layers import MASKED_LOGIT, mlp
+from .layers import MASKED_LOGIT, forward_in_size_buckets, mlp
 from .policies import RecurrentGraphPolicy, _check_observation_space
 
 #: size presets; ``paper`` follows CrowdNav++'s AttnGraph (embeddings 64, attention 64, GRU 128, heads 256)
@@ -66,11 +66,14 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
         self.embed_size = embed_size
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        return forward_in_size_buckets(observations, self._forward)
+
+    def _forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        robot = self.robot_mlp(observations["ego"])
         mask = observations["node_mask"][:, 1:]  # the crowd: every slot but the robot's own
-        filled = mask.amax(dim=0) > 0
-        n_keep = int(filled.nonzero().max().item()) + 1 if bool(filled.any()) else 1  # trim batch-wide padding
-        mask = mask[:, :n_keep]
-        crowd = observations["nodes"][:, 1 : 1 + n_keep, : self.n_trajectory]
+        if mask.shape[1] == 0:  # nobody observed in the whole group
+            return th.cat([robot.new_zeros(robot.shape[0], self.embed_size), robot], dim=-1)
+        crowd = observations["nodes"][:, 1:, : self.n_trajectory]
         batch, n_nodes, _ = crowd.shape
         valid = mask > 0
         pair = valid.unsqueeze(1) & valid.unsqueeze(2)  # (B, N, N)
@@ -80,7 +83,6 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
         scores = (q @ k.transpose(-1, -2) / math.sqrt(head)).masked_fill(~pair.unsqueeze(1), MASKED_LOGIT)
         attended = self.hh_out((th.softmax(scores, dim=-1) @ v).transpose(1, 2).reshape(batch, n_nodes, -1))
         attended = attended + h  # residual: an entity that sees nobody keeps its own embedding
-        robot = self.robot_mlp(observations["ego"])
         query = self.query(robot).unsqueeze(1)  # (B, 1, node_size)
         keys, values = self.key_value(attended).split([attended.shape[-1], self.embed_size], dim=-1)
         logits = (query @ keys.transpose(1, 2)).squeeze(1) / math.sqrt(keys.shape[-1])

@@ -7,6 +7,7 @@ policy), ``H`` heads. A ``visibility`` entry ``[b, i, j] = 1`` means node ``i`` 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch as th
 from torch import nn
@@ -35,6 +36,46 @@ def hard_gumbel_softmax(
     index = logits.argmax(dim=dim, keepdim=True)
     hard = th.zeros_like(logits).scatter_(dim, index, 1.0)
     return hard - soft.detach() + soft, hard
+
+
+def forward_in_size_buckets(
+    observations: dict[str, th.Tensor], fn: Callable[[dict[str, th.Tensor]], th.Tensor]
+) -> th.Tensor:
+    """Apply ``fn`` to groups of samples with similar numbers of filled node slots, each cut to its size.
+
+    Observations fill their node slots nearest first, so a sample with ``k`` filled slots only needs the
+    first ``k``; most samples fill few of them. Samples are grouped by the power of two at or above their
+    last filled slot and each group is cut to that many slots, which is exact when ``fn`` is invariant to
+    trailing padding (tested) and saves most of the work on padding.
+
+    :param observations: batched MultiCrowdNav observations (``node_mask`` (B, N))
+    :param fn: per-sample computation on a batch of observations, returning (B', ...)
+    :return: ``fn``'s outputs in the original sample order
+    """
+    mask = observations["node_mask"] > 0
+    n_slots = mask.shape[1]
+    positions = th.arange(1, n_slots + 1, device=mask.device)
+    needed = (mask * positions).amax(dim=1).clamp_min(1)  # last filled slot + 1 (at least the ego slot)
+    size = th.clamp(2 ** th.ceil(th.log2(needed.to(th.float32))).to(th.long), max=n_slots)
+    sizes = th.unique(size).tolist()
+    if len(sizes) == 1:
+        return fn(_cut(observations, slice(None), sizes[0]))
+    order, parts = [], []
+    for k in sizes:
+        index = (size == k).nonzero(as_tuple=True)[0]
+        order.append(index)
+        parts.append(fn(_cut(observations, index, k)))
+    return th.cat(parts)[th.argsort(th.cat(order))]
+
+
+def _cut(observations: dict[str, th.Tensor], index: slice | th.Tensor, n_keep: int) -> dict[str, th.Tensor]:
+    """Samples ``index`` of a batch, keeping the first ``n_keep`` node slots."""
+    return {
+        "ego": observations["ego"][index],
+        "nodes": observations["nodes"][index, :n_keep],
+        "node_mask": observations["node_mask"][index, :n_keep],
+        "visibility": observations["visibility"][index, :n_keep, :n_keep],
+    }
 
 
 def mlp(sizes: list[int], activation: type[nn.Module] = nn.ReLU, last_activation: bool = True) -> nn.Sequential:

@@ -25,7 +25,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from .layers import CrowdCoordinator, EdgeSelector, mlp
+from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
 
 #: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
 ARCHITECTURES: dict[str, dict[str, int]] = {
@@ -75,8 +75,9 @@ class MultiSocExtractor(BaseFeaturesExtractor):
     """Edge-Selector + Crowd Coordinator + Intrinsic Coordinator -> ``v_const`` (width ``2 * embed_size``).
 
     Only the ego row of the graph is computed past the shared node attention (a one-layer GAT read at the
-    ego node depends only on the ego's neighbourhood), and node slots that are padding in the whole batch
-    are cut off; both shortcuts are exact (see the tests).
+    ego node depends only on the ego's neighbourhood), and samples are processed in groups cut to the node
+    slots they fill (:func:`~sb3_multisoc.layers.forward_in_size_buckets`); both shortcuts are exact (see
+    the tests).
 
     :param observation_space: MultiCrowdNav observation space
     :param node_hidden: hidden width of the node MLP
@@ -127,7 +128,9 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             self.stochastic_edges = previous
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        return self.forward_rows(observations, EGO_ROW)[:, 0]
+        return forward_in_size_buckets(
+            observations, lambda part: self.forward_rows(part, EGO_ROW, trim=False)[:, 0]
+        )
 
     def forward_rows(self, observations: dict[str, th.Tensor], rows: slice, trim: bool = True) -> th.Tensor:
         """``v_const`` for the given node rows: (B, R, 2 * embed_size). The policy uses the ego row.

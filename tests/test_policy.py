@@ -91,6 +91,19 @@ def test_ego_row_shortcut_and_trimming_are_exact(env_space, observations) -> Non
     th.testing.assert_close(trimmed, full, rtol=0, atol=1e-6)
 
 
+def test_size_buckets_are_exact_with_lonely_robots(env_space, observations) -> None:
+    extractor = make_extractor(env_space)
+    lonely = {k: v.clone() for k, v in observations.items()}
+    lonely["node_mask"][:5, 1:] = 0.0  # five robots that see nobody: a bucket of one slot
+    lonely["nodes"][:5, 1:] = 0.0
+    lonely["visibility"][:5, 1:, :] = 0.0
+    lonely["visibility"][:5, :, 1:] = 0.0
+    with th.no_grad(), extractor.deterministic_edges():
+        full = extractor.forward_rows(lonely, slice(None), trim=False)[:, 0]
+        bucketed = extractor(lonely)
+    th.testing.assert_close(bucketed, full, rtol=0, atol=1e-6)
+
+
 def test_padding_invariance(env_space, observations) -> None:
     extractor = make_extractor(env_space)
     extra = 9
