@@ -46,7 +46,9 @@ def forward_in_size_buckets(
     Observations fill their node slots nearest first, so a sample with ``k`` filled slots only needs the
     first ``k``; most samples fill few of them. Samples are grouped by the power of two at or above their
     last filled slot and each group is cut to that many slots, which is exact when ``fn`` is invariant to
-    trailing padding (tested) and saves most of the work on padding.
+    trailing padding (tested) and saves most of the work on padding. Samples with no filled slot at all
+    (real observations always fill slot 0, the ego; these are RecurrentPPO's sequence padding, whose
+    outputs are masked out of the loss) get zeros.
 
     :param observations: batched MultiCrowdNav observations (``node_mask`` (B, N))
     :param fn: per-sample computation on a batch of observations, returning (B', ...)
@@ -55,16 +57,24 @@ def forward_in_size_buckets(
     mask = observations["node_mask"] > 0
     n_slots = mask.shape[1]
     positions = th.arange(1, n_slots + 1, device=mask.device)
-    needed = (mask * positions).amax(dim=1).clamp_min(1)  # last filled slot + 1 (at least the ego slot)
-    size = th.clamp(2 ** th.ceil(th.log2(needed.to(th.float32))).to(th.long), max=n_slots)
-    sizes = th.unique(size).tolist()
-    if len(sizes) == 1:
+    needed = (mask * positions).amax(dim=1)  # last filled slot + 1; 0 for an all-padding sample
+    size = th.clamp(2 ** th.ceil(th.log2(needed.clamp_min(1).to(th.float32))).to(th.long), max=n_slots)
+    # all-padding samples (RecurrentPPO pads its sequences with zero observations) get zeros, not compute
+    size = th.where(needed > 0, size, th.zeros_like(size))
+    sizes = [k for k in th.unique(size).tolist() if k > 0]
+    if not sizes:
+        return fn(_cut(observations, slice(None), 1))
+    if len(sizes) == 1 and bool((size > 0).all()):
         return fn(_cut(observations, slice(None), sizes[0]))
     order, parts = [], []
     for k in sizes:
         index = (size == k).nonzero(as_tuple=True)[0]
         order.append(index)
         parts.append(fn(_cut(observations, index, k)))
+    empty = (size == 0).nonzero(as_tuple=True)[0]
+    if empty.numel():
+        order.append(empty)
+        parts.append(parts[0].new_zeros((empty.numel(), *parts[0].shape[1:])))
     return th.cat(parts)[th.argsort(th.cat(order))]
 
 

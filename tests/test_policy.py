@@ -104,6 +104,18 @@ def test_size_buckets_are_exact_with_lonely_robots(env_space, observations) -> N
     th.testing.assert_close(bucketed, full, rtol=0, atol=1e-6)
 
 
+def test_sequence_padding_samples_are_skipped(env_space, observations) -> None:
+    extractor = make_extractor(env_space)
+    padded = {k: v.clone() for k, v in observations.items()}
+    for value in padded.values():
+        value[-3:] = 0.0  # RecurrentPPO's sequence padding: all-zero observations
+    with th.no_grad(), extractor.deterministic_edges():
+        full = extractor.forward_rows(observations, slice(None), trim=False)[:, 0]
+        out = extractor(padded)
+    assert (out[-3:] == 0).all()
+    th.testing.assert_close(out[:-3], full[:-3], rtol=0, atol=1e-6)
+
+
 def test_padding_invariance(env_space, observations) -> None:
     extractor = make_extractor(env_space)
     extra = 9
