@@ -154,10 +154,10 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
     else:
         from .training import train
 
-        print("no shipped model: training a small MultiSoc on R2H0 (about a minute)")
-        run_dir = train(env="R2H0-tiny", seed=0, verbose=0, log_folder="logs/demo")
-        model_path = run_dir / "R2H0.zip"
-        env_id, env_kwargs = "R2H0", {"robot_area": 4.0, "robot_min_travel": 3.0, "max_steps": 40}
+        print("no shipped model: training a small MultiSoc on R1H0 (30k agent-steps, under a minute)")
+        run_dir = train(env="R1H0-quick", seed=0, verbose=0, log_folder="logs/demo")
+        model_path = run_dir / "R1H0.zip"
+        env_id, env_kwargs = "R1H0", {"robot_area": 4.0, "robot_min_travel": 3.0, "max_steps": 40}
         factory = lambda: ModelController.from_path(model_path)  # noqa: E731
     rows = {}
     for label, make in (("MultiSoc", factory), ("straight to goal", GoalSeekingController)):

@@ -106,3 +106,22 @@ R5H20-attngraph:
   policy_kwargs:
     architecture: paper
   callback: null
+
+# the demo's fallback when no model is shipped: learns to reach goals in about 30 s on 2 cores
+R1H0-quick:
+  policy: MultiSocPolicy
+  env: R1H0
+  n_timesteps: 30000
+  n_envs: 16
+  n_steps: 32
+  batch_size: 256
+  n_epochs: 4
+  learning_rate: !!float 3e-3
+  gamma: 0.95
+  policy_kwargs:
+    architecture: compact
+  env_kwargs:
+    mode: respawn
+    robot_area: 4.0
+    robot_min_travel: 3.0
+    max_steps: 40
