@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import deque
 from typing import Any
@@ -96,12 +95,11 @@ class MultiCrowdNavEnv(ParallelEnv):
         self._robot_return = np.zeros(cfg.n_robots)
 
     # ------------------------------------------------------------------ spaces
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - spaces are per env and immutable, as in PettingZoo
+    # the same space objects every call (no functools.lru_cache: on a method it would keep every env alive)
     def observation_space(self, agent: str) -> spaces.Dict:
         self._check_agent(agent)
         return self._observation_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         self._check_agent(agent)
         return self._action_space
