@@ -21,8 +21,9 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
 3. trainable parameters and FLOPs of one batch-1 ``policy.forward`` (features extractor + RNN + heads), counted
    with ``torch.utils.flop_counter.FlopCounterMode`` (matmul-type ops, 2 FLOPs per multiply-add). That counter
    has no formula for the fused CPU LSTM kernel, so LSTM FLOPs are added analytically (forward hooks); GRUs are
-   counted by the counter itself. The MultiSoc extractor trims padded node slots, so its FLOPs are those of the
-   benchmark observation used (robot 0 of copy 0 after ``reset``).
+   counted by the counter itself. The MultiSoc extractor cuts padded node slots, so its FLOPs depend on the
+   observation: those of robot 0 of copy 0 after ``reset`` (``MFLOP b1``), and the mean per sample of one
+   forward on all 80 reset observations (``MFLOP/s b80``).
 
 Torch runs ``--threads`` intra-op threads (default 2, the cores of the reference machine); the script prints
 the count torch reports (SB3 would otherwise leave torch's own default in place) and the load average before and
@@ -232,6 +233,7 @@ def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
         obs1 = {k: v[:1] for k, v in obs80.items()}
         env.seed(args.seed)  # the probe reset above used the seed: give it back to learn()'s first reset
         result["flops_b1"] = forward_flops(model.policy, obs1)
+        result["flops_per_sample_b80"] = forward_flops(model.policy, obs80) / env.num_envs
         result["latency_b80_ms"] = predict_latency_ms(model.policy, obs80, args.latency_reps)
         result["latency_b1_ms"] = predict_latency_ms(model.policy, obs1, args.latency_reps)
         result.update(measure_training(model, args.rollouts, args.warmup_rollouts))
@@ -261,7 +263,7 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         + f"; whole run {meta['total_s']:.0f} s"
     )
     header = (
-        f"{'policy':<24}{'params':>11}{'MFLOP/fwd':>11}{'b80 ms':>9}{'b1 ms':>8}"
+        f"{'policy':<24}{'params':>11}{'MFLOP b1':>10}{'MFLOP/s b80':>12}{'b80 ms':>9}{'b1 ms':>8}"
         f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'cpu/wall':>9}  target"
     )
     print(header)
@@ -273,15 +275,17 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         else:
             verdict = f">= {target:,.0f} {'PASS' if r['agent_steps_per_s'] >= target else 'FAIL'}"
         print(
-            f"{r['label']:<24}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>11.2f}{r['latency_b80_ms']:>9.2f}"
+            f"{r['label']:<24}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>10.2f}"
+            f"{r['flops_per_sample_b80'] / 1e6:>12.2f}{r['latency_b80_ms']:>9.2f}"
             f"{r['latency_b1_ms']:>8.2f}{_fmt(r['agent_steps_per_s']):>13}{_fmt(r['rollout_agent_steps_per_s']):>15}"
             f"{_fmt(r['update_s_per_rollout'], 2):>15}{r['cpu_s'] / r['wall_s']:>9.2f}  {verdict}"
         )
     ratio = meta.get("flops_ratio_paper_over_compact")
     if ratio is not None:
         verdict = "PASS" if ratio >= FLOPS_RATIO_TARGET else "FAIL"
+        ratio80 = meta["flops_ratio_paper_over_compact_b80"]
         print(f"FLOPs per batch-1 forward, paper / compact: {ratio:.1f}x (target >= {FLOPS_RATIO_TARGET:.0f}x) "
-              f"{verdict}")
+              f"{verdict}; per sample in a batch of 80: {ratio80:.1f}x")
     print(
         "train a-s/s: agent-steps/s of learn() end to end (rollouts + PPO updates); rollout a-s/s: collection "
         "only; update s/roll: one PPO update (5 epochs over a rollout); cpu/wall: process CPU time / wall time of "
@@ -330,6 +334,9 @@ def main(argv: list[str] | None = None) -> int:
     by_key = {r["policy"]: r for r in results}
     if "compact" in by_key and "paper" in by_key:
         meta["flops_ratio_paper_over_compact"] = by_key["paper"]["flops_b1"] / by_key["compact"]["flops_b1"]
+        meta["flops_ratio_paper_over_compact_b80"] = (
+            by_key["paper"]["flops_per_sample_b80"] / by_key["compact"]["flops_per_sample_b80"]
+        )
     for key, target in TARGETS.items():
         if key in by_key:
             by_key[key]["target_agent_steps_per_s"] = target
