@@ -69,18 +69,17 @@ def peak_rss_mb() -> float:
 def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
     """Keyword overrides of a random *valid* configuration, weighted towards small (fast) ones.
 
-    About 1 draw in 30 is the largest setting (30 robots, 100 humans).
+    About 1 draw in 50 is the largest setting (30 robots, 100 humans); 70 % have 1-4 robots.
     """
-    u = rng.random()
-    if u < 0.03:
+    if rng.random() < 0.02:
         n_robots, n_humans = 30, 100
     else:
         r = rng.random()
-        n_robots = int(rng.integers(1, 5)) if r < 0.55 else int(rng.integers(5, 13)) if r < 0.87 else int(
-            rng.integers(13, 31))
+        n_robots = (int(rng.integers(1, 5)) if r < 0.7 else int(rng.integers(5, 13)) if r < 0.95
+                    else int(rng.integers(13, 31)))
         h = rng.random()
-        n_humans = 0 if h < 0.15 else int(rng.integers(1, 21)) if h < 0.62 else int(
-            rng.integers(21, 51)) if h < 0.9 else int(rng.integers(51, 101))
+        n_humans = (0 if h < 0.15 else int(rng.integers(1, 21)) if h < 0.65 else int(rng.integers(21, 51))
+                    if h < 0.9 else int(rng.integers(51, 101)))
     policy = str(rng.choice(HUMAN_POLICIES))
     scenario = "multi_robot" if n_humans == 0 and rng.random() < 0.7 else "circle_crossing"
     fov = 360.0 if rng.random() < 0.25 else 90.0 if rng.random() < 0.1 else float(rng.uniform(90.0, 360.0))
@@ -120,16 +119,20 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         "n_predictions": 5 if rng.random() < 0.5 else int(rng.integers(0, 9)),
         "time_step": 0.25 if rng.random() < 0.7 else float(rng.uniform(0.05, 0.5)),
         "robot_area": area,
-        "robot_min_travel": float(rng.uniform(0.0, min(8.0, 2.0 * math.sqrt(2.0) * area * 0.9))),
+        # near the limit (0.95 of the diagonal) spawning needs many tries: only sometimes
+        "robot_min_travel": float(rng.uniform(0.0, min(8.0, 2.0 * math.sqrt(2.0) * area * (
+            0.94 if rng.random() < 0.01 else 0.6)))),
         "finished_robot_motion": str(rng.choice(["goal_seeking", "stop", "constant_velocity"])),
         "robot": robot,
         "human": human,
     }
+    if n_humans > 50:
+        overrides["max_steps"] = max(overrides["max_steps"], 100)
     if rng.random() < 0.2:
         overrides["circle_radius"] = float(rng.uniform(3.0, 12.0))
         overrides["spawn_noise"] = float(rng.uniform(0.0, 2.0))
     if rng.random() < 0.1:
-        overrides["spawn_margin"] = float(rng.uniform(0.0, 1.0))
+        overrides["spawn_margin"] = float(rng.uniform(0.0, 0.6))
     return overrides
 
 
@@ -330,6 +333,7 @@ class SoakResult:
     orca_steps: int = 0
     orca_worst_overlap: float = 0.0
     orca_worst_where: str = ""
+    orca_worst_overrides: dict[str, Any] = field(default_factory=dict)
     orca_steps_overlap_over_1cm: int = 0
     rss_start_mb: float = 0.0
     rss_end_mb: float = 0.0
@@ -339,6 +343,8 @@ class SoakResult:
     seconds: float = 0.0
     #: the slowest configurations: (seconds, steps, "R..H.." and mode)
     slowest: list[tuple[float, int, str]] = field(default_factory=list)
+    #: overrides of the slowest configuration (to reproduce it)
+    slowest_overrides: dict[str, Any] = field(default_factory=dict)
 
     @property
     def steps_per_second(self) -> float:
@@ -363,6 +369,7 @@ class SoakResult:
             f"throughput:                   {self.steps_per_second:,.0f} env steps/s ({self.seconds:.1f} s)",
             "slowest configurations:       " + ", ".join(f"{name} {steps} steps in {sec:.1f} s"
                                                          for sec, steps, name in self.slowest[:3]),
+            f"slowest configuration:        {self.slowest_overrides}",
             f"failures:                     {self.failures}",
         ]
         for detail in self.failure_details:
@@ -432,7 +439,8 @@ def soak(
         space = env.observation_space(env.possible_agents[0])
         v_pref = float(config.robot.v_pref)
         is_orca = config.human.policy == "orca" and config.n_humans >= 2
-        n_episodes = int(rng.integers(1, 4))
+        # spawning 50+ humans is slow (rejection sampling): fewer, longer episodes there
+        n_episodes = 1 if config.n_humans > 50 else int(rng.integers(1, 4))
         budget = min(max_config_steps, steps - result.steps)
         config_steps = 0
         config_start = time.perf_counter()
@@ -442,7 +450,10 @@ def soak(
             kind = str(rng.choice(ACTION_KINDS))
             step_index = -1
             try:
-                observations, infos = env.reset(seed=int(rng.integers(2**31)) if rng.random() < 0.8 else None)
+                # the first reset is always seeded (an env starts from OS entropy); later ones sometimes continue
+                # the env's own stream, which keeps the whole soak reproducible from --seed
+                reset_seed = int(rng.integers(2**31)) if episode == 0 or rng.random() < 0.7 else None
+                observations, infos = env.reset(seed=reset_seed)
                 result.episodes += 1
                 problem = check_observations(observations, space, env.possible_agents)
                 problem = problem or check_finite(infos, "reset infos")
@@ -506,6 +517,7 @@ def soak(
                                 f"; worst in config {result.configs} (R{config.n_robots}H{config.n_humans}, "
                                 f"randomize_attributes={config.human.randomize_attributes}, step {step_index})"
                             )
+                            result.orca_worst_overrides = overrides
                     if result.steps in trace_marks:
                         result.rss_trace_mb.append(rss_mb())
                 else:
@@ -518,7 +530,10 @@ def soak(
                 break
         del env
         name = f"R{config.n_robots}H{config.n_humans} {config.mode} {config.human.policy}"
-        result.slowest.append((time.perf_counter() - config_start, config_steps, name))
+        elapsed = time.perf_counter() - config_start
+        if not result.slowest or elapsed > result.slowest[0][0]:
+            result.slowest_overrides = overrides
+        result.slowest.append((elapsed, config_steps, name))
         result.slowest = sorted(result.slowest, reverse=True)[:10]
         if progress_every and time.perf_counter() - last_print > progress_every:
             last_print = time.perf_counter()

@@ -40,8 +40,12 @@ def _check_range(
     """Raise ``ValueError`` unless ``value`` is a finite real number in the given interval."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{name}={value!r} must be a real number")
-    if not math.isfinite(value):
-        raise ValueError(f"{name}={value!r} must be finite")
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        finite = False
+    if not finite:
+        raise ValueError(f"{name}={value!r} must be finite and in range")
     lo_ok = low is None or (value >= low if low_inclusive else value > low)
     hi_ok = high is None or (value <= high if high_inclusive else value < high)
     if not (lo_ok and hi_ok):
@@ -59,7 +63,7 @@ def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
+    if not isinstance(value, str) or value not in choices:
         hint = difflib.get_close_matches(str(value), choices, n=1)
         extra = f" Did you mean {hint[0]!r}?" if hint else ""
         raise ValueError(f"{name}={value!r} is not allowed; choose one of {list(choices)}.{extra}")
@@ -390,6 +394,8 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
     if nested:
         _suggest_unknown(MultiCrowdNavConfig, set(nested), "")
     fields.update(top)
+    if "n_humans" in top:
+        _check_int("n_humans", top["n_humans"], 0, 5000)
     if "n_humans" in top and top["n_humans"] > 0 and "scenario" not in top:
         if fields.get("scenario") == "multi_robot":
             fields["scenario"] = "circle_crossing"

@@ -246,9 +246,13 @@ class MultiCrowdNavEnv(ParallelEnv):
                 if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
                     raise ValueError(f"action of {name} is {a.tolist()}; it must be finite (no NaN/inf)")
         velocity[[self._agent_index[name] for name in self.agents]] = stacked
-        speed = np.sqrt(np.einsum("ij,ij->i", velocity, velocity))
-        v_pref = world.v_pref[world.robots]
-        velocity *= (np.minimum(1.0, v_pref / np.maximum(speed, 1e-12)))[:, None]
+        # scale before the norm so that huge finite actions do not overflow to inf (and stop the robot)
+        largest = np.abs(velocity).max(axis=1, keepdims=True)
+        unit = velocity / np.maximum(largest, 1e-300)
+        norm = np.sqrt(np.einsum("ij,ij->i", unit, unit))[:, None]
+        speed = largest * norm
+        v_pref = world.v_pref[world.robots][:, None]
+        velocity = np.where(speed > v_pref, unit / np.maximum(norm, 1e-300) * v_pref, velocity)
         finished = world.robot_status != ACTIVE
         if finished.any():
             velocity[finished] = self._finished_robot_velocity(finished)

@@ -44,12 +44,13 @@ def _social_force(
             if dist == 0.0:
                 # coincident centres have no repulsion direction; skip rather than produce NaN
                 continue
-            magnitude = a * math.exp((radius[i] + radius[j] - dist) / b)
+            # the exponent is capped so that deep overlaps with a small B stay finite
+            magnitude = a * math.exp(min((radius[i] + radius[j] - dist) / b, 50.0))
             fx += magnitude * dx / dist
             fy += magnitude * dy / dist
         vx = velocity[i, 0] + fx * time_step
         vy = velocity[i, 1] + fy * time_step
-        speed = math.sqrt(vx * vx + vy * vy)
+        speed = math.hypot(vx, vy)
         if speed > max_speed[i]:
             vx *= max_speed[i] / speed
             vy *= max_speed[i] / speed

@@ -1,0 +1,112 @@
+"""Reproducibility of the command line: same command and seed, bit-identical numbers.
+
+* ``sb3-multisoc evaluate`` (a built-in controller and a trained ``.zip``) prints bit-identical JSON metrics
+  twice in a row and with ``--n-workers 1`` or ``2``, and writes the same numbers to its JSON file;
+* ``sb3-multisoc train`` with the same seed gives identical parameters after a short run, also when the
+  simulator copies step in worker processes (``--num-cpus 2``).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+TINY = ["--env", "R2H0-tiny", "--seed", "0", "--verbose", "0", "-n", "256"]
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", *args], cwd=cwd, capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+EPISODES = 3
+
+
+def _evaluate_json(model: str, cwd: Path, *extra: str) -> str:
+    return cli("evaluate", model, "--robots", "3", "--humans", "5", "--human-policy", "orca+sf", "--episodes",
+               str(EPISODES), "--seed", "77", "--max-steps", "40", "--format", "json", *extra, cwd=cwd).stdout.strip()
+
+
+def _assert_bit_identical(runs: dict[str, str]) -> None:
+    reference_name, reference = next(iter(runs.items()))
+    metrics = json.loads(reference)
+    assert metrics["n_episodes"] == EPISODES and metrics["n_robots"] == 3.0
+    for name, text in runs.items():
+        # the printed JSON holds repr() of every float: equal text means equal bits
+        assert text == reference, f"{name} differs from {reference_name}:\n{text}\n{reference}"
+
+
+def test_builtin_controller_evaluation_is_bit_identical(tmp_path: Path) -> None:
+    runs = {
+        "first": _evaluate_json("goal", tmp_path, "--out-dir", str(tmp_path / "a")),
+        "second": _evaluate_json("goal", tmp_path, "--out-dir", str(tmp_path / "b")),
+        "two workers": _evaluate_json("goal", tmp_path, "--n-workers", "2", "--no-save"),
+    }
+    _assert_bit_identical(runs)
+    # the files hold the same metrics as stdout (None for NaN in both)
+    name = "eval_goal_R3H5_orca-sf_seed77.json"
+    saved_a = json.loads((tmp_path / "a" / name).read_text())["metrics"]
+    saved_b = json.loads((tmp_path / "b" / name).read_text())["metrics"]
+    assert saved_a == saved_b == json.loads(runs["first"])
+    assert (tmp_path / "a" / name.replace(".json", ".csv")).read_text() == (
+        tmp_path / "b" / name.replace(".json", ".csv")).read_text()
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The same tiny training run twice, and once more with its copies in 2 worker processes."""
+    root = tmp_path_factory.mktemp("train")
+    out: dict[str, Path] = {}
+    for name, extra in (("a", []), ("b", []), ("cpus", ["--num-cpus", "2"])):
+        cli("train", *TINY, "-f", str(root / name), *extra, cwd=root)
+        out[name] = root / name / "recurrent_ppo" / "R2H0-tiny_1" / "R2H0.zip"
+        assert out[name].is_file()
+    return out
+
+
+def _state(path: Path):
+    from sb3_contrib import RecurrentPPO
+
+    import sb3_multisoc  # noqa: F401  (registers the policies)
+
+    return RecurrentPPO.load(path, device="cpu")
+
+
+def _assert_same_parameters(first: Path, second: Path) -> None:
+    import torch
+
+    a, b = _state(first), _state(second)
+    assert a.num_timesteps == b.num_timesteps
+    sa, sb = a.policy.state_dict(), b.policy.state_dict()
+    assert sa.keys() == sb.keys()
+    different = [k for k in sa if not torch.equal(sa[k], sb[k])]
+    assert not different, f"parameters differ: {different}"
+    # and the optimiser moved them: not trivially equal to a fresh initialisation
+    assert a.num_timesteps >= 256
+
+
+@pytest.mark.slow
+def test_training_with_the_same_seed_gives_identical_parameters(trained: dict[str, Path]) -> None:
+    _assert_same_parameters(trained["a"], trained["b"])
+
+
+@pytest.mark.slow
+def test_training_with_worker_processes_gives_the_same_parameters(trained: dict[str, Path]) -> None:
+    _assert_same_parameters(trained["a"], trained["cpus"])
+
+
+@pytest.mark.slow
+def test_trained_model_evaluation_is_bit_identical(trained: dict[str, Path], tmp_path: Path) -> None:
+    model = str(trained["a"])
+    runs = {
+        "first": _evaluate_json(model, tmp_path, "--no-save"),
+        "second": _evaluate_json(model, tmp_path, "--no-save"),
+        "two workers": _evaluate_json(model, tmp_path, "--n-workers", "2", "--no-save"),
+    }
+    _assert_bit_identical(runs)
