@@ -21,6 +21,7 @@ Both classes are their own picklable factories (``evaluate(..., n_workers=4)`` p
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -122,7 +123,7 @@ def _check_non_negative(name: str, value: float) -> float:
     return float(value)
 
 
-class _ObservationController:
+class _ObservationController(ABC):
     """Base of the per-robot classical controllers: ``act`` maps every observation to one velocity.
 
     :param time_step: step between observations and between current and first predicted positions [s]
@@ -133,7 +134,7 @@ class _ObservationController:
         self.time_step = _check_positive("time_step", time_step)
         self.other_radius = _check_non_negative("other_radius", other_radius)
 
-    def reset(self, agents: Sequence[str]) -> None:
+    def reset(self, agents: Sequence[str]) -> None:  # noqa: B027 - the Controller protocol's hook
         """Stateless: nothing to reset."""
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -153,8 +154,9 @@ class _ObservationController:
         scene = observed_scene(observation, self.time_step)
         return self._plan(scene).astype(np.float32)
 
+    @abstractmethod
     def _plan(self, scene: ObservedScene) -> np.ndarray:
-        raise NotImplementedError
+        """The robot's velocity (2,) [m/s] from its reconstructed scene (row 0 is the robot)."""
 
 
 class ORCARobotController(_ObservationController):
