@@ -222,7 +222,7 @@ def count_parameters(module: nn.Module) -> int:
 
 def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
     alias, policy_kwargs, label = POLICIES[key]
-    env = sb3_multisoc.make_vec_env(args.env, n_copies=args.n_copies, seed=args.seed)
+    env = sb3_multisoc.make_vec_env(args.env, n_copies=args.n_copies, seed=args.seed, num_cpus=args.num_cpus)
     try:
         model = RecurrentPPO(
             alias, env, policy_kwargs=policy_kwargs or None, seed=args.seed, device="cpu", verbose=0, **PPO_SETTINGS
@@ -248,8 +248,8 @@ def _fmt(value: float, digits: int = 0) -> str:
 
 def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     print(
-        f"torch {meta['torch']} on {meta['machine']}: {meta['torch_threads']} intra-op threads "
-        f"(--threads {meta['threads_requested']}), {meta['torch_interop_threads']} inter-op"
+        f"torch {meta['torch']} on {meta['machine']}: intra-op threads {meta['threads_requested']} (column thr), "
+        f"{meta['torch_interop_threads']} inter-op; simulator worker processes (--num-cpus): {meta['num_cpus']}"
     )
     print(
         f"env {meta['env']} x {meta['n_copies']} copies = {meta['num_envs']} sub-envs; rollout "
@@ -263,7 +263,7 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         + f"; whole run {meta['total_s']:.0f} s"
     )
     header = (
-        f"{'policy':<24}{'params':>11}{'MFLOP b1':>10}{'MFLOP/s b80':>12}{'b80 ms':>9}{'b1 ms':>8}"
+        f"{'policy':<24}{'thr':>4}{'params':>11}{'MFLOP b1':>10}{'MFLOP/s b80':>12}{'b80 ms':>9}{'b1 ms':>8}"
         f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'cpu/wall':>9}  target"
     )
     print(header)
@@ -275,7 +275,7 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         else:
             verdict = f">= {target:,.0f} {'PASS' if r['agent_steps_per_s'] >= target else 'FAIL'}"
         print(
-            f"{r['label']:<24}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>10.2f}"
+            f"{r['label']:<24}{r['threads']:>4}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>10.2f}"
             f"{r['flops_per_sample_b80'] / 1e6:>12.2f}{r['latency_b80_ms']:>9.2f}"
             f"{r['latency_b1_ms']:>8.2f}{_fmt(r['agent_steps_per_s']):>13}{_fmt(r['rollout_agent_steps_per_s']):>15}"
             f"{_fmt(r['update_s_per_rollout'], 2):>15}{r['cpu_s'] / r['wall_s']:>9.2f}  {verdict}"
@@ -297,7 +297,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts (each followed by its update)")
     parser.add_argument("--warmup-rollouts", type=int, default=1, help="rollouts of the untimed warm-up learn")
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+    parser.add_argument(
+        "--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts to measure (default 1 2)"
+    )
+    parser.add_argument(
+        "--num-cpus", type=int, default=0, help="simulator worker processes (make_vec_env num_cpus; 0: in process)"
+    )
     parser.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
     parser.add_argument("--env", default="R5H20", help="MultiCrowdNav env id")
     parser.add_argument("--n-copies", type=int, default=16, help="simulator copies (num_envs = copies x robots)")
@@ -305,19 +310,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
     args = parser.parse_args(argv)
-    if args.rollouts < 1 or args.warmup_rollouts < 0 or args.threads < 1 or args.latency_reps < 1:
+    if args.rollouts < 1 or args.warmup_rollouts < 0 or min(args.threads) < 1 or args.latency_reps < 1:
         parser.error("--rollouts, --threads and --latency-reps must be >= 1, --warmup-rollouts >= 0")
+    if args.num_cpus < 0:
+        parser.error(f"--num-cpus={args.num_cpus} must be >= 0")
 
-    th.set_num_threads(args.threads)
     load_before = os.getloadavg()
     start = time.perf_counter()
-    results = [run_policy(key, args) for key in args.policies]
+    results = []
+    for threads in args.threads:
+        th.set_num_threads(threads)
+        for key in args.policies:
+            results.append({**run_policy(key, args), "threads": th.get_num_threads()})
     num_envs = results[0]["num_envs"]
     meta: dict[str, Any] = {
         "torch": th.__version__,
         "machine": f"{platform.machine()} ({platform.processor() or platform.system()})",
         "threads_requested": args.threads,
-        "torch_threads": th.get_num_threads(),
+        "num_cpus": args.num_cpus,
         "torch_interop_threads": th.get_num_interop_threads(),
         "env": args.env,
         "n_copies": args.n_copies,
@@ -331,16 +341,16 @@ def main(argv: list[str] | None = None) -> int:
         "total_s": time.perf_counter() - start,
         **PPO_SETTINGS,
     }
-    by_key = {r["policy"]: r for r in results}
+    by_key = {r["policy"]: r for r in results if r["threads"] == results[0]["threads"]}
     if "compact" in by_key and "paper" in by_key:
         meta["flops_ratio_paper_over_compact"] = by_key["paper"]["flops_b1"] / by_key["compact"]["flops_b1"]
         meta["flops_ratio_paper_over_compact_b80"] = (
             by_key["paper"]["flops_per_sample_b80"] / by_key["compact"]["flops_per_sample_b80"]
         )
-    for key, target in TARGETS.items():
-        if key in by_key:
-            by_key[key]["target_agent_steps_per_s"] = target
-            by_key[key]["meets_target"] = by_key[key]["agent_steps_per_s"] >= target
+    for r in results:
+        if r["policy"] in TARGETS:
+            r["target_agent_steps_per_s"] = TARGETS[r["policy"]]
+            r["meets_target"] = r["agent_steps_per_s"] >= TARGETS[r["policy"]]
     if args.json:
         print(json.dumps({"meta": meta, "results": results}, indent=2))
     else:

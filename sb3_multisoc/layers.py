@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable
 
 import torch as th
+import torch.nn.functional as F
 from torch import nn
 
 #: finite stand-in for -inf in masked logits (keeps fully masked padded rows NaN-free)
@@ -39,7 +40,9 @@ def hard_gumbel_softmax(
 
 
 def forward_in_size_buckets(
-    observations: dict[str, th.Tensor], fn: Callable[[dict[str, th.Tensor]], th.Tensor]
+    observations: dict[str, th.Tensor],
+    fn: Callable[[dict[str, th.Tensor]], th.Tensor],
+    min_batch: int = 256,
 ) -> th.Tensor:
     """Apply ``fn`` to groups of samples with similar numbers of filled node slots, each cut to its size.
 
@@ -48,16 +51,22 @@ def forward_in_size_buckets(
     last filled slot and each group is cut to that many slots, which is exact when ``fn`` is invariant to
     trailing padding (tested) and saves most of the work on padding. Samples with no filled slot at all
     (real observations always fill slot 0, the ego; these are RecurrentPPO's sequence padding, whose
-    outputs are masked out of the loss) get zeros.
+    outputs are masked out of the loss) get zeros. Batches smaller than ``min_batch`` are one group cut to
+    their largest sample: there the cost of a call outweighs the padding saved.
 
     :param observations: batched MultiCrowdNav observations (``node_mask`` (B, N))
     :param fn: per-sample computation on a batch of observations, returning (B', ...)
+    :param min_batch: smallest batch that is split into groups
     :return: ``fn``'s outputs in the original sample order
     """
     mask = observations["node_mask"] > 0
     n_slots = mask.shape[1]
     positions = th.arange(1, n_slots + 1, device=mask.device)
     needed = (mask * positions).amax(dim=1)  # last filled slot + 1; 0 for an all-padding sample
+    if mask.shape[0] < min_batch:
+        # small batches (rollout steps) are dominated by per-call overhead: one call, cut to the largest sample
+        out = fn(_cut(observations, slice(None), max(1, int(needed.max()))))
+        return out * (needed > 0).view(-1, *([1] * (out.dim() - 1))).to(out.dtype)
     size = th.clamp(2 ** th.ceil(th.log2(needed.clamp_min(1).to(th.float32))).to(th.long), max=n_slots)
     # all-padding samples (RecurrentPPO pads its sequences with zero observations) get zeros, not compute
     size = th.where(needed > 0, size, th.zeros_like(size))
@@ -157,6 +166,52 @@ class EdgeSelector(nn.Module):
         adjacency = adjacency * (visibility[:, rows].amax(dim=-1, keepdim=True) > 0)
         return features, adjacency, hard
 
+    def forward_ego(
+        self, nodes: th.Tensor, visibility: th.Tensor, temperature: float | th.Tensor, stochastic: bool
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """The ego row's edges and the features of only the nodes a GAT read at the ego row needs.
+
+        Same values and gradients as ``forward(nodes, visibility, slice(0, 1), ...)`` followed by a GAT at
+        the ego row, at a fraction of the cost: keys and values are needed for every node, but queries and
+        attended features only for the ego and the (at most ``n_heads``) nodes it selects. An unselected node
+        enters the GAT with a zero weight on a masked score, so neither its value nor its gradient reaches
+        the output (the full computation sums exact zeros for it). Draws the same Gumbel noise as ``forward``
+        on the ego row.
+
+        :param nodes: (B, N, node_size) node embeddings
+        :param visibility: (B, N, N) 0/1
+        :param temperature: Gumbel temperature
+        :param stochastic: sample (training) or take the argmax (evaluation)
+        :return: ``(features, weights, index)``: (B, 1 + K, width) attended features of the ego then the
+            ``K = min(n_heads, N)`` candidate neighbours; (B, K) their straight-through edge weights (exactly
+            0 or 1 forward; 0 for a candidate that no head chose); (B, K) their node slots
+        """
+        batch, n_nodes, node_size = nodes.shape
+        width = self.n_heads * self.head_size
+        scale = math.sqrt(self.head_size)
+        weight, bias = self.qkv.weight, self.qkv.bias
+        key_value = F.linear(nodes, weight[width:], bias[width:])
+        k, v = key_value.view(batch, n_nodes, 2, self.n_heads, self.head_size).permute(2, 0, 3, 1, 4)
+        q_ego = F.linear(nodes[:, :1], weight[:width], bias[:width]).view(batch, 1, self.n_heads, self.head_size)
+        ego_scores = q_ego.transpose(1, 2) @ k.transpose(-1, -2) / scale  # (B, H, 1, N)
+        ego_visible = visibility[:, :1] > 0  # (B, 1, N)
+        logits = self.edge_logits(ego_scores.permute(0, 2, 3, 1)).permute(0, 1, 3, 2)  # (B, 1, H, N)
+        logits = logits.masked_fill(~ego_visible.unsqueeze(2), MASKED_LOGIT)
+        sample, hard = hard_gumbel_softmax(logits, temperature, stochastic)
+        mean = sample.mean(dim=2)[:, 0]  # (B, N)
+        hard_mean = hard.mean(dim=2)[:, 0]
+        adjacency = (hard_mean > 0).to(mean.dtype) + (mean - mean.detach())
+        adjacency = adjacency * ego_visible.any(dim=-1)  # a padded row has no edges
+        index = hard_mean.topk(min(self.n_heads, n_nodes), dim=-1).indices  # (B, K), the chosen nodes first
+        chosen = nodes.gather(1, index.unsqueeze(-1).expand(-1, -1, node_size))
+        q_chosen = F.linear(chosen, weight[:width], bias[:width]).view(batch, -1, self.n_heads, self.head_size)
+        q = th.cat([q_ego, q_chosen], dim=1).transpose(1, 2)  # (B, H, 1 + K, d)
+        rows = th.cat([th.zeros_like(index[:, :1]), index], dim=1)
+        visible = visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)) > 0  # (B, 1 + K, N)
+        scores = (q @ k.transpose(-1, -2) / scale).masked_fill(~visible.unsqueeze(1), MASKED_LOGIT)
+        features = self.out((th.softmax(scores, dim=-1) @ v).transpose(1, 2).reshape(batch, rows.shape[1], -1))
+        return features, adjacency.gather(1, index), index
+
 
 class CrowdCoordinator(nn.Module):
     """One graph-attention layer over the sampled sparse graph (paper Sec. "Crowd Coordinator").
@@ -192,6 +247,24 @@ class CrowdCoordinator(nn.Module):
         h = self.node_mlp(features)
         q = self.query(h[:, rows]).view(batch, -1, self.n_heads, self.head_size).transpose(1, 2)  # (B,H,R,d)
         k, v = self.key_value(h).view(batch, n_nodes, 2, self.n_heads, self.head_size).permute(2, 0, 3, 1, 4)
+        return self._attend(q, k, v, adjacency, batch)
+
+
+    def forward_ego(self, features: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        """The ego row's output from the ego's and its candidate neighbours' features only.
+
+        :param features: (B, 1 + K, in_size) features of the ego then of K candidate neighbours
+        :param weights: (B, K) straight-through edge weights of the candidates (0: not a neighbour)
+        :return: (B, 1, width), equal to :meth:`forward` at the ego row on the full graph
+        """
+        batch = features.shape[0]
+        h = self.node_mlp(features)
+        q = self.query(h[:, :1]).view(batch, 1, self.n_heads, self.head_size).transpose(1, 2)  # (B, H, 1, d)
+        k, v = self.key_value(h[:, 1:]).view(batch, -1, 2, self.n_heads, self.head_size).permute(2, 0, 3, 1, 4)
+        return self._attend(q, k, v, weights.unsqueeze(1), batch)
+
+    def _attend(self, q: th.Tensor, k: th.Tensor, v: th.Tensor, adjacency: th.Tensor, batch: int) -> th.Tensor:
+        """Neighbour-only attention: q (B, H, R, d), k and v (B, H, N, d), adjacency (B, R, N) -> (B, R, width)."""
         scores = q @ k.transpose(-1, -2) / math.sqrt(self.head_size)  # (B, H, R, N)
         weight = adjacency.unsqueeze(1)
         scores = scores.masked_fill(weight.detach() <= 0, MASKED_LOGIT)

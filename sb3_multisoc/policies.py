@@ -128,9 +128,23 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             self.stochastic_edges = previous
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        return forward_in_size_buckets(
-            observations, lambda part: self.forward_rows(part, EGO_ROW, trim=False)[:, 0]
+        return forward_in_size_buckets(observations, self.forward_ego)
+
+    def forward_ego(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """``v_const`` of the ego row, (B, 2 * embed_size), computing only what that row depends on.
+
+        Equals ``forward_rows(observations, EGO_ROW, trim=False)[:, 0]`` in value and gradient (tested): past
+        the node MLP and the selector's keys and values, only the ego and the nodes it selects are computed
+        (:meth:`~sb3_multisoc.layers.EdgeSelector.forward_ego`).
+        """
+        node_mask = observations["node_mask"]
+        visibility = observations["visibility"] * node_mask.unsqueeze(1) * node_mask.unsqueeze(2)
+        embedded = self.node_mlp(observations["nodes"])
+        attended, weights, _ = self.edge_selector.forward_ego(
+            embedded, visibility, self.temperature, self.stochastic_edges
         )
+        crowd = self.crowd_embed(self.crowd_coordinator.forward_ego(attended, weights))[:, 0]
+        return th.cat([crowd, self.intrinsic_coordinator(observations["ego"])], dim=-1)
 
     def forward_rows(self, observations: dict[str, th.Tensor], rows: slice, trim: bool = True) -> th.Tensor:
         """``v_const`` for the given node rows: (B, R, 2 * embed_size). The policy uses the ego row.

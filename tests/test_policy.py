@@ -16,6 +16,7 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 import sb3_multisoc
 from multicrowdnav import MultiCrowdNavEnv
 from sb3_multisoc.callbacks import GumbelTemperatureCallback, gumbel_temperature
+from sb3_multisoc.layers import forward_in_size_buckets
 from sb3_multisoc.policies import MultiSocExtractor, MultiSocPolicy, count_parameters
 from sb3_multisoc.vec_env import make_vec_env
 
@@ -91,7 +92,43 @@ def test_ego_row_shortcut_and_trimming_are_exact(env_space, observations) -> Non
     th.testing.assert_close(trimmed, full, rtol=0, atol=1e-6)
 
 
-def test_size_buckets_are_exact_with_lonely_robots(env_space, observations) -> None:
+
+@pytest.mark.parametrize("n_head", [1, 4])
+@pytest.mark.parametrize("stochastic", [False, True])
+def test_sparse_ego_path_equals_the_full_graph_in_value_and_gradient(
+    env_space, observations, n_head: int, stochastic: bool
+) -> None:
+    """forward_ego (only the ego's selected neighbours past the keys/values) == the full graph at the ego row."""
+    extractor = make_extractor(env_space, n_head=n_head).train()
+    extractor.stochastic_edges = stochastic
+    lonely = {k: v.clone() for k, v in observations.items()}
+    lonely["node_mask"][:3, 1:] = 0.0  # robots that see nobody: no edges beyond the ego
+    lonely["visibility"][:3, 0, 1:] = 0.0
+    results = []
+    for path in ("full", "sparse"):
+        extractor.zero_grad()
+        th.manual_seed(123)  # the same Gumbel noise for both paths
+        if path == "full":
+            # Gumbel noise is drawn per computed row: with noise, compare with the full graph read at the ego
+            # row (itself equal to the all-rows graph, see the test above)
+            rows = slice(0, 1) if stochastic else slice(None)
+            out = extractor.forward_rows(lonely, rows, trim=False)[:, 0]
+        else:
+            out = extractor.forward_ego(lonely)
+        (out * th.linspace(-1, 1, out.shape[-1])).pow(2).sum().backward()
+        grads = {name: p.grad.clone() for name, p in extractor.named_parameters() if p.grad is not None}
+        results.append((out.detach(), grads))
+    (full, full_grads), (sparse, sparse_grads) = results
+    th.testing.assert_close(sparse, full, rtol=0, atol=1e-5)
+    assert set(sparse_grads) == set(full_grads)
+    for name, grad in full_grads.items():
+        th.testing.assert_close(sparse_grads[name], grad, rtol=1e-4, atol=1e-5, msg=f"gradient of {name}")
+    if n_head > 1:  # with one edge per node the GAT's softmax is 1 whatever the weight: no selector gradient
+        assert full_grads["edge_selector.edge_logits.weight"].abs().sum() > 0
+
+
+@pytest.mark.parametrize("min_batch", [1, 10**6], ids=["buckets", "one-group"])
+def test_size_buckets_are_exact_with_lonely_robots(env_space, observations, min_batch: int) -> None:
     extractor = make_extractor(env_space)
     lonely = {k: v.clone() for k, v in observations.items()}
     lonely["node_mask"][:5, 1:] = 0.0  # five robots that see nobody: a bucket of one slot
@@ -100,18 +137,20 @@ def test_size_buckets_are_exact_with_lonely_robots(env_space, observations) -> N
     lonely["visibility"][:5, :, 1:] = 0.0
     with th.no_grad(), extractor.deterministic_edges():
         full = extractor.forward_rows(lonely, slice(None), trim=False)[:, 0]
-        bucketed = extractor(lonely)
+        bucketed = forward_in_size_buckets(lonely, extractor.forward_ego, min_batch=min_batch)
+        assert extractor(lonely).shape == full.shape
     th.testing.assert_close(bucketed, full, rtol=0, atol=1e-6)
 
 
-def test_sequence_padding_samples_are_skipped(env_space, observations) -> None:
+@pytest.mark.parametrize("min_batch", [1, 10**6], ids=["buckets", "one-group"])
+def test_sequence_padding_samples_are_skipped(env_space, observations, min_batch: int) -> None:
     extractor = make_extractor(env_space)
     padded = {k: v.clone() for k, v in observations.items()}
     for value in padded.values():
         value[-3:] = 0.0  # RecurrentPPO's sequence padding: all-zero observations
     with th.no_grad(), extractor.deterministic_edges():
         full = extractor.forward_rows(observations, slice(None), trim=False)[:, 0]
-        out = extractor(padded)
+        out = forward_in_size_buckets(padded, extractor.forward_ego, min_batch=min_batch)
     assert (out[-3:] == 0).all()
     th.testing.assert_close(out[:-3], full[:-3], rtol=0, atol=1e-6)
 
