@@ -184,6 +184,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         tensorboard=args.tensorboard,
         progress=args.progress,
         num_cpus=args.num_cpus,
+        num_threads=args.num_threads,
         verbose=args.verbose,
         argv=list(argv),
     )
@@ -260,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("-tb", "--tensorboard", action="store_true", help="also log to TensorBoard")
     tr.add_argument("--progress", action="store_true", help="show a progress bar")
     tr.add_argument("--num-cpus", type=_non_negative_int, default=0, help="worker processes for the copies")
+    tr.add_argument("--num-threads", type=_non_negative_int, default=0,
+                    help="torch intra-op threads (0: torch's default)")
     tr.add_argument("--verbose", type=int, default=1)
 
     pl = sub.add_parser("plot", help="learning curves of a run as a PNG")

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
@@ -206,6 +207,7 @@ def train(
     tensorboard: bool = False,
     progress: bool = False,
     num_cpus: int = 0,
+    num_threads: int = 0,
     verbose: int = 1,
     argv: list[str] | None = None,
 ) -> Path:
@@ -226,9 +228,13 @@ def train(
     :param tensorboard: also log to TensorBoard in the run directory
     :param progress: show a progress bar
     :param num_cpus: worker processes for the simulator copies
+    :param num_threads: torch intra-op threads (0: leave torch's default). One thread is faster for small
+        policies on few cores (``benchmarks/train_throughput.py`` measures both)
     :param verbose: verbosity
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
+    if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 0:
+        raise ValueError(f"num_threads={num_threads!r} must be an integer >= 0 (0: torch's default)")
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
@@ -249,12 +255,14 @@ def train(
         yaml.safe_dump(_plain({
             "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
             "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
-            "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus,
+            "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
         })),
     )
     atomic_write_text(run_dir / "command.txt", shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
     atomic_write_text(run_dir / "versions.yml", yaml.safe_dump(package_versions()))
 
+    if num_threads:
+        th.set_num_threads(num_threads)
     venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), num_cpus=num_cpus, seed=seed,
                         **params["env_kwargs"])
     normalize = params.get("normalize", False)
