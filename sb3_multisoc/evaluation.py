@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 import numpy as np
+import torch as th
 
 from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 
@@ -173,11 +174,18 @@ class EvaluationResult:
 def _run_chunk(
     make_controller: Callable[[], Controller], config: MultiCrowdNavConfig, episodes: Sequence[int], seed: int
 ) -> list[RobotOutcome]:
-    controller = make_controller()
-    env = MultiCrowdNavEnv(config)
-    outcomes: list[RobotOutcome] = []
-    for k in episodes:
-        outcomes.extend(run_episode(controller, env, seed + k, episode=k))
+    # one torch thread: evaluation batches (the robots of one scene) are too small to gain from more, the
+    # workers would oversubscribe the cores, and every worker count then runs the same kernels
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        controller = make_controller()
+        env = MultiCrowdNavEnv(config)
+        outcomes: list[RobotOutcome] = []
+        for k in episodes:
+            outcomes.extend(run_episode(controller, env, seed + k, episode=k))
+    finally:
+        th.set_num_threads(threads)
     return outcomes
 
 

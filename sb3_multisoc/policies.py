@@ -254,6 +254,12 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
         return {}
 
+    def set_training_mode(self, mode: bool) -> None:
+        # SB3 calls this on every predict(); the recursive Module.train() over the graph layers was about a
+        # sixth of an evaluation step. The mode only needs setting when it changes.
+        if self.training != mode:
+            super().set_training_mode(mode)
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         for key in ("features_extractor_class", "features_extractor_kwargs", "share_features_extractor",
