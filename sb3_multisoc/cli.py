@@ -114,17 +114,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out_dir = Path(args.model).parent if args.model.endswith(".zip") else Path(args.out_dir)
     stem = f"eval_{Path(args.model).stem}_{_env_id(args)}_{args.human_policy.replace('+', '-')}_seed{args.seed}"
     if not args.no_save:
-        from .training import atomic_write_text
+        from .files import atomic_write, atomic_write_text
 
-        out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out_dir / f"{stem}.json", result.to_json() + "\n")
         rows = result.outcome_rows()
-        tmp = out_dir / f".{stem}.csv.tmp"
-        with open(tmp, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
-        tmp.replace(out_dir / f"{stem}.csv")
+
+        def write_csv(tmp: Path) -> None:
+            with open(tmp, "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+
+        atomic_write(out_dir / f"{stem}.csv", write_csv)
     if args.format == "json":
         clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}
         print(json.dumps(clean))

@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import importlib.metadata
 import math
-import os
 import shlex
 import sys
 from collections.abc import Mapping
@@ -34,6 +33,7 @@ from multicrowdnav import make_config
 from .callbacks import GumbelTemperatureCallback
 from .controllers import ModelController
 from .evaluation import METRIC_NAMES, evaluate
+from .files import atomic_write, atomic_write_text
 from .vec_env import make_vec_env, make_vec_normalize
 from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, validate_keys
 
@@ -44,32 +44,16 @@ VERSION_PACKAGES = (
 
 
 def atomic_save(model: Any, path: Path) -> Path:
-    """``model.save`` to a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.zip")
-    try:
-        model.save(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """``model.save`` to a temporary file beside ``path``, then rename it into place
+    (:func:`~sb3_multisoc.files.atomic_write`)."""
+    return atomic_write(path, model.save)
 
 
 def save_normalization(venv: Any, path: Path) -> None:
     from stable_baselines3.common.vec_env import VecNormalize
 
     if isinstance(venv, VecNormalize):
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        venv.save(str(tmp))
-        os.replace(tmp, path)
+        atomic_write(path, lambda tmp: venv.save(str(tmp)))
 
 
 class CheckpointCallback(BaseCallback):

@@ -122,15 +122,16 @@ def test_signal_during_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
         assert process.returncode == -signal.SIGKILL
         # the partial temporary file is left behind (nothing can clean up after SIGKILL) but it is hidden
         # and never named like a checkpoint
-        leftovers = [n for n in names if not CHECKPOINT_NAME.match(n) and n.endswith(".zip")]
-        assert all(n.startswith(".") and ".tmp" in n for n in leftovers), leftovers
+        leftovers = [n for n in names if not CHECKPOINT_NAME.match(n)]
+        assert leftovers, "the half-written temporary file should be on disk"
+        assert all(n.startswith(".") and ".tmp" in n and not n.endswith(".zip") for n in leftovers), leftovers
         for name in leftovers:
             with pytest.raises(zipfile.BadZipFile):
                 zipfile.ZipFile(checkpoints / name)
     else:
         # Ctrl-C: the half-written temporary file is removed and the model saved as interrupted.zip
         assert process.returncode == 130, err[-2000:]
-        assert [n for n in names if n.endswith(".zip")] == ["model_256_steps.zip"], names
+        assert names == ["model_256_steps.zip"], names
         assert "interrupted at" in out
         assert _load(run / "interrupted.zip").num_timesteps >= 256
         assert "Traceback" not in err
