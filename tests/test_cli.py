@@ -70,12 +70,16 @@ def test_evaluate_builtin_formats(tmp_path: Path) -> None:
 def test_grid_writes_a_markdown_table(tmp_path: Path) -> None:
     grid = tmp_path / "grid.yml"
     grid.write_text(yaml.safe_dump({
-        "episodes": 2, "seed": 1000, "models": {"goal": "goal"},
+        "title": "Tiny grid", "description": "Two conditions.", "episodes": 2, "seed": 1000,
+        "models": {"goal": "goal", "orca": "orca"}, "trained_on": {"orca": "nothing"},
         "conditions": {"R1H4": {"robots": 1, "humans": 4}, "R2H0": {"robots": 2, "humans": 0}},
     }))
     out = cli("grid", str(grid), "--out", str(tmp_path / "table.md"), cwd=tmp_path)
     text = (tmp_path / "table.md").read_text()
-    assert "| R1H4 (orca) | goal |" in text and "| R2H0 (orca) | goal |" in text
+    assert text.count("| R1H4 (orca) |") == 2 and "| R2H0 (orca) | goal | - |" in text
+    assert "| R1H4 (orca) | orca | nothing |" in text and "| Test | Model | Trained on | Success |" in text
+    assert "# Tiny grid" in text and "Two conditions." in text
+    assert f"Produced by `sb3-multisoc grid {grid} --out {tmp_path / 'table.md'}`" in text
     assert "Success" in out.stdout
 
 
