@@ -1,6 +1,24 @@
 # Baselines table (docs/baselines.md), produced by:
 #   sb3-multisoc grid docs/baselines_grid.yml --out docs/baselines.md --n-workers 2
-# The paper's test protocol: 1000 episodes of at most 150 steps, seed 1000, ORCA humans, deterministic actions.
+# (--n-workers changes the speed only, never the numbers). About 20 minutes on 2 CPU cores.
+title: Baselines
+description: |
+  Every controller on the paper's four test conditions (Table I): 1 robot among 20 humans (R1H20), 5 robots
+  among 20 (R5H20), 6 among 6 (R6H6) and 3 robots alone (R3H0). The paper's test protocol: 1000 episodes of at
+  most 150 steps (37.5 s), seed 1000 (episode `k` uses seed `1000 + k`), ORCA humans that ignore the robots,
+  deterministic actions; every robot of an episode counts as one outcome. Metrics as in the paper (intrusion
+  ratio in %, travel time and length over successful robots) plus the mean minimum distance to humans and SPL.
+
+  * `straight-to-goal`, `ORCA robot`, `social-force robot`: the built-in classical controllers (`goal`, `orca`,
+    `sf`), acting only on what the robot observes.
+  * `MultiSoc` is the shipped demo model (`sb3_multisoc/pretrained/demo.zip`) and `AttnGraph` the AttnGraph-style
+    baseline (`sb3_multisoc/pretrained/attngraph_r3h5/`), trained **exactly alike**: compact sizes (89k and 55k
+    parameters), the same PPO settings (zoo entries `R3H5-demo` and `R3H5-attngraph`), seed 0, on R3H5 for about
+    1.0M agent-steps on one CPU core; each is the best of its periodic evaluations (30 episodes on R3H5, seeds
+    1000-1029, scenes that do not occur in this table).
+  * This is an equal-budget comparison at 1/20 of the paper's 20M steps with compact sizes, not a reproduction
+    of the paper's numbers: both learned models are trained on 3 robots among 5 humans and tested out of
+    distribution here (the paper trains on R1H20 and R5H20). Paper-size models at 20M steps need a GPU.
 episodes: 1000
 seed: 1000
 max_steps: 150
@@ -8,7 +26,11 @@ models:
   straight-to-goal: goal
   ORCA robot: orca
   social-force robot: sf
-  MultiSoc (shipped demo model): sb3_multisoc/pretrained/demo.zip
+  MultiSoc: sb3_multisoc/pretrained/demo.zip
+  AttnGraph: sb3_multisoc/pretrained/attngraph_r3h5/attngraph_r3h5.zip
+trained_on:
+  MultiSoc: R3H5, 1.0M steps
+  AttnGraph: R3H5, 1.0M steps
 conditions:
   R1H20: {robots: 1, humans: 20}
   R5H20: {robots: 5, humans: 20}

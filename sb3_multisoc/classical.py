@@ -152,11 +152,38 @@ class _ObservationController(ABC):
         :return: (2,) float32 velocity [m/s]
         """
         scene = observed_scene(observation, self.time_step)
-        return self._plan(scene).astype(np.float32)
+        n = scene.n
+        preferred = np.zeros((n, 2))
+        preferred[0] = goal_velocity(scene.goal, scene.v_pref, self.time_step)
+        radius = np.full(n, self.other_radius + self.radius_margin)
+        radius[0] = scene.radius + self.radius_margin
+        update = np.zeros(n, dtype=bool)
+        update[0] = True  # only the robot is planned; the others keep their observed velocities
+        velocities = self._plan(scene, preferred, radius, np.full(n, scene.v_pref), np.ones((n, n), bool), update)
+        return velocities[0].astype(np.float32)
+
+    #: added to every radius [m] (a safety margin)
+    radius_margin: float = 0.0
 
     @abstractmethod
-    def _plan(self, scene: ObservedScene) -> np.ndarray:
-        """The robot's velocity (2,) [m/s] from its reconstructed scene (row 0 is the robot)."""
+    def _plan(
+        self,
+        scene: ObservedScene,
+        preferred: np.ndarray,
+        radius: np.ndarray,
+        max_speed: np.ndarray,
+        sees: np.ndarray,
+        update: np.ndarray,
+    ) -> np.ndarray:
+        """New velocities (n, 2) [m/s] of the reconstructed scene (row 0, the robot, is the action).
+
+        :param scene: the robot's reconstructed scene
+        :param preferred: (n, 2) preferred velocities (the robot's towards its goal, zero for the others) [m/s]
+        :param radius: (n,) radii, margin included [m]
+        :param max_speed: (n,) speed limits [m/s]
+        :param sees: (n, n) who takes whom into account (everyone)
+        :param update: (n,) rows to plan (the robot only)
+        """
 
 
 class ORCARobotController(_ObservationController):
@@ -199,28 +226,32 @@ class ORCARobotController(_ObservationController):
         self.time_horizon = _check_positive("time_horizon", time_horizon)
         self.safety_space = _check_non_negative("safety_space", safety_space)
 
-    def _plan(self, scene: ObservedScene) -> np.ndarray:
-        n = scene.n
-        pref = np.zeros((n, 2))
-        pref[0] = goal_velocity(scene.goal, scene.v_pref, self.time_step)
-        radius = np.full(n, self.other_radius + self.safety_space)
-        radius[0] = scene.radius + self.safety_space
-        update = np.zeros(n, dtype=bool)
-        update[0] = True
-        velocity = orca_velocities(
+    @property
+    def radius_margin(self) -> float:  # type: ignore[override]
+        return self.safety_space
+
+    def _plan(
+        self,
+        scene: ObservedScene,
+        preferred: np.ndarray,
+        radius: np.ndarray,
+        max_speed: np.ndarray,
+        sees: np.ndarray,
+        update: np.ndarray,
+    ) -> np.ndarray:
+        return orca_velocities(
             scene.position,
             scene.velocity,
-            pref,
+            preferred,
             radius,
-            np.full(n, scene.v_pref),
-            np.ones((n, n), dtype=bool),
+            max_speed,
+            sees,
             update,
             self.neighbor_dist,
             self.max_neighbors,
             self.time_horizon,
             self.time_step,
         )
-        return velocity[0]
 
 
 class SocialForceRobotController(_ObservationController):
@@ -250,25 +281,25 @@ class SocialForceRobotController(_ObservationController):
         self.b = _check_positive("b", b)
         self.ki = _check_non_negative("ki", ki)
 
-    def _plan(self, scene: ObservedScene) -> np.ndarray:
-        n = scene.n
-        pref = np.zeros((n, 2))
-        pref[0] = goal_velocity(scene.goal, scene.v_pref, self.time_step)
-        radius = np.full(n, self.other_radius)
-        radius[0] = scene.radius
-        update = np.zeros(n, dtype=bool)
-        update[0] = True
-        velocity = social_force_velocities(
+    def _plan(
+        self,
+        scene: ObservedScene,
+        preferred: np.ndarray,
+        radius: np.ndarray,
+        max_speed: np.ndarray,
+        sees: np.ndarray,
+        update: np.ndarray,
+    ) -> np.ndarray:
+        return social_force_velocities(
             scene.position,
             scene.velocity,
-            pref,
+            preferred,
             radius,
-            np.full(n, scene.v_pref),
-            np.ones((n, n), dtype=bool),
+            max_speed,
+            sees,
             update,
             a=self.a,
             b=self.b,
             ki=self.ki,
             time_step=self.time_step,
         )
-        return velocity[0]
