@@ -10,12 +10,12 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
 1. end-to-end training throughput: ``model.learn(rollouts * 4000)`` after a warm-up ``learn`` of
    ``--warmup-rollouts`` rollouts (their PPO updates run 1 epoch instead of 5: every code path is warmed at a
    fifth of the cost); agent-steps/s = ``num_timesteps`` delta / wall time (rollouts *and* PPO updates).
-   Default: 1 warm-up and 2 timed rollouts (8000 agent-steps) per policy; the whole run takes about 3 minutes
-   on an idle 2-core machine (the paper-size PPO updates, about 35 s each, dominate).
+   Default: 1 warm-up and 2 timed rollouts (8000 agent-steps) per policy and thread count; the whole run takes
+   about 2.5 minutes on an idle 2-core machine (the paper-size PPO updates, 8-15 s each, dominate).
    The wall time is split into rollout collection (a callback timing ``_on_rollout_start`` ->
    ``_on_rollout_end``, bootstrap value and GAE included) and PPO updates (``model.train`` timed by a
    wrapper); the rest of ``learn`` (setup, logging) is ``overhead_s`` in the JSON. The table also gives the
-   process CPU time / wall time of the timed ``learn`` (about ``--threads`` when the machine is otherwise idle).
+   process CPU time / wall time of the timed ``learn`` (about the thread count when the machine is otherwise idle).
 2. policy latency: median ms of ``model.policy.predict(obs, state, episode_start, deterministic=True)`` on a
    batch of 80 observations (one vec-env step) and on a batch of 1, carrying the recurrent state;
 3. trainable parameters and FLOPs of one batch-1 ``policy.forward`` (features extractor + RNN + heads), counted
@@ -25,13 +25,15 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
    observation: those of robot 0 of copy 0 after ``reset`` (``MFLOP b1``), and the mean per sample of one
    forward on all 80 reset observations (``MFLOP/s b80``).
 
-Torch runs ``--threads`` intra-op threads (default 2, the cores of the reference machine); the script prints
-the count torch reports (SB3 would otherwise leave torch's own default in place) and the load average before and
-after the run, since other processes on the machine distort every figure.
+Every policy is measured at each torch intra-op thread count of ``--threads`` (default ``1 2``: on a 2-core
+machine the compact preset is fastest with one thread, the paper-size preset with two; SB3 itself leaves torch's
+default in place, ``sb3-multisoc train --num-threads`` sets it). ``--num-cpus`` steps the simulator copies in that
+many worker processes (default 0: in the training process). The script prints the load average before and after
+the run, since other processes on the machine distort every figure.
 
 Usage::
 
-    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 2]
+    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 1 2] [--num-cpus 0]
         [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--json]
 
 Targets (2-core CPU): MultiSoc compact >= 3,000 agent-steps/s end to end, MultiSoc paper >= 300 agent-steps/s,

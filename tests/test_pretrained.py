@@ -1,0 +1,54 @@
+"""The shipped models: they load with their observation statistics and navigate better than going straight."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import sb3_multisoc
+from sb3_multisoc.attngraph import AttnGraphPolicy
+from sb3_multisoc.controllers import GoalSeekingController, ModelController
+from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.policies import MultiSocPolicy
+
+PRETRAINED = Path(sb3_multisoc.__file__).parent / "pretrained"
+SHIPPED = {
+    "demo": (PRETRAINED / "demo.zip", MultiSocPolicy),
+    "attngraph_r3h5": (PRETRAINED / "attngraph_r3h5" / "attngraph_r3h5.zip", AttnGraphPolicy),
+}
+
+
+@pytest.fixture(scope="module")
+def straight_to_goal():
+    return evaluate(GoalSeekingController, "R3H5", n_episodes=20, seed=2000).metrics
+
+
+@pytest.mark.parametrize("name", list(SHIPPED))
+def test_shipped_model_loads_and_beats_straight_to_goal(name: str, straight_to_goal) -> None:
+    path, policy_class = SHIPPED[name]
+    controller = ModelController.from_path(path)
+    assert isinstance(controller.model.policy, policy_class)
+    assert controller.normalizer is not None, "the model's vecnormalize.pkl was not found beside it"
+    assert controller.model.policy.architecture == "compact"
+    # seeds 2000+ are not the 1000+ that selected the checkpoint
+    metrics = evaluate(lambda: ModelController.from_path(path), "R3H5", n_episodes=20, seed=2000).metrics
+    assert metrics["collision_rate"] < straight_to_goal["collision_rate"] - 0.1, (metrics, straight_to_goal)
+    assert metrics["success_rate"] > 0.5, metrics
+
+
+def test_package_data_ships_every_model_file() -> None:
+    """setup.cfg's package_data patterns cover every file under pretrained/ (wheels would drop the others)."""
+    import configparser
+    import fnmatch
+
+    config = configparser.ConfigParser()
+    config.read(Path(__file__).parents[1] / "setup.cfg")
+    patterns = [p.strip() for p in config["options.package_data"]["sb3_multisoc"].split(",")]
+    package = PRETRAINED.parent
+    for file in PRETRAINED.rglob("*"):
+        if file.is_file() and "__pycache__" not in file.parts:
+            relative = file.relative_to(package).as_posix()
+            assert any(fnmatch.fnmatch(relative, p) and relative.count("/") == p.count("/") for p in patterns), (
+                f"{relative} is not matched by package_data {patterns}"
+            )
