@@ -19,6 +19,10 @@ description: |
   * This is an equal-budget comparison at 1/20 of the paper's 20M steps with compact sizes, not a reproduction
     of the paper's numbers: both learned models are trained on 3 robots among 5 humans and tested out of
     distribution here (the paper trains on R1H20 and R5H20). Paper-size models at 20M steps need a GPU.
+  * Reading it: at this budget both learned models trail the ORCA robot wherever 20 humans are present (they
+    were trained among 5), and MultiSoc beats AttnGraph on every condition and on every metric except intrusion
+    at R5H20 and R6H6 and collisions at R3H0 (success 65 vs 27% at R1H20, 56 vs 21% at R5H20, 84 vs 63% at
+    R6H6, 94 vs 74% at R3H0).
 episodes: 1000
 seed: 1000
 max_steps: 150
