@@ -10,7 +10,8 @@ description: |
   ratio in %, travel time and length over successful robots) plus the mean minimum distance to humans and SPL.
 
   * `straight-to-goal`, `ORCA robot`, `social-force robot`: the built-in classical controllers (`goal`, `orca`,
-    `sf`), acting only on what the robot observes.
+    `sf`), acting only on what the robot observes. `ORCA robot (full responsibility)` (`orca-full`) takes all
+    of the avoidance instead of ORCA's reciprocal half, since the humans do not react to robots.
   * `MultiSoc` is the shipped demo model (`sb3_multisoc/pretrained/demo.zip`) and `AttnGraph` the AttnGraph-style
     baseline (`sb3_multisoc/pretrained/attngraph_r3h5/`), trained **exactly alike**: compact sizes (89k and 55k
     parameters), the same PPO settings (zoo entries `R3H5-demo` and `R3H5-attngraph`), seed 0, on R3H5 for about
@@ -29,6 +30,7 @@ max_steps: 150
 models:
   straight-to-goal: goal
   ORCA robot: orca
+  ORCA robot (full responsibility): orca-full
   social-force robot: sf
   MultiSoc: sb3_multisoc/pretrained/demo.zip
   AttnGraph: sb3_multisoc/pretrained/attngraph_r3h5/attngraph_r3h5.zip

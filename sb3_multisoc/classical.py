@@ -193,13 +193,10 @@ class ORCARobotController(_ObservationController):
     (``multicrowdnav.humans.orca_velocities`` with RVO2 2.0 semantics). Radii are enlarged by
     ``safety_space``; the speed limit is the robot's ``v_pref``.
 
-    Responsibility: ORCA is reciprocal, so each agent takes half of the avoidance of every neighbour. Humans
-    ignore robots by default, so a robot sharing half the effort with a human that does not reciprocate
-    avoids it less than it should; it re-plans every step, which recovers part of it. Full responsibility
-    towards non-reacting neighbours is not offered: the half is fixed inside the ORCA kernel and cannot be
-    obtained cleanly by changing the inputs of ``orca_velocities`` (the avoidance vector ``u`` depends
-    non-linearly on the relative velocity, and the robot's own velocity is shared by all of its
-    half-planes). ``safety_space`` is the knob for a wider berth.
+    Responsibility: ORCA is reciprocal, so by default (``responsibility=0.5``, RVO2) the robot takes half of the
+    avoidance of every neighbour. Humans ignore robots by default, so a robot sharing half the effort with a
+    human that does not reciprocate avoids it less than it should (it re-plans every step, which recovers
+    part of it); ``responsibility=1`` (the built-in ``orca-full``) takes all of it.
 
     :param time_step: step of the env and of the first prediction [s] (the env's ``time_step``)
     :param other_radius: radius assumed for every observed entity [m]
@@ -207,6 +204,7 @@ class ORCARobotController(_ObservationController):
     :param max_neighbors: maximum number of neighbours (nearest first)
     :param time_horizon: ORCA time horizon [s]
     :param safety_space: margin added to every radius [m]
+    :param responsibility: share of the avoidance of each neighbour the robot takes, in (0, 1]
     """
 
     def __init__(
@@ -217,6 +215,7 @@ class ORCARobotController(_ObservationController):
         max_neighbors: int = 10,
         time_horizon: float = 5.0,
         safety_space: float = 0.1,
+        responsibility: float = 0.5,
     ) -> None:
         super().__init__(time_step, other_radius)
         self.neighbor_dist = _check_non_negative("neighbor_dist", neighbor_dist)
@@ -225,6 +224,11 @@ class ORCARobotController(_ObservationController):
         self.max_neighbors = max_neighbors
         self.time_horizon = _check_positive("time_horizon", time_horizon)
         self.safety_space = _check_non_negative("safety_space", safety_space)
+        if isinstance(responsibility, bool) or not isinstance(responsibility, (int, float)) or not (
+            0.0 < responsibility <= 1.0
+        ):
+            raise ValueError(f"responsibility={responsibility!r} is not allowed; expected a number in (0, 1]")
+        self.responsibility = float(responsibility)
 
     @property
     def radius_margin(self) -> float:  # type: ignore[override]
@@ -251,6 +255,7 @@ class ORCARobotController(_ObservationController):
             self.max_neighbors,
             self.time_horizon,
             self.time_step,
+            responsibility=self.responsibility,
         )
 
 

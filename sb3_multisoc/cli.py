@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def scene(p: argparse.ArgumentParser, episodes: bool) -> None:
-        p.add_argument("model", help="a .zip model or a built-in controller name (goal, orca, sf)")
+        p.add_argument("model", help="a .zip model or a built-in controller name (goal, orca, orca-full, sf)")
         p.add_argument("--robots", type=_positive_int, default=5)
         p.add_argument("--humans", type=_non_negative_int, default=20)
         p.add_argument("--human-policy", default="orca", choices=HUMAN_POLICIES)

@@ -89,6 +89,7 @@ class GoalSeekingController:
 BUILTIN_CONTROLLERS: dict[str, Callable[[], Any]] = {
     "goal": GoalSeekingController,
     "orca": ORCARobotController,
+    "orca-full": functools.partial(ORCARobotController, responsibility=1.0),
     "sf": SocialForceRobotController,
 }
 

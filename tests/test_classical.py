@@ -39,7 +39,7 @@ def _settle(env: MultiCrowdNavEnv) -> dict[str, dict[str, np.ndarray]]:
     return observations
 
 
-@pytest.mark.parametrize("name", ["goal", "orca", "sf"])
+@pytest.mark.parametrize("name", ["goal", "orca", "orca-full", "sf"])
 def test_builtin_controllers_run_through_evaluate(name: str) -> None:
     factory = make_controller_factory(name)
     assert factory is BUILTIN_CONTROLLERS[name]
@@ -176,6 +176,8 @@ def test_without_predictions_or_slots(controller: Callable[[], Any]) -> None:
         (ORCARobotController, {"other_radius": -0.1}, "other_radius"),
         (ORCARobotController, {"max_neighbors": 2.5}, "max_neighbors"),
         (ORCARobotController, {"time_horizon": -1.0}, "time_horizon"),
+        (ORCARobotController, {"responsibility": 0.0}, "responsibility"),
+        (ORCARobotController, {"responsibility": 1.5}, "responsibility"),
         (SocialForceRobotController, {"b": 0.0}, "b="),
         (SocialForceRobotController, {"ki": float("nan")}, "ki"),
     ],

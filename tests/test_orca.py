@@ -242,7 +242,7 @@ def _compare_scene(
         count = orca._select_neighbors(i, p, cand, nd * nd, nb_index, nb_dist)
         ref_nb = [sim.get_agent_agent_neighbor(i, j) for j in range(sim.get_agent_num_agent_neighbors(i))]
         assert list(nb_index[:count]) == ref_nb, f"agent {i}"
-        n_lines = orca._build_orca_lines(i, p, v, r, nb_index, count, 1 / TIME_HORIZON, 1 / DT, lines)
+        n_lines = orca._build_orca_lines(i, p, v, r, nb_index, count, 1 / TIME_HORIZON, 1 / DT, lines, 0.5)
         ref_lines = _rvo2_lines(sim, i)
         np.testing.assert_allclose(lines[:n_lines], ref_lines, rtol=0, atol=1e-5, err_msg=f"agent {i}")
         fail, _, _ = orca._linear_program2(lines, n_lines, ms[i], pv[i, 0], pv[i, 1], False)
@@ -387,3 +387,32 @@ def test_input_validation() -> None:
     # Other dtypes and layouts are converted.
     got = orca_velocities(p.astype(np.float32), v.T.copy().T, pv, r, ms, cand.astype(int), upd, 10.0, 10, 5, 0.25)
     np.testing.assert_allclose(got, orca_velocities(*args))
+
+
+@pytest.mark.parametrize("responsibility", [0.5, 1.0])
+def test_full_responsibility_clears_a_neighbour_that_does_not_react(responsibility: float) -> None:
+    """Only agent 0 is updated, agent 1 keeps its velocity: with responsibility 1 the new relative velocity
+    leaves the truncated velocity obstacle (no contact within the horizon); with ORCA's 0.5 it only goes half way."""
+    position = np.array([[0.0, 0.0], [4.0, 0.3]])
+    velocity = np.array([[1.0, 0.0], [-1.0, 0.0]])  # head-on, offset less than the combined radius
+    radius = np.array([0.5, 0.5])
+    new = orca_velocities(position, velocity, velocity.copy(), radius, np.array([2.0, 2.0]), np.ones((2, 2), bool),
+                          np.array([True, False]), 10.0, 10, 5.0, 0.25, responsibility=responsibility)
+    assert np.array_equal(new[1], velocity[1])
+    times = np.linspace(0.0, 5.0, 2001)[:, None]
+    gap = np.linalg.norm((position[1] + times * new[1]) - (position[0] + times * new[0]), axis=1).min()
+    if responsibility == 1.0:
+        assert gap >= 1.0 - 1e-6
+    else:
+        assert gap < 0.99
+    if responsibility == 0.5:  # the default is ORCA's half
+        default = orca_velocities(position, velocity, velocity.copy(), radius, np.array([2.0, 2.0]),
+                                  np.ones((2, 2), bool), np.array([True, False]), 10.0, 10, 5.0, 0.25)
+        assert np.array_equal(default, new)
+
+
+@pytest.mark.parametrize("value", [0.0, -0.5, 1.01, float("nan")])
+def test_bad_responsibility(value: float) -> None:
+    with pytest.raises(ValueError, match="responsibility"):
+        orca_velocities(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), np.ones(1),
+                        np.ones((1, 1), bool), np.ones(1, bool), 1.0, 1, 1.0, 0.25, responsibility=value)

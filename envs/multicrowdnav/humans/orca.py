@@ -293,6 +293,7 @@ def _build_orca_lines(
     inv_time_horizon: float,
     inv_time_step: float,
     lines: np.ndarray,
+    responsibility: float,
 ) -> int:
     """Write the ORCA half-plane of agent ``i`` for each of its neighbours, in neighbour order.
 
@@ -310,6 +311,7 @@ def _build_orca_lines(
     :param inv_time_horizon: ``1 / time_horizon`` [1/s]
     :param inv_time_step: ``1 / time_step`` [1/s]
     :param lines: (m, 4) output buffer
+    :param responsibility: share of ``u`` agent ``i`` takes (ORCA: 0.5)
     :return: number of lines written (<= count)
     """
     xi = position[i, 0]
@@ -376,8 +378,8 @@ def _build_orca_lines(
             ux = scale * unit_x
             uy = scale * unit_y
 
-        lines[n_lines, 0] = vix + 0.5 * ux
-        lines[n_lines, 1] = viy + 0.5 * uy
+        lines[n_lines, 0] = vix + responsibility * ux
+        lines[n_lines, 1] = viy + responsibility * uy
         lines[n_lines, 2] = dir_x
         lines[n_lines, 3] = dir_y
         n_lines += 1
@@ -397,6 +399,7 @@ def _orca_kernel(
     max_neighbors: int,
     time_horizon: float,
     time_step: float,
+    responsibility: float,
 ) -> np.ndarray:
     """Core of :func:`orca_velocities` on validated, C-contiguous arrays (same parameters and result)."""
     n = position.shape[0]
@@ -415,7 +418,7 @@ def _orca_kernel(
             continue
         count = _select_neighbors(i, position, candidate, range_sq, nb_index, nb_dist_sq)
         n_lines = _build_orca_lines(
-            i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines
+            i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines, responsibility
         )
         speed = max_speed[i]
         fail, vx, vy = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
@@ -442,6 +445,8 @@ def orca_velocities(
     max_neighbors: int,
     time_horizon: float,
     time_step: float,
+    *,
+    responsibility: float = 0.5,
 ) -> np.ndarray:
     """New ORCA velocities of a batch of agents (RVO2 2.0.x semantics, agents only, no obstacles).
 
@@ -464,6 +469,9 @@ def orca_velocities(
     :param max_neighbors: maximum number of neighbours per agent, >= 0
     :param time_horizon: ORCA time horizon [s], > 0
     :param time_step: simulation time step [s], > 0; used for overlapping pairs
+    :param responsibility: share of each pair's avoidance an updated agent takes, in (0, 1]: 0.5 is ORCA
+        (both agents react); 1 suits an agent whose neighbours do not react to it (a robot among humans
+        that ignore robots)
     :return: (n, 2) float64 new velocities [m/s]; rows with ``update`` False are copies of ``velocity``
     """
     position = np.ascontiguousarray(position, dtype=np.float64)
@@ -497,6 +505,8 @@ def orca_velocities(
         raise ValueError(f"time_horizon={time_horizon!r} is not allowed; expected a number > 0")
     if not time_step > 0.0:
         raise ValueError(f"time_step={time_step!r} is not allowed; expected a number > 0")
+    if not 0.0 < responsibility <= 1.0:
+        raise ValueError(f"responsibility={responsibility!r} is not allowed; expected a number in (0, 1]")
 
     return _orca_kernel(
         position,
@@ -510,4 +520,5 @@ def orca_velocities(
         int(max_neighbors),
         float(time_horizon),
         float(time_step),
+        float(responsibility),
     )
