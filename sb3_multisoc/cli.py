@@ -17,6 +17,7 @@ import argparse
 import csv
 import json
 import math
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -301,8 +302,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_demo(args)
     except ValueError as error:
         parser.exit(2, f"sb3-multisoc {args.command}: error: {error}\n")
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as interrupt:
+        from .training import TrainingTerminated
+
+        return 128 + (signal.SIGTERM if isinstance(interrupt, TrainingTerminated) else signal.SIGINT)
     return 0
 
 

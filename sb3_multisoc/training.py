@@ -5,7 +5,7 @@ arguments), ``command.txt``, ``versions.yml`` (package versions), ``progress.csv
 ``evaluations.csv`` (the paper's metrics from periodic evaluations), checkpoints in ``checkpoints/``, the
 best model by success rate (``best_model.zip``) and the final model ``<env>.zip``. Every model file is
 written atomically (temporary file, then ``os.replace``), so a run killed mid-write leaves the previous
-file intact; Ctrl-C saves the model before exiting, and ``-i`` resumes from any saved ``.zip``.
+file intact; Ctrl-C or SIGTERM saves the model before exiting, and ``-i`` resumes from any saved ``.zip``.
 
 Frequencies (``--save-freq``, ``--eval-freq``, ``n_timesteps``) count agent-steps: one ``env.step`` of the
 VecEnv is ``num_envs = copies x robots`` agent-steps.
@@ -13,12 +13,15 @@ VecEnv is ``num_envs = copies x robots`` agent-steps.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.metadata
 import math
 import shlex
+import signal
 import sys
-from collections.abc import Mapping
+import threading
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +44,28 @@ VERSION_PACKAGES = (
     "sb3-multisoc", "stable_baselines3", "sb3_contrib", "torch", "numpy", "numba", "gymnasium", "pettingzoo",
     "SuperSuit",
 )
+
+
+class TrainingTerminated(KeyboardInterrupt):
+    """Raised in the training loop when the process receives SIGTERM (a scheduler's time limit, ``kill``), so
+    that it is handled like Ctrl-C: ``interrupted.zip`` is saved and ``-i`` resumes it."""
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """Within the block SIGTERM raises :class:`TrainingTerminated` (main thread only; restored afterwards)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise TrainingTerminated(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def atomic_save(model: Any, path: Path) -> Path:
@@ -283,8 +308,11 @@ def train(
                                            verbose=verbose))
     final_path = run_dir / f"{env_id}.zip"
     try:
-        model.learn(total_timesteps=total, callback=CallbackList(callbacks), progress_bar=progress,
-                    reset_num_timesteps=trained_agent is None)
+        # SIGTERM is handled like Ctrl-C; outside this block a second signal acts as usual (the saves below
+        # are atomic, so even a kill during them leaves complete files)
+        with _sigterm_interrupts():
+            model.learn(total_timesteps=total, callback=CallbackList(callbacks), progress_bar=progress,
+                        reset_num_timesteps=trained_agent is None)
     except KeyboardInterrupt:
         path = atomic_save(model, run_dir / "interrupted.zip")
         save_normalization(venv, run_dir / "vecnormalize.pkl")

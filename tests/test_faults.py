@@ -3,8 +3,8 @@
 * SIGKILL (and SIGINT) while a checkpoint is half written: a driver script slows ``model.save`` down so
   that the signal lands deterministically in the middle of the write of the second checkpoint; the first
   checkpoint must stay loadable and no partial file may take a checkpoint's name;
-* SIGINT during training saves ``interrupted.zip``, and ``-i interrupted.zip`` resumes from it (the step
-  counter continues);
+* SIGINT or SIGTERM during training saves ``interrupted.zip``, and ``-i interrupted.zip`` resumes from it
+  (the step counter continues);
 * truncated, empty, foreign and garbage ``.zip`` files passed to ``evaluate`` give a one-line error and no
   traceback.
 """
@@ -63,6 +63,12 @@ DRIVER = textwrap.dedent(
 )
 
 
+def _default_sigint() -> None:
+    """In the child: the default SIGINT disposition. A shell's background job (``cmd &``) inherits SIGINT
+    ignored, and Python then installs no KeyboardInterrupt handler, so Ctrl-C tests would hang there."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout)
@@ -96,7 +102,7 @@ def test_signal_during_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
     marker = tmp_path / "writing"
     process = subprocess.Popen(
         [sys.executable, str(driver), str(marker), "train", *TINY, "-n", "100000", "--save-freq", "256"],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
     )
     try:
         _wait_for(marker.exists, process)
@@ -138,22 +144,24 @@ def test_signal_during_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
 
 
 @pytest.mark.slow
-def test_sigint_saves_interrupted_zip_and_i_resumes_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_interrupt_saves_interrupted_zip_and_i_resumes_it(tmp_path: Path, sig: int) -> None:
+    """Ctrl-C, or SIGTERM (a scheduler's time limit), saves interrupted.zip and -i resumes it."""
     process = subprocess.Popen(
         [sys.executable, "-m", "sb3_multisoc.cli", "train", *TINY, "-n", "1000000", "--save-freq", "256"],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
     )
     run = tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_1"
     try:
         _wait_for(lambda: (run / "checkpoints" / "model_256_steps.zip").exists(), process)
         time.sleep(0.5)  # somewhere in the rollout or the update after the first checkpoint
-        process.send_signal(signal.SIGINT)
+        process.send_signal(sig)
         out, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
-    assert process.returncode == 130, err[-2000:]
+    assert process.returncode == 128 + sig, err[-2000:]
     assert "Traceback" not in err
     match = re.search(r"interrupted at (\d+) agent-steps; saved (\S+)", out)
     assert match, out
