@@ -1,8 +1,10 @@
 """Multi-robot ParallelEnv -> Stable-Baselines3 VecEnv, one parameter-shared sub-env per robot.
 
-Built on SuperSuit: :func:`supersuit.pettingzoo_env_to_vec_env_v1` turns each copy of the simulator into
-a vector env with one slot per robot, and SuperSuit's CPU constructor (the engine of
-``concat_vec_envs_v1``) concatenates ``n_copies`` of them, optionally in ``num_cpus`` processes.
+Built on SuperSuit: its ``MarkovVectorEnv`` (what :func:`supersuit.pettingzoo_env_to_vec_env_v1` builds)
+turns each copy of the simulator into a vector env with one slot per robot, and its ``ConcatVecEnv`` (the
+engine of ``concat_vec_envs_v1``) concatenates ``n_copies`` of them, optionally in ``num_cpus`` processes.
+Both are subclassed only to stack observations and split actions with plain numpy (the same arrays, tested
+against SuperSuit's generic path, at a fraction of its cost).
 :class:`MultiRobotVecEnv` then fixes what SB3 needs and SuperSuit 3.11 gets wrong (REFERENCE §7):
 
 * ``seed()`` exists (``RecurrentPPO(..., seed=s)`` works) and every copy gets its own random stream,
@@ -24,10 +26,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import supersuit
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
-from supersuit.vector import MakeCPUAsyncConstructor
+from supersuit.vector import ConcatVecEnv, MakeCPUAsyncConstructor, MarkovVectorEnv
 
 from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 
@@ -53,9 +54,41 @@ class _SeededCopy(MultiCrowdNavEnv):
         return super().reset(seed=seed, options=options)
 
 
+class _RobotsVecEnv(MarkovVectorEnv):
+    """SuperSuit's vector env over the robots of one copy (what ``pettingzoo_env_to_vec_env_v1`` builds).
+
+    The robots' observations are taken as the simulator batched them
+    (:attr:`~multicrowdnav.MultiCrowdNavEnv.observation_batch`, of which the per-robot dicts are views).
+    SuperSuit restacks the per-robot dicts through gymnasium's generic ``concatenate`` (a dispatch per key
+    and robot), about a third of the cost of a step of this simulator; the arrays are the same.
+    """
+
+    def concat_obs(self, obs_dict: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        agents = self.par_env.possible_agents
+        names, batch = self.par_env.observation_batch
+        if names != agents or len(obs_dict) != len(agents):
+            return super().concat_obs(obs_dict)  # raises SuperSuit's error about agent death
+        return {key: batch[key] for key in self.observation_space.spaces}
+
+
+class _CopiesVecEnv(ConcatVecEnv):
+    """SuperSuit's concatenation of the copies (the engine of ``concat_vec_envs_v1`` in one process).
+
+    With a Dict of Boxes and a Box action space, joining the copies' observations is one ``np.concatenate``
+    per key and a copy's actions are a stack of its rows; SuperSuit's generic path splits every batch into
+    per-sub-env items and stacks them again.
+    """
+
+    def concat_obs(self, observations: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        return {key: np.concatenate([obs[key] for obs in observations]) for key in self.observation_space.spaces}
+
+    def concatenate_actions(self, actions: list[np.ndarray], n_actions: int) -> np.ndarray:
+        return np.stack(actions).astype(self.action_space.dtype, copy=False)
+
+
 def _copy_fn(config: MultiCrowdNavConfig, copy_index: int, render_mode: str | None) -> Callable[[], Any]:
     def make() -> Any:
-        return supersuit.pettingzoo_env_to_vec_env_v1(_SeededCopy(config, copy_index, render_mode))
+        return _RobotsVecEnv(_SeededCopy(config, copy_index, render_mode))
 
     return make
 
@@ -94,7 +127,10 @@ class MultiRobotVecEnv(VecEnv):
         observation_space = probe.observation_space(probe.possible_agents[0])
         action_space = probe.action_space(probe.possible_agents[0])
         fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)]
-        self.venv = MakeCPUAsyncConstructor(min(num_cpus, n_copies))(fns, observation_space, action_space)
+        if min(num_cpus, n_copies) <= 1:
+            self.venv = _CopiesVecEnv(fns, observation_space, action_space)
+        else:  # SuperSuit's worker processes, each running a ConcatVecEnv over its share of the copies
+            self.venv = MakeCPUAsyncConstructor(min(num_cpus, n_copies))(fns, observation_space, action_space)
         # VecEnv.__init__ reads render_mode through get_attr, which needs num_envs
         self.render_mode = render_mode
         self.num_envs = n_copies * config.n_robots

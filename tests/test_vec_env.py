@@ -179,3 +179,40 @@ def test_robot_finishing_on_the_time_limit_step_is_terminal_with_its_own_final_o
     assert info["final_status"] == "reached_goal"
     assert info["TimeLimit.truncated"] is False  # a real terminal transition: no bootstrap
     assert np.linalg.norm(info["terminal_observation"]["ego"][4:6]) < 0.3
+
+
+def test_batched_stacking_equals_supersuits_generic_path() -> None:
+    """The bridge's stacking shortcuts give exactly SuperSuit's arrays, through resets and respawns."""
+    import supersuit
+    from supersuit.vector import ConcatVecEnv
+
+    from sb3_multisoc.vec_env import _copy_fn
+
+    config = make_config("R3H4", mode="respawn", **EASY)
+    ours = MultiRobotVecEnv(config, n_copies=3)
+    reference_fns = [
+        lambda c=c: supersuit.pettingzoo_env_to_vec_env_v1(_copy_fn(config, c, None)().par_env) for c in range(3)
+    ]
+    reference = ConcatVecEnv(reference_fns, ours.observation_space, ours.action_space)
+    assert type(ours.venv) is not ConcatVecEnv, "the shortcut is not in use"
+    seed = 5 * 2**20
+    obs, _ = ours.venv.reset(seed=seed)
+    expected, _ = reference.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    n_ended = n_truncated = 0
+    for _ in range(70):  # past the time limit of 30 steps: automatic resets; goals reached: respawns
+        for key in expected:
+            np.testing.assert_array_equal(obs[key], expected[key], err_msg=key)
+            assert obs[key].dtype == expected[key].dtype and obs[key].shape == expected[key].shape
+        actions = np.clip(goal_actions(obs) + rng.normal(0, 0.2, (9, 2)), -1, 1).astype(np.float32)
+        obs, rewards, terms, truncs, infos = ours.venv.step(actions)
+        expected, expected_rewards, _, expected_truncs, expected_infos = reference.step(actions)
+        np.testing.assert_array_equal(rewards, expected_rewards)
+        np.testing.assert_array_equal(truncs, expected_truncs)
+        n_ended += sum(bool(info.get("robot_episode_done")) for info in infos)
+        n_truncated += int(truncs.sum())
+        for info, expected_info in zip(infos, expected_infos, strict=True):
+            assert info.keys() == expected_info.keys()
+    assert n_ended > 0 and n_truncated > 0, (n_ended, n_truncated)
+    ours.close()
+    reference.close()

@@ -294,7 +294,21 @@ class MultiCrowdNavEnv(ParallelEnv):
         )
 
     def _split(self, obs: dict[str, np.ndarray], robots) -> dict[str, dict[str, np.ndarray]]:
-        return {self.possible_agents[j]: {k: v[r] for k, v in obs.items()} for r, j in enumerate(robots)}
+        names = [self.possible_agents[j] for j in robots]
+        self._observation_batch = (names, obs)
+        return {name: {k: v[r] for k, v in obs.items()} for r, name in enumerate(names)}
+
+    @property
+    def observation_batch(self) -> tuple[list[str], dict[str, np.ndarray]]:
+        """The observations of the latest ``reset``/``step`` as arrays with a leading agent axis.
+
+        :return: ``(agents, arrays)``: the agents in row order (those of the returned observation dict) and
+            a dict of float32 arrays, e.g. ``nodes`` (n_agents, N, node features); the per-agent observations
+            are views of these rows. A vectorised wrapper can take them as they are instead of restacking.
+        """
+        if not hasattr(self, "_observation_batch"):
+            raise RuntimeError("no observations yet; call reset() first")
+        return self._observation_batch
 
     def _info(self, j: int, terms) -> dict[str, Any]:
         world = self.world
