@@ -25,15 +25,18 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
    observation: those of robot 0 of copy 0 after ``reset`` (``MFLOP b1``), and the mean per sample of one
    forward on all 80 reset observations (``MFLOP/s b80``).
 
-Every policy is measured at each torch intra-op thread count of ``--threads`` (default ``1 2``: on a 2-core
-machine the compact preset is fastest with one thread, the paper-size preset with two; SB3 itself leaves torch's
-default in place, ``sb3-multisoc train --num-threads`` sets it). ``--num-cpus`` steps the simulator copies in that
+Every policy is measured at each torch intra-op thread setting of ``--threads`` (default ``1 2 1/2``). ``N``
+runs everything with N threads (SB3 itself leaves torch's default in place, ``sb3-multisoc train --num-threads``
+sets it); ``R/U`` collects rollouts with R threads and updates with U
+(:class:`~sb3_multisoc.TorchThreadsCallback`, ``sb3-multisoc train --rollout-threads R --num-threads U``): on a
+2-core machine the rollouts' batch-80 forward passes are fastest with one thread and the PPO updates with two.
+Latencies are measured with R threads. ``--num-cpus`` steps the simulator copies in that
 many worker processes (default 0: in the training process). The script prints the load average before and after
 the run, since other processes on the machine distort every figure.
 
 Usage::
 
-    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 1 2] [--num-cpus 0]
+    python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 1 2 1/2] [--num-cpus 0]
         [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--json]
 
 Targets (2-core CPU): MultiSoc compact >= 3,000 agent-steps/s end to end, MultiSoc paper >= 300 agent-steps/s,
@@ -123,19 +126,40 @@ def _time_train(model: RecurrentPPO) -> list[float]:
     return durations
 
 
-def _callbacks(model: RecurrentPPO, timer: RolloutTimer) -> BaseCallback:
+def _callbacks(model: RecurrentPPO, timer: RolloutTimer, threads: tuple[int, int]) -> BaseCallback:
+    callbacks: list[BaseCallback] = []
     if hasattr(model.policy, "gumbel_schedule"):  # what a MultiSoc training run uses
-        return CallbackList([sb3_multisoc.GumbelTemperatureCallback(), timer])
-    return timer
+        callbacks.append(sb3_multisoc.GumbelTemperatureCallback())
+    if threads[0] != threads[1]:  # what sb3-multisoc train --rollout-threads adds
+        callbacks.append(sb3_multisoc.TorchThreadsCallback(*threads))
+    return CallbackList([*callbacks, timer])
 
 
-def measure_training(model: RecurrentPPO, rollouts: int, warmup_rollouts: int) -> dict[str, float]:
+def parse_threads(text: str) -> tuple[int, int]:
+    """``"N"`` -> (N, N); ``"R/U"`` -> R threads while collecting rollouts, U during updates."""
+    parts = text.split("/")
+    try:
+        values = tuple(int(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) not in (1, 2) or min(values, default=0) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected N or R/U with integers >= 1 (e.g. 2 or 1/2)")
+    return (values[0], values[-1])
+
+
+def threads_label(threads: tuple[int, int]) -> str:
+    return str(threads[0]) if threads[0] == threads[1] else f"{threads[0]}/{threads[1]}"
+
+
+def measure_training(
+    model: RecurrentPPO, rollouts: int, warmup_rollouts: int, threads: tuple[int, int]
+) -> dict[str, float]:
     rollout_size = model.n_steps * model.env.num_envs
     updates = _time_train(model)
     if warmup_rollouts > 0:
         n_epochs, model.n_epochs = model.n_epochs, WARMUP_EPOCHS
         try:
-            model.learn(warmup_rollouts * rollout_size, callback=_callbacks(model, RolloutTimer()))
+            model.learn(warmup_rollouts * rollout_size, callback=_callbacks(model, RolloutTimer(), threads))
         finally:
             model.n_epochs = n_epochs
     updates.clear()
@@ -143,7 +167,9 @@ def measure_training(model: RecurrentPPO, rollouts: int, warmup_rollouts: int) -
     before = model.num_timesteps
     cpu_start = time.process_time()
     start = time.perf_counter()
-    model.learn(rollouts * rollout_size, callback=_callbacks(model, timer), reset_num_timesteps=warmup_rollouts == 0)
+    model.learn(
+        rollouts * rollout_size, callback=_callbacks(model, timer, threads), reset_num_timesteps=warmup_rollouts == 0
+    )
     wall = time.perf_counter() - start
     cpu = time.process_time() - cpu_start
     steps = model.num_timesteps - before
@@ -222,7 +248,7 @@ def count_parameters(module: nn.Module) -> int:
     return int(sum(p.numel() for p in module.parameters() if p.requires_grad))
 
 
-def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
+def run_policy(key: str, args: argparse.Namespace, threads: tuple[int, int]) -> dict[str, Any]:
     alias, policy_kwargs, label = POLICIES[key]
     env = sb3_multisoc.make_vec_env(args.env, n_copies=args.n_copies, seed=args.seed, num_cpus=args.num_cpus)
     try:
@@ -236,9 +262,11 @@ def run_policy(key: str, args: argparse.Namespace) -> dict[str, Any]:
         env.seed(args.seed)  # the probe reset above used the seed: give it back to learn()'s first reset
         result["flops_b1"] = forward_flops(model.policy, obs1)
         result["flops_per_sample_b80"] = forward_flops(model.policy, obs80) / env.num_envs
+        th.set_num_threads(threads[0])  # latencies at the rollouts' thread count
         result["latency_b80_ms"] = predict_latency_ms(model.policy, obs80, args.latency_reps)
         result["latency_b1_ms"] = predict_latency_ms(model.policy, obs1, args.latency_reps)
-        result.update(measure_training(model, args.rollouts, args.warmup_rollouts))
+        th.set_num_threads(threads[1])
+        result.update(measure_training(model, args.rollouts, args.warmup_rollouts, threads))
     finally:
         env.close()
     return result
@@ -300,7 +328,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts (each followed by its update)")
     parser.add_argument("--warmup-rollouts", type=int, default=1, help="rollouts of the untimed warm-up learn")
     parser.add_argument(
-        "--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts to measure (default 1 2)"
+        "--threads", type=parse_threads, nargs="+", default=[(1, 1), (2, 2), (1, 2)],
+        help="torch intra-op thread counts to measure: N, or R/U for R while collecting and U during updates "
+        "(sb3-multisoc train --rollout-threads R --num-threads U); default 1 2 1/2",
     )
     parser.add_argument(
         "--num-cpus", type=int, default=0, help="simulator worker processes (make_vec_env num_cpus; 0: in process)"
@@ -312,8 +342,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
     args = parser.parse_args(argv)
-    if args.rollouts < 1 or args.warmup_rollouts < 0 or min(args.threads) < 1 or args.latency_reps < 1:
-        parser.error("--rollouts, --threads and --latency-reps must be >= 1, --warmup-rollouts >= 0")
+    if args.rollouts < 1 or args.warmup_rollouts < 0 or args.latency_reps < 1:
+        parser.error("--rollouts and --latency-reps must be >= 1, --warmup-rollouts >= 0")
     if args.num_cpus < 0:
         parser.error(f"--num-cpus={args.num_cpus} must be >= 0")
 
@@ -321,14 +351,14 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     results = []
     for threads in args.threads:
-        th.set_num_threads(threads)
         for key in args.policies:
-            results.append({**run_policy(key, args), "threads": th.get_num_threads()})
+            th.set_num_threads(threads[1])
+            results.append({**run_policy(key, args, threads), "threads": threads_label(threads)})
     num_envs = results[0]["num_envs"]
     meta: dict[str, Any] = {
         "torch": th.__version__,
         "machine": f"{platform.machine()} ({platform.processor() or platform.system()})",
-        "threads_requested": args.threads,
+        "threads_requested": [threads_label(t) for t in args.threads],
         "num_cpus": args.num_cpus,
         "torch_interop_threads": th.get_num_interop_threads(),
         "env": args.env,

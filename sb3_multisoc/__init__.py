@@ -12,7 +12,7 @@ Importing the package registers ``"MultiSocPolicy"`` and ``"AttnGraphPolicy"`` a
 from sb3_contrib import RecurrentPPO
 
 from .attngraph import AttnGraphExtractor, AttnGraphPolicy
-from .callbacks import GumbelTemperatureCallback, gumbel_temperature
+from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
 from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy, RecurrentGraphPolicy
 from .vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
 
@@ -30,6 +30,7 @@ __all__ = [
     "MultiSocExtractor",
     "MultiSocPolicy",
     "RecurrentGraphPolicy",
+    "TorchThreadsCallback",
     "gumbel_temperature",
     "make_vec_env",
     "make_vec_normalize",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 
@@ -60,6 +61,40 @@ class GumbelTemperatureCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self._apply()
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def _check_threads(name: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name}={value!r} must be an integer >= 1 (torch intra-op threads)")
+    return value
+
+
+class TorchThreadsCallback(BaseCallback):
+    """Run rollout collection and the PPO update with different numbers of torch intra-op threads.
+
+    Collection calls the policy on one small batch per step (``num_envs`` observations), where more threads
+    mostly add synchronisation; the update runs large minibatches, where they pay. On a 2-core CPU the
+    compact MultiSoc policy collects fastest with 1 thread and updates fastest with 2. The update's count
+    is set at the end of each rollout and stays in force after ``learn`` returns.
+
+    :param rollout_threads: threads while collecting rollouts
+    :param update_threads: threads during the PPO update (between rollouts)
+    :param verbose: verbosity
+    """
+
+    def __init__(self, rollout_threads: int = 1, update_threads: int = 2, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.rollout_threads = _check_threads("rollout_threads", rollout_threads)
+        self.update_threads = _check_threads("update_threads", update_threads)
+
+    def _on_rollout_start(self) -> None:
+        th.set_num_threads(self.rollout_threads)
+
+    def _on_rollout_end(self) -> None:
+        th.set_num_threads(self.update_threads)
 
     def _on_step(self) -> bool:
         return True

@@ -187,6 +187,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         progress=args.progress,
         num_cpus=args.num_cpus,
         num_threads=args.num_threads,
+        rollout_threads=args.rollout_threads,
         verbose=args.verbose,
         argv=list(argv),
     )
@@ -265,6 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--num-cpus", type=_non_negative_int, default=0, help="worker processes for the copies")
     tr.add_argument("--num-threads", type=_non_negative_int, default=0,
                     help="torch intra-op threads (0: torch's default)")
+    tr.add_argument("--rollout-threads", type=_non_negative_int, default=0,
+                    help="torch threads while collecting rollouts, --num-threads during updates (0: the same)")
     tr.add_argument("--verbose", type=int, default=1)
 
     pl = sub.add_parser("plot", help="learning curves of a run as a PNG")

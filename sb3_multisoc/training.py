@@ -33,7 +33,7 @@ from stable_baselines3.common.logger import configure
 
 from multicrowdnav import make_config
 
-from .callbacks import GumbelTemperatureCallback
+from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback
 from .controllers import ModelController
 from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
@@ -217,6 +217,7 @@ def train(
     progress: bool = False,
     num_cpus: int = 0,
     num_threads: int = 0,
+    rollout_threads: int = 0,
     verbose: int = 1,
     argv: list[str] | None = None,
 ) -> Path:
@@ -239,11 +240,15 @@ def train(
     :param num_cpus: worker processes for the simulator copies
     :param num_threads: torch intra-op threads (0: leave torch's default). One thread is faster for small
         policies on few cores (``benchmarks/train_throughput.py`` measures both)
+    :param rollout_threads: torch intra-op threads while collecting rollouts, ``num_threads`` (or torch's
+        default) during the PPO updates (:class:`~sb3_multisoc.callbacks.TorchThreadsCallback`); 0: one count
+        for both. The compact preset trains fastest on 2 cores with ``num_threads=2, rollout_threads=1``
     :param verbose: verbosity
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
-    if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 0:
-        raise ValueError(f"num_threads={num_threads!r} must be an integer >= 0 (0: torch's default)")
+    for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default)")
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
@@ -265,6 +270,7 @@ def train(
             "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
             "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
             "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
+            "rollout_threads": rollout_threads,
         })),
     )
     atomic_write_text(run_dir / "command.txt", shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
@@ -301,6 +307,8 @@ def train(
         isinstance(c, GumbelTemperatureCallback) for c in callbacks
     ):
         callbacks.append(GumbelTemperatureCallback())
+    if rollout_threads:
+        callbacks.append(TorchThreadsCallback(rollout_threads, num_threads or th.get_num_threads()))
     if save_freq > 0:
         callbacks.append(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose))
     if eval_freq > 0:

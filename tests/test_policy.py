@@ -15,7 +15,7 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 
 import sb3_multisoc
 from multicrowdnav import MultiCrowdNavEnv
-from sb3_multisoc.callbacks import GumbelTemperatureCallback, gumbel_temperature
+from sb3_multisoc.callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
 from sb3_multisoc.layers import forward_in_size_buckets
 from sb3_multisoc.policies import MultiSocExtractor, MultiSocPolicy, count_parameters
 from sb3_multisoc.vec_env import make_vec_env
@@ -261,6 +261,43 @@ def test_temperature_schedule_and_callback() -> None:
     tau = float(model.policy.extractor.temperature)
     assert 0.03 <= tau < 2.0
     assert model.policy.gumbel_schedule == {"start": 2.0, "base": 0.05, "min": 0.03}
+
+
+def test_torch_threads_callback_switches_between_rollouts_and_updates() -> None:
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    with pytest.raises(ValueError, match="rollout_threads=0"):
+        TorchThreadsCallback(rollout_threads=0)
+    with pytest.raises(ValueError, match="update_threads"):
+        TorchThreadsCallback(update_threads=1.5)
+
+    class Record(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.during_rollouts: set[int] = set()
+
+        def _on_step(self) -> bool:
+            self.during_rollouts.add(th.get_num_threads())
+            return True
+
+    venv = make_vec_env("R2H3", n_copies=1, max_steps=20)
+    model = RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0,
+                         policy_kwargs={"architecture": "compact"})
+    during_updates: set[int] = set()
+    train = model.train
+
+    def recorded_train() -> None:
+        during_updates.add(th.get_num_threads())
+        train()
+
+    model.train = recorded_train  # type: ignore[method-assign]
+    before = th.get_num_threads()
+    record = Record()
+    try:
+        model.learn(48, callback=CallbackList([TorchThreadsCallback(1, 2), record]))
+    finally:
+        th.set_num_threads(before)
+    assert record.during_rollouts == {1} and during_updates == {2}
 
 
 def _train(seed: int, steps: int = 64) -> RecurrentPPO:
