@@ -31,7 +31,10 @@ def hard_gumbel_softmax(
         one-hot
     """
     if stochastic:
-        uniform = th.rand_like(logits).clamp_(1e-10, 1.0 - 1e-7)
+        # drawn with ``dim`` last whatever the layout, so the noise of an element does not depend on it
+        shape = logits.movedim(dim, -1).shape
+        uniform = th.rand(shape, dtype=logits.dtype, device=logits.device).movedim(-1, dim)
+        uniform = uniform.clamp(1e-10, 1.0 - 1e-7)
         logits = logits - th.log(-th.log(uniform))
     soft = th.softmax(logits / temperature, dim=dim)
     index = logits.argmax(dim=dim, keepdim=True)
@@ -172,11 +175,18 @@ class EdgeSelector(nn.Module):
         """The ego row's edges and the features of only the nodes a GAT read at the ego row needs.
 
         Same values and gradients as ``forward(nodes, visibility, slice(0, 1), ...)`` followed by a GAT at
-        the ego row, at a fraction of the cost: keys and values are needed for every node, but queries and
-        attended features only for the ego and the (at most ``n_heads``) nodes it selects. An unselected node
-        enters the GAT with a zero weight on a masked score, so neither its value nor its gradient reaches
-        the output (the full computation sums exact zeros for it). Draws the same Gumbel noise as ``forward``
-        on the ego row.
+        the ego row, at a fraction of the cost: attended features are needed only for the ego and the (at
+        most ``n_heads``) nodes it selects. An unselected node enters the GAT with a zero weight on a masked
+        score, so neither its value nor its gradient reaches the output (the full computation sums exact zeros
+        for it). Draws the same Gumbel noise as ``forward`` on the ego row.
+
+        Keys and values are never formed per node. With ``k_j = W_K e_j + b_K`` the score of head ``h``
+        is ``q . k_j = (W_K,h^T q) . e_j + q . b_K,h``: each query row is moved into node space once, and
+        ``q . b_K,h``, constant over ``j``, is dropped (the softmax over ``j``, the head-mixing edge logits and
+        their argmax do not change with a per-row constant). With ``sum_j alpha_j = 1`` the attended value is
+        ``W_V,h (sum_j alpha_j e_j) + b_V,h``. The products are then one matrix product per sample (scores,
+        pooling) or per head (projections), and scores are laid out ``(B, N, rows)``: on CPUs a softmax over a
+        short last axis costs several times one over a middle axis.
 
         :param nodes: (B, N, node_size) node embeddings
         :param visibility: (B, N, N) 0/1
@@ -187,29 +197,40 @@ class EdgeSelector(nn.Module):
             0 or 1 forward; 0 for a candidate that no head chose); (B, K) their node slots
         """
         batch, n_nodes, node_size = nodes.shape
-        width = self.n_heads * self.head_size
-        scale = math.sqrt(self.head_size)
+        n_heads, head_size = self.n_heads, self.head_size
+        width = n_heads * head_size
         weight, bias = self.qkv.weight, self.qkv.bias
-        key_value = F.linear(nodes, weight[width:], bias[width:])
-        k, v = key_value.view(batch, n_nodes, 2, self.n_heads, self.head_size).permute(2, 0, 3, 1, 4)
-        q_ego = F.linear(nodes[:, :1], weight[:width], bias[:width]).view(batch, 1, self.n_heads, self.head_size)
-        ego_scores = q_ego.transpose(1, 2) @ k.transpose(-1, -2) / scale  # (B, H, 1, N)
-        ego_visible = visibility[:, :1] > 0  # (B, 1, N)
-        logits = self.edge_logits(ego_scores.permute(0, 2, 3, 1)).permute(0, 1, 3, 2)  # (B, 1, H, N)
-        logits = logits.masked_fill(~ego_visible.unsqueeze(2), MASKED_LOGIT)
-        sample, hard = hard_gumbel_softmax(logits, temperature, stochastic)
-        mean = sample.mean(dim=2)[:, 0]  # (B, N)
-        hard_mean = hard.mean(dim=2)[:, 0]
+        key_weight = weight[width : 2 * width].view(n_heads, head_size, node_size)  # (H, d, node_size)
+        value_weight = weight[2 * width :].view(n_heads, head_size, node_size).transpose(1, 2)
+        scale = 1.0 / math.sqrt(head_size)
+
+        def node_space_queries(rows: th.Tensor) -> th.Tensor:
+            """(B, R, node_size) rows -> (B, node_size, R * H) scaled queries in node space, rows then heads."""
+            q = F.linear(rows, weight[:width], bias[:width]).view(batch, -1, n_heads, head_size)
+            moved = th.matmul(q.transpose(0, 2).reshape(n_heads, -1, head_size), key_weight)  # (H, R * B, size)
+            return moved.view(n_heads, -1, batch, node_size).permute(2, 3, 1, 0).reshape(batch, node_size, -1) * scale
+
+        ego_scores = nodes @ node_space_queries(nodes[:, :1])  # (B, N, H)
+        ego_visible = visibility[:, 0] > 0  # (B, N)
+        logits = self.edge_logits(ego_scores).masked_fill(~ego_visible.unsqueeze(-1), MASKED_LOGIT)  # (B, N, H)
+        sample, hard = hard_gumbel_softmax(logits, temperature, stochastic, dim=1)
+        mean = sample.mean(dim=-1)  # m_0j, (B, N)
+        hard_mean = hard.mean(dim=-1)
         adjacency = (hard_mean > 0).to(mean.dtype) + (mean - mean.detach())
-        adjacency = adjacency * ego_visible.any(dim=-1)  # a padded row has no edges
-        index = hard_mean.topk(min(self.n_heads, n_nodes), dim=-1).indices  # (B, K), the chosen nodes first
+        adjacency = adjacency * ego_visible.any(dim=-1, keepdim=True)  # a padded row has no edges
+        index = hard_mean.topk(min(n_heads, n_nodes), dim=-1).indices  # (B, K), the chosen nodes first
         chosen = nodes.gather(1, index.unsqueeze(-1).expand(-1, -1, node_size))
-        q_chosen = F.linear(chosen, weight[:width], bias[:width]).view(batch, -1, self.n_heads, self.head_size)
-        q = th.cat([q_ego, q_chosen], dim=1).transpose(1, 2)  # (B, H, 1 + K, d)
-        rows = th.cat([th.zeros_like(index[:, :1]), index], dim=1)
-        visible = visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)) > 0  # (B, 1 + K, N)
-        scores = (q @ k.transpose(-1, -2) / scale).masked_fill(~visible.unsqueeze(1), MASKED_LOGIT)
-        features = self.out((th.softmax(scores, dim=-1) @ v).transpose(1, 2).reshape(batch, rows.shape[1], -1))
+        scores = th.cat([ego_scores, nodes @ node_space_queries(chosen)], dim=2)  # (B, N, (1 + K) H)
+        rows = th.cat([th.zeros_like(index[:, :1]), index], dim=1)  # (B, 1 + K)
+        # visible[b, j, (r, h)]: row r of sample b sees node j
+        visible = visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)).transpose(1, 2) > 0
+        visible = visible.unsqueeze(-1).expand(-1, -1, -1, n_heads).reshape(batch, n_nodes, -1)
+        alpha = th.softmax(scores.masked_fill(~visible, MASKED_LOGIT), dim=1)  # over the nodes j
+        pooled = alpha.transpose(1, 2) @ nodes  # (B, (1 + K) H, node_size)
+        pooled = pooled.view(batch, -1, n_heads, node_size).transpose(0, 2).reshape(n_heads, -1, node_size)
+        values = th.matmul(pooled, value_weight)  # (H, (1 + K) B, d)
+        values = values.view(n_heads, -1, batch, head_size).permute(2, 1, 0, 3).reshape(batch, -1, width)
+        features = self.out(values + bias[2 * width :])
         return features, adjacency.gather(1, index), index
 
 
@@ -253,15 +274,27 @@ class CrowdCoordinator(nn.Module):
     def forward_ego(self, features: th.Tensor, weights: th.Tensor) -> th.Tensor:
         """The ego row's output from the ego's and its candidate neighbours' features only.
 
+        With one query and at most ``n_heads`` keys per sample, the attention is computed with elementwise
+        products and sums over the candidates (a middle axis), not as tiny batched matrix products.
+
         :param features: (B, 1 + K, in_size) features of the ego then of K candidate neighbours
         :param weights: (B, K) straight-through edge weights of the candidates (0: not a neighbour)
         :return: (B, 1, width), equal to :meth:`forward` at the ego row on the full graph
         """
         batch = features.shape[0]
+        n_heads, head_size = self.n_heads, self.head_size
         h = self.node_mlp(features)
-        q = self.query(h[:, :1]).view(batch, 1, self.n_heads, self.head_size).transpose(1, 2)  # (B, H, 1, d)
-        k, v = self.key_value(h[:, 1:]).view(batch, -1, 2, self.n_heads, self.head_size).permute(2, 0, 3, 1, 4)
-        return self._attend(q, k, v, weights.unsqueeze(1), batch)
+        q = self.query(h[:, 0]).view(batch, 1, n_heads, head_size) / math.sqrt(head_size)
+        kv = self.key_value(h[:, 1:]).view(batch, -1, 2, n_heads, head_size)
+        k, v = kv[:, :, 0], kv[:, :, 1]  # (B, K, H, d)
+        scores = (k * q).sum(-1)  # (B, K, H)
+        weight = weights.unsqueeze(-1)  # (B, K, 1)
+        # as _attend: the weight multiplies exp(score), so its straight-through gradient reaches the selector
+        scores = scores.masked_fill(weight.detach() <= 0, MASKED_LOGIT)
+        scores = scores - scores.amax(dim=1, keepdim=True).detach()
+        unnormalised = weight * th.exp(scores)
+        alpha = unnormalised / unnormalised.sum(dim=1, keepdim=True).clamp_min(1e-12)
+        return (alpha.unsqueeze(-1) * v).sum(1).reshape(batch, 1, n_heads * head_size)
 
     def _attend(self, q: th.Tensor, k: th.Tensor, v: th.Tensor, adjacency: th.Tensor, batch: int) -> th.Tensor:
         """Neighbour-only attention: q (B, H, R, d), k and v (B, H, N, d), adjacency (B, R, N) -> (B, R, width)."""

@@ -28,7 +28,9 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
-from supersuit.vector import ConcatVecEnv, MakeCPUAsyncConstructor, MarkovVectorEnv
+from supersuit.vector import ConcatVecEnv, MarkovVectorEnv
+from supersuit.vector.constructors import call_wrap
+from supersuit.vector.multiproc_vec import ProcConcatVec
 
 from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 
@@ -127,10 +129,16 @@ class MultiRobotVecEnv(VecEnv):
         observation_space = probe.observation_space(probe.possible_agents[0])
         action_space = probe.action_space(probe.possible_agents[0])
         fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)]
-        if min(num_cpus, n_copies) <= 1:
+        n_workers = min(num_cpus, n_copies)
+        if n_workers <= 1:
             self.venv = _CopiesVecEnv(fns, observation_space, action_space)
-        else:  # SuperSuit's worker processes, each running a ConcatVecEnv over its share of the copies
-            self.venv = MakeCPUAsyncConstructor(min(num_cpus, n_copies))(fns, observation_space, action_space)
+        else:
+            # SuperSuit's worker processes (as MakeCPUAsyncConstructor lays them out: contiguous shares of the
+            # copies), each concatenating its share with _CopiesVecEnv
+            share = -(-n_copies // n_workers)
+            workers = [call_wrap(_CopiesVecEnv, fns[i : i + share]) for i in range(0, n_copies, share)]
+            metadata = MultiCrowdNavEnv.metadata
+            self.venv = ProcConcatVec(workers, observation_space, action_space, n_copies * config.n_robots, metadata)
         # VecEnv.__init__ reads render_mode through get_attr, which needs num_envs
         self.render_mode = render_mode
         self.num_envs = n_copies * config.n_robots
