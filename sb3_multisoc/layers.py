@@ -37,7 +37,7 @@ def hard_gumbel_softmax(
         uniform = uniform.clamp(1e-10, 1.0 - 1e-7)
         logits = logits - th.log(-th.log(uniform))
     soft = th.softmax(logits / temperature, dim=dim)
-    index = logits.argmax(dim=dim, keepdim=True)
+    index = logits.max(dim=dim, keepdim=True).indices  # = argmax (first on ties), several times faster on CPU
     hard = th.zeros_like(logits).scatter_(dim, index, 1.0)
     return hard - soft.detach() + soft, hard
 
