@@ -82,3 +82,22 @@ def test_render_requires_mode_and_bad_mode_rejected() -> None:
     env = multicrowdnav.parallel_env("R1H1")
     env.reset(seed=0)
     assert env.render() is None
+
+
+@pytest.mark.parametrize("mode", ["episode", "respawn"])
+def test_observation_batch_holds_the_returned_observations(mode: str) -> None:
+    env = multicrowdnav.parallel_env("R3H4", mode=mode, max_steps=40, robot_area=3.0, robot_min_travel=1.0)
+    with pytest.raises(RuntimeError, match="reset"):
+        _ = env.observation_batch
+    observations, _ = env.reset(seed=3)
+    for _ in range(60):
+        names, batch = env.observation_batch
+        assert names == list(observations)
+        for row, name in enumerate(names):
+            for key, value in observations[name].items():
+                np.testing.assert_array_equal(batch[key][row], value)
+        if not env.agents:
+            break
+        to_goal = {a: observations[a]["ego"][4:6] for a in env.agents}
+        observations, *_ = env.step({a: np.clip(v, -1, 1) for a, v in to_goal.items()})
+    assert mode == "respawn" or not env.agents, "the episode did not end: rows of finished robots are untested"
