@@ -23,7 +23,7 @@ description: |
   * Reading it: at this budget both learned models trail the ORCA robot wherever 20 humans are present (they
     were trained among 5), and MultiSoc beats AttnGraph on every condition and on every metric except intrusion
     at R5H20 and R6H6 and collisions at R3H0 (success 65 vs 27% at R1H20, 56 vs 21% at R5H20, 84 vs 63% at
-    R6H6, 94 vs 74% at R3H0).
+    R6H6, 95 vs 74% at R3H0).
 episodes: 1000
 seed: 1000
 max_steps: 150
