@@ -238,8 +238,8 @@ def train(
     :param tensorboard: also log to TensorBoard in the run directory
     :param progress: show a progress bar
     :param num_cpus: worker processes for the simulator copies
-    :param num_threads: torch intra-op threads (0: leave torch's default). One thread is faster for small
-        policies on few cores (``benchmarks/train_throughput.py`` measures both)
+    :param num_threads: torch intra-op threads (0: leave torch's default); with ``rollout_threads``, those of
+        the PPO updates only (``benchmarks/train_throughput.py`` compares settings)
     :param rollout_threads: torch intra-op threads while collecting rollouts, ``num_threads`` (or torch's
         default) during the PPO updates (:class:`~sb3_multisoc.callbacks.TorchThreadsCallback`); 0: one count
         for both. The compact preset trains fastest on 2 cores with ``num_threads=2, rollout_threads=1``
