@@ -13,6 +13,8 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from .kernels import attention_pool
+
 #: finite stand-in for -inf in masked logits (keeps fully masked padded rows NaN-free)
 MASKED_LOGIT = -1e9
 
@@ -87,7 +89,8 @@ def forward_in_size_buckets(
     if empty.numel():
         order.append(empty)
         parts.append(parts[0].new_zeros((empty.numel(), *parts[0].shape[1:])))
-    return th.cat(parts)[th.argsort(th.cat(order))]
+    # index_select, not fancy indexing: its backward is an index_add, not a sorting accumulate of index_put
+    return th.cat(parts).index_select(0, th.argsort(th.cat(order)))
 
 
 def _cut(observations: dict[str, th.Tensor], index: slice | th.Tensor, n_keep: int) -> dict[str, th.Tensor]:
@@ -205,12 +208,13 @@ class EdgeSelector(nn.Module):
         scale = 1.0 / math.sqrt(head_size)
 
         def node_space_queries(rows: th.Tensor) -> th.Tensor:
-            """(B, R, node_size) rows -> (B, node_size, R * H) scaled queries in node space, rows then heads."""
-            q = F.linear(rows, weight[:width], bias[:width]).view(batch, -1, n_heads, head_size)
+            """(B, R, node_size) rows -> (H, R, B, node_size) scaled queries moved into node space."""
+            q = F.linear(rows, weight[:width], bias[:width]).view(batch, -1, n_heads, head_size) * scale
             moved = th.matmul(q.transpose(0, 2).reshape(n_heads, -1, head_size), key_weight)  # (H, R * B, size)
-            return moved.view(n_heads, -1, batch, node_size).permute(2, 3, 1, 0).reshape(batch, node_size, -1) * scale
+            return moved.view(n_heads, -1, batch, node_size)
 
-        ego_scores = nodes @ node_space_queries(nodes[:, :1])  # (B, N, H)
+        ego_queries = node_space_queries(nodes[:, :1]).view(n_heads, batch, node_size).permute(1, 2, 0)
+        ego_scores = nodes @ ego_queries  # (B, N, H)
         ego_visible = visibility[:, 0] > 0  # (B, N)
         logits = self.edge_logits(ego_scores).masked_fill(~ego_visible.unsqueeze(-1), MASKED_LOGIT)  # (B, N, H)
         sample, hard = hard_gumbel_softmax(logits, temperature, stochastic, dim=1)
@@ -219,16 +223,12 @@ class EdgeSelector(nn.Module):
         adjacency = (hard_mean > 0).to(mean.dtype) + (mean - mean.detach())
         adjacency = adjacency * ego_visible.any(dim=-1, keepdim=True)  # a padded row has no edges
         index = hard_mean.topk(min(n_heads, n_nodes), dim=-1).indices  # (B, K), the chosen nodes first
-        chosen = nodes.gather(1, index.unsqueeze(-1).expand(-1, -1, node_size))
-        scores = th.cat([ego_scores, nodes @ node_space_queries(chosen)], dim=2)  # (B, N, (1 + K) H)
-        rows = th.cat([th.zeros_like(index[:, :1]), index], dim=1)  # (B, 1 + K)
-        # visible[b, j, (r, h)]: row r of sample b sees node j
-        visible = visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)).transpose(1, 2) > 0
-        visible = visible.unsqueeze(-1).expand(-1, -1, -1, n_heads).reshape(batch, n_nodes, -1)
-        alpha = th.softmax(scores.masked_fill(~visible, MASKED_LOGIT), dim=1)  # over the nodes j
-        pooled = alpha.transpose(1, 2) @ nodes  # (B, (1 + K) H, node_size)
-        pooled = pooled.view(batch, -1, n_heads, node_size).transpose(0, 2).reshape(n_heads, -1, node_size)
-        values = th.matmul(pooled, value_weight)  # (H, (1 + K) B, d)
+        rows = th.cat([th.zeros_like(index[:, :1]), index], dim=1)  # (B, 1 + K): the ego, then the candidates
+        row_nodes = nodes.gather(1, rows.unsqueeze(-1).expand(-1, -1, node_size))
+        # visible[b, r, j]: row r of sample b sees node j
+        visible = visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)) > 0
+        pooled = attention_pool(nodes, node_space_queries(row_nodes), visible)  # (H, 1 + K, B, node_size)
+        values = th.matmul(pooled.reshape(n_heads, -1, node_size), value_weight)  # (H, (1 + K) B, d)
         values = values.view(n_heads, -1, batch, head_size).permute(2, 1, 0, 3).reshape(batch, -1, width)
         features = self.out(values + bias[2 * width :])
         return features, adjacency.gather(1, index), index

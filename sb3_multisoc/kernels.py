@@ -1,0 +1,161 @@
+"""Fused CPU kernels (numba) for the MultiSoc extractor, with their autograd backward passes.
+
+The Edge-Selector's ego path attends from a few query rows per sample over at most a few dozen nodes of
+that sample. In plain PyTorch that is a chain of tiny batched matrix products, masks, a softmax and layout
+copies, each a separate pass over memory; on a CPU the chain costs several times its arithmetic. Here the
+whole attention of one sample runs in one loop body, in parallel over samples. :func:`attention_pool` falls
+back to the same computation in PyTorch (:func:`attention_pool_reference`) where the kernel does not apply
+(CUDA tensors, dtypes other than float32/float64, ``SB3_MULTISOC_KERNELS=0``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numba
+import numpy as np
+import torch as th
+
+#: finite stand-in for -inf in masked logits, as in :mod:`sb3_multisoc.layers`
+MASKED_LOGIT = -1e9
+
+#: reassociation lets LLVM vectorise the dot products; no assumptions about NaN or infinity
+_FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
+
+
+def kernels_enabled() -> bool:
+    """Whether the fused CPU kernels are used (environment variable ``SB3_MULTISOC_KERNELS``, default on)."""
+    value = os.environ.get("SB3_MULTISOC_KERNELS", "1").strip().lower()
+    if value not in ("0", "1", "false", "true", "off", "on"):
+        raise ValueError(f"SB3_MULTISOC_KERNELS={value!r} is not allowed; use 1/true/on or 0/false/off")
+    return value in ("1", "true", "on")
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
+def _attention_pool_forward(nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
+    # Plain element indexing throughout: array views inside the loops (e.g. ``nodes[b, j]``) cost a reference
+    # count each and stop LLVM from vectorising the loops over ``c``.
+    batch, n_nodes, size = nodes.shape
+    n_heads, n_rows = queries.shape[0], queries.shape[1]
+    zero = nodes.dtype.type(0.0)
+    masked = nodes.dtype.type(MASKED_LOGIT)
+    for b in numba.prange(batch):
+        for r in range(n_rows):
+            for h in range(n_heads):
+                for j in range(n_nodes):
+                    score = zero
+                    for c in range(size):
+                        score += queries[h, r, b, c] * nodes[b, j, c]
+                    alpha[b, r, h, j] = score
+        for r in range(n_rows):
+            for h in range(n_heads):
+                best = masked + masked
+                for j in range(n_nodes):
+                    if not visible[b, r, j]:
+                        alpha[b, r, h, j] = masked
+                    best = max(best, alpha[b, r, h, j])
+                total = zero
+                for j in range(n_nodes):
+                    weight = np.exp(alpha[b, r, h, j] - best)
+                    alpha[b, r, h, j] = weight
+                    total += weight
+                for j in range(n_nodes):
+                    alpha[b, r, h, j] /= total
+        for r in range(n_rows):
+            for h in range(n_heads):
+                for c in range(size):
+                    pooled[h, r, b, c] = zero
+                for j in range(n_nodes):
+                    weight = alpha[b, r, h, j]
+                    for c in range(size):
+                        pooled[h, r, b, c] += weight * nodes[b, j, c]
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
+def _attention_pool_backward(
+    nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries
+):  # pragma: no cover - compiled
+    batch, n_nodes, size = nodes.shape
+    n_heads, n_rows = queries.shape[0], queries.shape[1]
+    zero = nodes.dtype.type(0.0)
+    for b in numba.prange(batch):
+        grad_alpha = np.empty(n_nodes, dtype=nodes.dtype)
+        for j in range(n_nodes):
+            for c in range(size):
+                grad_nodes[b, j, c] = zero
+        for r in range(n_rows):
+            for h in range(n_heads):
+                mean = zero
+                for j in range(n_nodes):
+                    g = zero
+                    for c in range(size):
+                        g += grad_pooled[h, r, b, c] * nodes[b, j, c]
+                    grad_alpha[j] = g
+                    mean += alpha[b, r, h, j] * g
+                for c in range(size):
+                    grad_queries[h, r, b, c] = zero
+                for j in range(n_nodes):
+                    weight = alpha[b, r, h, j]
+                    # a masked score is a constant: no gradient flows through it
+                    grad_score = weight * (grad_alpha[j] - mean) if visible[b, r, j] else zero
+                    for c in range(size):
+                        grad_nodes[b, j, c] += weight * grad_pooled[h, r, b, c] + grad_score * queries[h, r, b, c]
+                        grad_queries[h, r, b, c] += grad_score * nodes[b, j, c]
+
+
+class _AttentionPool(th.autograd.Function):
+    @staticmethod
+    def forward(ctx, nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> th.Tensor:
+        nodes, queries = nodes.detach().contiguous(), queries.detach().contiguous()
+        visible = visible.to(th.uint8).contiguous()
+        n_heads, n_rows, batch, size = queries.shape
+        pooled = nodes.new_empty((n_heads, n_rows, batch, size))
+        alpha = nodes.new_empty((batch, n_rows, n_heads, nodes.shape[1]))
+        _attention_pool_forward(nodes.numpy(), queries.numpy(), visible.numpy(), pooled.numpy(), alpha.numpy())
+        ctx.save_for_backward(nodes, queries, visible, alpha)
+        return pooled
+
+    @staticmethod
+    def backward(ctx, grad_pooled: th.Tensor) -> tuple[th.Tensor, th.Tensor, None]:
+        nodes, queries, visible, alpha = ctx.saved_tensors
+        grad_pooled = grad_pooled.contiguous()
+        grad_nodes = th.empty_like(nodes)
+        grad_queries = th.empty_like(queries)
+        _attention_pool_backward(
+            nodes.numpy(), queries.numpy(), visible.numpy(), alpha.numpy(), grad_pooled.numpy(),
+            grad_nodes.numpy(), grad_queries.numpy(),
+        )
+        return grad_nodes, grad_queries, None
+
+
+def attention_pool_reference(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> th.Tensor:
+    """:func:`attention_pool` in plain PyTorch (the reference, and the path off the CPU)."""
+    n_heads, n_rows, batch, size = queries.shape
+    scores = th.einsum("hrbc,bjc->brhj", queries, nodes)
+    masked = scores.masked_fill(~visible.bool().unsqueeze(2), MASKED_LOGIT)
+    alpha = th.softmax(masked, dim=-1)  # (B, R, H, N)
+    return th.einsum("brhj,bjc->hrbc", alpha, nodes)
+
+
+def attention_pool(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> th.Tensor:
+    """Masked single-key-value attention of query rows over a sample's nodes, keys and values both the nodes.
+
+    ``pooled[h, r, b] = sum_j alpha_j nodes[b, j]`` with ``alpha = softmax_j(queries[h, r, b] . nodes[b, j])``
+    over the nodes that row ``r`` of sample ``b`` sees; masked scores are ``MASKED_LOGIT`` (a row that sees
+    nothing averages all slots, as ``masked_fill`` + ``softmax`` would). Differentiable in ``nodes`` and
+    ``queries``.
+
+    :param nodes: (B, N, C) node embeddings
+    :param queries: (H, R, B, C) queries already in node space, heads then rows (any scale applied)
+    :param visible: (B, R, N) bool or 0/1: row ``r`` of sample ``b`` sees node ``j``
+    :return: (H, R, B, C) pooled node embeddings
+    """
+    if (
+        nodes.device.type == "cpu"
+        and nodes.dtype in (th.float32, th.float64)
+        and queries.dtype == nodes.dtype
+        and kernels_enabled()
+    ):
+        numba.set_num_threads(min(th.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
+        return _AttentionPool.apply(nodes, queries, visible)
+    return attention_pool_reference(nodes, queries, visible)
