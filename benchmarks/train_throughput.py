@@ -25,6 +25,11 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
    observation: those of robot 0 of copy 0 after ``reset`` (``MFLOP b1``), and the mean per sample of one
    forward on all 80 reset observations (``MFLOP/s b80``).
 
+MultiSoc runs get the callbacks ``sb3-multisoc train`` adds: the Gumbel temperature schedule and
+:class:`~sb3_multisoc.BatchedSequencesCallback` (RecurrentPPO's minibatch sequences padded in one gather per
+array; the same samples). The stock LSTM runs plain sb3-contrib. The MultiSoc extractor uses the numba
+kernels of :mod:`sb3_multisoc.kernels` unless ``SB3_MULTISOC_KERNELS=0``.
+
 Every policy is measured at each torch intra-op thread setting of ``--threads`` (default ``1 2 1/2``). ``N``
 runs everything with N threads (SB3 itself leaves torch's default in place, ``sb3-multisoc train --num-threads``
 sets it); ``R/U`` collects rollouts with R threads and updates with U
@@ -128,8 +133,9 @@ def _time_train(model: RecurrentPPO) -> list[float]:
 
 def _callbacks(model: RecurrentPPO, timer: RolloutTimer, threads: tuple[int, int]) -> BaseCallback:
     callbacks: list[BaseCallback] = []
-    if hasattr(model.policy, "gumbel_schedule"):  # what a MultiSoc training run uses
+    if hasattr(model.policy, "gumbel_schedule"):  # what a MultiSoc training run (sb3-multisoc train) uses
         callbacks.append(sb3_multisoc.GumbelTemperatureCallback())
+        callbacks.append(sb3_multisoc.BatchedSequencesCallback())
     if threads[0] != threads[1]:  # what sb3-multisoc train --rollout-threads adds
         callbacks.append(sb3_multisoc.TorchThreadsCallback(*threads))
     return CallbackList([*callbacks, timer])

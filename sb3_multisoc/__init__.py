@@ -6,12 +6,14 @@ Importing the package registers ``"MultiSocPolicy"`` and ``"AttnGraphPolicy"`` a
     from sb3_contrib import RecurrentPPO
 
     env = sb3_multisoc.make_vec_env("R5H20", n_copies=16)
-    model = RecurrentPPO("MultiSocPolicy", env, callback=...)
+    model = RecurrentPPO("MultiSocPolicy", env)
+    model.learn(1_000_000, callback=[sb3_multisoc.GumbelTemperatureCallback(), sb3_multisoc.BatchedSequencesCallback()])
 """
 
 from sb3_contrib import RecurrentPPO
 
 from .attngraph import AttnGraphExtractor, AttnGraphPolicy
+from .buffers import BatchedRecurrentDictRolloutBuffer, BatchedSequencesCallback
 from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
 from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy, RecurrentGraphPolicy
 from .vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
@@ -25,6 +27,8 @@ __all__ = [
     "ARCHITECTURES",
     "AttnGraphExtractor",
     "AttnGraphPolicy",
+    "BatchedRecurrentDictRolloutBuffer",
+    "BatchedSequencesCallback",
     "GumbelTemperatureCallback",
     "MultiRobotVecEnv",
     "MultiSocExtractor",

@@ -25,6 +25,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from .kernels import kernels_enabled
 from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
 
 #: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
@@ -105,6 +106,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         temperature: float = DEFAULT_GUMBEL_SCHEDULE["start"],
     ) -> None:
         _check_observation_space(observation_space)
+        kernels_enabled()  # a bad SB3_MULTISOC_KERNELS value fails here, not in the middle of a rollout
         super().__init__(observation_space, features_dim=2 * embed_size)
         node_features = observation_space["nodes"].shape[-1]
         ego_features = observation_space["ego"].shape[0]

@@ -28,11 +28,13 @@ from typing import Any
 import numpy as np
 import torch as th
 import yaml
+from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 
 from multicrowdnav import make_config
 
+from .buffers import BatchedSequencesCallback
 from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback
 from .controllers import ModelController
 from .evaluation import METRIC_NAMES, evaluate
@@ -307,6 +309,8 @@ def train(
         isinstance(c, GumbelTemperatureCallback) for c in callbacks
     ):
         callbacks.append(GumbelTemperatureCallback())
+    if isinstance(model.rollout_buffer, RecurrentDictRolloutBuffer):
+        callbacks.append(BatchedSequencesCallback())  # the same minibatches, built faster
     if rollout_threads:
         callbacks.append(TorchThreadsCallback(rollout_threads, num_threads or th.get_num_threads()))
     if save_freq > 0:

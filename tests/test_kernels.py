@@ -1,0 +1,59 @@
+"""The fused numba kernels against their plain-PyTorch references, in value and gradient."""
+
+from __future__ import annotations
+
+import pytest
+import torch as th
+
+from sb3_multisoc import kernels
+from sb3_multisoc.kernels import attention_pool, attention_pool_reference
+
+
+def random_case(dtype: th.dtype, batch: int = 23, n_nodes: int = 7, size: int = 12, n_heads: int = 3,
+                n_rows: int = 4) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    generator = th.Generator().manual_seed(0)
+    nodes = th.randn(batch, n_nodes, size, generator=generator, dtype=dtype)
+    queries = th.randn(n_heads, n_rows, batch, size, generator=generator, dtype=dtype)
+    visible = th.rand(batch, n_rows, n_nodes, generator=generator) > 0.4
+    visible[:3] = False  # rows that see nothing: the masked softmax averages every slot
+    visible[3:6] = True
+    visible[6, :, 1:] = False  # rows that see one node only
+    return nodes.requires_grad_(), queries.requires_grad_(), visible
+
+
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+def test_attention_pool_kernel_equals_the_reference(dtype: th.dtype) -> None:
+    results = []
+    for fn in (attention_pool, attention_pool_reference):
+        nodes, queries, visible = random_case(dtype)
+        pooled = fn(nodes, queries, visible)
+        grad = th.cos(th.arange(pooled.numel(), dtype=dtype)).view_as(pooled)
+        (pooled * grad).sum().backward()
+        results.append((pooled.detach(), nodes.grad, queries.grad))
+    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == th.float32 else {"rtol": 1e-10, "atol": 1e-10}
+    for name, kernel, reference in zip(("pooled", "grad nodes", "grad queries"), *results, strict=True):
+        th.testing.assert_close(kernel, reference, **tolerance, msg=name)
+
+
+def test_attention_pool_kernel_passes_gradcheck() -> None:
+    nodes, queries, visible = random_case(th.float64, batch=8, n_nodes=4, size=3, n_heads=2, n_rows=2)
+    visible[0] = False
+    assert th.autograd.gradcheck(lambda n, q: attention_pool(n, q, visible), (nodes, queries))
+
+
+def test_attention_pool_kernel_is_the_one_used_on_cpu(monkeypatch) -> None:
+    calls = []
+    original = kernels._AttentionPool.apply
+    monkeypatch.setattr(kernels._AttentionPool, "apply", lambda *a: calls.append(1) or original(*a))
+    nodes, queries, visible = random_case(th.float32)
+    attention_pool(nodes, queries, visible)
+    assert calls == [1]
+    monkeypatch.setenv("SB3_MULTISOC_KERNELS", "0")
+    attention_pool(nodes, queries, visible)
+    assert calls == [1], "SB3_MULTISOC_KERNELS=0 must take the PyTorch path"
+
+
+def test_kernel_switch_rejects_unknown_values(monkeypatch) -> None:
+    monkeypatch.setenv("SB3_MULTISOC_KERNELS", "maybe")
+    with pytest.raises(ValueError, match="SB3_MULTISOC_KERNELS='maybe'"):
+        kernels.kernels_enabled()
