@@ -6,6 +6,10 @@ copies, each a separate pass over memory; on a CPU the chain costs several times
 whole attention of one sample runs in one loop body, in parallel over samples. :func:`attention_pool` falls
 back to the same computation in PyTorch (:func:`attention_pool_reference`) where the kernel does not apply
 (CUDA tensors, dtypes other than float32/float64, ``SB3_MULTISOC_KERNELS=0``).
+
+Kernels use as many threads as torch (``th.get_num_threads()``): one thread runs a serial build, so that
+nothing else competes for the cores (e.g. while :class:`~sb3_multisoc.TorchThreadsCallback` collects on one
+thread), and more use numba's pool. Starting that pool leaves torch's own thread count as it was.
 """
 
 from __future__ import annotations
@@ -31,76 +35,119 @@ def kernels_enabled() -> bool:
     return value in ("1", "true", "on")
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
-def _attention_pool_forward(nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _attention_pool_forward_sample(b, nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
     # Plain element indexing throughout: array views inside the loops (e.g. ``nodes[b, j]``) cost a reference
     # count each and stop LLVM from vectorising the loops over ``c``.
-    batch, n_nodes, size = nodes.shape
+    n_nodes, size = nodes.shape[1], nodes.shape[2]
     n_heads, n_rows = queries.shape[0], queries.shape[1]
     zero = nodes.dtype.type(0.0)
     masked = nodes.dtype.type(MASKED_LOGIT)
-    for b in numba.prange(batch):
-        for r in range(n_rows):
-            for h in range(n_heads):
-                for j in range(n_nodes):
-                    score = zero
-                    for c in range(size):
-                        score += queries[h, r, b, c] * nodes[b, j, c]
-                    alpha[b, r, h, j] = score
-        for r in range(n_rows):
-            for h in range(n_heads):
-                best = masked + masked
-                for j in range(n_nodes):
-                    if not visible[b, r, j]:
-                        alpha[b, r, h, j] = masked
-                    best = max(best, alpha[b, r, h, j])
-                total = zero
-                for j in range(n_nodes):
-                    weight = np.exp(alpha[b, r, h, j] - best)
-                    alpha[b, r, h, j] = weight
-                    total += weight
-                for j in range(n_nodes):
-                    alpha[b, r, h, j] /= total
-        for r in range(n_rows):
-            for h in range(n_heads):
+    for r in range(n_rows):
+        for h in range(n_heads):
+            for j in range(n_nodes):
+                score = zero
                 for c in range(size):
-                    pooled[h, r, b, c] = zero
-                for j in range(n_nodes):
-                    weight = alpha[b, r, h, j]
-                    for c in range(size):
-                        pooled[h, r, b, c] += weight * nodes[b, j, c]
+                    score += queries[h, r, b, c] * nodes[b, j, c]
+                alpha[b, r, h, j] = score
+    for r in range(n_rows):
+        for h in range(n_heads):
+            best = masked + masked
+            for j in range(n_nodes):
+                if not visible[b, r, j]:
+                    alpha[b, r, h, j] = masked
+                best = max(best, alpha[b, r, h, j])
+            total = zero
+            for j in range(n_nodes):
+                weight = np.exp(alpha[b, r, h, j] - best)
+                alpha[b, r, h, j] = weight
+                total += weight
+            for j in range(n_nodes):
+                alpha[b, r, h, j] /= total
+    for r in range(n_rows):
+        for h in range(n_heads):
+            for c in range(size):
+                pooled[h, r, b, c] = zero
+            for j in range(n_nodes):
+                weight = alpha[b, r, h, j]
+                for c in range(size):
+                    pooled[h, r, b, c] += weight * nodes[b, j, c]
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
-def _attention_pool_backward(
-    nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _attention_pool_backward_sample(
+    b, nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries, grad_alpha
 ):  # pragma: no cover - compiled
-    batch, n_nodes, size = nodes.shape
+    n_nodes, size = nodes.shape[1], nodes.shape[2]
     n_heads, n_rows = queries.shape[0], queries.shape[1]
     zero = nodes.dtype.type(0.0)
-    for b in numba.prange(batch):
-        grad_alpha = np.empty(n_nodes, dtype=nodes.dtype)
-        for j in range(n_nodes):
-            for c in range(size):
-                grad_nodes[b, j, c] = zero
-        for r in range(n_rows):
-            for h in range(n_heads):
-                mean = zero
-                for j in range(n_nodes):
-                    g = zero
-                    for c in range(size):
-                        g += grad_pooled[h, r, b, c] * nodes[b, j, c]
-                    grad_alpha[j] = g
-                    mean += alpha[b, r, h, j] * g
+    for j in range(n_nodes):
+        for c in range(size):
+            grad_nodes[b, j, c] = zero
+    for r in range(n_rows):
+        for h in range(n_heads):
+            mean = zero
+            for j in range(n_nodes):
+                g = zero
                 for c in range(size):
-                    grad_queries[h, r, b, c] = zero
-                for j in range(n_nodes):
-                    weight = alpha[b, r, h, j]
-                    # a masked score is a constant: no gradient flows through it
-                    grad_score = weight * (grad_alpha[j] - mean) if visible[b, r, j] else zero
-                    for c in range(size):
-                        grad_nodes[b, j, c] += weight * grad_pooled[h, r, b, c] + grad_score * queries[h, r, b, c]
-                        grad_queries[h, r, b, c] += grad_score * nodes[b, j, c]
+                    g += grad_pooled[h, r, b, c] * nodes[b, j, c]
+                grad_alpha[j] = g
+                mean += alpha[b, r, h, j] * g
+            for c in range(size):
+                grad_queries[h, r, b, c] = zero
+            for j in range(n_nodes):
+                weight = alpha[b, r, h, j]
+                # a masked score is a constant: no gradient flows through it
+                grad_score = weight * (grad_alpha[j] - mean) if visible[b, r, j] else zero
+                for c in range(size):
+                    grad_nodes[b, j, c] += weight * grad_pooled[h, r, b, c] + grad_score * queries[h, r, b, c]
+                    grad_queries[h, r, b, c] += grad_score * nodes[b, j, c]
+
+
+# One driver per threading mode: numba's cache does not tell a parallel from a serial build of one function.
+@numba.njit(parallel=True, cache=True)
+def _attention_pool_forward_parallel(nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
+    for b in numba.prange(nodes.shape[0]):
+        _attention_pool_forward_sample(b, nodes, queries, visible, pooled, alpha)
+
+
+@numba.njit(cache=True)
+def _attention_pool_forward_serial(nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
+    for b in range(nodes.shape[0]):
+        _attention_pool_forward_sample(b, nodes, queries, visible, pooled, alpha)
+
+
+@numba.njit(parallel=True, cache=True)
+def _attention_pool_backward_parallel(
+    nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries
+):  # pragma: no cover - compiled
+    for b in numba.prange(nodes.shape[0]):
+        grad_alpha = np.empty(nodes.shape[1], dtype=nodes.dtype)
+        _attention_pool_backward_sample(b, nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries,
+                                        grad_alpha)
+
+
+@numba.njit(cache=True)
+def _attention_pool_backward_serial(
+    nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries
+):  # pragma: no cover - compiled
+    grad_alpha = np.empty(nodes.shape[1], dtype=nodes.dtype)
+    for b in range(nodes.shape[0]):
+        _attention_pool_backward_sample(b, nodes, queries, visible, alpha, grad_pooled, grad_nodes, grad_queries,
+                                        grad_alpha)
+
+
+def _run(parallel_kernel, serial_kernel, *arrays: np.ndarray) -> None:
+    """Run a kernel on as many threads as torch uses: the serial build on one, else numba's thread pool."""
+    threads = th.get_num_threads()
+    if threads == 1:
+        serial_kernel(*arrays)
+        return
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    # numba's OpenMP layer can share torch's OpenMP runtime, and starting its pool then resets torch's count
+    if th.get_num_threads() != threads:
+        th.set_num_threads(threads)
+    parallel_kernel(*arrays)
 
 
 class _AttentionPool(th.autograd.Function):
@@ -111,7 +158,8 @@ class _AttentionPool(th.autograd.Function):
         n_heads, n_rows, batch, size = queries.shape
         pooled = nodes.new_empty((n_heads, n_rows, batch, size))
         alpha = nodes.new_empty((batch, n_rows, n_heads, nodes.shape[1]))
-        _attention_pool_forward(nodes.numpy(), queries.numpy(), visible.numpy(), pooled.numpy(), alpha.numpy())
+        _run(_attention_pool_forward_parallel, _attention_pool_forward_serial,
+             nodes.numpy(), queries.numpy(), visible.numpy(), pooled.numpy(), alpha.numpy())
         ctx.save_for_backward(nodes, queries, visible, alpha)
         return pooled
 
@@ -121,7 +169,8 @@ class _AttentionPool(th.autograd.Function):
         grad_pooled = grad_pooled.contiguous()
         grad_nodes = th.empty_like(nodes)
         grad_queries = th.empty_like(queries)
-        _attention_pool_backward(
+        _run(
+            _attention_pool_backward_parallel, _attention_pool_backward_serial,
             nodes.numpy(), queries.numpy(), visible.numpy(), alpha.numpy(), grad_pooled.numpy(),
             grad_nodes.numpy(), grad_queries.numpy(),
         )
@@ -156,6 +205,5 @@ def attention_pool(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> 
         and queries.dtype == nodes.dtype
         and kernels_enabled()
     ):
-        numba.set_num_threads(min(th.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
         return _AttentionPool.apply(nodes, queries, visible)
     return attention_pool_reference(nodes, queries, visible)

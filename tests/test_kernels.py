@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
+
 import pytest
 import torch as th
 
@@ -57,3 +61,25 @@ def test_kernel_switch_rejects_unknown_values(monkeypatch) -> None:
     monkeypatch.setenv("SB3_MULTISOC_KERNELS", "maybe")
     with pytest.raises(ValueError, match="SB3_MULTISOC_KERNELS='maybe'"):
         kernels.kernels_enabled()
+
+
+def test_kernels_keep_torchs_thread_count() -> None:
+    """One torch thread runs the serial build; starting numba's pool must not change torch's count."""
+    script = textwrap.dedent(
+        """
+        import time, torch as th
+        th.set_num_threads(1)
+        from sb3_multisoc import kernels
+        nodes, queries = th.randn(400, 8, 16), th.randn(4, 5, 400, 16)
+        visible = th.rand(400, 5, 8) > 0.3
+        for threads in (1, 2, 1):
+            th.set_num_threads(threads)
+            start, cpu = time.perf_counter(), time.process_time()
+            for _ in range(20):
+                kernels.attention_pool(nodes, queries, visible).sum()
+            assert th.get_num_threads() == threads, (threads, th.get_num_threads())
+        # the last round ran on one thread only: no second worker kept busy
+        assert (time.process_time() - cpu) / (time.perf_counter() - start) < 1.5
+        """
+    )
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=120)
