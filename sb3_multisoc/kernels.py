@@ -20,7 +20,7 @@ import numba
 import numpy as np
 import torch as th
 
-#: finite stand-in for -inf in masked logits, as in :mod:`sb3_multisoc.layers`
+#: finite stand-in for -inf in masked logits (keeps fully masked padded rows NaN-free); shared by the layers
 MASKED_LOGIT = -1e9
 
 #: reassociation lets LLVM vectorise the dot products; no assumptions about NaN or infinity

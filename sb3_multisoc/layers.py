@@ -13,10 +13,10 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
-from .kernels import attention_pool
+from .kernels import MASKED_LOGIT, attention_pool
 
-#: finite stand-in for -inf in masked logits (keeps fully masked padded rows NaN-free)
-MASKED_LOGIT = -1e9
+__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "hard_gumbel_softmax",
+           "mlp"]
 
 
 def hard_gumbel_softmax(
