@@ -131,34 +131,42 @@ def _time_train(model: RecurrentPPO) -> list[float]:
     return durations
 
 
-def _callbacks(model: RecurrentPPO, timer: RolloutTimer, threads: tuple[int, int]) -> BaseCallback:
+def _callbacks(model: RecurrentPPO, timer: RolloutTimer, threads: tuple[int, int, int]) -> BaseCallback:
     callbacks: list[BaseCallback] = []
     if hasattr(model.policy, "gumbel_schedule"):  # what a MultiSoc training run (sb3-multisoc train) uses
         callbacks.append(sb3_multisoc.GumbelTemperatureCallback())
         callbacks.append(sb3_multisoc.BatchedSequencesCallback())
     if threads[0] != threads[1]:  # what sb3-multisoc train --rollout-threads adds
-        callbacks.append(sb3_multisoc.TorchThreadsCallback(*threads))
+        callbacks.append(sb3_multisoc.TorchThreadsCallback(threads[0], threads[1]))
+    if threads[2]:  # what sb3-multisoc train --update-workers adds
+        callbacks.append(sb3_multisoc.ParallelUpdateCallback(threads[2]))
     return CallbackList([*callbacks, timer])
 
 
-def parse_threads(text: str) -> tuple[int, int]:
-    """``"N"`` -> (N, N); ``"R/U"`` -> R threads while collecting rollouts, U during updates."""
-    parts = text.split("/")
+def parse_threads(text: str) -> tuple[int, int, int]:
+    """``"N"`` -> (N, N, 0); ``"R/U"`` -> R threads while collecting rollouts, U during updates; a suffix ``+W``
+    adds W update worker processes (:class:`~sb3_multisoc.ParallelUpdateCallback`)."""
+    head, plus, tail = text.partition("+")
+    parts = head.split("/")
     try:
         values = tuple(int(p) for p in parts)
+        workers = int(tail) if plus else 0
     except ValueError:
-        values = ()
-    if len(values) not in (1, 2) or min(values, default=0) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected N or R/U with integers >= 1 (e.g. 2 or 1/2)")
-    return (values[0], values[-1])
+        values, workers = (), 0
+    if len(values) not in (1, 2) or min(values, default=0) < 1 or (plus and workers < 1):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected N, R/U, N+W or R/U+W with integers >= 1 (e.g. 2, 1/2 or 1+1)"
+        )
+    return (values[0], values[-1], workers)
 
 
-def threads_label(threads: tuple[int, int]) -> str:
-    return str(threads[0]) if threads[0] == threads[1] else f"{threads[0]}/{threads[1]}"
+def threads_label(threads: tuple[int, int, int]) -> str:
+    label = str(threads[0]) if threads[0] == threads[1] else f"{threads[0]}/{threads[1]}"
+    return f"{label}+{threads[2]}" if threads[2] else label
 
 
 def measure_training(
-    model: RecurrentPPO, rollouts: int, warmup_rollouts: int, threads: tuple[int, int]
+    model: RecurrentPPO, rollouts: int, warmup_rollouts: int, threads: tuple[int, int, int]
 ) -> dict[str, float]:
     rollout_size = model.n_steps * model.env.num_envs
     updates = _time_train(model)
@@ -254,7 +262,7 @@ def count_parameters(module: nn.Module) -> int:
     return int(sum(p.numel() for p in module.parameters() if p.requires_grad))
 
 
-def run_policy(key: str, args: argparse.Namespace, threads: tuple[int, int]) -> dict[str, Any]:
+def run_policy(key: str, args: argparse.Namespace, threads: tuple[int, int, int]) -> dict[str, Any]:
     alias, policy_kwargs, label = POLICIES[key]
     env = sb3_multisoc.make_vec_env(args.env, n_copies=args.n_copies, seed=args.seed, num_cpus=args.num_cpus)
     try:
@@ -334,9 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts (each followed by its update)")
     parser.add_argument("--warmup-rollouts", type=int, default=1, help="rollouts of the untimed warm-up learn")
     parser.add_argument(
-        "--threads", type=parse_threads, nargs="+", default=[(1, 1), (2, 2), (1, 2)],
+        "--threads", type=parse_threads, nargs="+", default=[(1, 1, 0), (2, 2, 0), (1, 2, 0), (1, 1, 1)],
         help="torch intra-op thread counts to measure: N, or R/U for R while collecting and U during updates "
-        "(sb3-multisoc train --rollout-threads R --num-threads U); default 1 2 1/2",
+        "(sb3-multisoc train --rollout-threads R --num-threads U); a suffix +W adds W update worker processes "
+        "(--update-workers W; MultiSoc only); default 1 2 1/2 1+1",
     )
     parser.add_argument(
         "--num-cpus", type=int, default=0, help="simulator worker processes (make_vec_env num_cpus; 0: in process)"
@@ -358,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for threads in args.threads:
         for key in args.policies:
+            if threads[2] and POLICIES[key][0] != "MultiSocPolicy":
+                continue  # update workers serve the graph policies only
             th.set_num_threads(threads[1])
             results.append({**run_policy(key, args, threads), "threads": threads_label(threads)})
     num_envs = results[0]["num_envs"]

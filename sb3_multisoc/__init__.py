@@ -15,6 +15,7 @@ from sb3_contrib import RecurrentPPO
 from .attngraph import AttnGraphExtractor, AttnGraphPolicy
 from .buffers import BatchedRecurrentDictRolloutBuffer, BatchedSequencesCallback
 from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
+from .parallel import ParallelUpdateCallback, UpdateWorkers
 from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy, RecurrentGraphPolicy
 from .vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
 
@@ -33,8 +34,10 @@ __all__ = [
     "MultiRobotVecEnv",
     "MultiSocExtractor",
     "MultiSocPolicy",
+    "ParallelUpdateCallback",
     "RecurrentGraphPolicy",
     "TorchThreadsCallback",
+    "UpdateWorkers",
     "gumbel_temperature",
     "make_vec_env",
     "make_vec_normalize",

@@ -188,6 +188,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         num_cpus=args.num_cpus,
         num_threads=args.num_threads,
         rollout_threads=args.rollout_threads,
+        update_workers=args.update_workers,
         verbose=args.verbose,
         argv=list(argv),
     )
@@ -268,6 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="torch intra-op threads (0: torch's default)")
     tr.add_argument("--rollout-threads", type=_non_negative_int, default=0,
                     help="torch threads while collecting rollouts, --num-threads during updates (0: the same)")
+    tr.add_argument("--update-workers", type=_non_negative_int, default=0,
+                    help="worker processes sharing each PPO minibatch (graph policies; 0: none). On 2 cores: "
+                    "--update-workers 1 --num-threads 1")
     tr.add_argument("--verbose", type=int, default=1)
 
     pl = sub.add_parser("plot", help="learning curves of a run as a PNG")

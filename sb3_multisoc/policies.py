@@ -27,6 +27,7 @@ from torch import nn
 
 from .kernels import kernels_enabled
 from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
+from .parallel import attached_workers
 
 #: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
 ARCHITECTURES: dict[str, dict[str, int]] = {
@@ -344,6 +345,15 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         return self.value_net(self.mlp_extractor.forward_critic(latent))
 
     def evaluate_actions(
+        self, obs: th.Tensor, actions: th.Tensor, lstm_states: RNNStates, episode_starts: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        workers = attached_workers(self)
+        if workers is not None and th.is_grad_enabled():
+            # a PPO minibatch shared with worker processes (ParallelUpdateCallback)
+            return workers.evaluate_actions(self, obs, actions, lstm_states, episode_starts)
+        return self._evaluate_actions_serial(obs, actions, lstm_states, episode_starts)
+
+    def _evaluate_actions_serial(
         self, obs: th.Tensor, actions: th.Tensor, lstm_states: RNNStates, episode_starts: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         latent, _ = self._latents(obs, lstm_states, episode_starts)

@@ -39,6 +39,8 @@ from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback
 from .controllers import ModelController
 from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
+from .parallel import ParallelUpdateCallback
+from .policies import RecurrentGraphPolicy
 from .vec_env import make_vec_env, make_vec_normalize
 from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, validate_keys
 
@@ -220,6 +222,7 @@ def train(
     num_cpus: int = 0,
     num_threads: int = 0,
     rollout_threads: int = 0,
+    update_workers: int = 0,
     verbose: int = 1,
     argv: list[str] | None = None,
 ) -> Path:
@@ -244,13 +247,18 @@ def train(
         the PPO updates only (``benchmarks/train_throughput.py`` compares settings)
     :param rollout_threads: torch intra-op threads while collecting rollouts, ``num_threads`` (or torch's
         default) during the PPO updates (:class:`~sb3_multisoc.callbacks.TorchThreadsCallback`); 0: one count
-        for both. The compact preset trains fastest on 2 cores with ``num_threads=2, rollout_threads=1``
+        for both. Without update workers the compact preset trains fastest on 2 cores with
+        ``num_threads=2, rollout_threads=1``
+    :param update_workers: worker processes that evaluate a share of every PPO minibatch
+        (:class:`~sb3_multisoc.parallel.ParallelUpdateCallback`; graph policies only); 0: none. On 2 cores
+        ``update_workers=1, num_threads=1`` is the fastest setting for the compact preset
     :param verbose: verbosity
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
-    for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads)):
+    for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads),
+                        ("update_workers", update_workers)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default)")
+            raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
@@ -272,7 +280,7 @@ def train(
             "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
             "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
             "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
-            "rollout_threads": rollout_threads,
+            "rollout_threads": rollout_threads, "update_workers": update_workers,
         })),
     )
     atomic_write_text(run_dir / "command.txt", shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
@@ -313,6 +321,11 @@ def train(
         callbacks.append(BatchedSequencesCallback())  # the same minibatches, built faster
     if rollout_threads:
         callbacks.append(TorchThreadsCallback(rollout_threads, num_threads or th.get_num_threads()))
+    if update_workers:
+        if not isinstance(model.policy, RecurrentGraphPolicy):
+            raise ValueError(f"update_workers={update_workers} needs a graph policy (MultiSocPolicy or "
+                             f"AttnGraphPolicy), not {type(model.policy).__name__}")
+        callbacks.append(ParallelUpdateCallback(update_workers))
     if save_freq > 0:
         callbacks.append(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose))
     if eval_freq > 0:

@@ -36,10 +36,11 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
     assert list(run.glob("events.out.tfevents.*")), "no TensorBoard events"
     # resume from a checkpoint into a new run directory
     cli("train", *TINY, "-n", "256", "-i", str(run / "checkpoints" / "model_512_steps.zip"), "--num-threads", "1",
-        "--rollout-threads", "1", cwd=tmp_path)
+        "--rollout-threads", "1", "--update-workers", "1", cwd=tmp_path)
     resumed = tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_2"
     resumed_args = yaml.safe_load((resumed / "args.yml").read_text())
     assert resumed_args["num_threads"] == 1 and resumed_args["rollout_threads"] == 1
+    assert resumed_args["update_workers"] == 1
     from sb3_contrib import RecurrentPPO
 
     assert RecurrentPPO.load(resumed / "R2H0.zip").num_timesteps >= 512 + 256
@@ -98,6 +99,7 @@ def test_grid_writes_a_markdown_table(tmp_path: Path) -> None:
         (["train", "--env", "R2H0-tiny", "-i", "nope.zip"], "no such model"),
         (["train", "--env", "R2H0-tiny", "--num-threads", "-2"], "--num-threads"),
         (["train", "--env", "R2H0-tiny", "--rollout-threads", "x"], "--rollout-threads"),
+        (["train", "--env", "R2H0-tiny", "--update-workers", "-1"], "--update-workers"),
     ],
 )
 def test_bad_arguments_give_clear_errors(tmp_path: Path, args: list[str], message: str) -> None:
