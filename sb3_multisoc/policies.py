@@ -28,6 +28,7 @@ from torch import nn
 from .kernels import kernels_enabled
 from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
 from .parallel import attached_workers
+from .rnn import gru_sequence, gru_sequence_applies
 
 #: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
 ARCHITECTURES: dict[str, dict[str, int]] = {
@@ -298,7 +299,11 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         if bool(th.all(starts[1:] == 0.0)):
             keep = (1.0 - starts[0]).view(1, n_seq, 1)
             if is_gru:
-                output, h = rnn(sequence, keep * states[0])
+                if sequence.shape[0] > 1 and th.is_grad_enabled() and gru_sequence_applies(sequence):
+                    # the PPO update: one autograd node for the whole sequence (same values and gradients)
+                    output, h = gru_sequence(rnn, sequence, keep * states[0])
+                else:
+                    output, h = rnn(sequence, keep * states[0])
                 new_states = (h, states[1])
             else:
                 output, new_states = rnn(sequence, (keep * states[0], keep * states[1]))
