@@ -15,7 +15,7 @@ from .humans import human_fov_deg, make_human_policy
 from .observation import build_observations, observation_space
 from .scenarios import make_scenario
 from .sensing import visibility_matrix
-from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World
+from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World, clip_speed
 
 RENDER_MODES = ("rgb_array",)
 
@@ -233,7 +233,6 @@ class MultiCrowdNavEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise KeyError(f"actions missing for live agents {missing}")
-        velocity = np.zeros((world.n_robots, 2))
         try:
             stacked = np.array([actions[name] for name in self.agents], dtype=np.float64)
         except (ValueError, TypeError):
@@ -245,14 +244,12 @@ class MultiCrowdNavEnv(ParallelEnv):
                     raise ValueError(f"action of {name} has shape {a.shape}; expected (2,) velocity (vx, vy) [m/s]")
                 if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
                     raise ValueError(f"action of {name} is {a.tolist()}; it must be finite (no NaN/inf)")
-        velocity[[self._agent_index[name] for name in self.agents]] = stacked
-        # scale before the norm so that huge finite actions do not overflow to inf (and stop the robot)
-        largest = np.abs(velocity).max(axis=1, keepdims=True)
-        unit = velocity / np.maximum(largest, 1e-300)
-        norm = np.sqrt(np.einsum("ij,ij->i", unit, unit))[:, None]
-        speed = largest * norm
-        v_pref = world.v_pref[world.robots][:, None]
-        velocity = np.where(speed > v_pref, unit / np.maximum(norm, 1e-300) * v_pref, velocity)
+        if self.agents == self.possible_agents:  # every robot live (always in respawn mode)
+            velocity = stacked
+        else:
+            velocity = np.zeros((world.n_robots, 2))
+            velocity[[self._agent_index[name] for name in self.agents]] = stacked
+        clip_speed(velocity, world.v_pref[: world.n_robots])
         finished = world.robot_status != ACTIVE
         if finished.any():
             velocity[finished] = self._finished_robot_velocity(finished)

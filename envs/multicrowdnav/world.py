@@ -132,6 +132,29 @@ class World:
         self.heading[index] = np.arctan2(delta[..., 1], delta[..., 0])
 
 
+def clip_speed(velocity: np.ndarray, v_pref: np.ndarray) -> None:
+    """Scale, in place, each velocity whose norm exceeds its ``v_pref`` down to that norm.
+
+    :param velocity: (m, 2) finite velocities [m/s]
+    :param v_pref: (m,) speed limits [m/s]
+    """
+    _clip_speed(velocity, v_pref)
+
+
+@numba.njit(cache=True)
+def _clip_speed(velocity: np.ndarray, v_pref: np.ndarray) -> None:
+    for i in range(velocity.shape[0]):
+        # scale by the largest component before the norm, so huge finite velocities do not overflow to inf
+        largest = max(abs(velocity[i, 0]), abs(velocity[i, 1]))
+        scale = max(largest, 1e-300)
+        unit_x, unit_y = velocity[i, 0] / scale, velocity[i, 1] / scale
+        norm = math.sqrt(unit_x * unit_x + unit_y * unit_y)
+        if largest * norm > v_pref[i]:
+            norm = max(norm, 1e-300)
+            velocity[i, 0] = unit_x / norm * v_pref[i]
+            velocity[i, 1] = unit_y / norm * v_pref[i]
+
+
 @numba.njit(cache=True)
 def _predict(position: np.ndarray, prev_position: np.ndarray, out: np.ndarray) -> None:
     for i in range(position.shape[0]):
