@@ -189,10 +189,17 @@ class _RemoteOutputs(th.autograd.Function):
     @staticmethod
     def forward(ctx: Any, anchor: th.Tensor, workers: UpdateWorkers, *outputs: th.Tensor) -> tuple[th.Tensor, ...]:
         ctx.workers = workers
+        ctx.generation = workers._generation
         return tuple(output.clone() for output in outputs)
 
     @staticmethod
     def backward(ctx: Any, *grad_outputs: th.Tensor) -> tuple[None, ...]:
+        if ctx.generation != ctx.workers._generation:
+            # the workers keep the graph of their latest forward only
+            raise RuntimeError(
+                "with update workers only the latest evaluate_actions call can be backpropagated; this one was "
+                "followed by another"
+            )
         ctx.workers._start_backward(grad_outputs)
         # runs when the whole backward pass is done, before RecurrentPPO clips and steps
         th.autograd.Variable._execution_engine.queue_callback(ctx.workers._finish_backward)
@@ -250,6 +257,7 @@ class UpdateWorkers:
         for connection in self._connections:
             self._receive(connection)
         self._pending_parts = 0
+        self._generation = 0  # counts the forwards the workers ran; they keep only the latest one's graph
         self._finalizer = weakref.finalize(self, _close, self._connections, self._processes)
 
     # ------------------------------------------------------------------ lifecycle
@@ -342,6 +350,7 @@ class UpdateWorkers:
             arrays = self._arrays[w].arrays
             names = ("out/values", "out/log_prob", "out/entropy")[: 3 if has_entropy else 2]
             remote.append(tuple(arrays[name][:n_rows] for name in names))
+        self._generation += 1
         # any parameter that requires grad anchors the Function in the graph
         anchor = next(p for p in policy.parameters() if p.requires_grad)
         joined = _RemoteOutputs.apply(anchor, self, *[t for part in remote for t in part])

@@ -137,6 +137,23 @@ def test_learn_with_workers_is_reproducible_and_reuses_them() -> None:
     seen[0].close()
 
 
+def test_only_the_latest_call_can_be_backpropagated() -> None:
+    model = tiny_model()
+    data = minibatch(model)
+    workers = UpdateWorkers(model.policy, 1)
+    try:
+        _ATTACHED[model.policy] = workers
+        args = (data.observations, data.actions, data.lstm_states, data.episode_starts)
+        first = model.policy.evaluate_actions(*args)[1].sum()
+        second = model.policy.evaluate_actions(*args)[1].sum()
+        with pytest.raises(RuntimeError, match="latest evaluate_actions"):
+            first.backward()
+        second.backward()
+    finally:
+        _ATTACHED.pop(model.policy, None)
+        workers.close()
+
+
 def test_small_minibatches_and_no_grad_stay_in_the_trainer() -> None:
     model = tiny_model()
     data = minibatch(model)
