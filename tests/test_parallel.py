@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 
 import pytest
 import torch as th
@@ -29,6 +30,18 @@ def minibatch(model: RecurrentPPO):
     return next(iter(model.rollout_buffer.get(model.batch_size)))
 
 
+@contextlib.contextmanager
+def attached(policy, n_workers: int = 1) -> Iterator[UpdateWorkers]:
+    """Workers attached to ``policy`` within the block, stopped after it."""
+    workers = UpdateWorkers(policy, n_workers)
+    _ATTACHED[policy] = workers
+    try:
+        yield workers
+    finally:
+        _ATTACHED.pop(policy, None)
+        workers.close()
+
+
 def loss_and_grads(policy, data, stochastic: bool = False) -> tuple[th.Tensor, th.Tensor, list[th.Tensor]]:
     """Values, log-probabilities and the gradient of a PPO-like loss that weights every output."""
     policy.optimizer.zero_grad()
@@ -51,13 +64,8 @@ def test_workers_compute_the_serial_values_and_gradients(n_workers: int, policy:
     data = minibatch(model)
     assert data.lstm_states.pi[0].shape[1] >= 2 * (n_workers + 1), "minibatch too small to be split"
     serial = loss_and_grads(model.policy, data)
-    workers = UpdateWorkers(model.policy, n_workers)
-    try:
-        _ATTACHED[model.policy] = workers
+    with attached(model.policy, n_workers):
         shared = loss_and_grads(model.policy, data)
-    finally:
-        _ATTACHED.pop(model.policy, None)
-        workers.close()
     th.testing.assert_close(shared[0], serial[0], rtol=1e-5, atol=1e-6)
     th.testing.assert_close(shared[1], serial[1], rtol=1e-5, atol=1e-6)
     for (name, _), got, expected in zip(model.policy.named_parameters(), shared[2], serial[2], strict=True):
@@ -70,9 +78,7 @@ def test_workers_compute_the_serial_values_and_gradients(n_workers: int, policy:
 def test_workers_see_optimizer_steps_through_shared_memory() -> None:
     model = tiny_model()
     data = minibatch(model)
-    workers = UpdateWorkers(model.policy, 1)
-    try:
-        _ATTACHED[model.policy] = workers
+    with attached(model.policy, 1) as workers:
         loss_and_grads(model.policy, data)
         model.policy.optimizer.step()  # in place: the worker computes with the new parameters
         with th.no_grad():
@@ -80,9 +86,6 @@ def test_workers_see_optimizer_steps_through_shared_memory() -> None:
                 param.add_(0.01 * th.randn_like(param))
         after = loss_and_grads(model.policy, data)
         assert workers.serves(model.policy)
-    finally:
-        _ATTACHED.pop(model.policy, None)
-        workers.close()
     serial = loss_and_grads(model.policy, data)
     th.testing.assert_close(after[0], serial[0], rtol=1e-5, atol=1e-6)
     for got, expected in zip(after[2], serial[2], strict=True):
@@ -92,18 +95,13 @@ def test_workers_see_optimizer_steps_through_shared_memory() -> None:
 def test_gumbel_noise_is_seeded_from_the_trainer() -> None:
     model = tiny_model()
     data = minibatch(model)
-    workers = UpdateWorkers(model.policy, 1)
-    try:
-        _ATTACHED[model.policy] = workers
+    with attached(model.policy, 1):
         th.manual_seed(5)
         first = loss_and_grads(model.policy, data, stochastic=True)
         th.manual_seed(5)
         second = loss_and_grads(model.policy, data, stochastic=True)
         th.manual_seed(6)
         other = loss_and_grads(model.policy, data, stochastic=True)
-    finally:
-        _ATTACHED.pop(model.policy, None)
-        workers.close()
     assert th.equal(first[1], second[1])
     assert all(th.equal(a, b) for a, b in zip(first[2], second[2], strict=True))
     assert not all(th.equal(a, b) for a, b in zip(first[2], other[2], strict=True))
@@ -140,26 +138,19 @@ def test_learn_with_workers_is_reproducible_and_reuses_them() -> None:
 def test_only_the_latest_call_can_be_backpropagated() -> None:
     model = tiny_model()
     data = minibatch(model)
-    workers = UpdateWorkers(model.policy, 1)
-    try:
-        _ATTACHED[model.policy] = workers
+    with attached(model.policy, 1):
         args = (data.observations, data.actions, data.lstm_states, data.episode_starts)
         first = model.policy.evaluate_actions(*args)[1].sum()
         second = model.policy.evaluate_actions(*args)[1].sum()
         with pytest.raises(RuntimeError, match="latest evaluate_actions"):
             first.backward()
         second.backward()
-    finally:
-        _ATTACHED.pop(model.policy, None)
-        workers.close()
 
 
 def test_small_minibatches_and_no_grad_stay_in_the_trainer() -> None:
     model = tiny_model()
     data = minibatch(model)
-    workers = UpdateWorkers(model.policy, 1)
-    try:
-        _ATTACHED[model.policy] = workers
+    with attached(model.policy, 1) as workers:
         workers._processes[0].terminate()  # a call that reached the worker would now fail
         workers._processes[0].join()
         states = (data.lstm_states.pi[0][:, :3], data.lstm_states.pi[1][:, :3])
@@ -171,9 +162,6 @@ def test_small_minibatches_and_no_grad_stay_in_the_trainer() -> None:
         with pytest.raises(RuntimeError, match="update worker"):
             model.policy.evaluate_actions(data.observations, data.actions, data.lstm_states, data.episode_starts)
         assert not workers.serves(model.policy)
-    finally:
-        _ATTACHED.pop(model.policy, None)
-        workers.close()
 
 
 def test_bad_arguments() -> None:
