@@ -140,7 +140,7 @@ def _worker_main(conn: Any, policy_class: type, constructor: dict[str, Any], sha
         try:
             kind, payload = message
             if kind == "forward":
-                entries, seed, stochastic, training, has_entropy = payload
+                entries, seed, stochastic, training = payload
                 inputs = {name: arrays.view(name, entry) for name, entry in entries.items()}
                 for param in params:
                     param.grad = None
@@ -154,7 +154,8 @@ def _worker_main(conn: Any, policy_class: type, constructor: dict[str, Any], sha
                         obs, inputs["actions"], (inputs["h"].transpose(0, 1), inputs["c"].transpose(0, 1)),
                         inputs["episode_starts"],
                     )
-                outputs = (values, log_prob, entropy) if has_entropy else (values, log_prob)
+                # some distributions have no entropy; the trainer's policy is the same class and knows it too
+                outputs = (values, log_prob) if entropy is None else (values, log_prob, entropy)
                 for name, output in zip(("out/values", "out/log_prob", "out/entropy"), outputs, strict=False):
                     inputs[name].copy_(output.detach())
                 conn.send(("ok", None))
@@ -320,8 +321,6 @@ class UpdateWorkers:
         trainer = round(n_seq * self.trainer_share)
         bounds = [0] + [trainer + round((n_seq - trainer) * w / self.n_workers) for w in range(n_parts)]
         stochastic = getattr(policy.features_extractor, "stochastic_edges", None)  # MultiSoc's edge sampling
-        # with a Gaussian action head the entropy is known; some distributions return None
-        has_entropy = True
         for w, connection in enumerate(self._connections):
             first, last = bounds[w + 1], bounds[w + 2]
             rows = slice(first * length, last * length)
@@ -336,7 +335,7 @@ class UpdateWorkers:
             entries["out/log_prob"] = arrays.reserve("out/log_prob", (n_rows,), actions.dtype)
             entries["out/entropy"] = arrays.reserve("out/entropy", (n_rows,), actions.dtype)
             seed = int(th.randint(0, 2**62, (1,)).item())
-            self._send(connection, ("forward", (entries, seed, stochastic, policy.training, has_entropy)))
+            self._send(connection, ("forward", (entries, seed, stochastic, policy.training)))
         local = slice(0, bounds[1] * length)
         values, log_prob, entropy = policy._evaluate_actions_serial(
             {key: value[local] for key, value in obs.items()}, actions[local],
