@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 import torch as th
 from sb3_contrib import RecurrentPPO
@@ -175,3 +177,29 @@ def test_bad_arguments() -> None:
         UpdateWorkers(lstm.policy, 1)
     with pytest.raises(ValueError, match="RecurrentGraphPolicy"):
         lstm.learn(8, callback=ParallelUpdateCallback(1))
+
+
+def test_a_ppo_update_with_workers_equals_the_serial_update() -> None:
+    """RecurrentPPO's own train(): 2 epochs x 2 minibatches, with edges and temperature as in training."""
+    model = tiny_model()
+    model.learn(144, callback=BatchedSequencesCallback())
+    policy = model.policy
+    policy.features_extractor.temperature.fill_(0.3)  # a shared buffer: the workers must see the change
+    start = copy.deepcopy(policy.state_dict()), copy.deepcopy(policy.optimizer.state_dict())
+    results = []
+    for with_workers in (False, True):
+        policy.load_state_dict(start[0])
+        policy.optimizer.load_state_dict(copy.deepcopy(start[1]))  # loading keeps (and steps) its tensors
+        np.random.seed(0)  # noqa: NPY002  (SB3's rollout buffer shuffles with the global generator)
+        with policy.features_extractor.deterministic_edges(), (
+            attached(policy, 1) if with_workers else contextlib.nullcontext()
+        ):
+            model.train()
+        results.append([p.detach().clone() for p in policy.parameters()])
+    moved = 0.0
+    names = [name for name, _ in policy.named_parameters()]
+    for name, serial, shared in zip(names, *results, strict=True):
+        start_value = start[0][name]
+        th.testing.assert_close(shared, serial, rtol=1e-4, atol=1e-6, msg=name)
+        moved = max(moved, float((serial - start_value).abs().max()))
+    assert moved > 1e-5, "the update did not change the parameters"
