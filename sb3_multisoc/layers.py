@@ -44,10 +44,17 @@ def hard_gumbel_softmax(
     return hard - soft.detach() + soft, hard
 
 
+#: size groups with fewer samples are cut at the next larger size: below about this many samples a group's
+#: fixed cost (every layer's operations once, forward and backward) exceeds that of its padded slots
+#: (measured on compact PPO updates: 4-7% faster updates than with no merging)
+MIN_GROUP = 200
+
+
 def forward_in_size_buckets(
     observations: dict[str, th.Tensor],
     fn: Callable[[dict[str, th.Tensor]], th.Tensor],
     min_batch: int = 256,
+    min_group: int | None = None,
 ) -> th.Tensor:
     """Apply ``fn`` to groups of samples with similar numbers of filled node slots, each cut to its size.
 
@@ -62,6 +69,8 @@ def forward_in_size_buckets(
     :param observations: batched MultiCrowdNav observations (``node_mask`` (B, N))
     :param fn: per-sample computation on a batch of observations, returning (B', ...)
     :param min_batch: smallest batch that is split into groups
+    :param min_group: groups with fewer samples join the next larger size (default :data:`MIN_GROUP`;
+        0: never)
     :return: ``fn``'s outputs in the original sample order
     """
     mask = observations["node_mask"] > 0
@@ -76,6 +85,18 @@ def forward_in_size_buckets(
     # all-padding samples (RecurrentPPO pads its sequences with zero observations) get zeros, not compute
     size = th.where(needed > 0, size, th.zeros_like(size))
     sizes = [k for k in th.unique(size).tolist() if k > 0]
+    min_group = MIN_GROUP if min_group is None else min_group
+    if min_group > 0 and len(sizes) > 1:
+        # a group's fixed cost (one pass of every layer) outweighs the padding of a few samples cut larger
+        counts = {k: int((size == k).sum()) for k in sizes}
+        kept = []
+        for k, larger in zip(sizes[:-1], sizes[1:], strict=True):
+            if counts[k] < min_group:
+                size = th.where(size == k, th.full_like(size, larger), size)
+                counts[larger] += counts[k]
+            else:
+                kept.append(k)
+        sizes = [*kept, sizes[-1]]
     if not sizes:
         return fn(_cut(observations, slice(None), 1))
     if len(sizes) == 1 and bool((size > 0).all()):

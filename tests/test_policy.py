@@ -127,8 +127,9 @@ def test_sparse_ego_path_equals_the_full_graph_in_value_and_gradient(
         assert full_grads["edge_selector.edge_logits.weight"].abs().sum() > 0
 
 
-@pytest.mark.parametrize("min_batch", [1, 10**6], ids=["buckets", "one-group"])
-def test_size_buckets_are_exact_with_lonely_robots(env_space, observations, min_batch: int) -> None:
+@pytest.mark.parametrize("min_batch,min_group", [(1, 0), (1, 3), (1, 10**6), (10**6, 0)],
+                         ids=["buckets", "small-buckets-merged", "all-merged", "one-group"])
+def test_size_buckets_are_exact_with_lonely_robots(env_space, observations, min_batch: int, min_group: int) -> None:
     extractor = make_extractor(env_space)
     lonely = {k: v.clone() for k, v in observations.items()}
     lonely["node_mask"][:5, 1:] = 0.0  # five robots that see nobody: a bucket of one slot
@@ -137,20 +138,21 @@ def test_size_buckets_are_exact_with_lonely_robots(env_space, observations, min_
     lonely["visibility"][:5, :, 1:] = 0.0
     with th.no_grad(), extractor.deterministic_edges():
         full = extractor.forward_rows(lonely, slice(None), trim=False)[:, 0]
-        bucketed = forward_in_size_buckets(lonely, extractor.forward_ego, min_batch=min_batch)
+        bucketed = forward_in_size_buckets(lonely, extractor.forward_ego, min_batch, min_group)
         assert extractor(lonely).shape == full.shape
     th.testing.assert_close(bucketed, full, rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("min_batch", [1, 10**6], ids=["buckets", "one-group"])
-def test_sequence_padding_samples_are_skipped(env_space, observations, min_batch: int) -> None:
+@pytest.mark.parametrize("min_batch,min_group", [(1, 0), (1, 3), (1, 10**6), (10**6, 0)],
+                         ids=["buckets", "small-buckets-merged", "all-merged", "one-group"])
+def test_sequence_padding_samples_are_skipped(env_space, observations, min_batch: int, min_group: int) -> None:
     extractor = make_extractor(env_space)
     padded = {k: v.clone() for k, v in observations.items()}
     for value in padded.values():
         value[-3:] = 0.0  # RecurrentPPO's sequence padding: all-zero observations
     with th.no_grad(), extractor.deterministic_edges():
         full = extractor.forward_rows(observations, slice(None), trim=False)[:, 0]
-        out = forward_in_size_buckets(padded, extractor.forward_ego, min_batch=min_batch)
+        out = forward_in_size_buckets(padded, extractor.forward_ego, min_batch, min_group)
     assert (out[-3:] == 0).all()
     th.testing.assert_close(out[:-3], full[:-3], rtol=0, atol=1e-6)
 
