@@ -36,39 +36,52 @@ def kernels_enabled() -> bool:
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
+def _sees_any(visible, b, r):  # pragma: no cover - compiled
+    for j in range(visible.shape[2]):
+        if visible[b, r, j]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
 def _attention_pool_forward_sample(b, nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
     # Plain element indexing throughout: array views inside the loops (e.g. ``nodes[b, j]``) cost a reference
     # count each and stop LLVM from vectorising the loops over ``c``.
+    # A node the row does not see gets an exact zero weight (exp of a masked score): it is skipped, unless the
+    # row sees nothing at all, where the softmax of all-masked scores weighs every node alike.
     n_nodes, size = nodes.shape[1], nodes.shape[2]
     n_heads, n_rows = queries.shape[0], queries.shape[1]
     zero = nodes.dtype.type(0.0)
     masked = nodes.dtype.type(MASKED_LOGIT)
     for r in range(n_rows):
-        for h in range(n_heads):
-            for j in range(n_nodes):
-                score = zero
-                for c in range(size):
-                    score += queries[h, r, b, c] * nodes[b, j, c]
-                alpha[b, r, h, j] = score
-    for r in range(n_rows):
+        skip = _sees_any(visible, b, r)
         for h in range(n_heads):
             best = masked + masked
             for j in range(n_nodes):
                 if not visible[b, r, j]:
                     alpha[b, r, h, j] = masked
-                best = max(best, alpha[b, r, h, j])
+                    best = max(best, masked)
+                    continue
+                score = zero
+                for c in range(size):
+                    score += queries[h, r, b, c] * nodes[b, j, c]
+                alpha[b, r, h, j] = score
+                best = max(best, score)
             total = zero
             for j in range(n_nodes):
+                if skip and not visible[b, r, j]:
+                    alpha[b, r, h, j] = zero
+                    continue
                 weight = np.exp(alpha[b, r, h, j] - best)
                 alpha[b, r, h, j] = weight
                 total += weight
             for j in range(n_nodes):
                 alpha[b, r, h, j] /= total
-    for r in range(n_rows):
-        for h in range(n_heads):
             for c in range(size):
                 pooled[h, r, b, c] = zero
             for j in range(n_nodes):
+                if skip and not visible[b, r, j]:
+                    continue
                 weight = alpha[b, r, h, j]
                 for c in range(size):
                     pooled[h, r, b, c] += weight * nodes[b, j, c]
@@ -85,9 +98,13 @@ def _attention_pool_backward_sample(
         for c in range(size):
             grad_nodes[b, j, c] = zero
     for r in range(n_rows):
+        # as in the forward: unseen nodes have weight 0 and a constant score, so they get no gradient
+        skip = _sees_any(visible, b, r)
         for h in range(n_heads):
             mean = zero
             for j in range(n_nodes):
+                if skip and not visible[b, r, j]:
+                    continue
                 g = zero
                 for c in range(size):
                     g += grad_pooled[h, r, b, c] * nodes[b, j, c]
@@ -96,6 +113,8 @@ def _attention_pool_backward_sample(
             for c in range(size):
                 grad_queries[h, r, b, c] = zero
             for j in range(n_nodes):
+                if skip and not visible[b, r, j]:
+                    continue
                 weight = alpha[b, r, h, j]
                 # a masked score is a constant: no gradient flows through it
                 grad_score = weight * (grad_alpha[j] - mean) if visible[b, r, j] else zero
