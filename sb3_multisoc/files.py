@@ -46,12 +46,33 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _temporary_name(path)
     try:
-        write(tmp)
+        try:
+            write(tmp)
+        except Exception as error:
+            interrupt = _interrupt_behind(error)
+            if interrupt is not None:
+                # Ctrl-C (or SIGTERM, see training.TrainingTerminated) landed inside the writer, and a cleanup
+                # there failed on the half-written file (torch's zip writer raises RuntimeError on exit): the
+                # caller must see the interrupt, e.g. to save interrupted.zip, not the writer's error
+                raise interrupt from None
+            raise
         _replace_durably(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def _interrupt_behind(error: BaseException) -> BaseException | None:
+    """The KeyboardInterrupt (or other non-``Exception`` interrupt) that ``error`` was raised while handling."""
+    seen = set()
+    context = error.__context__
+    while context is not None and id(context) not in seen:
+        if not isinstance(context, Exception):
+            return context
+        seen.add(id(context))
+        context = context.__context__
+    return None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

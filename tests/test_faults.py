@@ -267,3 +267,34 @@ def test_an_exception_during_a_save_leaves_neither_a_partial_file_nor_a_temporar
         atomic_save(Model(), tmp_path / "model_512_steps.zip")
     assert [p.name for p in tmp_path.iterdir()] == ["model_512_steps.zip"]
     assert (tmp_path / "model_512_steps.zip").read_bytes() == b"previous"
+
+
+@pytest.mark.parametrize("interrupt", [KeyboardInterrupt, "TrainingTerminated"])
+def test_an_interrupt_inside_a_writer_whose_cleanup_fails_still_reaches_the_caller(tmp_path: Path,
+                                                                                   interrupt) -> None:
+    """As ``th.save`` does: Ctrl-C inside its zip writer, whose ``__exit__`` then raises a RuntimeError."""
+    from sb3_multisoc import training
+    from sb3_multisoc.training import atomic_save
+
+    interrupt = getattr(training, interrupt) if isinstance(interrupt, str) else interrupt
+
+    class ZipWriter:
+        def __init__(self, path):
+            self.path = path
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 448 vs 338")
+
+    class Model:
+        def save(self, path):
+            with ZipWriter(path):
+                Path(path).write_bytes(b"PK\x03\x04 half a zip")
+                raise interrupt()
+
+    (tmp_path / "model_512_steps.zip").write_bytes(b"previous")
+    with pytest.raises(interrupt):
+        atomic_save(Model(), tmp_path / "model_768_steps.zip")
+    assert [p.name for p in tmp_path.iterdir()] == ["model_512_steps.zip"]
