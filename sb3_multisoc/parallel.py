@@ -27,6 +27,7 @@ pass per node-count bucket), so the update gains about 1.1-1.4x, not 2x. Attach 
 
 from __future__ import annotations
 
+import atexit
 import signal
 import traceback
 import weakref
@@ -117,7 +118,10 @@ class _SharedArrays:
 def _worker_main(conn: Any, policy_class: type, constructor: dict[str, Any], shared: dict[str, th.Tensor],
                  grads: th.Tensor) -> None:
     """Worker loop: ``("forward", ...)`` evaluates a part of a minibatch, ``("backward", ...)`` its gradient."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the trainer's to handle; it stops us
+    # Ctrl-C and a scheduler's SIGTERM to the process group are the trainer's to handle (it saves
+    # interrupted.zip, which a dead worker must not pre-empt); it stops us, and EOF on the pipe ends us if it dies
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     th.set_num_threads(1)
     try:
         policy = policy_class(**constructor)
@@ -260,6 +264,9 @@ class UpdateWorkers:
         self._pending_parts = 0
         self._generation = 0  # counts the forwards the workers ran; they keep only the latest one's graph
         self._finalizer = weakref.finalize(self, _close, self._connections, self._processes)
+        # at exit, stop them before multiprocessing's own exit hook (registered earlier, so run later) would
+        # SIGTERM and join them: they ignore SIGTERM
+        atexit.register(self._finalizer)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -390,7 +397,7 @@ def _close(connections: list[Any], processes: list[Any]) -> None:
     for process in processes:
         process.join(timeout=5)
         if process.is_alive():
-            process.terminate()
+            process.kill()  # it ignores SIGTERM
 
 
 class ParallelUpdateCallback(BaseCallback):

@@ -153,7 +153,7 @@ def test_small_minibatches_and_no_grad_stay_in_the_trainer() -> None:
     model = tiny_model()
     data = minibatch(model)
     with attached(model.policy, 1) as workers:
-        workers._processes[0].terminate()  # a call that reached the worker would now fail
+        workers._processes[0].kill()  # a call that reached the worker would now fail (it ignores SIGTERM)
         workers._processes[0].join()
         states = (data.lstm_states.pi[0][:, :3], data.lstm_states.pi[1][:, :3])
         n = 3 * (data.actions.shape[0] // data.lstm_states.pi[0].shape[1])
