@@ -47,6 +47,10 @@ _STARTED: weakref.WeakKeyDictionary[th.nn.Module, UpdateWorkers] = weakref.WeakK
 #: minibatches with fewer sequences than this per process are evaluated by the trainer alone
 MIN_SEQUENCES_PER_PROCESS = 2
 
+#: shared arrays of a worker's outputs and of their gradients, in the order evaluate_actions returns them
+OUTPUT_NAMES = ("out/values", "out/log_prob", "out/entropy")
+GRAD_NAMES = ("grad/values", "grad/log_prob", "grad/entropy")
+
 
 def attached_workers(policy: th.nn.Module) -> UpdateWorkers | None:
     """The :class:`UpdateWorkers` serving ``policy``'s gradient-enabled ``evaluate_actions``, if any."""
@@ -86,19 +90,13 @@ class _SharedArrays:
         self.arrays: dict[str, th.Tensor] = {}
 
     def put(self, name: str, tensor: th.Tensor) -> tuple[tuple[int, ...], th.Tensor | None]:
-        n_rows, rest = tensor.shape[0], tuple(tensor.shape[1:])
-        array = self.arrays.get(name)
-        fresh = None
-        if array is None or array.dtype != tensor.dtype or tuple(array.shape[1:]) != rest or array.shape[0] < n_rows:
-            capacity = max(n_rows, 2 * array.shape[0] if array is not None else n_rows)
-            array = th.empty((capacity, *rest), dtype=tensor.dtype).share_memory_()
-            self.arrays[name] = array
-            fresh = array
-        array[:n_rows].copy_(tensor)
-        return tuple(tensor.shape), fresh
+        """Copy ``tensor`` into the array ``name``; the entry to pass to :meth:`view`."""
+        entry = self.reserve(name, tuple(tensor.shape), tensor.dtype)
+        self.arrays[name][: tensor.shape[0]].copy_(tensor)
+        return entry
 
     def reserve(self, name: str, shape: tuple[int, ...], dtype: th.dtype) -> tuple[tuple[int, ...], th.Tensor | None]:
-        """An output array of ``shape`` (written by the worker), as :meth:`put` without the copy."""
+        """Room for ``shape`` in the array ``name`` (grown, as a new array, if needed); the entry for :meth:`view`."""
         array = self.arrays.get(name)
         fresh = None
         if array is None or array.dtype != dtype or tuple(array.shape[1:]) != shape[1:] or array.shape[0] < shape[0]:
@@ -160,7 +158,7 @@ def _worker_main(conn: Any, policy_class: type, constructor: dict[str, Any], sha
                     )
                 # some distributions have no entropy; the trainer's policy is the same class and knows it too
                 outputs = (values, log_prob) if entropy is None else (values, log_prob, entropy)
-                for name, output in zip(("out/values", "out/log_prob", "out/entropy"), outputs, strict=False):
+                for name, output in zip(OUTPUT_NAMES, outputs, strict=False):
                     inputs[name].copy_(output.detach())
                 conn.send(("ok", None))
             elif kind == "backward":
@@ -235,7 +233,6 @@ class UpdateWorkers:
         if any(p.device.type != "cpu" for p in policy.parameters()):
             raise ValueError("UpdateWorkers runs CPU policies only (device='cpu')")
         self.n_workers = n_workers
-        self.trainer_share = 1.0 / (n_workers + 1)
         self._policy_ref = weakref.ref(policy)
         policy.share_memory()
         shared = _shared_tensors(policy)
@@ -261,7 +258,6 @@ class UpdateWorkers:
             self._grads.append(_flat_views(grads, params))
         for connection in self._connections:
             self._receive(connection)
-        self._pending_parts = 0
         self._generation = 0  # counts the forwards the workers ran; they keep only the latest one's graph
         self._finalizer = weakref.finalize(self, _close, self._connections, self._processes)
         # at exit, stop them before multiprocessing's own exit hook (registered earlier, so run later) would
@@ -324,9 +320,8 @@ class UpdateWorkers:
         if n_seq < n_parts * MIN_SEQUENCES_PER_PROCESS or n_samples % n_seq:
             return policy._evaluate_actions_serial(obs, actions, states, episode_starts)
         length = n_samples // n_seq
-        # sequence boundaries of the parts: the trainer takes the first, worker w the (w + 1)-th
-        trainer = round(n_seq * self.trainer_share)
-        bounds = [0] + [trainer + round((n_seq - trainer) * w / self.n_workers) for w in range(n_parts)]
+        # sequence boundaries of equal parts: the trainer takes the first, worker w the (w + 1)-th
+        bounds = [round(n_seq * p / n_parts) for p in range(n_parts + 1)]
         stochastic = getattr(policy.features_extractor, "stochastic_edges", None)  # MultiSoc's edge sampling
         for w, connection in enumerate(self._connections):
             first, last = bounds[w + 1], bounds[w + 2]
@@ -338,9 +333,8 @@ class UpdateWorkers:
             entries["c"] = arrays.put("c", states[1][:, first:last].transpose(0, 1))
             entries["episode_starts"] = arrays.put("episode_starts", episode_starts[rows])
             n_rows = (last - first) * length
-            entries["out/values"] = arrays.reserve("out/values", (n_rows, 1), actions.dtype)
-            entries["out/log_prob"] = arrays.reserve("out/log_prob", (n_rows,), actions.dtype)
-            entries["out/entropy"] = arrays.reserve("out/entropy", (n_rows,), actions.dtype)
+            for name, shape in zip(OUTPUT_NAMES, ((n_rows, 1), (n_rows,), (n_rows,)), strict=True):
+                entries[name] = arrays.reserve(name, shape, actions.dtype)
             seed = int(th.randint(0, 2**62, (1,)).item())
             self._send(connection, ("forward", (entries, seed, stochastic, policy.training)))
         local = slice(0, bounds[1] * length)
@@ -349,28 +343,26 @@ class UpdateWorkers:
             (states[0][:, : bounds[1]], states[1][:, : bounds[1]]), episode_starts[local],
         )
         has_entropy = entropy is not None
+        names = OUTPUT_NAMES if has_entropy else OUTPUT_NAMES[:2]
         remote: list[tuple[th.Tensor, ...]] = []
         for w, connection in enumerate(self._connections):
             self._receive(connection)
             n_rows = (bounds[w + 2] - bounds[w + 1]) * length
-            arrays = self._arrays[w].arrays
-            names = ("out/values", "out/log_prob", "out/entropy")[: 3 if has_entropy else 2]
-            remote.append(tuple(arrays[name][:n_rows] for name in names))
+            remote.append(tuple(self._arrays[w].arrays[name][:n_rows] for name in names))
         self._generation += 1
         # any parameter that requires grad anchors the Function in the graph
         anchor = next(p for p in policy.parameters() if p.requires_grad)
         joined = _RemoteOutputs.apply(anchor, self, *[t for part in remote for t in part])
-        per_part = len(remote[0])
+        per_part = len(names)
         parts = [joined[i * per_part : (i + 1) * per_part] for i in range(self.n_workers)]
         values = th.cat([values, *(part[0] for part in parts)])
         log_prob = th.cat([log_prob, *(part[1] for part in parts)])
         entropy = th.cat([entropy, *(part[2] for part in parts)]) if has_entropy else None
-        self._pending_parts = per_part
         return values, log_prob, entropy
 
     def _start_backward(self, grad_outputs: tuple[th.Tensor, ...]) -> None:
-        per_part = self._pending_parts
-        names = ("grad/values", "grad/log_prob", "grad/entropy")[:per_part]
+        per_part = len(grad_outputs) // self.n_workers  # 2 or 3 outputs per worker (entropy or not)
+        names = GRAD_NAMES[:per_part]
         for w, connection in enumerate(self._connections):
             grads = grad_outputs[w * per_part : (w + 1) * per_part]
             arrays = self._arrays[w]
