@@ -33,9 +33,19 @@ from supersuit.vector.constructors import call_wrap
 from supersuit.vector.multiproc_vec import ProcConcatVec
 
 from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
+from multicrowdnav.batched import BatchedMultiCrowdNav
 
 #: seeds sent through SuperSuit are multiplied by this, so that its small per-copy offsets can be removed
 SEED_STRIDE = 2**20
+
+#: how the copies are stepped (see :class:`MultiRobotVecEnv`)
+BACKENDS = ("batched", "supersuit")
+
+
+def copy_seed(seed: int, copy_index: int) -> int:
+    """The seed of copy ``copy_index`` of a vec env seeded with ``seed``: from ``SeedSequence([seed, copy])``."""
+    entropy = np.random.SeedSequence([int(seed), int(copy_index)])
+    return int(entropy.generate_state(1, dtype=np.uint64)[0])
 
 
 class _SeededCopy(MultiCrowdNavEnv):
@@ -51,8 +61,7 @@ class _SeededCopy(MultiCrowdNavEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
-            entropy = np.random.SeedSequence([int(seed) // SEED_STRIDE, self.copy_index])
-            seed = int(entropy.generate_state(1, dtype=np.uint64)[0])
+            seed = copy_seed(int(seed) // SEED_STRIDE, self.copy_index)
         return super().reset(seed=seed, options=options)
 
 
@@ -98,12 +107,22 @@ def _copy_fn(config: MultiCrowdNavConfig, copy_index: int, render_mode: str | No
 class MultiRobotVecEnv(VecEnv):
     """SB3 VecEnv over ``n_copies`` simulators with one sub-env per robot (``num_envs = copies x robots``).
 
-    Sub-env ``c * n_robots + j`` is robot ``j`` of copy ``c``.
+    Sub-env ``c * n_robots + j`` is robot ``j`` of copy ``c``. Two backends step the copies, with the same
+    episodes for the same seed (tested bit for bit, infos included):
+
+    * ``"supersuit"``: each copy is a :class:`~multicrowdnav.MultiCrowdNavEnv` turned into a vector env by
+      SuperSuit's ``MarkovVectorEnv``; the copies are concatenated by its ``ConcatVecEnv``, or stepped in
+      ``num_cpus`` worker processes by its ``ProcConcatVec``;
+    * ``"batched"`` (the default in one process): :class:`~multicrowdnav.batched.BatchedMultiCrowdNav` steps
+      every copy with one call of each simulator kernel, about 4x faster at R5H20 x 16 copies, since a copy's
+      step is mostly Python around its kernels.
 
     :param config: simulator config (``mode`` must be ``"respawn"``)
     :param n_copies: number of simulator copies
     :param num_cpus: 0 or 1 to step every copy in this process, more to use that many worker processes
+        (``"supersuit"`` backend)
     :param render_mode: None or ``"rgb_array"`` (renders copy 0)
+    :param backend: ``"batched"``, ``"supersuit"``, or None for ``"batched"`` unless ``num_cpus > 1``
     """
 
     def __init__(
@@ -112,6 +131,7 @@ class MultiRobotVecEnv(VecEnv):
         n_copies: int = 1,
         num_cpus: int = 0,
         render_mode: str | None = None,
+        backend: str | None = None,
     ) -> None:
         if config.mode != "respawn":
             raise ValueError(
@@ -122,15 +142,26 @@ class MultiRobotVecEnv(VecEnv):
             raise ValueError(f"n_copies={n_copies!r} must be an integer >= 1")
         if isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or num_cpus < 0:
             raise ValueError(f"num_cpus={num_cpus!r} must be an integer >= 0")
+        n_workers = min(num_cpus, n_copies)
+        if backend is None:
+            backend = "supersuit" if n_workers > 1 else "batched"
+        if backend not in BACKENDS:
+            raise ValueError(f"backend={backend!r} is not allowed; choose one of {list(BACKENDS)}")
+        if backend == "batched" and n_workers > 1:
+            raise ValueError(
+                f"backend='batched' steps every copy in this process; num_cpus={num_cpus} needs backend='supersuit'"
+            )
         self.config = config
         self.n_copies = n_copies
         self.n_robots = config.n_robots
+        self.backend = backend
         probe = MultiCrowdNavEnv(config)
         observation_space = probe.observation_space(probe.possible_agents[0])
         action_space = probe.action_space(probe.possible_agents[0])
         fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)]
-        n_workers = min(num_cpus, n_copies)
-        if n_workers <= 1:
+        if backend == "batched":
+            self.venv = BatchedMultiCrowdNav(config, n_copies, render_mode=render_mode)
+        elif n_workers <= 1:
             self.venv = _CopiesVecEnv(fns, observation_space, action_space)
         else:
             # SuperSuit's worker processes (as MakeCPUAsyncConstructor lays them out: contiguous shares of the
@@ -153,9 +184,12 @@ class MultiRobotVecEnv(VecEnv):
         return [self._base_seed] * self.num_envs
 
     def reset(self) -> VecEnvObs:
-        seed = None if self._base_seed is None else self._base_seed * SEED_STRIDE
-        self._base_seed = None
-        observations, infos = self.venv.reset(seed=seed)
+        base_seed, self._base_seed = self._base_seed, None
+        if self.backend == "batched":
+            seeds = None if base_seed is None else [copy_seed(base_seed, c) for c in range(self.n_copies)]
+            observations, infos = self.venv.reset(seeds=seeds)
+        else:
+            observations, infos = self.venv.reset(seed=None if base_seed is None else base_seed * SEED_STRIDE)
         self.reset_infos = self._fix_infos(infos)
         return observations
 
@@ -225,6 +259,7 @@ def make_vec_env(
     seed: int | None = None,
     render_mode: str | None = None,
     monitor: bool = True,
+    backend: str | None = None,
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build the training VecEnv: ``n_copies`` simulators, one SB3 sub-env per robot.
@@ -235,11 +270,15 @@ def make_vec_env(
     :param seed: seed of the first reset (``RecurrentPPO(seed=...)`` reseeds it too)
     :param render_mode: None or ``"rgb_array"``
     :param monitor: wrap in :class:`~stable_baselines3.common.vec_env.VecMonitor` (per-robot episode stats)
+    :param backend: ``"batched"`` or ``"supersuit"`` (see :class:`MultiRobotVecEnv`); None picks ``"batched"``
+        in one process
     :param env_kwargs: config overrides, e.g. ``human={"policy": "sf"}``
     """
     env_kwargs.setdefault("mode", "respawn")
     config = make_config(env_id, **env_kwargs)
-    venv: VecEnv = MultiRobotVecEnv(config, n_copies=n_copies, num_cpus=num_cpus, render_mode=render_mode)
+    venv: VecEnv = MultiRobotVecEnv(
+        config, n_copies=n_copies, num_cpus=num_cpus, render_mode=render_mode, backend=backend
+    )
     if seed is not None:
         venv.seed(seed)
     if monitor:

@@ -160,6 +160,23 @@ def test_bad_arguments() -> None:
         make_vec_env("R2H2", n_copies=0)
     with pytest.raises(ValueError, match="num_cpus"):
         make_vec_env("R2H2", num_cpus=-1)
+    with pytest.raises(ValueError, match="backend='gpu' is not allowed"):
+        make_vec_env("R2H2", backend="gpu")
+    with pytest.raises(ValueError, match="num_cpus=2 needs backend='supersuit'"):
+        make_vec_env("R2H2", n_copies=2, num_cpus=2, backend="batched")
+    assert make_vec_env("R2H2", n_copies=2, num_cpus=2, monitor=False).backend == "supersuit"
+    assert make_vec_env("R2H2", n_copies=2, monitor=False).backend == "batched"
+
+
+def test_batched_backend_rejects_bad_actions_by_name() -> None:
+    venv = make_vec_env("R2H2", n_copies=2, monitor=False)
+    venv.reset()
+    with pytest.raises(ValueError, match=r"actions have shape \(3, 2\); expected \(4, 2\)"):
+        venv.step(np.zeros((3, 2), dtype=np.float32))
+    actions = np.zeros((4, 2), dtype=np.float32)
+    actions[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"action 3 \(copy 1, robot 1\) is \[0.0, nan\]; it must be finite"):
+        venv.step(actions)
 
 
 def test_robot_finishing_on_the_time_limit_step_is_terminal_with_its_own_final_observation() -> None:
@@ -189,7 +206,7 @@ def test_batched_stacking_equals_supersuits_generic_path() -> None:
     from sb3_multisoc.vec_env import _copy_fn
 
     config = make_config("R3H4", mode="respawn", **EASY)
-    ours = MultiRobotVecEnv(config, n_copies=3)
+    ours = MultiRobotVecEnv(config, n_copies=3, backend="supersuit")
     reference_fns = [
         lambda c=c: supersuit.pettingzoo_env_to_vec_env_v1(_copy_fn(config, c, None)().par_env) for c in range(3)
     ]
@@ -216,3 +233,56 @@ def test_batched_stacking_equals_supersuits_generic_path() -> None:
     assert n_ended > 0 and n_truncated > 0, (n_ended, n_truncated)
     ours.close()
     reference.close()
+
+
+def _assert_same(ours, reference, path: str = "") -> None:
+    """Equal values of equal types, recursively (arrays: equal dtype, shape and every element)."""
+    if isinstance(reference, dict):
+        assert ours.keys() == reference.keys(), (path, ours.keys() ^ reference.keys())
+        for key in reference:
+            _assert_same(ours[key], reference[key], f"{path}/{key}")
+    elif isinstance(reference, np.ndarray):
+        assert ours.dtype == reference.dtype and ours.shape == reference.shape, path
+        np.testing.assert_array_equal(ours, reference, err_msg=path)
+    elif isinstance(reference, (list, tuple)):
+        assert type(ours) is type(reference) and len(ours) == len(reference), path
+        for i, (a, b) in enumerate(zip(ours, reference)):
+            _assert_same(a, b, f"{path}[{i}]")
+    else:
+        assert type(ours) is type(reference) and ours == reference, (path, ours, reference)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "overrides"),
+    [
+        ("R4H10", {}),
+        ("R3H6", {"human": {"policy": "sf"}}),
+        ("R3H6", {"human": {"policy": "orca+sf", "randomize_attributes": True}}),
+        ("R3H6", {"human": {"policy": "orca+fov", "see_robots": True}}),
+        ("R3H0", {}),
+    ],
+)
+def test_batched_backend_equals_the_supersuit_backend(env_id: str, overrides: dict) -> None:
+    """Same seed, same episodes: observations, rewards, flags and every info, bit for bit.
+
+    Over 90 steps with a 25-step time limit, so that respawns, human goal changes and automatic resets of
+    every copy all happen.
+    """
+    kwargs = {**EASY, "max_steps": 25, **overrides}
+    batched = make_vec_env(env_id, n_copies=3, seed=9, monitor=False, backend="batched", **kwargs)
+    reference = make_vec_env(env_id, n_copies=3, seed=9, monitor=False, backend="supersuit", **kwargs)
+    obs = batched.reset()
+    _assert_same(obs, reference.reset())
+    _assert_same(batched.reset_infos, reference.reset_infos)
+    rng = np.random.default_rng(1)
+    n_ended = 0
+    for step in range(90):
+        if step % 2:
+            actions = rng.uniform(-2.0, 2.0, (batched.num_envs, 2)).astype(np.float32)
+        else:
+            actions = goal_actions(obs)
+        out = batched.step(actions)
+        _assert_same(out, reference.step(actions), f"step {step}")
+        obs = out[0]
+        n_ended += sum(bool(info.get("robot_episode_done")) for info in out[3])
+    assert n_ended > 0

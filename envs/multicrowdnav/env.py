@@ -20,6 +20,28 @@ from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, Worl
 RENDER_MODES = ("rgb_array",)
 
 
+def sensor_parameters(config: MultiCrowdNavConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-entity sensing of a config (robots first, then humans).
+
+    :return: ``(sensor_range, fov, human_targets)``: (n,) sensor ranges [m], (n,) field-of-view angles [rad]
+        and the (n, n) bool matrix of the entities each human may react to (other humans, and robots if
+        ``human.see_robots``; rows of robots are False)
+    """
+    n_robots, n = config.n_robots, config.n_entities
+    sensor_range = np.empty(n)
+    sensor_range[:n_robots] = config.robot.sensor_range
+    sensor_range[n_robots:] = config.human.sensor_range
+    fov = np.empty(n)
+    fov[:n_robots] = math.radians(config.robot.fov_deg)
+    fov[n_robots:] = math.radians(human_fov_deg(config.human))
+    human_targets = np.zeros((n, n), dtype=bool)
+    human_targets[n_robots:, n_robots:] = True
+    if config.human.see_robots:
+        human_targets[n_robots:, :n_robots] = True
+    np.fill_diagonal(human_targets, False)
+    return sensor_range, fov, human_targets
+
+
 class MultiCrowdNavEnv(ParallelEnv):
     """Several holonomic robots navigating to their goals among humans.
 
@@ -74,20 +96,8 @@ class MultiCrowdNavEnv(ParallelEnv):
         self.scenario = make_scenario(cfg)
         self.human_policy = make_human_policy(cfg.human)
         self.world = World(n_robots=cfg.n_robots, n_humans=cfg.n_humans, time_step=cfg.time_step)
-        # per-entity sensor parameters (robots first, then humans)
+        self._sensor_range, self._fov, self._human_targets = sensor_parameters(cfg)
         n = cfg.n_entities
-        self._sensor_range = np.empty(n)
-        self._sensor_range[: cfg.n_robots] = cfg.robot.sensor_range
-        self._sensor_range[cfg.n_robots :] = cfg.human.sensor_range
-        self._fov = np.empty(n)
-        self._fov[: cfg.n_robots] = math.radians(cfg.robot.fov_deg)
-        self._fov[cfg.n_robots :] = math.radians(human_fov_deg(cfg.human))
-        # which entities humans may react to: other humans, and robots if configured
-        self._human_targets = np.zeros((n, n), dtype=bool)
-        self._human_targets[cfg.n_robots :, cfg.n_robots :] = True
-        if cfg.human.see_robots:
-            self._human_targets[cfg.n_robots :, : cfg.n_robots] = True
-        np.fill_diagonal(self._human_targets, False)
         self._rng = np.random.default_rng()
         self._sees = np.zeros((n, n), dtype=bool)
         self._predictions = np.zeros((n, cfg.n_predictions, 2))
@@ -336,19 +346,10 @@ class MultiCrowdNavEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
             return None
-        from .rendering import render_frame
+        from .rendering import render_state
 
-        world = self.world
-        seen = self._sees[world.robots].any(axis=0)
-        return render_frame(
-            world,
-            seen_by_robots=seen,
-            predictions=self._predictions,
-            trail=np.stack(self._trail) if self._trail else None,
-            robot_fov_deg=self.config.robot.fov_deg,
-            robot_sensor_range=self.config.robot.sensor_range,
-            title=f"t = {world.time:.2f} s",
-        )
+        trail = np.stack(self._trail) if self._trail else None
+        return render_state(self.world, self.config, self._sees, self._predictions, trail)
 
     def close(self) -> None:
         pass

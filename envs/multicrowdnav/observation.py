@@ -153,3 +153,78 @@ def build_observations(
     ego[:, 8] = v_pref[robots]
     obs = {"ego": ego, "nodes": nodes, "node_mask": node_mask, "visibility": visibility}
     return obs, slot_entity, n_unobserved
+
+
+def build_batch_observations(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    goal: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    v_pref: np.ndarray,
+    predictions: np.ndarray,
+    is_robot: np.ndarray,
+    sees: np.ndarray,
+    n_robots: int,
+    max_observed: int,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """:func:`build_observations` of every robot of many copies: rows ``c * n_robots + j``.
+
+    :param position: (n_copies, n, 2) positions [m]; robots are entities ``0 .. n_robots - 1``
+    :param velocity: (n_copies, n, 2) velocities [m/s]
+    :param goal: (n_copies, n, 2) goals [m]
+    :param heading: (n_copies, n) headings [rad]
+    :param radius: (n_copies, n) radii [m]
+    :param v_pref: (n_copies, n) preferred speeds [m/s]
+    :param predictions: (n_copies, n, K, 2) predicted positions [m]
+    :param is_robot: (n,) bool, the same in every copy
+    :param sees: (n_copies, n, n) bool visibility
+    :param n_robots: robots per copy
+    :param max_observed: number of slots for other entities
+    :return: ``(obs, n_unobserved)``: float32 arrays with a leading (n_copies * n_robots,) axis, as
+        :func:`build_observations` returns them, and the (n_copies * n_robots,) count of dropped entities
+    """
+    n_copies = position.shape[0]
+    m = n_copies * n_robots
+    n_pred = predictions.shape[2]
+    n_slots = 1 + max_observed
+    nodes = np.zeros((m, n_slots, node_feature_size(n_pred)), dtype=np.float32)
+    node_mask = np.zeros((m, n_slots), dtype=np.float32)
+    visibility = np.zeros((m, n_slots, n_slots), dtype=np.float32)
+    slot_entity = np.empty((m, n_slots), dtype=np.int64)
+    n_unobserved = np.zeros(m, dtype=np.int64)
+    _build_batch(
+        n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved
+    )
+    robots = slice(0, n_robots)
+    ego = np.empty((n_copies, n_robots, EGO_SIZE), dtype=np.float32)
+    ego[..., 0:2] = position[:, robots]
+    ego[..., 2:4] = velocity[:, robots]
+    ego[..., 4:6] = goal[:, robots] - position[:, robots]
+    ego[..., 6] = heading[:, robots]
+    ego[..., 7] = radius[:, robots]
+    ego[..., 8] = v_pref[:, robots]
+    obs = {"ego": ego.reshape(m, EGO_SIZE), "nodes": nodes, "node_mask": node_mask, "visibility": visibility}
+    return obs, n_unobserved
+
+
+@numba.njit(cache=True)
+def _build_batch(
+    n_robots: int,
+    position: np.ndarray,
+    predictions: np.ndarray,
+    is_robot: np.ndarray,
+    sees: np.ndarray,
+    nodes: np.ndarray,
+    node_mask: np.ndarray,
+    visibility: np.ndarray,
+    slot_entity: np.ndarray,
+    n_unobserved: np.ndarray,
+) -> None:
+    robots = np.arange(n_robots)
+    for c in range(position.shape[0]):
+        rows = slice(c * n_robots, (c + 1) * n_robots)
+        _build(
+            robots, position[c], predictions[c], is_robot, sees[c], nodes[rows], node_mask[rows],
+            visibility[rows], slot_entity[rows], n_unobserved[rows],
+        )

@@ -648,3 +648,29 @@ def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: floa
         Path(tmp_name).unlink(missing_ok=True)
         raise
     return path
+
+
+def render_state(
+    world: World,
+    config: Any,
+    sees: np.ndarray,
+    predictions: np.ndarray,
+    trail: np.ndarray | None,
+) -> np.ndarray:
+    """The frame an environment renders: :func:`render_frame` with what its robots see and its config.
+
+    :param world: state to draw
+    :param config: the environment's :class:`~multicrowdnav.MultiCrowdNavConfig` (robot FoV and range)
+    :param sees: (n, n) bool visibility; entities seen by some robot are highlighted
+    :param predictions: (n, K, 2) predicted positions [m]
+    :param trail: (T, n, 2) past positions [m], or None
+    """
+    return render_frame(
+        world,
+        seen_by_robots=sees[world.robots].any(axis=0),
+        predictions=predictions,
+        trail=trail,
+        robot_fov_deg=config.robot.fov_deg,
+        robot_sensor_range=config.robot.sensor_range,
+        title=f"t = {world.time:.2f} s",
+    )

@@ -8,13 +8,13 @@ square. :class:`MultiRobot` is the same with robots only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
 
 from .config import MultiCrowdNavConfig
-from .world import ACTIVE, COLLIDED, HUMAN, REACHED_GOAL, World
+from .world import ACTIVE, COLLIDED, HUMAN, REACHED_GOAL, World, WorldBatch
 
 #: rejection-sampling tries per entity before the spawn region is widened
 _TRIES_BEFORE_WIDENING = 200
@@ -140,6 +140,49 @@ def _combine_reward(
 
 
 @numba.njit(cache=True)
+def _reward_batch(
+    n_robots: int,
+    position: np.ndarray,
+    radius: np.ndarray,
+    goal: np.ndarray,
+    kind: np.ndarray,
+    predictions: np.ndarray,
+    sees: np.ndarray,
+    weights: np.ndarray,
+    collision_penalty: float,
+    potential_factor: float,
+    discomfort_dist: float,
+    discomfort_factor: float,
+    use_prediction_penalty: bool,
+    goal_reward: float,
+    prev_goal_distance: np.ndarray,
+    min_distance: np.ndarray,
+    nearest: np.ndarray,
+    min_human_distance: np.ndarray,
+    goal_distance: np.ndarray,
+    pred_penalty: np.ndarray,
+    in_human_path: np.ndarray,
+    collided: np.ndarray,
+    reward: np.ndarray,
+) -> None:
+    """:func:`_reward_geometry` and :func:`_combine_reward` for every copy (leading axis of each array)."""
+    for c in range(position.shape[0]):
+        _reward_geometry(
+            n_robots, position[c], radius[c], goal[c], kind, predictions[c], sees[c], weights,
+            min_distance[c], nearest[c], min_human_distance[c], goal_distance[c], pred_penalty[c], in_human_path[c],
+        )
+        reached = np.empty(n_robots, dtype=np.bool_)
+        for j in range(n_robots):
+            collided[c, j] = min_distance[c, j] < 0.0
+            reached[j] = goal_distance[c, j] < radius[c, j] and not collided[c, j]
+        _combine_reward(
+            collision_penalty, potential_factor, discomfort_dist, discomfort_factor, use_prediction_penalty,
+            goal_reward, prev_goal_distance[c], goal_distance[c], min_distance[c], pred_penalty[c], reached,
+            reward[c],
+        )
+
+
+@numba.njit(cache=True)
 def _arrived(position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: int, tolerance: float) -> np.ndarray:
     """Indices ``i >= start`` closer to their goal than ``tolerance`` (their radius if negative)."""
     out = np.empty(position.shape[0] - start, dtype=np.int64)
@@ -152,6 +195,17 @@ def _arrived(position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: 
             out[count] = i
             count += 1
     return out[:count]
+
+
+@numba.njit(cache=True)
+def _any_arrived(
+    position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: int, tolerance: float
+) -> np.ndarray:
+    """(n_copies,) bool: some entity ``i >= start`` of the copy is at its goal (as :func:`_arrived`)."""
+    out = np.zeros(position.shape[0], dtype=np.bool_)
+    for c in range(position.shape[0]):
+        out[c] = _arrived(position[c], goal[c], radius[c], start, tolerance).shape[0] > 0
+    return out
 
 
 class CircleCrossing:
@@ -259,13 +313,22 @@ class CircleCrossing:
         :return: indices of the humans (entity indices) that got a new goal
         """
         cfg = self.config
-        tolerance = -1.0 if cfg.human.goal_tolerance is None else cfg.human.goal_tolerance
-        arrived = _arrived(world.position, world.goal, world.radius, world.n_robots, tolerance)
+        arrived = _arrived(world.position, world.goal, world.radius, world.n_robots, self._goal_tolerance)
         for i in arrived:
             angle = rng.uniform(0.0, 2.0 * math.pi)
             goal = cfg.circle_radius * np.array([math.cos(angle), math.sin(angle)])
             world.goal[i] = goal + rng.uniform(-cfg.human.goal_noise, cfg.human.goal_noise, size=2)
         return arrived
+
+    def copies_with_arrivals(self, batch: WorldBatch) -> np.ndarray:
+        """(n_copies,) bool: the copies in which :meth:`update_human_goals` has a human to give a new goal."""
+        return _any_arrived(batch.position, batch.goal, batch.radius, batch.n_robots, self._goal_tolerance)
+
+    @property
+    def _goal_tolerance(self) -> float:
+        """Human goal tolerance [m], or -1 for "the human's radius"."""
+        tolerance = self.config.human.goal_tolerance
+        return -1.0 if tolerance is None else float(tolerance)
 
     # ------------------------------------------------------------------ reward
     def reward(
@@ -282,28 +345,62 @@ class CircleCrossing:
         :param predictions: (n, K, 2) constant-velocity predictions from the state after the step [m]
         :param sees: (n, n) visibility after the step; the prediction penalty only uses what a robot sees
         """
+        terms = self._reward_terms(
+            world.n_robots, world.position[None], world.radius[None], world.goal[None], world.kind,
+            prev_goal_distance[None], predictions[None], sees[None],
+        )
+        return RewardTerms(**{f.name: getattr(terms, f.name)[0] for f in fields(RewardTerms)})
+
+    def reward_batch(
+        self,
+        batch: WorldBatch,
+        prev_goal_distance: np.ndarray,
+        predictions: np.ndarray,
+        sees: np.ndarray,
+    ) -> RewardTerms:
+        """:meth:`reward` of every copy of a batch: terms of shape (n_copies, n_robots).
+
+        :param batch: states after the step
+        :param prev_goal_distance: (n_copies, n_robots) distances to the goals before the step [m]
+        :param predictions: (n_copies, n, K, 2) predictions from the states after the step [m]
+        :param sees: (n_copies, n, n) visibility after the step
+        """
+        return self._reward_terms(
+            batch.n_robots, batch.position, batch.radius, batch.goal, batch.kind, prev_goal_distance,
+            predictions, sees,
+        )
+
+    def _reward_terms(
+        self,
+        n_robots: int,
+        position: np.ndarray,
+        radius: np.ndarray,
+        goal: np.ndarray,
+        kind: np.ndarray,
+        prev_goal_distance: np.ndarray,
+        predictions: np.ndarray,
+        sees: np.ndarray,
+    ) -> RewardTerms:
+        """Reward terms from arrays with a leading copy axis ((n_copies, n, 2) positions, ...)."""
         rcfg = self.config.reward
-        n_robots = world.n_robots
-        min_distance = np.empty(n_robots)
-        nearest = np.empty(n_robots, dtype=np.int64)
-        min_human_distance = np.empty(n_robots)
-        goal_distance = np.empty(n_robots)
-        pred_penalty = np.empty(n_robots)
-        in_human_path = np.empty(n_robots, dtype=np.bool_)
-        weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, predictions.shape[1] + 1) + 1.0)
-        _reward_geometry(
-            world.n_robots, world.position, world.radius, world.goal, world.kind, predictions, sees, weights,
-            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path,
-        )
-        collided = min_distance < 0.0
-        collided_with_human = collided & (world.kind[nearest] == HUMAN)
-        reached_goal = (goal_distance < world.radius[: world.n_robots]) & ~collided
-        reward = np.empty(n_robots)
-        _combine_reward(
+        shape = (position.shape[0], n_robots)
+        min_distance = np.empty(shape)
+        nearest = np.empty(shape, dtype=np.int64)
+        min_human_distance = np.empty(shape)
+        goal_distance = np.empty(shape)
+        pred_penalty = np.empty(shape)
+        in_human_path = np.empty(shape, dtype=np.bool_)
+        weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, predictions.shape[2] + 1) + 1.0)
+        collided = np.empty(shape, dtype=np.bool_)
+        reward = np.empty(shape)
+        _reward_batch(
+            n_robots, position, radius, goal, kind, predictions, sees, weights,
             rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
-            rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance, goal_distance, min_distance,
-            pred_penalty, reached_goal, reward,
+            rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance,
+            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path, collided, reward,
         )
+        collided_with_human = collided & (kind[nearest] == HUMAN)
+        reached_goal = (goal_distance < radius[:, :n_robots]) & ~collided
         intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
         return RewardTerms(
             reward=reward,

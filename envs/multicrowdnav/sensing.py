@@ -66,6 +66,44 @@ def visibility_matrix(
     return out
 
 
+def visibility_matrices(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    fov: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`visibility_matrix` of many copies at once.
+
+    :param position: (n_copies, n, 2) positions [m]
+    :param heading: (n_copies, n) headings [rad]
+    :param radius: (n_copies, n) radii [m]
+    :param sensor_range: (n,) sensing ranges, the same in every copy [m]
+    :param fov: (n,) field-of-view angles, the same in every copy [rad]
+    :param out: optional (n_copies, n, n) bool array to fill
+    :return: (n_copies, n, n) bool, ``[c, i, k]`` True when ``i`` sees ``k`` in copy ``c``
+    """
+    n_copies, n = position.shape[:2]
+    if out is None:
+        out = np.empty((n_copies, n, n), dtype=np.bool_)
+    _visibility_batch(position, heading, radius, sensor_range, 0.5 * fov, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _visibility_batch(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    half_fov: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    for c in range(position.shape[0]):
+        _visibility_matrix(position[c], heading[c], radius[c], sensor_range, half_fov, out[c])
+
+
 def surface_distances(position: np.ndarray, radius: np.ndarray, rows: slice | np.ndarray) -> np.ndarray:
     """Surface-to-surface distances from some entities to all of them.
 

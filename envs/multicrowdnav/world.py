@@ -189,3 +189,93 @@ def _integrate(
         if i < active_robots.shape[0] and active_robots[i]:
             robot_path_length[i] += math.sqrt(speed_sq) * time_step
             robot_steps[i] += 1
+
+
+#: the per-entity array fields of :class:`World` that :class:`WorldBatch` stacks along a copy axis
+WORLD_ARRAYS = (
+    "position", "prev_position", "velocity", "goal", "radius", "v_pref", "heading",
+    "robot_status", "robot_start", "robot_path_length", "robot_steps",
+)
+
+
+class WorldBatch:
+    """``n_copies`` worlds of the same size whose arrays are stacked along a leading copy axis.
+
+    Each array of :class:`World` becomes one C-contiguous array with a leading ``(n_copies,)`` axis, e.g.
+    :attr:`position` (n_copies, n, 2) [m]; :attr:`kind` is shared, (n,). :attr:`worlds` are ordinary
+    :class:`World` objects whose arrays are views of copy ``c``, so per-copy code (spawning, respawns, human
+    goal changes) writes straight into the batch, while batched kernels step every copy in one call.
+    Step counts stay in the per-copy worlds (:attr:`step_counts` gathers them).
+
+    :param n_copies: number of worlds
+    :param n_robots: robots per world
+    :param n_humans: humans per world
+    :param time_step: simulation step dt [s]
+    """
+
+    def __init__(self, n_copies: int, n_robots: int, n_humans: int, time_step: float) -> None:
+        self.n_copies = n_copies
+        self.n_robots = n_robots
+        self.n_humans = n_humans
+        self.time_step = time_step
+        template = World(n_robots=n_robots, n_humans=n_humans, time_step=time_step)
+        self.kind = template.kind
+        for name in WORLD_ARRAYS:
+            one = getattr(template, name)
+            setattr(self, name, np.zeros((n_copies, *one.shape), dtype=one.dtype))
+        self.worlds: list[World] = []
+        for c in range(n_copies):
+            world = World(n_robots=n_robots, n_humans=n_humans, time_step=time_step)
+            for name in WORLD_ARRAYS:
+                setattr(world, name, getattr(self, name)[c])
+            world.kind = self.kind
+            self.worlds.append(world)
+
+    @property
+    def n_entities(self) -> int:
+        return self.n_robots + self.n_humans
+
+    @property
+    def step_counts(self) -> np.ndarray:
+        """(n_copies,) env steps since each world's reset."""
+        return np.array([world.step_count for world in self.worlds])
+
+    def predict(self, n_predictions: int, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`World.predict` of every copy: (n_copies, n, n_predictions, 2) predicted positions [m]."""
+        if out is None:
+            out = np.empty((self.n_copies, self.n_entities, n_predictions, 2))
+        _predict_batch(self.position, self.prev_position, out)
+        return out
+
+    def integrate(self) -> None:
+        """:meth:`World.integrate` of every copy with every robot active."""
+        _integrate_batch(
+            self.position, self.prev_position, self.velocity, self.heading, self.time_step,
+            self.robot_path_length, self.robot_steps,
+        )
+        for world in self.worlds:
+            world.step_count += 1
+
+
+@numba.njit(cache=True)
+def _predict_batch(position: np.ndarray, prev_position: np.ndarray, out: np.ndarray) -> None:
+    for c in range(position.shape[0]):
+        _predict(position[c], prev_position[c], out[c])
+
+
+@numba.njit(cache=True)
+def _integrate_batch(
+    position: np.ndarray,
+    prev_position: np.ndarray,
+    velocity: np.ndarray,
+    heading: np.ndarray,
+    time_step: float,
+    robot_path_length: np.ndarray,
+    robot_steps: np.ndarray,
+) -> None:
+    active = np.ones(robot_steps.shape[1], dtype=np.bool_)
+    for c in range(position.shape[0]):
+        _integrate(
+            position[c], prev_position[c], velocity[c], heading[c], time_step, active,
+            robot_path_length[c], robot_steps[c],
+        )

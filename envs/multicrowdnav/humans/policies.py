@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 
 import numba
 import numpy as np
 
 from ..config import HumanConfig
-from ..world import World
-from .orca import orca_velocities
-from .social_force import social_force_velocities
+from ..world import HUMAN, World, WorldBatch
+from .orca import _orca_kernel, orca_velocities
+from .social_force import _social_force, social_force_velocities
 
 #: extra radius CrowdNav adds on top of the safety space when it feeds humans to RVO2 [m]
 ORCA_RADIUS_EPSILON = 0.01
@@ -49,6 +50,61 @@ def _preferred_velocity(
         out[r, 1] = dy * scale
 
 
+@numba.njit(cache=True)
+def _preferred_velocity_batch(
+    position: np.ndarray, goal: np.ndarray, v_pref: np.ndarray, start: int, out: np.ndarray
+) -> None:
+    """:func:`_preferred_velocity` of entities ``start..`` of every copy into ``out[c, start:]``."""
+    for c in range(position.shape[0]):
+        _preferred_velocity(position[c], goal[c], v_pref[c], start, out[c, start:])
+
+
+@numba.njit(cache=True)
+def _orca_batch(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    pref_velocity: np.ndarray,
+    radius: np.ndarray,
+    max_speed: np.ndarray,
+    candidate: np.ndarray,
+    update: np.ndarray,
+    neighbor_dist: float,
+    max_neighbors: int,
+    time_horizon: float,
+    time_step: float,
+    out: np.ndarray,
+) -> None:
+    """The ORCA kernel on each copy (arrays with a leading copy axis), CrowdNav's responsibility 0.5."""
+    for c in range(position.shape[0]):
+        out[c] = _orca_kernel(
+            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
+            neighbor_dist, max_neighbors, time_horizon, time_step, 0.5,
+        )
+
+
+@numba.njit(cache=True)
+def _social_force_batch(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    pref_velocity: np.ndarray,
+    radius: np.ndarray,
+    max_speed: np.ndarray,
+    candidate: np.ndarray,
+    update: np.ndarray,
+    a: float,
+    b: float,
+    ki: float,
+    time_step: float,
+    out: np.ndarray,
+) -> None:
+    """The social force kernel on each copy (arrays with a leading copy axis)."""
+    for c in range(position.shape[0]):
+        _social_force(
+            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
+            a, b, ki, time_step, out[c],
+        )
+
+
 class HumanPolicy(ABC):
     """Computes the humans' velocities for the next step.
 
@@ -70,6 +126,24 @@ class HumanPolicy(ABC):
             entity ``k`` (rows of robots are ignored)
         :return: (n_humans, 2) velocities [m/s]
         """
+
+    @classmethod
+    def batch_velocities(
+        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`compute_velocities` of every copy of a batch, ``policies[c]`` driving copy ``c``.
+
+        This default calls each policy on its copy; ORCA and social force override it with one kernel call
+        over all copies (the same numbers).
+
+        :param policies: one policy of this class per copy
+        :param batch: states at the start of the step
+        :param candidate: (n_copies, n, n) bool, as in :meth:`compute_velocities`
+        :return: (n_copies, n_humans, 2) velocities [m/s]
+        """
+        return np.stack(
+            [policy.compute_velocities(world, candidate[c]) for c, (policy, world) in enumerate(zip(policies, batch.worlds))]
+        )
 
 
 class ORCAPolicy(HumanPolicy):
@@ -96,6 +170,26 @@ class ORCAPolicy(HumanPolicy):
             world.time_step,
         )
         return velocity[world.humans]
+
+    @classmethod
+    def batch_velocities(
+        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
+    ) -> np.ndarray:
+        update = np.ascontiguousarray(np.broadcast_to(batch.kind == HUMAN, batch.radius.shape))
+        return policies[0]._orca_batch(batch, candidate, update)[:, batch.n_robots :]
+
+    def _orca_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
+        """:meth:`_orca` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
+        cfg = self.config
+        pref = np.zeros_like(batch.velocity)
+        _preferred_velocity_batch(batch.position, batch.goal, batch.v_pref, batch.n_robots, pref)
+        out = np.empty_like(batch.velocity)
+        _orca_batch(
+            batch.position, batch.velocity, pref, batch.radius + ORCA_RADIUS_EPSILON + cfg.safety_space,
+            batch.v_pref, candidate, update, float(cfg.neighbor_dist), int(cfg.max_neighbors),
+            float(cfg.time_horizon), float(batch.time_step), out,
+        )
+        return out
 
 
 class SocialForcePolicy(HumanPolicy):
@@ -125,6 +219,26 @@ class SocialForcePolicy(HumanPolicy):
         )
         return velocity[world.humans]
 
+    @classmethod
+    def batch_velocities(
+        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
+    ) -> np.ndarray:
+        update = np.ascontiguousarray(np.broadcast_to(batch.kind == HUMAN, batch.radius.shape))
+        return policies[0]._social_force_batch(batch, candidate, update)[:, batch.n_robots :]
+
+    def _social_force_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
+        """:meth:`_social_force` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
+        cfg = self.config
+        delta = batch.goal - batch.position
+        dist = np.sqrt(np.einsum("cij,cij->ci", delta, delta))
+        pref = delta * (batch.v_pref / np.maximum(dist, 1e-12))[..., None]
+        out = np.empty_like(batch.velocity)
+        _social_force_batch(
+            batch.position, batch.velocity, pref, batch.radius, batch.v_pref, candidate, update,
+            float(cfg.sf_a), float(cfg.sf_b), float(cfg.sf_ki), float(batch.time_step), out,
+        )
+        return out
+
 
 class MixedPolicy(ORCAPolicy, SocialForcePolicy):
     """Each human runs ORCA with probability ``mix_orca_probability``, else social force (drawn at reset)."""
@@ -146,6 +260,20 @@ class MixedPolicy(ORCAPolicy, SocialForcePolicy):
         velocity[self.uses_orca] = self._orca(world, candidate, is_orca)[self.uses_orca]
         velocity[~self.uses_orca] = self._social_force(world, candidate, is_sf)[~self.uses_orca]
         return velocity
+
+    @classmethod
+    def batch_velocities(
+        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
+    ) -> np.ndarray:
+        uses_orca = np.stack([policy.uses_orca for policy in policies])  # (n_copies, n_humans)
+        is_orca = np.zeros(batch.radius.shape, dtype=bool)
+        is_orca[:, batch.n_robots :] = uses_orca
+        is_sf = np.zeros_like(is_orca)
+        is_sf[:, batch.n_robots :] = ~uses_orca
+        humans = slice(batch.n_robots, None)
+        orca = policies[0]._orca_batch(batch, candidate, is_orca)[:, humans]
+        social_force = policies[0]._social_force_batch(batch, candidate, is_sf)[:, humans]
+        return np.where(uses_orca[..., None], orca, social_force)
 
 
 def make_human_policy(config: HumanConfig) -> HumanPolicy:
