@@ -246,7 +246,7 @@ def _assert_same(ours, reference, path: str = "") -> None:
         np.testing.assert_array_equal(ours, reference, err_msg=path)
     elif isinstance(reference, (list, tuple)):
         assert type(ours) is type(reference) and len(ours) == len(reference), path
-        for i, (a, b) in enumerate(zip(ours, reference)):
+        for i, (a, b) in enumerate(zip(ours, reference, strict=True)):
             _assert_same(a, b, f"{path}[{i}]")
     else:
         assert type(ours) is type(reference) and ours == reference, (path, ours, reference)

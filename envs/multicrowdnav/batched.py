@@ -272,7 +272,7 @@ class BatchedMultiCrowdNav:
         new_obs, n_unobserved = self._observe(slice(c, c + 1))
         for key, value in new_obs.items():
             obs[key][rows] = value
-        for info, count in zip(infos[rows], n_unobserved.tolist()):
+        for info, count in zip(infos[rows], n_unobserved.tolist(), strict=True):
             info.update(self._reset_info(count))
 
     def _reset_world(self, c: int) -> None:

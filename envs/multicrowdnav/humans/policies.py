@@ -141,9 +141,8 @@ class HumanPolicy(ABC):
         :param candidate: (n_copies, n, n) bool, as in :meth:`compute_velocities`
         :return: (n_copies, n_humans, 2) velocities [m/s]
         """
-        return np.stack(
-            [policy.compute_velocities(world, candidate[c]) for c, (policy, world) in enumerate(zip(policies, batch.worlds))]
-        )
+        pairs = enumerate(zip(policies, batch.worlds, strict=True))
+        return np.stack([policy.compute_velocities(world, candidate[c]) for c, (policy, world) in pairs])
 
 
 class ORCAPolicy(HumanPolicy):
