@@ -25,9 +25,12 @@ paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n
    observation: those of robot 0 of copy 0 after ``reset`` (``MFLOP b1``), and the mean per sample of one
    forward on all 80 reset observations (``MFLOP/s b80``).
 
-MultiSoc runs get the callbacks ``sb3-multisoc train`` adds: the Gumbel temperature schedule and
+MultiSoc runs get the callbacks ``sb3-multisoc train`` adds: the Gumbel temperature schedule,
 :class:`~sb3_multisoc.BatchedSequencesCallback` (RecurrentPPO's minibatch sequences padded in one gather per
-array; the same samples). The stock LSTM runs plain sb3-contrib. The MultiSoc extractor uses the numba
+array; the same samples) and :class:`~sb3_multisoc.TimeLimitBootstrapCallback` (the time-limit bootstrap of all
+80 sub-envs from one value call instead of 80). The stock LSTM runs plain sb3-contrib. The simulator copies are
+stepped by the vec env's default backend (``--backend``: ``batched``, one call of each kernel for all copies,
+or ``supersuit``, SuperSuit's per-copy vector envs; the same episodes). The MultiSoc extractor uses the numba
 kernels of :mod:`sb3_multisoc.kernels` unless ``SB3_MULTISOC_KERNELS=0``.
 
 Every policy is measured at each torch intra-op thread setting of ``--threads`` (default ``1 2 1/2``). ``N``
@@ -136,6 +139,7 @@ def _callbacks(model: RecurrentPPO, timer: RolloutTimer, threads: tuple[int, int
     if hasattr(model.policy, "gumbel_schedule"):  # what a MultiSoc training run (sb3-multisoc train) uses
         callbacks.append(sb3_multisoc.GumbelTemperatureCallback())
         callbacks.append(sb3_multisoc.BatchedSequencesCallback())
+        callbacks.append(sb3_multisoc.TimeLimitBootstrapCallback())
     if threads[0] != threads[1]:  # what sb3-multisoc train --rollout-threads adds
         callbacks.append(sb3_multisoc.TorchThreadsCallback(threads[0], threads[1]))
     if threads[2]:  # what sb3-multisoc train --update-workers adds
@@ -264,12 +268,15 @@ def count_parameters(module: nn.Module) -> int:
 
 def run_policy(key: str, args: argparse.Namespace, threads: tuple[int, int, int]) -> dict[str, Any]:
     alias, policy_kwargs, label = POLICIES[key]
-    env = sb3_multisoc.make_vec_env(args.env, n_copies=args.n_copies, seed=args.seed, num_cpus=args.num_cpus)
+    env = sb3_multisoc.make_vec_env(
+        args.env, n_copies=args.n_copies, seed=args.seed, num_cpus=args.num_cpus, backend=args.backend
+    )
     try:
         model = RecurrentPPO(
             alias, env, policy_kwargs=policy_kwargs or None, seed=args.seed, device="cpu", verbose=0, **PPO_SETTINGS
         )
         result: dict[str, Any] = {"policy": key, "label": label, "num_envs": env.num_envs}
+        result["backend"] = env.get_attr("backend")[0]
         result["parameters"] = count_parameters(model.policy)
         obs80 = {k: np.asarray(v) for k, v in env.reset().items()}
         obs1 = {k: v[:1] for k, v in obs80.items()}
@@ -293,7 +300,8 @@ def _fmt(value: float, digits: int = 0) -> str:
 def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     print(
         f"torch {meta['torch']} on {meta['machine']}: intra-op threads {meta['threads_requested']} (column thr), "
-        f"{meta['torch_interop_threads']} inter-op; simulator worker processes (--num-cpus): {meta['num_cpus']}"
+        f"{meta['torch_interop_threads']} inter-op; simulator worker processes (--num-cpus): {meta['num_cpus']}, "
+        f"backend {meta['backend']}"
     )
     print(
         f"env {meta['env']} x {meta['n_copies']} copies = {meta['num_envs']} sub-envs; rollout "
@@ -352,6 +360,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
     parser.add_argument("--env", default="R5H20", help="MultiCrowdNav env id")
+    parser.add_argument("--backend", choices=["batched", "supersuit"], default=None,
+                        help="how the vec env steps its copies (default: batched, or supersuit with --num-cpus > 1)")
     parser.add_argument("--n-copies", type=int, default=16, help="simulator copies (num_envs = copies x robots)")
     parser.add_argument("--latency-reps", type=int, default=50, help="timed predict calls per latency figure")
     parser.add_argument("--seed", type=int, default=0)
@@ -377,6 +387,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": f"{platform.machine()} ({platform.processor() or platform.system()})",
         "threads_requested": [threads_label(t) for t in args.threads],
         "num_cpus": args.num_cpus,
+        "backend": results[0]["backend"],
         "torch_interop_threads": th.get_num_interop_threads(),
         "env": args.env,
         "n_copies": args.n_copies,

@@ -14,7 +14,13 @@ from sb3_contrib import RecurrentPPO
 
 from .attngraph import AttnGraphExtractor, AttnGraphPolicy
 from .buffers import BatchedRecurrentDictRolloutBuffer, BatchedSequencesCallback
-from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
+from .callbacks import (
+    GumbelTemperatureCallback,
+    TimeLimitBootstrapCallback,
+    TorchThreadsCallback,
+    gumbel_temperature,
+    terminal_values,
+)
 from .parallel import ParallelUpdateCallback, UpdateWorkers
 from .policies import ARCHITECTURES, MultiSocExtractor, MultiSocPolicy, RecurrentGraphPolicy
 from .vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
@@ -36,9 +42,11 @@ __all__ = [
     "MultiSocPolicy",
     "ParallelUpdateCallback",
     "RecurrentGraphPolicy",
+    "TimeLimitBootstrapCallback",
     "TorchThreadsCallback",
     "UpdateWorkers",
     "gumbel_temperature",
     "make_vec_env",
     "make_vec_normalize",
+    "terminal_values",
 ]

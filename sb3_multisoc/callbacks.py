@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -97,4 +99,70 @@ class TorchThreadsCallback(BaseCallback):
         th.set_num_threads(self.update_threads)
 
     def _on_step(self) -> bool:
+        return True
+
+
+def terminal_values(
+    policy: Any, observations: list[Any], states: tuple[th.Tensor, th.Tensor] | None, index: list[int]
+) -> np.ndarray:
+    """Values of several sub-envs' terminal observations from one ``policy.predict_values`` call.
+
+    The batched form of the time-limit bootstrap that SB3 and sb3-contrib run once per sub-env.
+
+    :param policy: an SB3 actor-critic policy (recurrent or not)
+    :param observations: the sub-envs' ``info["terminal_observation"]`` (dicts of arrays, or arrays)
+    :param states: a recurrent policy's critic states ``(h, c)``, each (n_layers, num_envs, hidden), after the
+        step's forward pass (``lstm_states.vf`` in RecurrentPPO's rollout loop); None for a feed-forward policy
+    :param index: the sub-env of each observation
+    :return: (len(index),) float32 values
+    """
+    if isinstance(observations[0], dict):
+        stacked: Any = {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
+    else:
+        stacked = np.stack(observations)
+    obs_tensor, _ = policy.obs_to_tensor(stacked)
+    with th.no_grad():
+        if states is None:
+            values = policy.predict_values(obs_tensor)
+        else:
+            rows = th.as_tensor(index, device=states[0].device)
+            sub_states = (states[0][:, rows].contiguous(), states[1][:, rows].contiguous())
+            starts = th.zeros(len(index), dtype=th.float32, device=states[0].device)
+            values = policy.predict_values(obs_tensor, sub_states, starts)
+    return values.reshape(-1).cpu().numpy().astype(np.float32, copy=False)
+
+
+class TimeLimitBootstrapCallback(BaseCallback):
+    """Bootstrap a rollout step's time-limit truncations with one batched value call.
+
+    SB3's ``PPO`` and sb3-contrib's ``RecurrentPPO`` add ``gamma * V(terminal_observation)`` to the reward of
+    every sub-env truncated by a time limit, calling the policy once per sub-env on a batch of one. In a
+    multi-robot env every robot of a copy hits the time limit in the same step (80 calls at once at R5H20 x
+    16 copies, a tenth of the compact MultiSoc's rollout time). This callback runs just before that loop: it
+    adds the same bootstrap term for all of them from one ``predict_values`` call, then moves each handled
+    ``info["terminal_observation"]`` to ``info["bootstrapped_terminal_observation"]`` (so the loop skips it)
+    and stores the value in ``info["terminal_value"]``. A recurrent critic is evaluated from the same state
+    the loop would use. Values equal the loop's up to float rounding; with Gumbel edge sampling the noise is
+    drawn for the batch instead of per call.
+
+    Place it last in a ``CallbackList``: later callbacks of the step see the moved key.
+
+    :param verbose: verbosity
+    """
+
+    def _on_step(self) -> bool:
+        infos, dones = self.locals["infos"], self.locals["dones"]
+        index = [
+            int(i) for i in np.flatnonzero(dones)
+            if infos[i].get("terminal_observation") is not None and infos[i].get("TimeLimit.truncated", False)
+        ]
+        if len(index) < 2:  # a single one costs the same either way: leave it to the algorithm
+            return True
+        lstm_states = self.locals.get("lstm_states")
+        states = None if lstm_states is None else lstm_states.vf
+        values = terminal_values(self.model.policy, [infos[i]["terminal_observation"] for i in index], states, index)
+        self.locals["rewards"][index] += self.model.gamma * values
+        for i, value in zip(index, values.tolist(), strict=True):
+            infos[i]["bootstrapped_terminal_observation"] = infos[i].pop("terminal_observation")
+            infos[i]["terminal_value"] = value
         return True

@@ -35,7 +35,7 @@ from stable_baselines3.common.logger import configure
 from multicrowdnav import make_config
 
 from .buffers import BatchedSequencesCallback
-from .callbacks import GumbelTemperatureCallback, TorchThreadsCallback
+from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
 from .controllers import ModelController
 from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
@@ -331,6 +331,8 @@ def train(
     if eval_freq > 0:
         callbacks.append(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, 1000, run_dir,
                                            verbose=verbose))
+    # last: it hands the step's time-limit terminal observations over once their values are in the rewards
+    callbacks.append(TimeLimitBootstrapCallback())
     final_path = run_dir / f"{env_id}.zip"
     try:
         # SIGTERM is handled like Ctrl-C; outside this block a second signal acts as usual (the saves below

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch as th
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -286,3 +287,19 @@ def test_batched_backend_equals_the_supersuit_backend(env_id: str, overrides: di
         obs = out[0]
         n_ended += sum(bool(info.get("robot_episode_done")) for info in out[3])
     assert n_ended > 0
+
+
+def test_recurrent_ppo_learns_the_same_on_both_backends() -> None:
+    """A seeded MultiSoc RecurrentPPO run reaches identical parameters whichever backend steps the copies."""
+    parameters = {}
+    for backend in ("batched", "supersuit"):
+        venv = make_vec_env("R2H3", n_copies=2, seed=4, backend=backend, **{**EASY, "max_steps": 12})
+        model = RecurrentPPO("MultiSocPolicy", venv, n_steps=16, batch_size=32, n_epochs=2, seed=4,
+                             policy_kwargs={"architecture": "compact"})
+        model.learn(2 * 16 * venv.num_envs)
+        parameters[backend] = [p.detach().clone() for p in model.policy.parameters()]
+    initial = RecurrentPPO("MultiSocPolicy", make_vec_env("R2H3", n_copies=2, seed=4), seed=4,
+                           policy_kwargs={"architecture": "compact"}).policy.parameters()
+    assert any(not th.equal(p, q) for p, q in zip(parameters["batched"], initial, strict=True)), "nothing learned"
+    for p, q in zip(parameters["batched"], parameters["supersuit"], strict=True):
+        assert th.equal(p, q)
