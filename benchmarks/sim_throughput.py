@@ -3,9 +3,12 @@
 For each setting the script runs the PettingZoo env in ``respawn`` mode with random actions (what training
 does: observations, rewards and infos of every robot included, resets when the time limit hits), then
 times the human update alone (``HumanPolicy.compute_velocities`` on mid-episode states) and RVO2's
-``doStep`` (the ``pyrvo`` wheel) for the same humans, in the same run. Figures are medians over repeats.
+``doStep`` (the ``pyrvo`` wheel) for the same humans, in the same run. It also runs the batched engine that
+the training vec env uses (:class:`~multicrowdnav.batched.BatchedMultiCrowdNav`, ``--copies`` worlds stepped
+by one call of each kernel, the same episodes) and reports its env steps/s per world: copy-steps per second,
+comparable with the single env's figure. Figures are medians over repeats.
 
-    python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--json]
+    python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--copies 16] [--json]
 
 Targets (one core): R1H20 >= 5,000 env steps/s, R5H20 >= 3,000, ORCA update of 20 humans within 3x of
 RVO2's doStep.
@@ -21,6 +24,7 @@ import time
 import numpy as np
 
 import multicrowdnav
+from multicrowdnav.batched import BatchedMultiCrowdNav
 
 SETTINGS = ("R1H20", "R5H20", "R10H20", "R3H0", "R20H0", "R5H50")
 
@@ -42,6 +46,23 @@ def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0)
             step += 1
         if repeat:
             rates.append(n_steps / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def batched_copy_steps_per_second(env_id: str, n_copies: int, n_steps: int, repeats: int, seed: int = 0) -> float:
+    """Copy-steps/s of ``n_copies`` worlds stepped together (respawn mode, random actions, automatic resets)."""
+    engine = BatchedMultiCrowdNav(multicrowdnav.make_config(env_id, mode="respawn"), n_copies)
+    rng = np.random.default_rng(seed)
+    actions_pool = rng.uniform(-1.0, 1.0, size=(256, engine.n_envs, 2)).astype(np.float32)
+    engine.reset(seeds=list(range(seed, seed + n_copies)))
+    n_calls = max(n_steps // n_copies, 20)  # about as many copy-steps as the single env's repeat
+    rates = []
+    for repeat in range(repeats + 1):
+        start = time.perf_counter()
+        for step in range(n_calls):
+            engine.step(actions_pool[step % 256])
+        if repeat:
+            rates.append(n_calls * n_copies / (time.perf_counter() - start))
     return statistics.median(rates)
 
 
@@ -104,11 +125,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000, help="env steps per repeat")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--settings", nargs="*", default=list(SETTINGS))
+    parser.add_argument("--copies", type=int, default=16, help="worlds of the batched engine")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     rows = []
     for env_id in args.settings:
         rate = env_steps_per_second(env_id, args.steps, args.repeats)
+        batched = batched_copy_steps_per_second(env_id, args.copies, args.steps, args.repeats)
         ours, rvo2 = human_update_us(env_id, max(args.steps // 3, 200), args.repeats)
         n_robots, _ = multicrowdnav.parse_env_id(env_id)
         rows.append(
@@ -116,6 +139,9 @@ def main() -> None:
                 "setting": env_id,
                 "env_steps_per_s": rate,
                 "agent_steps_per_s": rate * n_robots,
+                "batched_copies": args.copies,
+                "batched_env_steps_per_s": batched,
+                "batched_agent_steps_per_s": batched * n_robots,
                 "human_update_us": ours,
                 "rvo2_do_step_us": rvo2,
                 "ratio_to_rvo2": None if not rvo2 else ours / rvo2,
@@ -124,15 +150,18 @@ def main() -> None:
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    header = f"{'setting':<8} {'env steps/s':>12} {'agent steps/s':>14} {'humans [us]':>12} {'RVO2 [us]':>10}"
-    print(f"{header} {'ratio':>6}")
+    batched = f"x{args.copies} steps/s"
+    header = f"{'setting':<8} {'env steps/s':>12} {'agent steps/s':>14} {batched:>15} {'agent steps/s':>14}"
+    print(f"{header} {'humans [us]':>12} {'RVO2 [us]':>10} {'ratio':>6}")
     for row in rows:
         rvo2 = "-" if row["rvo2_do_step_us"] is None else f"{row['rvo2_do_step_us']:.1f}"
         ratio = "-" if row["ratio_to_rvo2"] is None else f"{row['ratio_to_rvo2']:.2f}"
         print(
             f"{row['setting']:<8} {row['env_steps_per_s']:>12,.0f} {row['agent_steps_per_s']:>14,.0f} "
+            f"{row['batched_env_steps_per_s']:>15,.0f} {row['batched_agent_steps_per_s']:>14,.0f} "
             f"{row['human_update_us']:>12.1f} {rvo2:>10} {ratio:>6}"
         )
+    print(f"x{args.copies}: the batched engine of the training vec env, per world (copy-steps/s)")
 
 
 if __name__ == "__main__":
