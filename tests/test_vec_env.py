@@ -303,3 +303,37 @@ def test_recurrent_ppo_learns_the_same_on_both_backends() -> None:
     assert any(not th.equal(p, q) for p, q in zip(parameters["batched"], initial, strict=True)), "nothing learned"
     for p, q in zip(parameters["batched"], parameters["supersuit"], strict=True):
         assert th.equal(p, q)
+
+
+def test_batched_backend_renders_the_frames_of_the_supersuit_backend() -> None:
+    frames = {}
+    for backend in ("batched", "supersuit"):
+        venv = make_vec_env("R2H3", n_copies=2, seed=6, render_mode="rgb_array", backend=backend,
+                            **{**EASY, "max_steps": 8})
+        obs = venv.reset()
+        frames[backend] = [venv.render()]
+        for _ in range(11):  # through a time-limit reset of copy 0 (its trail restarts)
+            obs, *_ = venv.step(goal_actions(obs))
+            frames[backend].append(venv.render())
+    for ours, reference in zip(frames["batched"], frames["supersuit"], strict=True):
+        np.testing.assert_array_equal(ours, reference)
+
+
+@pytest.mark.parametrize("draw", range(12))
+def test_batched_backend_equals_supersuit_on_random_configs(draw: int) -> None:
+    """Random valid configurations of the soak benchmark (sizes capped for speed), random actions."""
+    from tests.test_soak import soak_module
+
+    rng = np.random.default_rng(1000 + draw)
+    overrides = soak_module.draw_overrides(rng)
+    overrides.update(mode="respawn", max_steps=min(overrides["max_steps"], 30),
+                     n_robots=min(overrides["n_robots"], 6), n_humans=min(overrides["n_humans"], 25))
+    if overrides["n_humans"] == 0 or overrides["scenario"] == "multi_robot":
+        overrides.update(n_humans=0, scenario="multi_robot")
+    envs = [make_vec_env("R1H1", n_copies=2, seed=draw, monitor=False, backend=b, **overrides)
+            for b in ("batched", "supersuit")]
+    _assert_same(envs[0].reset(), envs[1].reset())
+    v_pref = envs[0].config.robot.v_pref
+    for step in range(45):
+        actions = rng.uniform(-1.5 * v_pref, 1.5 * v_pref, (envs[0].num_envs, 2)).astype(np.float32)
+        _assert_same(envs[0].step(actions), envs[1].step(actions), f"{overrides} step {step}")
