@@ -5,6 +5,7 @@
 >>> observations, infos = env.reset(seed=0)
 """
 
+from .batched import BatchedMultiCrowdNav
 from .config import (
     HUMAN_POLICIES,
     MODES,
@@ -18,12 +19,13 @@ from .config import (
     parse_env_id,
 )
 from .env import MultiCrowdNavEnv, parallel_env
-from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World
+from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World, WorldBatch
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ACTIVE",
+    "BatchedMultiCrowdNav",
     "COLLIDED",
     "HUMAN_POLICIES",
     "MODES",
@@ -37,6 +39,7 @@ __all__ = [
     "RewardConfig",
     "RobotConfig",
     "World",
+    "WorldBatch",
     "config_from_dict",
     "make_config",
     "parallel_env",

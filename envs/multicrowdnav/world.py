@@ -235,6 +235,10 @@ class WorldBatch:
     def n_entities(self) -> int:
         return self.n_robots + self.n_humans
 
+    def human_mask(self) -> np.ndarray:
+        """(n_copies, n) bool, True on the humans of every copy (C-contiguous, for the kernels)."""
+        return np.ascontiguousarray(np.broadcast_to(self.kind == HUMAN, (self.n_copies, self.n_entities)))
+
     @property
     def step_counts(self) -> np.ndarray:
         """(n_copies,) env steps since each world's reset."""

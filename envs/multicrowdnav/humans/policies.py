@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from ..config import HumanConfig
-from ..world import HUMAN, World, WorldBatch
+from ..world import World, WorldBatch
 from .orca import _orca_kernel, orca_velocities
 from .social_force import _social_force, social_force_velocities
 
@@ -174,8 +174,7 @@ class ORCAPolicy(HumanPolicy):
     def batch_velocities(
         cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
     ) -> np.ndarray:
-        update = np.ascontiguousarray(np.broadcast_to(batch.kind == HUMAN, batch.radius.shape))
-        return policies[0]._orca_batch(batch, candidate, update)[:, batch.n_robots :]
+        return policies[0]._orca_batch(batch, candidate, batch.human_mask())[:, batch.n_robots :]
 
     def _orca_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
         """:meth:`_orca` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
@@ -222,8 +221,7 @@ class SocialForcePolicy(HumanPolicy):
     def batch_velocities(
         cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
     ) -> np.ndarray:
-        update = np.ascontiguousarray(np.broadcast_to(batch.kind == HUMAN, batch.radius.shape))
-        return policies[0]._social_force_batch(batch, candidate, update)[:, batch.n_robots :]
+        return policies[0]._social_force_batch(batch, candidate, batch.human_mask())[:, batch.n_robots :]
 
     def _social_force_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
         """:meth:`_social_force` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
