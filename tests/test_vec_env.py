@@ -337,3 +337,25 @@ def test_batched_backend_equals_supersuit_on_random_configs(draw: int) -> None:
     for step in range(45):
         actions = rng.uniform(-1.5 * v_pref, 1.5 * v_pref, (envs[0].num_envs, 2)).astype(np.float32)
         _assert_same(envs[0].step(actions), envs[1].step(actions), f"{overrides} step {step}")
+
+
+def test_batched_engine_rejects_bad_arguments_by_name() -> None:
+    from multicrowdnav import BatchedMultiCrowdNav
+
+    config = make_config("R2H2", mode="respawn")
+    with pytest.raises(ValueError, match="mode='episode' cannot be batched; allowed: 'respawn'"):
+        BatchedMultiCrowdNav(make_config("R2H2"), 2)
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ValueError, match=f"n_copies={bad!r} must be an integer >= 1"):
+            BatchedMultiCrowdNav(config, bad)
+    with pytest.raises(ValueError, match="render_mode='human' is not supported"):
+        BatchedMultiCrowdNav(config, 2, render_mode="human")
+    engine = BatchedMultiCrowdNav(config, 2)
+    with pytest.raises(RuntimeError, match="before reset"):
+        engine.step(np.zeros((4, 2), dtype=np.float32))
+    with pytest.raises(ValueError, match="seeds has 3 entries; expected one per copy \\(2\\)"):
+        engine.reset(seeds=[1, 2, 3])
+    obs, infos = engine.reset(seeds=[1, None])
+    assert obs["ego"].shape == (4, 9) and len(infos) == 4
+    with pytest.raises(ValueError, match="actions must be a numeric"):
+        engine.step([["a", "b"]] * 4)
