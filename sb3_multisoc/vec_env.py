@@ -16,6 +16,10 @@ against SuperSuit's generic path, at a fraction of its cost).
   ``terminal_observation`` from the simulator), so recurrent states reset exactly then;
 * ``reset_infos`` has one dict per sub-env; ``render_mode`` and ``render()`` work.
 
+In one process the copies are stepped by default by :class:`~multicrowdnav.batched.BatchedMultiCrowdNav`,
+which runs each simulator kernel once for all copies and returns exactly what the SuperSuit stack above returns
+for the same seed (``backend="supersuit"`` selects that stack; ``num_cpus > 1`` needs it).
+
 Only ``mode="respawn"`` can be vectorised: in ``episode`` mode robots leave the agent list, which a fixed
 set of sub-envs cannot express (evaluate those on the ParallelEnv directly).
 """
