@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import torch as th
 import torch.nn.functional as F
@@ -52,9 +53,10 @@ MIN_GROUP = 200
 
 def forward_in_size_buckets(
     observations: dict[str, th.Tensor],
-    fn: Callable[[dict[str, th.Tensor]], th.Tensor],
+    fn: Callable[[dict[str, th.Tensor]], Any],
     min_batch: int = 256,
     min_group: int | None = None,
+    finish: Callable[..., th.Tensor] | None = None,
 ) -> th.Tensor:
     """Apply ``fn`` to groups of samples with similar numbers of filled node slots, each cut to its size.
 
@@ -71,15 +73,22 @@ def forward_in_size_buckets(
     :param min_batch: smallest batch that is split into groups
     :param min_group: groups with fewer samples join the next larger size (default :data:`MIN_GROUP`;
         0: never)
-    :return: ``fn``'s outputs in the original sample order
+    :param finish: optional per-sample second stage: ``fn`` then returns a tuple of (B', ...) tensors whose
+        trailing shapes do not depend on the group, and ``finish`` runs once on their concatenation over all
+        groups (a stage that does not need the node slots then pays its fixed cost once, not once per group)
+    :return: ``fn``'s outputs (or ``finish``'s) in the original sample order
     """
+
+    def run(group: dict[str, th.Tensor]) -> Any:
+        return fn(group) if finish is None else finish(*fn(group))
+
     mask = observations["node_mask"] > 0
     n_slots = mask.shape[1]
     positions = th.arange(1, n_slots + 1, device=mask.device)
     needed = (mask * positions).amax(dim=1)  # last filled slot + 1; 0 for an all-padding sample
     if mask.shape[0] < min_batch:
         # small batches (rollout steps) are dominated by per-call overhead: one call, cut to the largest sample
-        out = fn(_cut(observations, slice(None), max(1, int(needed.max()))))
+        out = run(_cut(observations, slice(None), max(1, int(needed.max()))))
         return out * (needed > 0).view(-1, *([1] * (out.dim() - 1))).to(out.dtype)
     size = th.clamp(2 ** th.ceil(th.log2(needed.clamp_min(1).to(th.float32))).to(th.long), max=n_slots)
     # all-padding samples (RecurrentPPO pads its sequences with zero observations) get zeros, not compute
@@ -98,14 +107,16 @@ def forward_in_size_buckets(
                 kept.append(k)
         sizes = [*kept, sizes[-1]]
     if not sizes:
-        return fn(_cut(observations, slice(None), 1))
+        return run(_cut(observations, slice(None), 1))
     if len(sizes) == 1 and bool((size > 0).all()):
-        return fn(_cut(observations, slice(None), sizes[0]))
+        return run(_cut(observations, slice(None), sizes[0]))
     order, parts = [], []
     for k in sizes:
         index = (size == k).nonzero(as_tuple=True)[0]
         order.append(index)
         parts.append(fn(_cut(observations, index, k)))
+    if finish is not None:
+        parts = [finish(*(th.cat(pieces) for pieces in zip(*parts, strict=True)))]
     empty = (size == 0).nonzero(as_tuple=True)[0]
     if empty.numel():
         order.append(empty)

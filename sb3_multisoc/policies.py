@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+import torch.nn.functional as F
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from sb3_contrib.common.recurrent.type_aliases import RNNStates
@@ -132,7 +133,8 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             self.stochastic_edges = previous
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        return forward_in_size_buckets(observations, self.forward_ego)
+        # the graph stage per node-count group, the per-sample stage once over all of them
+        return forward_in_size_buckets(observations, self._graph_stage, finish=self._sample_stage)
 
     def forward_ego(self, observations: dict[str, th.Tensor]) -> th.Tensor:
         """``v_const`` of the ego row, (B, 2 * embed_size), computing only what that row depends on.
@@ -141,14 +143,32 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         the node MLP and the selector's keys and values, only the ego and the nodes it selects are computed
         (:meth:`~sb3_multisoc.layers.EdgeSelector.forward_ego`).
         """
+        return self._sample_stage(*self._graph_stage(observations))
+
+    def _graph_stage(self, observations: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """The part that depends on the node slots: the Edge-Selector at the ego row.
+
+        :return: ``(attended, weights, ego)``: (B, 1 + n_head, node_size) attended features of the ego and its
+            candidate neighbours, (B, n_head) their edge weights, and the (B, ego) intrinsic inputs. With fewer
+            than ``n_head`` slots the candidates are padded with zero features of weight 0, which the GAT masks
+            exactly, so that every group has the same shapes.
+        """
         node_mask = observations["node_mask"]
         visibility = observations["visibility"] * node_mask.unsqueeze(1) * node_mask.unsqueeze(2)
         embedded = self.node_mlp(observations["nodes"])
         attended, weights, _ = self.edge_selector.forward_ego(
             embedded, visibility, self.temperature, self.stochastic_edges
         )
+        missing = self.edge_selector.n_heads - weights.shape[1]
+        if missing > 0:
+            attended = F.pad(attended, (0, 0, 0, missing))
+            weights = F.pad(weights, (0, missing))
+        return attended, weights, observations["ego"]
+
+    def _sample_stage(self, attended: th.Tensor, weights: th.Tensor, ego: th.Tensor) -> th.Tensor:
+        """The per-sample part: the GAT read at the ego row, its embedding and the Intrinsic Coordinator."""
         crowd = self.crowd_embed(self.crowd_coordinator.forward_ego(attended, weights))[:, 0]
-        return th.cat([crowd, self.intrinsic_coordinator(observations["ego"])], dim=-1)
+        return th.cat([crowd, self.intrinsic_coordinator(ego)], dim=-1)
 
     def forward_rows(self, observations: dict[str, th.Tensor], rows: slice, trim: bool = True) -> th.Tensor:
         """``v_const`` for the given node rows: (B, R, 2 * embed_size). The policy uses the ego row.

@@ -127,9 +127,20 @@ def test_sparse_ego_path_equals_the_full_graph_in_value_and_gradient(
         assert full_grads["edge_selector.edge_logits.weight"].abs().sum() > 0
 
 
+def _bucketed(extractor, observations, min_batch: int, min_group: int, staged: bool) -> th.Tensor:
+    """The extractor through forward_in_size_buckets: whole per group, or graph stage per group + one finish."""
+    if staged:
+        return forward_in_size_buckets(observations, extractor._graph_stage, min_batch, min_group,
+                                       finish=extractor._sample_stage)
+    return forward_in_size_buckets(observations, extractor.forward_ego, min_batch, min_group)
+
+
+@pytest.mark.parametrize("staged", [False, True], ids=["whole", "staged"])
 @pytest.mark.parametrize("min_batch,min_group", [(1, 0), (1, 3), (1, 10**6), (10**6, 0)],
                          ids=["buckets", "small-buckets-merged", "all-merged", "one-group"])
-def test_size_buckets_are_exact_with_lonely_robots(env_space, observations, min_batch: int, min_group: int) -> None:
+def test_size_buckets_are_exact_with_lonely_robots(
+    env_space, observations, min_batch: int, min_group: int, staged: bool
+) -> None:
     extractor = make_extractor(env_space)
     lonely = {k: v.clone() for k, v in observations.items()}
     lonely["node_mask"][:5, 1:] = 0.0  # five robots that see nobody: a bucket of one slot
@@ -138,23 +149,57 @@ def test_size_buckets_are_exact_with_lonely_robots(env_space, observations, min_
     lonely["visibility"][:5, :, 1:] = 0.0
     with th.no_grad(), extractor.deterministic_edges():
         full = extractor.forward_rows(lonely, slice(None), trim=False)[:, 0]
-        bucketed = forward_in_size_buckets(lonely, extractor.forward_ego, min_batch, min_group)
+        bucketed = _bucketed(extractor, lonely, min_batch, min_group, staged)
         assert extractor(lonely).shape == full.shape
     th.testing.assert_close(bucketed, full, rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("staged", [False, True], ids=["whole", "staged"])
 @pytest.mark.parametrize("min_batch,min_group", [(1, 0), (1, 3), (1, 10**6), (10**6, 0)],
                          ids=["buckets", "small-buckets-merged", "all-merged", "one-group"])
-def test_sequence_padding_samples_are_skipped(env_space, observations, min_batch: int, min_group: int) -> None:
+def test_sequence_padding_samples_are_skipped(
+    env_space, observations, min_batch: int, min_group: int, staged: bool
+) -> None:
     extractor = make_extractor(env_space)
     padded = {k: v.clone() for k, v in observations.items()}
     for value in padded.values():
         value[-3:] = 0.0  # RecurrentPPO's sequence padding: all-zero observations
     with th.no_grad(), extractor.deterministic_edges():
         full = extractor.forward_rows(observations, slice(None), trim=False)[:, 0]
-        out = forward_in_size_buckets(padded, extractor.forward_ego, min_batch, min_group)
+        out = _bucketed(extractor, padded, min_batch, min_group, staged)
     assert (out[-3:] == 0).all()
     th.testing.assert_close(out[:-3], full[:-3], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("n_head", [1, 4, 8])
+def test_staged_buckets_equal_one_pass_in_value_and_gradient(env_space, observations, n_head: int) -> None:
+    """The extractor's forward (graph stage per size group, candidates zero-padded to n_head, then one
+    per-sample stage) equals forward_ego on the whole batch, outputs and every parameter gradient."""
+    extractor = make_extractor(env_space, n_head=n_head).train()
+    lonely = {k: v.clone() for k, v in observations.items()}
+    lonely["node_mask"][:5, 1:] = 0.0  # groups of 1 slot: fewer candidates than n_head, padded
+    lonely["nodes"][:5, 1:] = 0.0
+    lonely["visibility"][:5, 1:, :] = 0.0
+    lonely["visibility"][:5, :, 1:] = 0.0
+    lonely["node_mask"][5:9, 3:] = 0.0  # groups of 2 and 4 slots
+    lonely["visibility"][5:9, 3:, :] = 0.0
+    lonely["visibility"][5:9, :, 3:] = 0.0
+    results = []
+    for path in ("one pass", "staged"):
+        extractor.zero_grad()
+        with extractor.deterministic_edges():
+            if path == "one pass":
+                out = extractor.forward_ego(lonely)
+            else:
+                out = forward_in_size_buckets(lonely, extractor._graph_stage, 1, 0, finish=extractor._sample_stage)
+        (out * th.linspace(-1, 1, out.shape[-1])).pow(2).sum().backward()
+        grads = {name: p.grad.clone() for name, p in extractor.named_parameters() if p.grad is not None}
+        results.append((out.detach(), grads))
+    (whole, whole_grads), (staged, staged_grads) = results
+    th.testing.assert_close(staged, whole, rtol=0, atol=1e-5)
+    assert set(staged_grads) == set(whole_grads)
+    for name, grad in whole_grads.items():
+        th.testing.assert_close(staged_grads[name], grad, rtol=1e-4, atol=1e-5, msg=f"gradient of {name}")
 
 
 def test_padding_invariance(env_space, observations) -> None:
