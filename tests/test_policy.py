@@ -93,6 +93,23 @@ def test_ego_row_shortcut_and_trimming_are_exact(env_space, observations) -> Non
 
 
 
+def _value_and_grads(extractor, compute) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+    """Output of ``compute()`` and the extractor's parameter gradients of a fixed loss on it."""
+    extractor.zero_grad()
+    out = compute()
+    (out * th.linspace(-1, 1, out.shape[-1])).pow(2).sum().backward()
+    grads = {name: p.grad.clone() for name, p in extractor.named_parameters() if p.grad is not None}
+    return out.detach(), grads
+
+
+def _assert_same_value_and_grads(ours, reference) -> None:
+    (value, grads), (expected, expected_grads) = ours, reference
+    th.testing.assert_close(value, expected, rtol=0, atol=1e-5)
+    assert set(grads) == set(expected_grads)
+    for name, grad in expected_grads.items():
+        th.testing.assert_close(grads[name], grad, rtol=1e-4, atol=1e-5, msg=f"gradient of {name}")
+
+
 @pytest.mark.parametrize("n_head", [1, 4])
 @pytest.mark.parametrize("stochastic", [False, True])
 def test_sparse_ego_path_equals_the_full_graph_in_value_and_gradient(
@@ -104,25 +121,15 @@ def test_sparse_ego_path_equals_the_full_graph_in_value_and_gradient(
     lonely = {k: v.clone() for k, v in observations.items()}
     lonely["node_mask"][:3, 1:] = 0.0  # robots that see nobody: no edges beyond the ego
     lonely["visibility"][:3, 0, 1:] = 0.0
-    results = []
-    for path in ("full", "sparse"):
-        extractor.zero_grad()
-        th.manual_seed(123)  # the same Gumbel noise for both paths
-        if path == "full":
-            # Gumbel noise is drawn per computed row: with noise, compare with the full graph read at the ego
-            # row (itself equal to the all-rows graph, see the test above)
-            rows = slice(0, 1) if stochastic else slice(None)
-            out = extractor.forward_rows(lonely, rows, trim=False)[:, 0]
-        else:
-            out = extractor.forward_ego(lonely)
-        (out * th.linspace(-1, 1, out.shape[-1])).pow(2).sum().backward()
-        grads = {name: p.grad.clone() for name, p in extractor.named_parameters() if p.grad is not None}
-        results.append((out.detach(), grads))
-    (full, full_grads), (sparse, sparse_grads) = results
-    th.testing.assert_close(sparse, full, rtol=0, atol=1e-5)
-    assert set(sparse_grads) == set(full_grads)
-    for name, grad in full_grads.items():
-        th.testing.assert_close(sparse_grads[name], grad, rtol=1e-4, atol=1e-5, msg=f"gradient of {name}")
+    # Gumbel noise is drawn per computed row: with noise, compare with the full graph read at the ego row
+    # (itself equal to the all-rows graph, see the test above); the same seed gives both paths the same noise
+    rows = slice(0, 1) if stochastic else slice(None)
+    th.manual_seed(123)
+    full = _value_and_grads(extractor, lambda: extractor.forward_rows(lonely, rows, trim=False)[:, 0])
+    th.manual_seed(123)
+    sparse = _value_and_grads(extractor, lambda: extractor.forward_ego(lonely))
+    _assert_same_value_and_grads(sparse, full)
+    full_grads = full[1]
     if n_head > 1:  # with one edge per node the GAT's softmax is 1 whatever the weight: no selector gradient
         assert full_grads["edge_selector.edge_logits.weight"].abs().sum() > 0
 
@@ -184,22 +191,11 @@ def test_staged_buckets_equal_one_pass_in_value_and_gradient(env_space, observat
     lonely["node_mask"][5:9, 3:] = 0.0  # groups of 2 and 4 slots
     lonely["visibility"][5:9, 3:, :] = 0.0
     lonely["visibility"][5:9, :, 3:] = 0.0
-    results = []
-    for path in ("one pass", "staged"):
-        extractor.zero_grad()
-        with extractor.deterministic_edges():
-            if path == "one pass":
-                out = extractor.forward_ego(lonely)
-            else:
-                out = forward_in_size_buckets(lonely, extractor._graph_stage, 1, 0, finish=extractor._sample_stage)
-        (out * th.linspace(-1, 1, out.shape[-1])).pow(2).sum().backward()
-        grads = {name: p.grad.clone() for name, p in extractor.named_parameters() if p.grad is not None}
-        results.append((out.detach(), grads))
-    (whole, whole_grads), (staged, staged_grads) = results
-    th.testing.assert_close(staged, whole, rtol=0, atol=1e-5)
-    assert set(staged_grads) == set(whole_grads)
-    for name, grad in whole_grads.items():
-        th.testing.assert_close(staged_grads[name], grad, rtol=1e-4, atol=1e-5, msg=f"gradient of {name}")
+    with extractor.deterministic_edges():
+        whole = _value_and_grads(extractor, lambda: extractor.forward_ego(lonely))
+        staged = _value_and_grads(extractor, lambda: forward_in_size_buckets(
+            lonely, extractor._graph_stage, 1, 0, finish=extractor._sample_stage))
+    _assert_same_value_and_grads(staged, whole)
 
 
 def test_padding_invariance(env_space, observations) -> None:
