@@ -162,7 +162,7 @@ class MultiRobotVecEnv(VecEnv):
         probe = MultiCrowdNavEnv(config)
         observation_space = probe.observation_space(probe.possible_agents[0])
         action_space = probe.action_space(probe.possible_agents[0])
-        fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)]
+        fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)] if backend == "supersuit" else []
         if backend == "batched":
             self.venv = BatchedMultiCrowdNav(config, n_copies, render_mode=render_mode)
         elif n_workers <= 1:

@@ -78,7 +78,6 @@ class BatchedMultiCrowdNav:
         self._sees = np.zeros((n_copies, n, n), dtype=bool)
         self._predictions = np.zeros((n_copies, n, config.n_predictions, 2))
         self._robot_return = np.zeros((n_copies, config.n_robots))
-        self._robot_v_pref = np.full(self.n_envs, float(config.robot.v_pref))
         self._trail: deque[np.ndarray] = deque(maxlen=20)  # copy 0's positions, for render()
         self._has_reset = False
 
@@ -191,7 +190,7 @@ class BatchedMultiCrowdNav:
                 f"action {i} (copy {i // self.n_robots}, robot {i % self.n_robots}) is {velocity[i].tolist()}; "
                 "it must be finite (no NaN/inf)"
             )
-        clip_speed(velocity, self._robot_v_pref)
+        clip_speed(velocity, self.batch.v_pref[:, : self.n_robots].reshape(self.n_envs))
         return velocity.reshape(self.n_copies, self.n_robots, 2)
 
     def _sense(self) -> None:

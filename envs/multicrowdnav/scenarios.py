@@ -163,22 +163,24 @@ def _reward_batch(
     pred_penalty: np.ndarray,
     in_human_path: np.ndarray,
     collided: np.ndarray,
+    reached_goal: np.ndarray,
     reward: np.ndarray,
 ) -> None:
-    """:func:`_reward_geometry` and :func:`_combine_reward` for every copy (leading axis of each array)."""
+    """:func:`_reward_geometry` and :func:`_combine_reward` for every copy (leading axis of each array); also
+    fills ``collided`` (surface distance < 0) and ``reached_goal`` (closer to the goal than the radius, no
+    collision)."""
     for c in range(position.shape[0]):
         _reward_geometry(
             n_robots, position[c], radius[c], goal[c], kind, predictions[c], sees[c], weights,
             min_distance[c], nearest[c], min_human_distance[c], goal_distance[c], pred_penalty[c], in_human_path[c],
         )
-        reached = np.empty(n_robots, dtype=np.bool_)
         for j in range(n_robots):
             collided[c, j] = min_distance[c, j] < 0.0
-            reached[j] = goal_distance[c, j] < radius[c, j] and not collided[c, j]
+            reached_goal[c, j] = goal_distance[c, j] < radius[c, j] and not collided[c, j]
         _combine_reward(
             collision_penalty, potential_factor, discomfort_dist, discomfort_factor, use_prediction_penalty,
-            goal_reward, prev_goal_distance[c], goal_distance[c], min_distance[c], pred_penalty[c], reached,
-            reward[c],
+            goal_reward, prev_goal_distance[c], goal_distance[c], min_distance[c], pred_penalty[c],
+            reached_goal[c], reward[c],
         )
 
 
@@ -392,15 +394,16 @@ class CircleCrossing:
         in_human_path = np.empty(shape, dtype=np.bool_)
         weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, predictions.shape[2] + 1) + 1.0)
         collided = np.empty(shape, dtype=np.bool_)
+        reached_goal = np.empty(shape, dtype=np.bool_)
         reward = np.empty(shape)
         _reward_batch(
             n_robots, position, radius, goal, kind, predictions, sees, weights,
             rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
             rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance,
-            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path, collided, reward,
+            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path,
+            collided, reached_goal, reward,
         )
         collided_with_human = collided & (kind[nearest] == HUMAN)
-        reached_goal = (goal_distance < radius[:, :n_robots]) & ~collided
         intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
         return RewardTerms(
             reward=reward,

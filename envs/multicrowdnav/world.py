@@ -230,14 +230,12 @@ class WorldBatch:
                 setattr(world, name, getattr(self, name)[c])
             world.kind = self.kind
             self.worlds.append(world)
+        #: (n_copies, n) bool, True on the humans of every copy (C-contiguous, for the kernels)
+        self.human_rows = np.ascontiguousarray(np.broadcast_to(self.kind == HUMAN, (n_copies, self.n_entities)))
 
     @property
     def n_entities(self) -> int:
         return self.n_robots + self.n_humans
-
-    def human_mask(self) -> np.ndarray:
-        """(n_copies, n) bool, True on the humans of every copy (C-contiguous, for the kernels)."""
-        return np.ascontiguousarray(np.broadcast_to(self.kind == HUMAN, (self.n_copies, self.n_entities)))
 
     @property
     def step_counts(self) -> np.ndarray:

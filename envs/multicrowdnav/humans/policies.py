@@ -174,7 +174,7 @@ class ORCAPolicy(HumanPolicy):
     def batch_velocities(
         cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
     ) -> np.ndarray:
-        return policies[0]._orca_batch(batch, candidate, batch.human_mask())[:, batch.n_robots :]
+        return policies[0]._orca_batch(batch, candidate, batch.human_rows)[:, batch.n_robots :]
 
     def _orca_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
         """:meth:`_orca` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
@@ -221,7 +221,7 @@ class SocialForcePolicy(HumanPolicy):
     def batch_velocities(
         cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
     ) -> np.ndarray:
-        return policies[0]._social_force_batch(batch, candidate, batch.human_mask())[:, batch.n_robots :]
+        return policies[0]._social_force_batch(batch, candidate, batch.human_rows)[:, batch.n_robots :]
 
     def _social_force_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
         """:meth:`_social_force` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
