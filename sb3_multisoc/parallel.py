@@ -9,7 +9,8 @@ RecurrentPPO's own ``train()`` use them without forking it:
   optimizer keeps its references) and every worker builds the same policy on that memory, so an
   ``optimizer.step()`` in the trainer is seen by the workers at once;
 - :meth:`RecurrentGraphPolicy.evaluate_actions <sb3_multisoc.policies.RecurrentGraphPolicy.evaluate_actions>`
-  splits the minibatch by whole sequences. The workers get the last parts through preallocated
+  splits the minibatch by whole sequences into parts of equal estimated cost (:func:`balanced_bounds`:
+  real samples, plus a little for each padded step). The workers get the last parts through preallocated
   shared-memory arrays and compute their outputs while the trainer computes its own part;
 - the workers' values, log-probabilities and entropies enter the trainer's graph through an autograd
   Function. Its backward hands the output gradients back to the workers, which run their backward while
@@ -37,7 +38,7 @@ import torch as th
 import torch.multiprocessing as mp
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["ParallelUpdateCallback", "UpdateWorkers", "attached_workers"]
+__all__ = ["ParallelUpdateCallback", "UpdateWorkers", "attached_workers", "balanced_bounds", "sequence_costs"]
 
 #: policy -> its attached workers (a weak map: nothing keeps a policy or its processes alive)
 _ATTACHED: weakref.WeakKeyDictionary[th.nn.Module, UpdateWorkers] = weakref.WeakKeyDictionary()
@@ -50,6 +51,54 @@ MIN_SEQUENCES_PER_PROCESS = 2
 #: shared arrays of a worker's outputs and of their gradients, in the order evaluate_actions returns them
 OUTPUT_NAMES = ("out/values", "out/log_prob", "out/entropy")
 GRAD_NAMES = ("grad/values", "grad/log_prob", "grad/entropy")
+
+
+#: cost of a padded sequence step relative to a real sample: RecurrentPPO pads every sequence of a minibatch to
+#: the longest one, and the RNN and heads run on the padding too, while the graph layers skip it (about a
+#: tenth of a real sample's forward and backward in compact MultiSoc updates)
+PADDED_STEP_COST = 0.1
+
+
+def sequence_costs(node_mask: th.Tensor, n_seq: int) -> th.Tensor:
+    """Estimated forward and backward cost of each sequence of a minibatch, in units of one real sample.
+
+    :param node_mask: (n_seq * T, N) node masks, sequence-major; RecurrentPPO's padding has no filled slot
+    :param n_seq: number of sequences
+    :return: (n_seq,) real samples plus :data:`PADDED_STEP_COST` per step
+    """
+    live = (node_mask.reshape(n_seq, -1, node_mask.shape[-1]) > 0).any(dim=-1)  # (n_seq, T)
+    return live.sum(dim=1).to(th.float64) + PADDED_STEP_COST * live.shape[1]
+
+
+def balanced_bounds(costs: th.Tensor, n_parts: int, min_per_part: int = 1) -> list[int]:
+    """Boundaries cutting consecutive items into ``n_parts`` parts of about equal total cost.
+
+    Sequences differ in length (episodes end inside a rollout), so equal numbers of sequences can differ in
+    work by half; the process with the smaller part would then wait for the other.
+
+    :param costs: (n,) non-negative cost of each item, in order
+    :param n_parts: number of parts
+    :param min_per_part: fewest items in a part (``n >= n_parts * min_per_part`` is required)
+    :return: ``n_parts + 1`` increasing boundaries, from 0 to ``n``: part ``p`` is ``bounds[p]:bounds[p + 1]``
+    """
+    n_items = costs.shape[0]
+    if n_parts < 1 or min_per_part < 1 or n_items < n_parts * min_per_part:
+        raise ValueError(f"cannot cut {n_items} items into n_parts={n_parts} of at least {min_per_part}")
+    cumulative = th.cumsum(costs.to(th.float64), 0)
+    total = float(cumulative[-1])
+    bounds = [0]
+    for part in range(1, n_parts):
+        target = total * part / n_parts
+        # the item at which the running cost reaches the target goes to the side that leaves the smaller error;
+        # then every part keeps its minimum
+        cut = int(th.searchsorted(cumulative, target).item())
+        before = float(cumulative[cut - 1]) if cut > 0 else 0.0
+        if cut < n_items and abs(float(cumulative[cut]) - target) < abs(before - target):
+            cut += 1
+        cut = min(max(cut, bounds[-1] + min_per_part), n_items - (n_parts - part) * min_per_part)
+        bounds.append(cut)
+    bounds.append(n_items)
+    return bounds
 
 
 def attached_workers(policy: th.nn.Module) -> UpdateWorkers | None:
@@ -320,8 +369,8 @@ class UpdateWorkers:
         if n_seq < n_parts * MIN_SEQUENCES_PER_PROCESS or n_samples % n_seq:
             return policy._evaluate_actions_serial(obs, actions, states, episode_starts)
         length = n_samples // n_seq
-        # sequence boundaries of equal parts: the trainer takes the first, worker w the (w + 1)-th
-        bounds = [round(n_seq * p / n_parts) for p in range(n_parts + 1)]
+        # the trainer takes the first part, worker w the (w + 1)-th; parts of equal estimated cost
+        bounds = balanced_bounds(sequence_costs(obs["node_mask"], n_seq), n_parts, MIN_SEQUENCES_PER_PROCESS)
         stochastic = getattr(policy.features_extractor, "stochastic_edges", None)  # MultiSoc's edge sampling
         for w, connection in enumerate(self._connections):
             first, last = bounds[w + 1], bounds[w + 2]

@@ -13,7 +13,15 @@ from sb3_contrib import RecurrentPPO
 
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
 from sb3_multisoc.buffers import BatchedSequencesCallback
-from sb3_multisoc.parallel import _ATTACHED, ParallelUpdateCallback, UpdateWorkers, attached_workers
+from sb3_multisoc.parallel import (
+    _ATTACHED,
+    PADDED_STEP_COST,
+    ParallelUpdateCallback,
+    UpdateWorkers,
+    attached_workers,
+    balanced_bounds,
+    sequence_costs,
+)
 from sb3_multisoc.vec_env import make_vec_env
 
 TINY = {"architecture": "compact", "node_size": 16, "node_hidden": 16, "gat_width": 16, "gat_hidden": 16,
@@ -164,6 +172,45 @@ def test_small_minibatches_and_no_grad_stay_in_the_trainer() -> None:
         with pytest.raises(RuntimeError, match="update worker"):
             model.policy.evaluate_actions(data.observations, data.actions, data.lstm_states, data.episode_starts)
         assert not workers.serves(model.policy)
+
+
+def test_sequence_costs_count_real_samples_and_padded_steps() -> None:
+    # 3 sequences of 4 steps; padding has no filled node slot
+    node_mask = th.zeros(12, 5)
+    node_mask[0:4, 0] = 1  # full sequence
+    node_mask[4:5, :3] = 1  # one real step, then padding
+    node_mask[8:10, 0] = 1
+    costs = sequence_costs(node_mask, 3)
+    th.testing.assert_close(costs, th.tensor([4.0, 1.0, 2.0], dtype=th.float64) + 4 * PADDED_STEP_COST)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_balanced_bounds_give_parts_of_near_equal_cost(seed: int) -> None:
+    generator = np.random.default_rng(seed)
+    n_items, n_parts, minimum = int(generator.integers(6, 40)), int(generator.integers(2, 4)), 2
+    costs = th.tensor(generator.uniform(0.5, 20.0, n_items))
+    bounds = balanced_bounds(costs, n_parts, minimum)
+    assert bounds[0] == 0 and bounds[-1] == n_items and len(bounds) == n_parts + 1
+    assert all(b - a >= minimum for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+    # every inner cut is the best of its neighbours that keep the minimum: moving it by one item does not
+    # bring the running cost closer to the part's share
+    cumulative = np.concatenate([[0.0], np.cumsum(costs.numpy())])
+    for part, cut in enumerate(bounds[1:-1], start=1):
+        target = cumulative[-1] * part / n_parts
+        error = abs(cumulative[cut] - target)
+        for other in (cut - 1, cut + 1):
+            if bounds[part - 1] + minimum <= other <= n_items - (n_parts - part) * minimum:
+                assert error <= abs(cumulative[other] - target) + 1e-9
+
+
+def test_balanced_bounds_against_equal_sequence_counts() -> None:
+    # one long sequence then short ones: equal counts would give the first part most of the work
+    costs = th.tensor([40.0, 5, 5, 5, 5, 5, 5, 5, 5, 5])
+    assert balanced_bounds(costs, 2, 2) == [0, 2, 10]
+    assert balanced_bounds(th.ones(8), 2, 2) == [0, 4, 8]
+    assert balanced_bounds(th.tensor([1.0, 1, 1, 100]), 2, 2) == [0, 2, 4]  # the minimum wins over balance
+    with pytest.raises(ValueError, match="n_parts=3"):
+        balanced_bounds(th.ones(5), 3, 2)
 
 
 def test_bad_arguments() -> None:
