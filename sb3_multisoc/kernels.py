@@ -226,3 +226,181 @@ def attention_pool(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> 
     ):
         return _AttentionPool.apply(nodes, queries, visible)
     return attention_pool_reference(nodes, queries, visible)
+
+
+# ---------------------------------------------------------------------------------------------------- GAT read
+# The Crowd Coordinator read at the ego row: one query per head against at most n_head candidate neighbours,
+# each weighted by its straight-through edge weight. In PyTorch these are a dozen elementwise passes over
+# (B, K, H, d) tensors, and the backward of taking keys and values apart fills a zero tensor for each.
+
+#: the GAT's softmax denominator is clamped at this (a row with no neighbour gets a zero output)
+NEIGHBOUR_SUM_MIN = 1e-12
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _neighbour_attention_forward_sample(
+    b, queries, keys_values, weights, out, exponentials, totals
+):  # pragma: no cover - compiled
+    # keeps exp(score - max) per candidate and the unclamped sum of the weighted exponentials for the backward
+    n_candidates, n_heads, head_size = keys_values.shape[1], keys_values.shape[3], keys_values.shape[4]
+    zero = queries.dtype.type(0.0)
+    masked = queries.dtype.type(MASKED_LOGIT)
+    for h in range(n_heads):
+        best = masked + masked
+        for k in range(n_candidates):
+            score = masked
+            if weights[b, k] > zero:
+                score = zero
+                for c in range(head_size):
+                    score += queries[b, h, c] * keys_values[b, k, 0, h, c]
+            exponentials[b, h, k] = score
+            best = max(best, score)
+        total = zero
+        for k in range(n_candidates):
+            exponential = np.exp(exponentials[b, h, k] - best)
+            exponentials[b, h, k] = exponential
+            total += weights[b, k] * exponential  # the weight multiplies exp(score)
+        totals[b, h] = total
+        total = max(total, queries.dtype.type(NEIGHBOUR_SUM_MIN))
+        for c in range(head_size):
+            out[b, h, c] = zero
+        for k in range(n_candidates):
+            alpha = weights[b, k] * exponentials[b, h, k] / total
+            for c in range(head_size):
+                out[b, h, c] += alpha * keys_values[b, k, 1, h, c]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _neighbour_attention_backward_sample(
+    b, queries, keys_values, weights, exponentials, totals, grad_out, grad_queries, grad_keys_values, grad_weights,
+    grad_alpha,
+):  # pragma: no cover - compiled
+    n_candidates, n_heads, head_size = keys_values.shape[1], keys_values.shape[3], keys_values.shape[4]
+    zero = queries.dtype.type(0.0)
+    minimum = queries.dtype.type(NEIGHBOUR_SUM_MIN)
+    for k in range(n_candidates):
+        grad_weights[b, k] = zero
+    for h in range(n_heads):
+        total = max(totals[b, h], minimum)
+        mean = zero  # sum_k alpha_k dL/dalpha_k: the gradient through the denominator
+        for k in range(n_candidates):
+            g = zero
+            for c in range(head_size):
+                g += grad_out[b, h, c] * keys_values[b, k, 1, h, c]
+            grad_alpha[k] = g
+            mean += weights[b, k] * exponentials[b, h, k] / total * g
+        if totals[b, h] < minimum:
+            mean = zero  # the clamp stops the gradient through the sum
+        for c in range(head_size):
+            grad_queries[b, h, c] = zero
+        for k in range(n_candidates):
+            exponential = exponentials[b, h, k]
+            grad_unnormalised = (grad_alpha[k] - mean) / total  # dL/d(w_k exp(s_k))
+            grad_weights[b, k] += grad_unnormalised * exponential
+            # a masked score is a constant: no gradient flows through it
+            grad_score = grad_unnormalised * weights[b, k] * exponential if weights[b, k] > zero else zero
+            alpha = weights[b, k] * exponential / total
+            for c in range(head_size):
+                grad_keys_values[b, k, 0, h, c] = grad_score * queries[b, h, c]
+                grad_keys_values[b, k, 1, h, c] = alpha * grad_out[b, h, c]
+                grad_queries[b, h, c] += grad_score * keys_values[b, k, 0, h, c]
+
+
+@numba.njit(parallel=True, cache=True)
+def _neighbour_attention_forward_parallel(queries, keys_values, weights, out, exponentials, totals):  # pragma: no cover
+    for b in numba.prange(queries.shape[0]):
+        _neighbour_attention_forward_sample(b, queries, keys_values, weights, out, exponentials, totals)
+
+
+@numba.njit(cache=True)
+def _neighbour_attention_forward_serial(queries, keys_values, weights, out, exponentials, totals):  # pragma: no cover
+    for b in range(queries.shape[0]):
+        _neighbour_attention_forward_sample(b, queries, keys_values, weights, out, exponentials, totals)
+
+
+@numba.njit(parallel=True, cache=True)
+def _neighbour_attention_backward_parallel(
+    queries, keys_values, weights, exponentials, totals, grad_out, grad_queries, grad_keys_values, grad_weights
+):  # pragma: no cover - compiled
+    for b in numba.prange(queries.shape[0]):
+        grad_alpha = np.empty(keys_values.shape[1], dtype=queries.dtype)
+        _neighbour_attention_backward_sample(b, queries, keys_values, weights, exponentials, totals, grad_out,
+                                             grad_queries, grad_keys_values, grad_weights, grad_alpha)
+
+
+@numba.njit(cache=True)
+def _neighbour_attention_backward_serial(
+    queries, keys_values, weights, exponentials, totals, grad_out, grad_queries, grad_keys_values, grad_weights
+):  # pragma: no cover - compiled
+    grad_alpha = np.empty(keys_values.shape[1], dtype=queries.dtype)
+    for b in range(queries.shape[0]):
+        _neighbour_attention_backward_sample(b, queries, keys_values, weights, exponentials, totals, grad_out,
+                                             grad_queries, grad_keys_values, grad_weights, grad_alpha)
+
+
+class _NeighbourAttention(th.autograd.Function):
+    @staticmethod
+    def forward(ctx, queries: th.Tensor, keys_values: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        queries = queries.detach().contiguous()
+        keys_values = keys_values.detach().contiguous()
+        weights = weights.detach().contiguous()
+        batch, n_heads, head_size = queries.shape
+        out = queries.new_empty((batch, n_heads, head_size))
+        exponentials = queries.new_empty((batch, n_heads, keys_values.shape[1]))
+        totals = queries.new_empty((batch, n_heads))
+        _run(_neighbour_attention_forward_parallel, _neighbour_attention_forward_serial,
+             queries.numpy(), keys_values.numpy(), weights.numpy(), out.numpy(), exponentials.numpy(), totals.numpy())
+        ctx.save_for_backward(queries, keys_values, weights, exponentials, totals)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        queries, keys_values, weights, exponentials, totals = ctx.saved_tensors
+        grad_out = grad_out.contiguous()
+        grad_queries = th.empty_like(queries)
+        grad_keys_values = th.empty_like(keys_values)
+        grad_weights = th.empty_like(weights)
+        _run(
+            _neighbour_attention_backward_parallel, _neighbour_attention_backward_serial,
+            queries.numpy(), keys_values.numpy(), weights.numpy(), exponentials.numpy(), totals.numpy(),
+            grad_out.numpy(),
+            grad_queries.numpy(), grad_keys_values.numpy(), grad_weights.numpy(),
+        )
+        return grad_queries, grad_keys_values, grad_weights
+
+
+def neighbour_attention_reference(queries: th.Tensor, keys_values: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """:func:`neighbour_attention` in plain PyTorch (the reference, and the path off the CPU)."""
+    keys, values = keys_values.unbind(2)  # (B, K, H, d) each
+    scores = (keys * queries.unsqueeze(1)).sum(-1)  # (B, K, H)
+    weight = weights.unsqueeze(-1)  # (B, K, 1)
+    scores = scores.masked_fill(weight.detach() <= 0, MASKED_LOGIT)
+    scores = scores - scores.amax(dim=1, keepdim=True).detach()
+    unnormalised = weight * th.exp(scores)
+    alpha = unnormalised / unnormalised.sum(dim=1, keepdim=True).clamp_min(NEIGHBOUR_SUM_MIN)
+    return (alpha.unsqueeze(-1) * values).sum(1)
+
+
+def neighbour_attention(queries: th.Tensor, keys_values: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """Attention of one query per head over weighted candidate neighbours (the GAT read at the ego row).
+
+    ``out[b, h] = sum_k alpha_k values[b, k, h]`` with ``alpha_k = w_k exp(s_k) / sum_j w_j exp(s_j)`` and
+    ``s_k = queries[b, h] . keys[b, k, h]``; candidates of weight ``w_k <= 0`` get a masked score
+    (``MASKED_LOGIT``), so with 0/1 weights this is the softmax over the neighbours, and the weights' straight-
+    through gradient reaches the edge selector. The denominator is clamped at :data:`NEIGHBOUR_SUM_MIN`: a
+    query with no neighbour gets zeros. Differentiable in all three inputs.
+
+    :param queries: (B, H, d) queries, already scaled
+    :param keys_values: (B, K, 2, H, d) keys (``[:, :, 0]``) and values (``[:, :, 1]``) of the candidates
+    :param weights: (B, K) edge weights of the candidates
+    :return: (B, H, d)
+    """
+    if (
+        queries.device.type == "cpu"
+        and queries.dtype in (th.float32, th.float64)
+        and keys_values.dtype == queries.dtype
+        and weights.dtype == queries.dtype
+        and kernels_enabled()
+    ):
+        return _NeighbourAttention.apply(queries, keys_values, weights)
+    return neighbour_attention_reference(queries, keys_values, weights)

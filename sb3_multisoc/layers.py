@@ -14,7 +14,7 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
-from .kernels import MASKED_LOGIT, attention_pool
+from .kernels import MASKED_LOGIT, attention_pool, neighbour_attention
 
 __all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "hard_gumbel_softmax",
            "mlp"]
@@ -306,8 +306,8 @@ class CrowdCoordinator(nn.Module):
     def forward_ego(self, features: th.Tensor, weights: th.Tensor) -> th.Tensor:
         """The ego row's output from the ego's and its candidate neighbours' features only.
 
-        With one query and at most ``n_heads`` keys per sample, the attention is computed with elementwise
-        products and sums over the candidates (a middle axis), not as tiny batched matrix products.
+        With one query and at most ``n_heads`` keys per sample, the attention is one fused kernel
+        (:func:`~sb3_multisoc.kernels.neighbour_attention`), not tiny batched matrix products.
 
         :param features: (B, 1 + K, in_size) features of the ego then of K candidate neighbours
         :param weights: (B, K) straight-through edge weights of the candidates (0: not a neighbour)
@@ -316,17 +316,10 @@ class CrowdCoordinator(nn.Module):
         batch = features.shape[0]
         n_heads, head_size = self.n_heads, self.head_size
         h = self.node_mlp(features)
-        q = self.query(h[:, 0]).view(batch, 1, n_heads, head_size) / math.sqrt(head_size)
-        kv = self.key_value(h[:, 1:]).view(batch, -1, 2, n_heads, head_size)
-        k, v = kv[:, :, 0], kv[:, :, 1]  # (B, K, H, d)
-        scores = (k * q).sum(-1)  # (B, K, H)
-        weight = weights.unsqueeze(-1)  # (B, K, 1)
+        q = self.query(h[:, 0]).view(batch, n_heads, head_size) / math.sqrt(head_size)
+        keys_values = self.key_value(h[:, 1:]).view(batch, -1, 2, n_heads, head_size)
         # as _attend: the weight multiplies exp(score), so its straight-through gradient reaches the selector
-        scores = scores.masked_fill(weight.detach() <= 0, MASKED_LOGIT)
-        scores = scores - scores.amax(dim=1, keepdim=True).detach()
-        unnormalised = weight * th.exp(scores)
-        alpha = unnormalised / unnormalised.sum(dim=1, keepdim=True).clamp_min(1e-12)
-        return (alpha.unsqueeze(-1) * v).sum(1).reshape(batch, 1, n_heads * head_size)
+        return neighbour_attention(q, keys_values, weights).reshape(batch, 1, n_heads * head_size)
 
     def _attend(self, q: th.Tensor, k: th.Tensor, v: th.Tensor, adjacency: th.Tensor, batch: int) -> th.Tensor:
         """Neighbour-only attention: q (B, H, R, d), k and v (B, H, N, d), adjacency (B, R, N) -> (B, R, width)."""

@@ -10,7 +10,12 @@ import pytest
 import torch as th
 
 from sb3_multisoc import kernels
-from sb3_multisoc.kernels import attention_pool, attention_pool_reference
+from sb3_multisoc.kernels import (
+    attention_pool,
+    attention_pool_reference,
+    neighbour_attention,
+    neighbour_attention_reference,
+)
 
 
 def random_case(dtype: th.dtype, batch: int = 23, n_nodes: int = 7, size: int = 12, n_heads: int = 3,
@@ -54,6 +59,55 @@ def test_attention_pool_kernel_is_the_one_used_on_cpu(monkeypatch) -> None:
     assert calls == [1]
     monkeypatch.setenv("SB3_MULTISOC_KERNELS", "0")
     attention_pool(nodes, queries, visible)
+    assert calls == [1], "SB3_MULTISOC_KERNELS=0 must take the PyTorch path"
+
+
+def neighbour_case(dtype: th.dtype, batch: int = 29, n_candidates: int = 4, n_heads: int = 3,
+                   head_size: int = 5) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    generator = th.Generator().manual_seed(1)
+    queries = th.randn(batch, n_heads, head_size, generator=generator, dtype=dtype)
+    keys_values = th.randn(batch, n_candidates, 2, n_heads, head_size, generator=generator, dtype=dtype)
+    # straight-through edge weights are exactly 0 or 1 forward; also test other positive weights
+    weights = (th.rand(batch, n_candidates, generator=generator) > 0.4).to(dtype)
+    weights[:3] = 0.0  # no neighbour at all: zeros out, the clamped denominator
+    weights[3:6] = 1.0
+    weights[6] = th.tensor([0.5, 2.0, 0.0, 1.5][:n_candidates], dtype=dtype)
+    weights[7, 0] = -1.0  # a negative weight is masked as a zero one is
+    return queries.requires_grad_(), keys_values.requires_grad_(), weights.requires_grad_()
+
+
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+def test_neighbour_attention_kernel_equals_the_reference(dtype: th.dtype) -> None:
+    results = []
+    for fn in (neighbour_attention, neighbour_attention_reference):
+        queries, keys_values, weights = neighbour_case(dtype)
+        out = fn(queries, keys_values, weights)
+        grad = th.cos(th.arange(out.numel(), dtype=dtype)).view_as(out)
+        (out * grad).sum().backward()
+        results.append((out.detach(), queries.grad, keys_values.grad, weights.grad))
+    assert results[0][0][:3].abs().max() == 0.0, "no neighbour: zero output"
+    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == th.float32 else {"rtol": 1e-10, "atol": 1e-10}
+    names = ("out", "grad queries", "grad keys/values", "grad weights")
+    for name, kernel, reference in zip(names, *results, strict=True):
+        th.testing.assert_close(kernel, reference, **tolerance, msg=name)
+
+
+def test_neighbour_attention_kernel_passes_gradcheck() -> None:
+    queries, keys_values, weights = neighbour_case(th.float64, batch=9, n_candidates=3, n_heads=2, head_size=3)
+    # away from the kinks, where finite differences do not apply: a weight of 0 switches its mask, and a row of
+    # zero weights sits on the clamp (the comparison with the reference covers both)
+    weights = (weights.detach().abs() + 0.3).requires_grad_()
+    assert th.autograd.gradcheck(neighbour_attention, (queries, keys_values, weights))
+
+
+def test_neighbour_attention_kernel_is_the_one_used_on_cpu(monkeypatch) -> None:
+    calls = []
+    original = kernels._NeighbourAttention.apply
+    monkeypatch.setattr(kernels._NeighbourAttention, "apply", lambda *a: calls.append(1) or original(*a))
+    neighbour_attention(*neighbour_case(th.float32))
+    assert calls == [1]
+    monkeypatch.setenv("SB3_MULTISOC_KERNELS", "0")
+    neighbour_attention(*neighbour_case(th.float32))
     assert calls == [1], "SB3_MULTISOC_KERNELS=0 must take the PyTorch path"
 
 
