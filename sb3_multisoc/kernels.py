@@ -47,20 +47,24 @@ def _sees_any(visible, b, r):  # pragma: no cover - compiled
 def _attention_pool_forward_sample(b, nodes, queries, visible, pooled, alpha):  # pragma: no cover - compiled
     # Plain element indexing throughout: array views inside the loops (e.g. ``nodes[b, j]``) cost a reference
     # count each and stop LLVM from vectorising the loops over ``c``.
-    # A node the row does not see gets an exact zero weight (exp of a masked score): it is skipped, unless the
-    # row sees nothing at all, where the softmax of all-masked scores weighs every node alike.
+    # A node the row does not see gets an exact zero weight (exp of a masked score): it is skipped. A row that
+    # sees nothing is skipped whole: its output is zero.
     n_nodes, size = nodes.shape[1], nodes.shape[2]
     n_heads, n_rows = queries.shape[0], queries.shape[1]
     zero = nodes.dtype.type(0.0)
-    masked = nodes.dtype.type(MASKED_LOGIT)
     for r in range(n_rows):
-        skip = _sees_any(visible, b, r)
+        sees = _sees_any(visible, b, r)
         for h in range(n_heads):
-            best = masked + masked
+            for c in range(size):
+                pooled[h, r, b, c] = zero
+            if not sees:
+                for j in range(n_nodes):
+                    alpha[b, r, h, j] = zero
+                continue
+            best = nodes.dtype.type(MASKED_LOGIT) + nodes.dtype.type(MASKED_LOGIT)
             for j in range(n_nodes):
                 if not visible[b, r, j]:
-                    alpha[b, r, h, j] = masked
-                    best = max(best, masked)
+                    alpha[b, r, h, j] = zero
                     continue
                 score = zero
                 for c in range(size):
@@ -69,20 +73,15 @@ def _attention_pool_forward_sample(b, nodes, queries, visible, pooled, alpha):  
                 best = max(best, score)
             total = zero
             for j in range(n_nodes):
-                if skip and not visible[b, r, j]:
-                    alpha[b, r, h, j] = zero
+                if visible[b, r, j]:
+                    weight = np.exp(alpha[b, r, h, j] - best)
+                    alpha[b, r, h, j] = weight
+                    total += weight
+            for j in range(n_nodes):
+                if not visible[b, r, j]:
                     continue
-                weight = np.exp(alpha[b, r, h, j] - best)
+                weight = alpha[b, r, h, j] / total
                 alpha[b, r, h, j] = weight
-                total += weight
-            for j in range(n_nodes):
-                alpha[b, r, h, j] /= total
-            for c in range(size):
-                pooled[h, r, b, c] = zero
-            for j in range(n_nodes):
-                if skip and not visible[b, r, j]:
-                    continue
-                weight = alpha[b, r, h, j]
                 for c in range(size):
                     pooled[h, r, b, c] += weight * nodes[b, j, c]
 
@@ -98,26 +97,27 @@ def _attention_pool_backward_sample(
         for c in range(size):
             grad_nodes[b, j, c] = zero
     for r in range(n_rows):
-        # as in the forward: unseen nodes have weight 0 and a constant score, so they get no gradient
-        skip = _sees_any(visible, b, r)
         for h in range(n_heads):
+            for c in range(size):
+                grad_queries[h, r, b, c] = zero
+        if not _sees_any(visible, b, r):
+            continue  # a zero output: no gradient
+        for h in range(n_heads):
+            # as in the forward: unseen nodes have weight 0 and a constant score, so they get no gradient
             mean = zero
             for j in range(n_nodes):
-                if skip and not visible[b, r, j]:
+                if not visible[b, r, j]:
                     continue
                 g = zero
                 for c in range(size):
                     g += grad_pooled[h, r, b, c] * nodes[b, j, c]
                 grad_alpha[j] = g
                 mean += alpha[b, r, h, j] * g
-            for c in range(size):
-                grad_queries[h, r, b, c] = zero
             for j in range(n_nodes):
-                if skip and not visible[b, r, j]:
+                if not visible[b, r, j]:
                     continue
                 weight = alpha[b, r, h, j]
-                # a masked score is a constant: no gradient flows through it
-                grad_score = weight * (grad_alpha[j] - mean) if visible[b, r, j] else zero
+                grad_score = weight * (grad_alpha[j] - mean)
                 for c in range(size):
                     grad_nodes[b, j, c] += weight * grad_pooled[h, r, b, c] + grad_score * queries[h, r, b, c]
                     grad_queries[h, r, b, c] += grad_score * nodes[b, j, c]
@@ -198,10 +198,10 @@ class _AttentionPool(th.autograd.Function):
 
 def attention_pool_reference(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> th.Tensor:
     """:func:`attention_pool` in plain PyTorch (the reference, and the path off the CPU)."""
-    n_heads, n_rows, batch, size = queries.shape
+    visible = visible.bool()
     scores = th.einsum("hrbc,bjc->brhj", queries, nodes)
-    masked = scores.masked_fill(~visible.bool().unsqueeze(2), MASKED_LOGIT)
-    alpha = th.softmax(masked, dim=-1)  # (B, R, H, N)
+    masked = scores.masked_fill(~visible.unsqueeze(2), MASKED_LOGIT)
+    alpha = th.softmax(masked, dim=-1) * visible.any(dim=-1)[:, :, None, None]  # (B, R, H, N); blind rows 0
     return th.einsum("brhj,bjc->hrbc", alpha, nodes)
 
 
@@ -209,9 +209,9 @@ def attention_pool(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> 
     """Masked single-key-value attention of query rows over a sample's nodes, keys and values both the nodes.
 
     ``pooled[h, r, b] = sum_j alpha_j nodes[b, j]`` with ``alpha = softmax_j(queries[h, r, b] . nodes[b, j])``
-    over the nodes that row ``r`` of sample ``b`` sees; masked scores are ``MASKED_LOGIT`` (a row that sees
-    nothing averages all slots, as ``masked_fill`` + ``softmax`` would). Differentiable in ``nodes`` and
-    ``queries``.
+    over the nodes that row ``r`` of sample ``b`` sees. A row that sees nothing gets zeros and costs nothing
+    (:meth:`~sb3_multisoc.layers.EdgeSelector.forward_ego` blanks the rows whose output is not used).
+    Differentiable in ``nodes`` and ``queries``.
 
     :param nodes: (B, N, C) node embeddings
     :param queries: (H, R, B, C) queries already in node space, heads then rows (any scale applied)

@@ -257,8 +257,10 @@ class EdgeSelector(nn.Module):
         index = hard_mean.topk(min(n_heads, n_nodes), dim=-1).indices  # (B, K), the chosen nodes first
         rows = th.cat([th.zeros_like(index[:, :1]), index], dim=1)  # (B, 1 + K): the ego, then the candidates
         row_nodes = nodes.gather(1, rows.unsqueeze(-1).expand(-1, -1, node_size))
-        # visible[b, r, j]: row r of sample b sees node j
-        visible = visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)) > 0
+        # visible[b, r, j]: row r of sample b sees node j. A candidate no head chose enters the GAT with weight 0
+        # and a masked score: its features are not used, so its row is blanked and the pooling skips it
+        chosen = th.cat([th.ones_like(index[:, :1], dtype=th.bool), hard_mean.gather(1, index) > 0], dim=1)
+        visible = (visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)) > 0) & chosen.unsqueeze(-1)
         pooled = attention_pool(nodes, node_space_queries(row_nodes), visible)  # (H, 1 + K, B, node_size)
         values = th.matmul(pooled.reshape(n_heads, -1, node_size), value_weight)  # (H, (1 + K) B, d)
         values = values.view(n_heads, -1, batch, head_size).permute(2, 1, 0, 3).reshape(batch, -1, width)

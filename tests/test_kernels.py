@@ -24,7 +24,7 @@ def random_case(dtype: th.dtype, batch: int = 23, n_nodes: int = 7, size: int = 
     nodes = th.randn(batch, n_nodes, size, generator=generator, dtype=dtype)
     queries = th.randn(n_heads, n_rows, batch, size, generator=generator, dtype=dtype)
     visible = th.rand(batch, n_rows, n_nodes, generator=generator) > 0.4
-    visible[:3] = False  # rows that see nothing: the masked softmax averages every slot
+    visible[:3] = False  # rows that see nothing: zeros
     visible[3:6] = True
     visible[6, :, 1:] = False  # rows that see one node only
     return nodes.requires_grad_(), queries.requires_grad_(), visible
