@@ -236,8 +236,12 @@ def attention_pool(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> 
 #: the GAT's softmax denominator is clamped at this (a row with no neighbour gets a zero output)
 NEIGHBOUR_SUM_MIN = 1e-12
 
+# No fastmath here: with it, the build that numba caches rounds differently (by an ulp) from the build that
+# compiled it in the first process, so a model's actions would change between the first run and later ones
+# (tested). Its loops are short (head_size), so the cost is small.
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+
+@numba.njit(cache=True)
 def _neighbour_attention_forward_sample(
     b, queries, keys_values, weights, out, exponentials, totals
 ):  # pragma: no cover - compiled
@@ -270,7 +274,7 @@ def _neighbour_attention_forward_sample(
                 out[b, h, c] += alpha * keys_values[b, k, 1, h, c]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+@numba.njit(cache=True)
 def _neighbour_attention_backward_sample(
     b, queries, keys_values, weights, exponentials, totals, grad_out, grad_queries, grad_keys_values, grad_weights,
     grad_alpha,
