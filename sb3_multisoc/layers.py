@@ -14,7 +14,7 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
-from .kernels import MASKED_LOGIT, attention_pool, neighbour_attention
+from .kernels import MASKED_LOGIT, NEIGHBOUR_SUM_MIN, attention_pool, neighbour_attention
 
 __all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "hard_gumbel_softmax",
            "mlp"]
@@ -259,13 +259,14 @@ class EdgeSelector(nn.Module):
         row_nodes = nodes.gather(1, rows.unsqueeze(-1).expand(-1, -1, node_size))
         # visible[b, r, j]: row r of sample b sees node j. A candidate no head chose enters the GAT with weight 0
         # and a masked score: its features are not used, so its row is blanked and the pooling skips it
-        chosen = th.cat([th.ones_like(index[:, :1], dtype=th.bool), hard_mean.gather(1, index) > 0], dim=1)
+        weights = adjacency.gather(1, index)  # (B, K), exactly 0 or 1 forward
+        chosen = th.cat([th.ones_like(index[:, :1], dtype=th.bool), weights.detach() > 0], dim=1)
         visible = (visibility.gather(1, rows.unsqueeze(-1).expand(-1, -1, n_nodes)) > 0) & chosen.unsqueeze(-1)
         pooled = attention_pool(nodes, node_space_queries(row_nodes), visible)  # (H, 1 + K, B, node_size)
         values = th.matmul(pooled.reshape(n_heads, -1, node_size), value_weight)  # (H, (1 + K) B, d)
         values = values.view(n_heads, -1, batch, head_size).permute(2, 1, 0, 3).reshape(batch, -1, width)
         features = self.out(values + bias[2 * width :])
-        return features, adjacency.gather(1, index), index
+        return features, weights, index
 
 
 class CrowdCoordinator(nn.Module):
@@ -330,5 +331,5 @@ class CrowdCoordinator(nn.Module):
         scores = scores.masked_fill(weight.detach() <= 0, MASKED_LOGIT)
         scores = scores - scores.amax(dim=-1, keepdim=True).detach()
         unnormalised = weight * th.exp(scores)
-        alpha = unnormalised / unnormalised.sum(dim=-1, keepdim=True).clamp_min(1e-12)
+        alpha = unnormalised / unnormalised.sum(dim=-1, keepdim=True).clamp_min(NEIGHBOUR_SUM_MIN)
         return (alpha @ v).transpose(1, 2).reshape(batch, -1, self.n_heads * self.head_size)

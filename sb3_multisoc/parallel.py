@@ -10,7 +10,7 @@ RecurrentPPO's own ``train()`` use them without forking it:
   ``optimizer.step()`` in the trainer is seen by the workers at once;
 - :meth:`RecurrentGraphPolicy.evaluate_actions <sb3_multisoc.policies.RecurrentGraphPolicy.evaluate_actions>`
   splits the minibatch by whole sequences into parts of equal estimated cost (:func:`balanced_bounds`:
-  real samples, plus a little for each padded step). The workers get the last parts through preallocated
+  real samples, plus a little for each sequence step). The workers get the last parts through preallocated
   shared-memory arrays and compute their outputs while the trainer computes its own part;
 - the workers' values, log-probabilities and entropies enter the trainer's graph through an autograd
   Function. Its backward hands the output gradients back to the workers, which run their backward while
@@ -53,10 +53,10 @@ OUTPUT_NAMES = ("out/values", "out/log_prob", "out/entropy")
 GRAD_NAMES = ("grad/values", "grad/log_prob", "grad/entropy")
 
 
-#: cost of a padded sequence step relative to a real sample: RecurrentPPO pads every sequence of a minibatch to
-#: the longest one, and the RNN and heads run on the padding too, while the graph layers skip it (about a
-#: tenth of a real sample's forward and backward in compact MultiSoc updates)
-PADDED_STEP_COST = 0.1
+#: cost of one sequence step in the RNN and heads relative to a real sample's forward and backward: RecurrentPPO
+#: pads every sequence of a minibatch to the longest one, and the RNN and heads run on every step, padding
+#: included, while the graph layers skip the padding (about a tenth, in compact MultiSoc updates)
+SEQUENCE_STEP_COST = 0.1
 
 
 def sequence_costs(node_mask: th.Tensor, n_seq: int) -> th.Tensor:
@@ -64,10 +64,10 @@ def sequence_costs(node_mask: th.Tensor, n_seq: int) -> th.Tensor:
 
     :param node_mask: (n_seq * T, N) node masks, sequence-major; RecurrentPPO's padding has no filled slot
     :param n_seq: number of sequences
-    :return: (n_seq,) real samples plus :data:`PADDED_STEP_COST` per step
+    :return: (n_seq,) real samples plus :data:`SEQUENCE_STEP_COST` per step, padded or not
     """
     live = (node_mask.reshape(n_seq, -1, node_mask.shape[-1]) > 0).any(dim=-1)  # (n_seq, T)
-    return live.sum(dim=1).to(th.float64) + PADDED_STEP_COST * live.shape[1]
+    return live.sum(dim=1).to(th.float64) + SEQUENCE_STEP_COST * live.shape[1]
 
 
 def balanced_bounds(costs: th.Tensor, n_parts: int, min_per_part: int = 1) -> list[int]:

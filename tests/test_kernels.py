@@ -32,18 +32,28 @@ def random_case(dtype: th.dtype, batch: int = 23, n_nodes: int = 7, size: int = 
     return nodes.requires_grad_(), queries.requires_grad_(), visible
 
 
+def output_and_gradients(fn, inputs: tuple[th.Tensor, ...]) -> tuple[th.Tensor, ...]:
+    """``fn(*inputs)`` and the gradients of a fixed weighting of it for the inputs that require them."""
+    out = fn(*inputs)
+    (out * th.cos(th.arange(out.numel(), dtype=out.dtype)).view_as(out)).sum().backward()
+    return (out.detach(), *(x.grad for x in inputs if x.requires_grad))
+
+
+def assert_kernel_equals_reference(kernel, reference, make_inputs, dtype: th.dtype,
+                                   names: tuple[str, ...]) -> tuple[th.Tensor, ...]:
+    """Compare output and gradients of the kernel and its reference on fresh copies of the same inputs."""
+    got = output_and_gradients(kernel, make_inputs(dtype))
+    expected = output_and_gradients(reference, make_inputs(dtype))
+    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == th.float32 else {"rtol": 1e-10, "atol": 1e-10}
+    for name, a, b in zip(names, got, expected, strict=True):
+        th.testing.assert_close(a, b, **tolerance, msg=name)
+    return got
+
+
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])
 def test_attention_pool_kernel_equals_the_reference(dtype: th.dtype) -> None:
-    results = []
-    for fn in (attention_pool, attention_pool_reference):
-        nodes, queries, visible = random_case(dtype)
-        pooled = fn(nodes, queries, visible)
-        grad = th.cos(th.arange(pooled.numel(), dtype=dtype)).view_as(pooled)
-        (pooled * grad).sum().backward()
-        results.append((pooled.detach(), nodes.grad, queries.grad))
-    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == th.float32 else {"rtol": 1e-10, "atol": 1e-10}
-    for name, kernel, reference in zip(("pooled", "grad nodes", "grad queries"), *results, strict=True):
-        th.testing.assert_close(kernel, reference, **tolerance, msg=name)
+    assert_kernel_equals_reference(attention_pool, attention_pool_reference, random_case, dtype,
+                                   ("pooled", "grad nodes", "grad queries"))
 
 
 def test_attention_pool_kernel_passes_gradcheck() -> None:
@@ -80,18 +90,9 @@ def neighbour_case(dtype: th.dtype, batch: int = 29, n_candidates: int = 4, n_he
 
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])
 def test_neighbour_attention_kernel_equals_the_reference(dtype: th.dtype) -> None:
-    results = []
-    for fn in (neighbour_attention, neighbour_attention_reference):
-        queries, keys_values, weights = neighbour_case(dtype)
-        out = fn(queries, keys_values, weights)
-        grad = th.cos(th.arange(out.numel(), dtype=dtype)).view_as(out)
-        (out * grad).sum().backward()
-        results.append((out.detach(), queries.grad, keys_values.grad, weights.grad))
-    assert results[0][0][:3].abs().max() == 0.0, "no neighbour: zero output"
-    tolerance = {"rtol": 1e-5, "atol": 1e-5} if dtype == th.float32 else {"rtol": 1e-10, "atol": 1e-10}
-    names = ("out", "grad queries", "grad keys/values", "grad weights")
-    for name, kernel, reference in zip(names, *results, strict=True):
-        th.testing.assert_close(kernel, reference, **tolerance, msg=name)
+    got = assert_kernel_equals_reference(neighbour_attention, neighbour_attention_reference, neighbour_case, dtype,
+                                         ("out", "grad queries", "grad keys/values", "grad weights"))
+    assert got[0][:3].abs().max() == 0.0, "no neighbour: zero output"
 
 
 def test_neighbour_attention_kernel_passes_gradcheck() -> None:

@@ -15,7 +15,7 @@ import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
 from sb3_multisoc.buffers import BatchedSequencesCallback
 from sb3_multisoc.parallel import (
     _ATTACHED,
-    PADDED_STEP_COST,
+    SEQUENCE_STEP_COST,
     ParallelUpdateCallback,
     UpdateWorkers,
     attached_workers,
@@ -181,7 +181,7 @@ def test_sequence_costs_count_real_samples_and_padded_steps() -> None:
     node_mask[4:5, :3] = 1  # one real step, then padding
     node_mask[8:10, 0] = 1
     costs = sequence_costs(node_mask, 3)
-    th.testing.assert_close(costs, th.tensor([4.0, 1.0, 2.0], dtype=th.float64) + 4 * PADDED_STEP_COST)
+    th.testing.assert_close(costs, th.tensor([4.0, 1.0, 2.0], dtype=th.float64) + 4 * SEQUENCE_STEP_COST)
 
 
 @pytest.mark.parametrize("seed", range(20))
