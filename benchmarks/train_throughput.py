@@ -38,14 +38,17 @@ runs everything with N threads (SB3 itself leaves torch's default in place, ``sb
 sets it); ``R/U`` collects rollouts with R threads and updates with U
 (:class:`~sb3_multisoc.TorchThreadsCallback`, ``sb3-multisoc train --rollout-threads R --num-threads U``): on a
 2-core machine the rollouts' batch-80 forward passes are fastest with one thread and the PPO updates with two.
-Latencies are measured with R threads. ``--num-cpus`` steps the simulator copies in that
+Latencies are measured with R threads. ``--sizes name=N ...`` overrides sizes of both MultiSoc presets (to
+measure a variant). Before and after each timed ``learn`` the script times a fixed 1-thread matrix product
+(:func:`machine_probe_gflops`, column ``probe``): on a shared machine a slow window shows there as well. ``--num-cpus`` steps the simulator copies in that
 many worker processes (default 0: in the training process). The script prints the load average before and after
 the run, since other processes on the machine distort every figure.
 
 Usage::
 
     python benchmarks/train_throughput.py [--rollouts 2] [--warmup-rollouts 1] [--threads 1 2 1/2] [--num-cpus 0]
-        [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--json]
+        [--policies compact paper lstm] [--env R5H20] [--n-copies 16] [--latency-reps 50] [--sizes NAME=N ...]
+        [--json]
 
 Targets (2-core CPU): MultiSoc compact >= 3,000 agent-steps/s end to end, MultiSoc paper >= 300 agent-steps/s,
 compact >= 8x fewer FLOPs per forward than paper.
@@ -208,6 +211,38 @@ def measure_training(
     }
 
 
+def machine_probe_gflops(n_bursts: int = 9, burst_s: float = 0.03) -> float:
+    """Speed of this machine now: 1-thread float32 GFLOP/s of products shaped like the compact policy's layers.
+
+    The figures of a shared (virtual) machine drift with its neighbours' load, by up to about 1.7x within an
+    hour here; the probe, taken before and after each measurement, tells a slow window from a slow change.
+
+    :param n_bursts: timed bursts; the median burst is reported
+    :param burst_s: length of one burst [s]
+    :return: median GFLOP/s of repeated (2000, 64) @ (64, 64) products
+    """
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        generator = th.Generator().manual_seed(0)
+        a = th.randn(2000, 64, generator=generator)
+        b = th.randn(64, 64, generator=generator)
+        out = th.empty(2000, 64)
+        for _ in range(20):  # warm-up
+            th.mm(a, b, out=out)
+        speeds = []
+        for _ in range(n_bursts):
+            n_products, start = 0, time.perf_counter()
+            while (elapsed := time.perf_counter() - start) < burst_s:
+                for _ in range(10):
+                    th.mm(a, b, out=out)
+                n_products += 10
+            speeds.append(n_products * 2 * 2000 * 64 * 64 / elapsed / 1e9)
+        return statistics.median(speeds)
+    finally:
+        th.set_num_threads(threads)
+
+
 def _zero_state(policy: Any, batch: int) -> tuple[np.ndarray, np.ndarray]:
     n_layers, _, hidden = policy.lstm_hidden_state_shape
     return np.zeros((n_layers, batch, hidden), np.float32), np.zeros((n_layers, batch, hidden), np.float32)
@@ -266,8 +301,19 @@ def count_parameters(module: nn.Module) -> int:
     return int(sum(p.numel() for p in module.parameters() if p.requires_grad))
 
 
+def parse_size(text: str) -> tuple[str, int]:
+    """``name=value`` -> ``(name, value)`` for ``--sizes``."""
+    name, sep, value = text.partition("=")
+    allowed = sorted(sb3_multisoc.ARCHITECTURES["compact"])
+    if not sep or name not in allowed or not value.isdigit() or int(value) < 1:
+        raise argparse.ArgumentTypeError(f"--sizes entry {text!r} must be name=positive_int with name in {allowed}")
+    return name, int(value)
+
+
 def run_policy(key: str, args: argparse.Namespace, threads: tuple[int, int, int]) -> dict[str, Any]:
     alias, policy_kwargs, label = POLICIES[key]
+    if alias == "MultiSocPolicy" and args.sizes:
+        policy_kwargs = {**policy_kwargs, **dict(args.sizes)}
     env = sb3_multisoc.make_vec_env(
         args.env, n_copies=args.n_copies, seed=args.seed, num_cpus=args.num_cpus, backend=args.backend
     )
@@ -287,7 +333,9 @@ def run_policy(key: str, args: argparse.Namespace, threads: tuple[int, int, int]
         result["latency_b80_ms"] = predict_latency_ms(model.policy, obs80, args.latency_reps)
         result["latency_b1_ms"] = predict_latency_ms(model.policy, obs1, args.latency_reps)
         th.set_num_threads(threads[1])
+        probe_before = machine_probe_gflops()
         result.update(measure_training(model, args.rollouts, args.warmup_rollouts, threads))
+        result["probe_gflops"] = (probe_before, machine_probe_gflops())
     finally:
         env.close()
     return result
@@ -314,9 +362,11 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
         + ", after: " + "/".join(f"{x:.2f}" for x in meta["load_average_after"])
         + f"; whole run {meta['total_s']:.0f} s"
     )
+    if meta["sizes"]:
+        print("MultiSoc sizes overridden (--sizes): " + ", ".join(f"{k}={v}" for k, v in meta["sizes"].items()))
     header = (
         f"{'policy':<24}{'thr':>4}{'params':>11}{'MFLOP b1':>10}{'MFLOP/s b80':>12}{'b80 ms':>9}{'b1 ms':>8}"
-        f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'cpu/wall':>9}  target"
+        f"{'train a-s/s':>13}{'rollout a-s/s':>15}{'update s/roll':>15}{'cpu/wall':>9}{'probe':>10}  target"
     )
     print(header)
     print("-" * len(header))
@@ -330,7 +380,8 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
             f"{r['label']:<24}{r['threads']:>4}{r['parameters']:>11,}{r['flops_b1'] / 1e6:>10.2f}"
             f"{r['flops_per_sample_b80'] / 1e6:>12.2f}{r['latency_b80_ms']:>9.2f}"
             f"{r['latency_b1_ms']:>8.2f}{_fmt(r['agent_steps_per_s']):>13}{_fmt(r['rollout_agent_steps_per_s']):>15}"
-            f"{_fmt(r['update_s_per_rollout'], 2):>15}{r['cpu_s'] / r['wall_s']:>9.2f}  {verdict}"
+            f"{_fmt(r['update_s_per_rollout'], 2):>15}{r['cpu_s'] / r['wall_s']:>9.2f}"
+            f"{'/'.join(f'{x:.0f}' for x in r['probe_gflops']):>10}  {verdict}"
         )
     ratio = meta.get("flops_ratio_paper_over_compact")
     if ratio is not None:
@@ -341,7 +392,9 @@ def print_table(results: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     print(
         "train a-s/s: agent-steps/s of learn() end to end (rollouts + PPO updates); rollout a-s/s: collection "
         "only; update s/roll: one PPO update (5 epochs over a rollout); cpu/wall: process CPU time / wall time of "
-        "the timed learn() (well below --threads: the process waited for the CPU, e.g. other load)"
+        "the timed learn() (well below --threads: the process waited for the CPU, e.g. other load); probe: 1-thread "
+        "GFLOP/s of a fixed matrix product before/after the timed learn() (machine_probe_gflops; lower: a slow "
+        "window of a shared machine)"
     )
 
 
@@ -364,6 +417,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="how the vec env steps its copies (default: batched, or supersuit with --num-cpus > 1)")
     parser.add_argument("--n-copies", type=int, default=16, help="simulator copies (num_envs = copies x robots)")
     parser.add_argument("--latency-reps", type=int, default=50, help="timed predict calls per latency figure")
+    parser.add_argument(
+        "--sizes", type=parse_size, nargs="+", default=[],
+        help="MultiSoc sizes overriding both presets, e.g. --sizes node_size=32 gat_width=32",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
     args = parser.parse_args(argv)
@@ -388,6 +445,7 @@ def main(argv: list[str] | None = None) -> int:
         "threads_requested": [threads_label(t) for t in args.threads],
         "num_cpus": args.num_cpus,
         "backend": results[0]["backend"],
+        "sizes": dict(args.sizes),
         "torch_interop_threads": th.get_num_interop_threads(),
         "env": args.env,
         "n_copies": args.n_copies,
