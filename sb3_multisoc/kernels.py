@@ -23,7 +23,9 @@ import torch as th
 #: finite stand-in for -inf in masked logits (keeps fully masked padded rows NaN-free); shared by the layers
 MASKED_LOGIT = -1e9
 
-#: reassociation lets LLVM vectorise the dot products; no assumptions about NaN or infinity
+#: reassociation lets LLVM vectorise the dot products; no assumptions about NaN or infinity. Only attention_pool
+#: keeps it (without it the pool's forward and backward took about 1.7x as long); its cached build is tested to
+#: compute what the compiling process computed
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 
 

@@ -27,12 +27,14 @@ import numba
 import torch as th
 from torch import nn
 
-from .kernels import _FASTMATH, kernels_enabled
+from .kernels import kernels_enabled
 
 __all__ = ["gru_sequence", "gru_sequence_applies"]
 
 
-@numba.njit(cache=True, fastmath=_FASTMATH)
+# no fastmath: a cached fastmath build can round differently from the one its compiling process ran (see
+# kernels.py), and here it gained nothing (7.1-7.5 ms either way for T=50, B=32, hidden 64, forward + backward)
+@numba.njit(cache=True)
 def _backward_step(t, grad_h, grad_outputs, h0, gates_h, reset_update, candidates, outputs, grad_gates_x,
                    grad_gates_h, carried):  # pragma: no cover - compiled
     """Gate gradients of step ``t`` from ``grad_h`` (dL/dh_t from later steps) plus ``grad_outputs[t]``.
