@@ -40,9 +40,10 @@ sets it); ``R/U`` collects rollouts with R threads and updates with U
 2-core machine the rollouts' batch-80 forward passes are fastest with one thread and the PPO updates with two.
 Latencies are measured with R threads. ``--sizes name=N ...`` overrides sizes of both MultiSoc presets (to
 measure a variant). Before and after each timed ``learn`` the script times a fixed 1-thread matrix product
-(:func:`machine_probe_gflops`, column ``probe``): on a shared machine a slow window shows there as well. ``--num-cpus`` steps the simulator copies in that
-many worker processes (default 0: in the training process). The script prints the load average before and after
-the run, since other processes on the machine distort every figure.
+(:func:`machine_probe_gflops`, column ``probe``): on a shared machine a slow window shows there as well.
+``--num-cpus`` steps the simulator copies in that many worker processes (default 0: in the training process).
+The script prints the load average before and after the run, since other processes on the machine distort every
+figure.
 
 Usage::
 
