@@ -45,12 +45,14 @@ ARCHITECTURES: dict[str, dict[str, int]] = {
         "rnn_hidden": 128,
         "head_width": 256,
     },
+    # node and GAT layers 48 wide: about 15% faster CPU training than 64 wide (benchmarks/train_throughput.py
+    # --sizes), learning about as well on the demo recipe (4 seeds, README); 32 wide learned worse
     "compact": {
-        "node_hidden": 64,
-        "node_size": 64,
+        "node_hidden": 48,
+        "node_size": 48,
         "n_head": 4,
-        "gat_hidden": 64,
-        "gat_width": 64,
+        "gat_hidden": 48,
+        "gat_width": 48,
         "gat_heads": 4,
         "ego_hidden": 64,
         "embed_size": 32,

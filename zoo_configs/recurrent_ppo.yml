@@ -86,6 +86,11 @@ R3H5-demo: &demo_recipe
   normalize: true
   policy_kwargs:
     architecture: compact
+    # the shipped model's sizes: the compact preset of its time (the preset's node and GAT layers are now 48)
+    node_hidden: 64
+    node_size: 64
+    gat_hidden: 64
+    gat_width: 64
   env_kwargs:
     mode: respawn
 
@@ -132,3 +137,5 @@ R3H5-attngraph:
   <<: *demo_recipe
   policy: AttnGraphPolicy
   n_timesteps: !!float 1e6
+  policy_kwargs:
+    architecture: compact

@@ -1,5 +1,5 @@
 # The shipped demo model: what `sb3-multisoc demo` evaluates.
-description: compact MultiSoc (89k parameters), 3 robots among 5 ORCA humans, 1.0M agent-steps
+description: compact MultiSoc, 64-wide node and GAT layers (89k parameters), 3 robots among 5 ORCA humans, 1.0M agent-steps
 env: R3H5
 env_kwargs: {}
 # trained with: sb3-multisoc train --env R3H5-demo --seed 0 --save-freq 200000 --eval-freq 200000
