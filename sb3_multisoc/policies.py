@@ -13,7 +13,7 @@ actor and critic, trained by both losses, and runs each minibatch's sequences in
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -279,6 +279,46 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
         return {}
+
+    @classmethod
+    def explicit_sizes(cls, policy_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+        """``policy_kwargs`` with every size of its preset written out (sizes already given are kept).
+
+        SB3 saves the ``policy_kwargs`` a model was built with, not the sizes they resolved to, so a model saved
+        with only ``architecture="compact"`` would load with whatever that preset means at load time.
+        ``sb3-multisoc train`` builds its models from the explicit form, which loads the same network whatever
+        later versions do to the presets.
+
+        :param policy_kwargs: keyword arguments of the policy (``architecture`` defaults to ``"paper"``)
+        :return: a new dict with ``architecture`` and every size of :attr:`architectures` set
+        """
+        kwargs = dict(policy_kwargs or {})
+        architecture = kwargs.setdefault("architecture", "paper")
+        if architecture not in cls.architectures:
+            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(cls.architectures)}")
+        for name, value in cls.architectures[architecture].items():
+            if kwargs.get(name) is None:
+                kwargs[name] = value
+        return kwargs
+
+    def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False) -> Any:
+        # a model saved with only a preset's name, whose sizes have changed since: say so, not "size mismatch"
+        own = self.state_dict()
+        mismatched = [
+            f"{name} {tuple(tensor.shape)} (this policy: {tuple(own[name].shape)})"
+            for name, tensor in state_dict.items()
+            if name in own and tuple(tensor.shape) != tuple(own[name].shape)
+        ]
+        if mismatched:
+            raise ValueError(
+                f"the saved parameters do not fit this {type(self).__name__} with sizes {self.sizes} "
+                f"(architecture={self.architecture!r}): {'; '.join(mismatched[:3])}"
+                f"{' ...' if len(mismatched) > 3 else ''}. A model saved with only architecture='compact' before "
+                "the compact preset's node and GAT layers became 48 wide loads with RecurrentPPO.load(path, "
+                "custom_objects={'policy_kwargs': {'architecture': 'compact', 'node_hidden': 64, 'node_size': 64, "
+                "'gat_hidden': 64, 'gat_width': 64}}); otherwise pass the sizes it was trained with"
+            )
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def set_training_mode(self, mode: bool) -> None:
         # SB3 calls this on every predict(); the recursive Module.train() over the graph layers was about a

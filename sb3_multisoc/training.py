@@ -302,12 +302,17 @@ def train(
 
     cls = algo_class(algo)
     kwargs = model_kwargs(params)
+    policy = params.get("policy", "MultiSocPolicy")
+    policy_class = cls.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+    if isinstance(policy_class, type) and issubclass(policy_class, RecurrentGraphPolicy):
+        # the saved model then records its sizes, not just a preset's name (see explicit_sizes)
+        kwargs["policy_kwargs"] = policy_class.explicit_sizes(kwargs.get("policy_kwargs"))
     if trained_agent:
         model = cls.load(trained_agent, env=venv, device="cpu", tensorboard_log=str(run_dir) if tensorboard else None)
         if seed is not None:
             model.set_random_seed(seed)
     else:
-        model = cls(params.get("policy", "MultiSocPolicy"), venv, seed=seed, verbose=verbose, device="cpu",
+        model = cls(policy, venv, seed=seed, verbose=verbose, device="cpu",
                     tensorboard_log=str(run_dir) if tensorboard else None, **kwargs)
     formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
     model.set_logger(configure(str(run_dir), formats if verbose else [f for f in formats if f != "stdout"]))

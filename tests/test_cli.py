@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
 import yaml
 
+from sb3_multisoc.policies import MultiSocPolicy
 from sb3_multisoc.vec_env import make_vec_env
 from sb3_multisoc.zoo import CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
 
@@ -32,6 +34,10 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
     assert sorted(p.name for p in (run / "checkpoints").glob("*.zip")) == ["model_1024_steps.zip",
                                                                           "model_512_steps.zip"]
     assert yaml.safe_load((run / "config.yml").read_text())["n_timesteps"] == 1024
+    # the model records its sizes, not only the preset's name: it loads the same whatever the presets become
+    with zipfile.ZipFile(run / "R2H0.zip") as archive:
+        saved_kwargs = json.loads(archive.read("data"))["policy_kwargs"]
+    assert saved_kwargs == MultiSocPolicy.explicit_sizes({"architecture": "compact"})
     assert "train" in (run / "command.txt").read_text()
     assert list(run.glob("events.out.tfevents.*")), "no TensorBoard events"
     # resume from a checkpoint into a new run directory

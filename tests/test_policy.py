@@ -386,3 +386,23 @@ def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
     before = loaded.num_timesteps
     loaded.learn(32, reset_num_timesteps=False)
     assert loaded.num_timesteps >= before + 32
+
+
+def test_explicit_sizes_writes_out_the_preset_and_keeps_given_sizes() -> None:
+    sizes = MultiSocPolicy.explicit_sizes({"architecture": "compact", "node_size": 16, "ortho_init": False})
+    assert sizes == {**sb3_multisoc.ARCHITECTURES["compact"], "architecture": "compact", "node_size": 16,
+                     "ortho_init": False}
+    assert MultiSocPolicy.explicit_sizes(None) == {"architecture": "paper", **sb3_multisoc.ARCHITECTURES["paper"]}
+    with pytest.raises(ValueError, match="architecture='tiny' is not allowed"):
+        MultiSocPolicy.explicit_sizes({"architecture": "tiny"})
+
+
+def test_loading_with_other_sizes_than_saved_says_which_and_how(tmp_path: Path) -> None:
+    """A model saved with a preset's name only, whose sizes changed since, fails with a clear error."""
+    venv = make_vec_env("R2H3", n_copies=1, max_steps=20)
+    small = {"architecture": "compact", "node_size": 16, "node_hidden": 16, "gat_width": 16, "gat_hidden": 16}
+    RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=16, policy_kwargs=small).save(tmp_path / "m.zip")
+    with pytest.raises(ValueError, match=r"do not fit this MultiSocPolicy.*custom_objects"):
+        RecurrentPPO.load(tmp_path / "m.zip", custom_objects={"policy_kwargs": {"architecture": "compact"}})
+    loaded = RecurrentPPO.load(tmp_path / "m.zip")  # the saved sizes load
+    assert loaded.policy.sizes["node_size"] == 16

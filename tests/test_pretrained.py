@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -31,6 +33,10 @@ def test_shipped_model_loads_and_beats_straight_to_goal(name: str, straight_to_g
     assert isinstance(controller.model.policy, policy_class)
     assert controller.normalizer is not None, "the model's vecnormalize.pkl was not found beside it"
     assert controller.model.policy.architecture == "compact"
+    # the zip names every size, so the model does not depend on what the preset means today
+    with zipfile.ZipFile(path) as archive:
+        saved_kwargs = json.loads(archive.read("data"))["policy_kwargs"]
+    assert set(policy_class.architectures["compact"]) <= set(saved_kwargs), saved_kwargs
     # seeds 2000+ are not the 1000+ that selected the checkpoint
     metrics = evaluate(lambda: ModelController.from_path(path), "R3H5", n_episodes=20, seed=2000).metrics
     assert metrics["collision_rate"] < straight_to_goal["collision_rate"] - 0.1, (metrics, straight_to_goal)
