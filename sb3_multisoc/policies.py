@@ -45,7 +45,7 @@ ARCHITECTURES: dict[str, dict[str, int]] = {
         "rnn_hidden": 128,
         "head_width": 256,
     },
-    # node and GAT layers 48 wide: about 15% faster CPU training than 64 wide (benchmarks/train_throughput.py
+    # node and GAT layers 48 wide: 10-15% faster CPU training than 64 wide (benchmarks/train_throughput.py
     # --sizes), learning about as well on the demo recipe (4 seeds, README); 32 wide learned worse
     "compact": {
         "node_hidden": 48,
