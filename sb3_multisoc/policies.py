@@ -237,11 +237,10 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         **kwargs: Any,
     ) -> None:
         _check_observation_space(observation_space)
-        if architecture not in self.architectures:
-            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(self.architectures)}")
+        preset = self._preset(architecture)
         if rnn_type not in ("gru", "lstm"):
             raise ValueError(f"rnn_type={rnn_type!r} is not allowed; choose 'gru' or 'lstm'")
-        sizes = dict(self.architectures[architecture])
+        sizes = dict(preset)
         for name in list(sizes):
             value = kwargs.pop(name, None)
             if value is not None:
@@ -281,6 +280,13 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         return {}
 
     @classmethod
+    def _preset(cls, architecture: str) -> dict[str, int]:
+        """The sizes of preset ``architecture``; an unknown name fails, naming the presets."""
+        if architecture not in cls.architectures:
+            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(cls.architectures)}")
+        return cls.architectures[architecture]
+
+    @classmethod
     def explicit_sizes(cls, policy_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
         """``policy_kwargs`` with every size of its preset written out (sizes already given are kept).
 
@@ -293,10 +299,7 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         :return: a new dict with ``architecture`` and every size of :attr:`architectures` set
         """
         kwargs = dict(policy_kwargs or {})
-        architecture = kwargs.setdefault("architecture", "paper")
-        if architecture not in cls.architectures:
-            raise ValueError(f"architecture={architecture!r} is not allowed; choose one of {list(cls.architectures)}")
-        for name, value in cls.architectures[architecture].items():
+        for name, value in cls._preset(kwargs.setdefault("architecture", "paper")).items():
             if kwargs.get(name) is None:
                 kwargs[name] = value
         return kwargs
