@@ -51,6 +51,15 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _duration(text: str) -> float:
+    from .resume import parse_duration
+
+    try:
+        return parse_duration(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from error
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(float(text))
@@ -189,6 +198,8 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         num_threads=args.num_threads,
         rollout_threads=args.rollout_threads,
         update_workers=args.update_workers,
+        time_limit=args.time_limit,
+        stop_at=args.stop_at,
         verbose=args.verbose,
         argv=list(argv),
     )
@@ -257,7 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=None)
     tr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V")
     tr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V")
-    tr.add_argument("-i", "--trained-agent", default=None, help="resume from this .zip")
+    tr.add_argument("-i", "--trained-agent", default=None,
+                    help="a .zip to start a new run from, or a run directory to continue where it stopped")
+    tr.add_argument("--time-limit", type=_duration, default=None, metavar="DURATION",
+                    help="e.g. 2h30m: before it, save the resumable state (<run>/resume/) and exit 0")
+    tr.add_argument("--stop-at", type=_non_negative_int, default=None, metavar="STEPS",
+                    help="save the resumable state and exit 0 at the first rollout boundary at this agent-step")
     tr.add_argument("--eval-freq", type=_non_negative_int, default=0, help="agent-steps between evaluations")
     tr.add_argument("--eval-episodes", type=_positive_int, default=20)
     tr.add_argument("--save-freq", type=_non_negative_int, default=0, help="agent-steps between checkpoints")

@@ -18,6 +18,7 @@ import csv
 import importlib.metadata
 import math
 import shlex
+import shutil
 import signal
 import sys
 import threading
@@ -30,7 +31,7 @@ import torch as th
 import yaml
 from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import CSVOutputFormat, Logger, configure
 
 from multicrowdnav import make_config
 
@@ -41,6 +42,7 @@ from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
 from .parallel import ParallelUpdateCallback
 from .policies import RecurrentGraphPolicy
+from .resume import RESUME_DIR, StopCallback, check_resumable, load_resume_state, parse_duration, resume_dir
 from .vec_env import make_vec_env, make_vec_normalize
 from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, validate_keys
 
@@ -92,16 +94,20 @@ class CheckpointCallback(BaseCallback):
     :param save_dir: directory of the checkpoints
     """
 
-    def __init__(self, save_freq: int, save_dir: Path, verbose: int = 0) -> None:
+    def __init__(self, save_freq: int, save_dir: Path, verbose: int = 0, stop: StopCallback | None = None) -> None:
         super().__init__(verbose)
         self.save_freq = int(save_freq)
         self.save_dir = Path(save_dir)
+        self.stop = stop
         self._next = 0
 
     def _init_callback(self) -> None:
-        self._next = self.num_timesteps + self.save_freq
+        # multiples of save_freq, also in a resumed run
+        self._next = (self.model.num_timesteps // self.save_freq + 1) * self.save_freq
 
     def _on_step(self) -> bool:
+        if self.stop is not None and self.stop.stopped:  # the step after the resumable state is discarded
+            return True
         if self.num_timesteps >= self._next:
             self._next += self.save_freq * max(1, math.ceil((self.num_timesteps - self._next + 1) / self.save_freq))
             path = atomic_save(self.model, self.save_dir / f"model_{self.num_timesteps}_steps.zip")
@@ -120,6 +126,8 @@ class PaperEvalCallback(BaseCallback):
     :param n_episodes: episodes per evaluation
     :param seed: seed of the evaluation episodes
     :param run_dir: where ``evaluations.csv`` and ``best_model.zip`` go
+    :param stop: the run's :class:`~sb3_multisoc.resume.StopCallback`, if any: no evaluation once it stopped
+        (the resumed run makes it)
     """
 
     def __init__(
@@ -131,8 +139,10 @@ class PaperEvalCallback(BaseCallback):
         seed: int,
         run_dir: Path,
         verbose: int = 0,
+        stop: StopCallback | None = None,
     ) -> None:
         super().__init__(verbose)
+        self.stop = stop
         self.eval_freq = int(eval_freq)
         self.env_id = env_id
         self.env_kwargs = {k: v for k, v in env_kwargs.items() if k != "mode"}
@@ -143,7 +153,8 @@ class PaperEvalCallback(BaseCallback):
         self._next = 0
 
     def _init_callback(self) -> None:
-        self._next = self.num_timesteps + self.eval_freq
+        # multiples of eval_freq, also in a resumed run (it evaluates where the uninterrupted run would)
+        self._next = (self.model.num_timesteps // self.eval_freq + 1) * self.eval_freq
         path = self.run_dir / "evaluations.csv"
         if path.exists():  # resumed run: keep the best so far
             with open(path) as handle:
@@ -152,7 +163,7 @@ class PaperEvalCallback(BaseCallback):
                 self.best_success = max(float(r["success_rate"]) for r in rows)
 
     def _on_step(self) -> bool:
-        if self.num_timesteps < self._next:
+        if self.num_timesteps < self._next or (self.stop is not None and self.stop.stopped):
             return True
         self._next += self.eval_freq
         normalizer = self.model.get_vec_normalize_env()
@@ -223,6 +234,8 @@ def train(
     num_threads: int = 0,
     rollout_threads: int = 0,
     update_workers: int = 0,
+    time_limit: float | str | None = None,
+    stop_at: int | None = None,
     verbose: int = 1,
     argv: list[str] | None = None,
 ) -> Path:
@@ -231,11 +244,13 @@ def train(
     :param algo: zoo algorithm name (``recurrent_ppo``)
     :param env: env id or entry name of the YAML file
     :param config_file: YAML file (default ``zoo_configs/<algo>.yml``)
-    :param n_timesteps: agent-steps budget (overrides the file)
+    :param n_timesteps: agent-steps budget (overrides the file; when continuing a run, its new total budget)
     :param seed: random seed
     :param hyperparams: overrides of the file's hyperparameters (``-params``)
     :param env_kwargs: overrides of the env config (``--env-kwargs``)
-    :param trained_agent: ``.zip`` to resume from (``-i``)
+    :param trained_agent: ``-i``: a ``.zip`` to start from (a new run, ``n_timesteps`` more agent-steps), or the
+        directory of a run stopped by ``time_limit``/``stop_at`` to continue it in place, exactly where it
+        stopped (its ``config.yml`` and ``args.yml`` give the settings)
     :param eval_freq: agent-steps between evaluations (0: none)
     :param eval_episodes: episodes per evaluation
     :param save_freq: agent-steps between checkpoints (0: none)
@@ -252,6 +267,10 @@ def train(
     :param update_workers: worker processes that evaluate a share of every PPO minibatch
         (:class:`~sb3_multisoc.parallel.ParallelUpdateCallback`; graph policies only); 0: none. On 2 cores
         ``update_workers=1, num_threads=1`` is the fastest setting for the compact preset
+    :param time_limit: wall-clock limit of this process (seconds, or a duration such as ``"2h30m"``): before it,
+        at a rollout boundary, the run saves its resumable state to ``<run>/resume/`` and returns
+        (:class:`~sb3_multisoc.resume.StopCallback`); ``-i <run>`` continues it
+    :param stop_at: stop the same way at the first rollout boundary at or after this many agent-steps
     :param verbose: verbosity
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
@@ -259,6 +278,97 @@ def train(
                         ("update_workers", update_workers)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
+    time_limit_s = None if time_limit is None else parse_duration(time_limit)
+    if stop_at is not None and (isinstance(stop_at, bool) or not isinstance(stop_at, int) or stop_at < 0):
+        raise ValueError(f"stop_at={stop_at!r} must be an agent-step count >= 0")
+    continued = trained_agent is not None and Path(trained_agent).is_dir()
+    if continued:
+        run_dir, resume, env_id, params, saved = _continued_run(
+            Path(trained_agent), config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs)
+        seed, eval_freq, eval_episodes, save_freq = (saved["seed"], saved["eval_freq"], saved["eval_episodes"],
+                                                     saved["save_freq"])
+        if n_timesteps is not None:
+            params["n_timesteps"] = n_timesteps
+        total = int(float(params.get("n_timesteps", 1e6)))
+        train_env_kwargs = merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs"))
+        vec_env_kwargs = check_vec_env_kwargs(params.get("vec_env_kwargs"))
+        with open(run_dir / "command.txt", "a") as handle:
+            handle.write(shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
+    else:
+        env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
+        train_env_kwargs = merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs"))
+        vec_env_kwargs = check_vec_env_kwargs(params.get("vec_env_kwargs"))
+        # fail on bad env kwargs before anything is written
+        make_config(env_id, **params["env_kwargs"])
+        make_config(env_id, **train_env_kwargs)
+        if trained_agent is not None and not Path(trained_agent).is_file():
+            raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
+        total = int(float(params.get("n_timesteps", 1e6)))
+        run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
+        resume = None
+        _write_run_files(run_dir, params, argv, {
+            "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
+            "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
+            "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
+            "rollout_threads": rollout_threads, "update_workers": update_workers,
+        })
+
+    if num_threads:
+        th.set_num_threads(num_threads)
+    venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), num_cpus=num_cpus, seed=seed,
+                        **vec_env_kwargs, **train_env_kwargs)
+    start_model = str(resume / "model.zip") if resume is not None else trained_agent
+    venv = _normalized(venv, params.get("normalize", False), start_model)
+    model = _build_model(algo, params, venv, start_model, seed=None if continued else seed, verbose=verbose,
+                         tensorboard_log=str(run_dir) if tensorboard else None)
+    if resume is not None:
+        load_resume_state(model, resume)
+    formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
+    model.set_logger(_logger(run_dir, formats if verbose else [f for f in formats if f != "stdout"]))
+
+    stop = None
+    if time_limit_s is not None or stop_at is not None:
+        check_resumable(venv)
+        stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose)
+    callbacks = _run_callbacks(model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads,
+                               num_threads=num_threads, update_workers=update_workers, save_freq=save_freq,
+                               eval_freq=eval_freq, eval_episodes=eval_episodes, verbose=verbose)
+    final_path = run_dir / f"{env_id}.zip"
+    # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
+    remaining = total - model.num_timesteps if continued else total
+    try:
+        # SIGTERM is handled like Ctrl-C; outside this block a second signal acts as usual (the saves below
+        # are atomic, so even a kill during them leaves complete files)
+        with _sigterm_interrupts():
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
+                            reset_num_timesteps=trained_agent is None)
+    except KeyboardInterrupt:
+        path = atomic_save(model, run_dir / "interrupted.zip")
+        save_normalization(venv, run_dir / "vecnormalize.pkl")
+        print(f"interrupted at {model.num_timesteps} agent-steps; saved {path} (resume with -i {path})")
+        venv.close()
+        raise
+    if stop is not None and stop.stopped:
+        venv.close()
+        print(f"stopped at {stop.saved_at} of {total} agent-steps; continue with: "
+              f"sb3-multisoc train -i {run_dir}")
+        return run_dir
+    atomic_save(model, final_path)
+    save_normalization(venv, run_dir / "vecnormalize.pkl")
+    if (run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
+        shutil.rmtree(run_dir / RESUME_DIR)
+    venv.close()
+    if verbose:
+        print(f"saved {final_path}")
+    return run_dir
+
+
+def _run_params(
+    algo: str, env: str, config_file: str | None, hyperparams: Mapping[str, Any] | None,
+    env_kwargs: Mapping[str, Any] | None, n_timesteps: int | None,
+) -> tuple[str, dict[str, Any]]:
+    """The entry's hyperparameters with the command line's overrides."""
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
@@ -267,56 +377,75 @@ def train(
         params["n_timesteps"] = n_timesteps
     params["env_kwargs"] = {**(params.get("env_kwargs") or {}), **(env_kwargs or {})}
     params["env_kwargs"].setdefault("mode", "respawn")
-    make_config(env_id, **params["env_kwargs"])  # fail on bad env kwargs before anything is written
-    if trained_agent is not None and not Path(trained_agent).is_file():
-        raise ValueError(f"-i {trained_agent!r}: no such model file")
-    total = int(float(params.get("n_timesteps", 1e6)))
+    return env_id, params
 
-    run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
+
+def _write_run_files(run_dir: Path, params: Mapping[str, Any], argv: list[str] | None,
+                     args: Mapping[str, Any]) -> None:
     atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain(params), sort_keys=True))
-    atomic_write_text(
-        run_dir / "args.yml",
-        yaml.safe_dump(_plain({
-            "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
-            "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
-            "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
-            "rollout_threads": rollout_threads, "update_workers": update_workers,
-        })),
-    )
+    atomic_write_text(run_dir / "args.yml", yaml.safe_dump(_plain(args)))
     atomic_write_text(run_dir / "command.txt", shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
     atomic_write_text(run_dir / "versions.yml", yaml.safe_dump(package_versions()))
 
-    if num_threads:
-        th.set_num_threads(num_threads)
-    venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), num_cpus=num_cpus, seed=seed,
-                        **params["env_kwargs"])
-    normalize = params.get("normalize", False)
-    if normalize:
-        norm_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
-        if trained_agent and (Path(trained_agent).parent / "vecnormalize.pkl").exists():
-            from stable_baselines3.common.vec_env import VecNormalize
 
-            venv = VecNormalize.load(str(Path(trained_agent).parent / "vecnormalize.pkl"), venv)
-        else:
-            venv = make_vec_normalize(venv, **norm_kwargs)
+def _continued_run(
+    path: Path, *, config_file: str | None, hyperparams: Mapping[str, Any] | None,
+    env_kwargs: Mapping[str, Any] | None,
+) -> tuple[Path, Path, str, dict[str, Any], dict[str, Any]]:
+    """What ``-i <run directory>`` continues: ``(run_dir, resume folder, env id, params, saved args)``."""
+    resume = resume_dir(path)
+    if resume is None:
+        raise ValueError(f"-i {str(path)!r}: no resumable state in it (resume/model.zip and resume/state.pkl, "
+                         "written by --time-limit or --stop-at); -i also takes a model .zip")
+    run_dir = resume.parent
+    for name, value in (("-conf", config_file), ("-params", hyperparams), ("--env-kwargs", env_kwargs)):
+        if value:
+            raise ValueError(f"{name} cannot change a run that -i {str(path)!r} continues: its settings are in "
+                             f"{run_dir / 'config.yml'}")
+    for name in ("config.yml", "args.yml"):
+        if not (run_dir / name).is_file():
+            raise ValueError(f"-i {str(path)!r}: {run_dir / name} is missing")
+    params = yaml.safe_load((run_dir / "config.yml").read_text())
+    saved = yaml.safe_load((run_dir / "args.yml").read_text())
+    return run_dir, resume, str(saved["env_id"]), params, saved
 
+
+def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
+    """VecNormalize as the entry asks, with the statistics saved beside ``start_model`` if there are any."""
+    if not normalize:
+        return venv
+    norm_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
+    if start_model and (Path(start_model).parent / "vecnormalize.pkl").exists():
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        return VecNormalize.load(str(Path(start_model).parent / "vecnormalize.pkl"), venv)
+    return make_vec_normalize(venv, **norm_kwargs)
+
+
+def _build_model(algo: str, params: Mapping[str, Any], venv: Any, start_model: str | None, *, seed: int | None,
+                 verbose: int, tensorboard_log: str | None) -> Any:
+    """A new model from the hyperparameters, or ``start_model`` loaded onto ``venv``."""
     cls = algo_class(algo)
+    if start_model:
+        model = cls.load(start_model, env=venv, device="cpu", tensorboard_log=tensorboard_log)
+        if seed is not None:
+            model.set_random_seed(seed)
+        return model
     kwargs = model_kwargs(params)
     policy = params.get("policy", "MultiSocPolicy")
     policy_class = cls.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
     if isinstance(policy_class, type) and issubclass(policy_class, RecurrentGraphPolicy):
         # the saved model then records its sizes, not just a preset's name (see explicit_sizes)
         kwargs["policy_kwargs"] = policy_class.explicit_sizes(kwargs.get("policy_kwargs"))
-    if trained_agent:
-        model = cls.load(trained_agent, env=venv, device="cpu", tensorboard_log=str(run_dir) if tensorboard else None)
-        if seed is not None:
-            model.set_random_seed(seed)
-    else:
-        model = cls(policy, venv, seed=seed, verbose=verbose, device="cpu",
-                    tensorboard_log=str(run_dir) if tensorboard else None, **kwargs)
-    formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
-    model.set_logger(configure(str(run_dir), formats if verbose else [f for f in formats if f != "stdout"]))
+    return cls(policy, venv, seed=seed, verbose=verbose, device="cpu", tensorboard_log=tensorboard_log, **kwargs)
 
+
+def _run_callbacks(
+    model: Any, params: Mapping[str, Any], run_dir: Path, env_id: str, *, stop: StopCallback | None,
+    rollout_threads: int, num_threads: int, update_workers: int, save_freq: int, eval_freq: int,
+    eval_episodes: int, verbose: int,
+) -> list[BaseCallback]:
+    """The entry's callbacks, then those that ``train`` adds, in the order they must run."""
     callbacks = build_callbacks(params.get("callback"))
     if hasattr(model.policy, "gumbel_schedule") and not any(
         isinstance(c, GumbelTemperatureCallback) for c in callbacks
@@ -332,31 +461,83 @@ def train(
                              f"AttnGraphPolicy), not {type(model.policy).__name__}")
         callbacks.append(ParallelUpdateCallback(update_workers))
     if save_freq > 0:
-        callbacks.append(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose))
+        callbacks.append(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose, stop=stop))
     if eval_freq > 0:
         callbacks.append(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, 1000, run_dir,
-                                           verbose=verbose))
+                                           verbose=verbose, stop=stop))
+    if stop is not None:
+        callbacks.append(stop)
     # last: it hands the step's time-limit terminal observations over once their values are in the rewards
     callbacks.append(TimeLimitBootstrapCallback())
-    final_path = run_dir / f"{env_id}.zip"
-    try:
-        # SIGTERM is handled like Ctrl-C; outside this block a second signal acts as usual (the saves below
-        # are atomic, so even a kill during them leaves complete files)
-        with _sigterm_interrupts():
-            model.learn(total_timesteps=total, callback=CallbackList(callbacks), progress_bar=progress,
-                        reset_num_timesteps=trained_agent is None)
-    except KeyboardInterrupt:
-        path = atomic_save(model, run_dir / "interrupted.zip")
-        save_normalization(venv, run_dir / "vecnormalize.pkl")
-        print(f"interrupted at {model.num_timesteps} agent-steps; saved {path} (resume with -i {path})")
-        venv.close()
-        raise
-    atomic_save(model, final_path)
-    save_normalization(venv, run_dir / "vecnormalize.pkl")
-    venv.close()
-    if verbose:
-        print(f"saved {final_path}")
-    return run_dir
+    return callbacks
+
+
+class AppendingCSVOutputFormat(CSVOutputFormat):
+    """SB3's CSV log, continued: an existing ``progress.csv`` keeps its rows and header, and new rows follow.
+
+    Relies on ``CSVOutputFormat``'s attributes ``file``, ``keys``, ``separator`` and ``quotechar`` (SB3 2.x;
+    ``tests/test_resume.py`` checks them).
+    """
+
+    def __init__(self, filename: str) -> None:
+        path = Path(filename)
+        if not path.is_file() or path.stat().st_size == 0:
+            super().__init__(filename)
+            return
+        self.file = open(filename, "r+")
+        header = self.file.readline().rstrip("\n")
+        self.keys = header.split(",") if header else []
+        self.file.seek(0, 2)
+        self.separator = ","
+        self.quotechar = '"'
+
+
+def _logger(run_dir: Path, formats: list[str]) -> Logger:
+    """SB3's logger for ``formats``, whose CSV output appends to an existing ``progress.csv``."""
+    logger = configure(str(run_dir), [f for f in formats if f != "csv"])
+    if "csv" in formats:
+        logger.output_formats.append(AppendingCSVOutputFormat(str(run_dir / "progress.csv")))
+    return logger
+
+
+def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``base`` with ``extra`` merged over it, one level deep (``reward: {goal_reward: 10}`` keeps the other
+    ``reward`` overrides of ``base``).
+
+    :param base: env config overrides (``env_kwargs``)
+    :param extra: overrides on top (``train_env_kwargs``), or None
+    """
+    if extra is None:
+        return dict(base)
+    if not isinstance(extra, Mapping):
+        raise ValueError(f"train_env_kwargs={extra!r} must be a mapping of env config overrides")
+    merged = dict(base)
+    for key, value in extra.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+#: keywords of make_vec_env that a zoo entry may set through ``vec_env_kwargs``
+VEC_ENV_KEYS = ("stagger_time_limits", "backend")
+
+
+def check_vec_env_kwargs(value: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Validate a zoo entry's ``vec_env_kwargs`` (keywords of :func:`~sb3_multisoc.vec_env.make_vec_env`)."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ValueError(f"vec_env_kwargs={value!r} must be a mapping; allowed keys: {list(VEC_ENV_KEYS)}")
+    for key in value:
+        if key not in VEC_ENV_KEYS:
+            import difflib
+
+            hint = difflib.get_close_matches(str(key), VEC_ENV_KEYS, n=1)
+            extra = f" Did you mean {hint[0]!r}?" if hint else ""
+            raise ValueError(f"unknown vec_env_kwargs key {key!r}; allowed: {list(VEC_ENV_KEYS)}.{extra}")
+    return dict(value)
 
 
 def _plain(value: Any) -> Any:

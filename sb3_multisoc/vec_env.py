@@ -127,6 +127,11 @@ class MultiRobotVecEnv(VecEnv):
         (``"supersuit"`` backend)
     :param render_mode: None or ``"rgb_array"`` (renders copy 0)
     :param backend: ``"batched"``, ``"supersuit"``, or None for ``"batched"`` unless ``num_cpus > 1``
+    :param stagger_time_limits: after each :meth:`reset`, start copy ``c``'s clock at step
+        ``c * max_steps // n_copies``, so that the copies reach their time limits (and reset their crowds) at
+        evenly spread steps instead of all on the same step. Without it every rollout sees the crowds in one
+        phase (``n_steps`` often divides ``max_steps``). Only the first episode of each copy is shortened; the
+        offsets depend on nothing random, so seeded runs stay deterministic. Not with ``num_cpus > 1``.
     """
 
     def __init__(
@@ -136,6 +141,7 @@ class MultiRobotVecEnv(VecEnv):
         num_cpus: int = 0,
         render_mode: str | None = None,
         backend: str | None = None,
+        stagger_time_limits: bool = False,
     ) -> None:
         if config.mode != "respawn":
             raise ValueError(
@@ -155,10 +161,18 @@ class MultiRobotVecEnv(VecEnv):
             raise ValueError(
                 f"backend='batched' steps every copy in this process; num_cpus={num_cpus} needs backend='supersuit'"
             )
+        if not isinstance(stagger_time_limits, bool):
+            raise ValueError(f"stagger_time_limits={stagger_time_limits!r} must be True or False")
+        if stagger_time_limits and n_workers > 1:
+            raise ValueError(
+                f"stagger_time_limits=True sets the copies' clocks in this process; num_cpus={num_cpus} steps them "
+                "in worker processes (allowed: num_cpus 0 or 1 with stagger_time_limits)"
+            )
         self.config = config
         self.n_copies = n_copies
         self.n_robots = config.n_robots
         self.backend = backend
+        self.stagger_time_limits = stagger_time_limits
         probe = MultiCrowdNavEnv(config)
         observation_space = probe.observation_space(probe.possible_agents[0])
         action_space = probe.action_space(probe.possible_agents[0])
@@ -194,8 +208,25 @@ class MultiRobotVecEnv(VecEnv):
             observations, infos = self.venv.reset(seeds=seeds)
         else:
             observations, infos = self.venv.reset(seed=None if base_seed is None else base_seed * SEED_STRIDE)
+        if self.stagger_time_limits:
+            for world, offset in zip(self.copy_worlds(), self.clock_offsets(), strict=True):
+                world.step_count = offset
         self.reset_infos = self._fix_infos(infos)
         return observations
+
+    def clock_offsets(self) -> list[int]:
+        """Step count of each copy's clock right after a reset: ``c * max_steps // n_copies`` when staggered."""
+        if not self.stagger_time_limits:
+            return [0] * self.n_copies
+        return [c * self.config.max_steps // self.n_copies for c in range(self.n_copies)]
+
+    def copy_worlds(self) -> list[Any]:
+        """The copies' :class:`~multicrowdnav.world.World` objects (in this process only)."""
+        if self.backend == "batched":
+            return list(self.venv.batch.worlds)
+        if isinstance(self.venv, _CopiesVecEnv):
+            return [vec_env.par_env.world for vec_env in self.venv.vec_envs]
+        raise RuntimeError("the copies are stepped in worker processes; their worlds are not reachable here")
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -264,6 +295,7 @@ def make_vec_env(
     render_mode: str | None = None,
     monitor: bool = True,
     backend: str | None = None,
+    stagger_time_limits: bool = False,
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build the training VecEnv: ``n_copies`` simulators, one SB3 sub-env per robot.
@@ -276,12 +308,15 @@ def make_vec_env(
     :param monitor: wrap in :class:`~stable_baselines3.common.vec_env.VecMonitor` (per-robot episode stats)
     :param backend: ``"batched"`` or ``"supersuit"`` (see :class:`MultiRobotVecEnv`); None picks ``"batched"``
         in one process
+    :param stagger_time_limits: spread the copies' time limits evenly over ``max_steps`` (see
+        :class:`MultiRobotVecEnv`)
     :param env_kwargs: config overrides, e.g. ``human={"policy": "sf"}``
     """
     env_kwargs.setdefault("mode", "respawn")
     config = make_config(env_id, **env_kwargs)
     venv: VecEnv = MultiRobotVecEnv(
-        config, n_copies=n_copies, num_cpus=num_cpus, render_mode=render_mode, backend=backend
+        config, n_copies=n_copies, num_cpus=num_cpus, render_mode=render_mode, backend=backend,
+        stagger_time_limits=stagger_time_limits,
     )
     if seed is not None:
         venv.seed(seed)

@@ -4,8 +4,11 @@ A file in ``zoo_configs/`` (one per algorithm, e.g. ``recurrent_ppo.yml``) maps 
 hyperparameters. An entry name is an env id (``R5H20``) or any name with an ``env`` key giving the id
 (``R5H20-compact: {env: R5H20, ...}``); ``default`` applies to ids without an entry. Keys follow the zoo:
 ``n_timesteps``, ``policy``, ``n_envs`` (simulator copies), ``policy_kwargs`` and ``env_kwargs`` (YAML
-mappings), ``normalize`` (bool or VecNormalize kwargs), ``callback`` (dotted class path, list of them, or
-``{path: kwargs}`` mappings), schedules such as ``lin_3e-4``, and every keyword of the algorithm's
+mappings), ``train_env_kwargs`` (env overrides for the training env only, merged over ``env_kwargs``: a goal
+reward that the periodic evaluations, which keep the paper's reward, must not see), ``vec_env_kwargs``
+(keywords of :func:`~sb3_multisoc.vec_env.make_vec_env`, e.g. ``stagger_time_limits``), ``normalize``
+(bool or VecNormalize kwargs), ``callback`` (dotted class path, list of them, or ``{path: kwargs}``
+mappings), schedules such as ``lin_3e-4``, and every keyword of the algorithm's
 constructor. Classes are given as dotted paths and resolved by import, never ``eval``.
 """
 
@@ -27,7 +30,10 @@ ALGOS = {
 }
 
 #: keys of a zoo entry that are not constructor arguments of the algorithm
-ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "env_kwargs", "normalize", "callback", "env", "frame_stack"}
+ZOO_KEYS = {
+    "n_timesteps", "policy", "n_envs", "env_kwargs", "train_env_kwargs", "vec_env_kwargs", "normalize", "callback",
+    "env", "frame_stack",
+}
 
 #: the directory of the YAML files shipped with the project (beside the package in a source checkout)
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"

@@ -139,3 +139,35 @@ R3H5-attngraph:
   n_timesteps: !!float 1e6
   policy_kwargs:
     architecture: compact
+
+# CPU recipe for R1H20 (docs/RESULTS.md, "Training recipe"): compact MultiSoc, 64 copies (the single-robot
+# copies are cheap: more of them step faster), 2 minibatches of 1600, the copies' time limits staggered, a
+# goal reward of 10 for training only (evaluations keep the paper's reward), VecNormalize on `ego` only
+# (node rows are relative positions in metres, shared by every slot), exploration std 0.6 (log_std -0.5)
+R1H20-cpu:
+  policy: MultiSocPolicy
+  env: R1H20
+  n_timesteps: !!float 2e7
+  n_envs: 64
+  n_steps: 50
+  batch_size: 1600
+  n_epochs: 5
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 1.0
+  normalize:
+    norm_obs_keys: [ego]
+  policy_kwargs:
+    architecture: compact
+    log_std_init: -0.5
+  env_kwargs:
+    mode: respawn
+  train_env_kwargs:
+    reward:
+      goal_reward: 10.0
+  vec_env_kwargs:
+    stagger_time_limits: true

@@ -223,15 +223,22 @@ class WorldBatch:
         for name in WORLD_ARRAYS:
             one = getattr(template, name)
             setattr(self, name, np.zeros((n_copies, *one.shape), dtype=one.dtype))
-        self.worlds: list[World] = []
-        for c in range(n_copies):
-            world = World(n_robots=n_robots, n_humans=n_humans, time_step=time_step)
+        self.worlds = [World(n_robots=n_robots, n_humans=n_humans, time_step=time_step) for _ in range(n_copies)]
+        self._bind_worlds()
+        #: (n_copies, n) bool, True on the humans of every copy (C-contiguous, for the kernels)
+        self.human_rows = np.ascontiguousarray(np.broadcast_to(self.kind == HUMAN, (n_copies, self.n_entities)))
+
+    def _bind_worlds(self) -> None:
+        """Make each world's arrays views of its copy of the batch arrays."""
+        for c, world in enumerate(self.worlds):
             for name in WORLD_ARRAYS:
                 setattr(world, name, getattr(self, name)[c])
             world.kind = self.kind
-            self.worlds.append(world)
-        #: (n_copies, n) bool, True on the humans of every copy (C-contiguous, for the kernels)
-        self.human_rows = np.ascontiguousarray(np.broadcast_to(self.kind == HUMAN, (n_copies, self.n_entities)))
+
+    def __setstate__(self, state: dict) -> None:
+        # pickling turns the worlds' views into copies: bind them to the batch again (resumable training state)
+        self.__dict__.update(state)
+        self._bind_worlds()
 
     @property
     def n_entities(self) -> int:

@@ -1,0 +1,247 @@
+"""Resumable training state: stop a run at a rollout boundary and continue it exactly where it stopped.
+
+A model ``.zip`` holds the parameters, the optimiser and the step count, but not what the next rollout starts
+from: the simulators' worlds and random streams, the last observations and recurrent states, the random
+generators of torch and numpy (action sampling, minibatch order), VecNormalize's running return and
+VecMonitor's unfinished episodes. :func:`save_resume_state` writes all of it to ``<run>/resume/`` between
+a PPO update and the next rollout, and :func:`load_resume_state` puts it back, so that a run split in two
+ends with the same parameters as a run that was not interrupted (``tests/test_resume.py``).
+
+:class:`StopCallback` decides when to stop: at a wall-clock deadline (``--time-limit``) or at an agent-step
+count (``--stop-at``). It checks at the start of each rollout, saves the state and ends ``learn``.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import re
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+
+from .files import atomic_write
+from .vec_env import MultiRobotVecEnv
+
+#: the folder of a run directory that holds its resumable state
+RESUME_DIR = "resume"
+
+#: version of ``state.pkl``'s layout
+STATE_VERSION = 1
+
+#: attributes of the algorithm that the next rollout starts from (``model.save`` drops or resets some)
+MODEL_STATE_KEYS = (
+    "_last_obs", "_last_original_obs", "_last_episode_starts", "_last_lstm_states", "ep_info_buffer",
+    "ep_success_buffer",
+)
+
+_DURATION = re.compile(r"(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.\d+)?)m)?(?:(\d+(?:\.\d+)?)s)?")
+
+
+def parse_duration(text: str | float | int) -> float:
+    """Seconds in ``"2h30m"``, ``"90m"``, ``"45s"``, ``"1.5h"`` or a plain number of seconds.
+
+    :raises ValueError: for anything else, or a duration that is not positive
+    """
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        seconds = float(text)
+    else:
+        match = _DURATION.fullmatch(str(text).strip())
+        if str(text).strip().replace(".", "", 1).isdigit():
+            seconds = float(text)
+        elif match is None or not any(match.groups()):
+            raise ValueError(f"time limit {text!r} is not a duration such as '2h30m', '90m', '45s' or 3600")
+        else:
+            hours, minutes, secs = (float(g) if g else 0.0 for g in match.groups())
+            seconds = 3600 * hours + 60 * minutes + secs
+    if not np.isfinite(seconds) or seconds <= 0:
+        raise ValueError(f"time limit {text!r} must be a positive duration")
+    return seconds
+
+
+def _unwrap(venv: VecEnv, cls: type) -> Any | None:
+    """The first wrapper of class ``cls`` in the chain ``venv``, ``venv.venv``, ... (or None)."""
+    while venv is not None:
+        if isinstance(venv, cls):
+            return venv
+        venv = getattr(venv, "venv", None)
+    return None
+
+
+def _simulator(venv: VecEnv) -> MultiRobotVecEnv:
+    sim = _unwrap(venv, MultiRobotVecEnv)
+    if sim is None:
+        raise ValueError(f"resumable state needs a MultiRobotVecEnv (sb3_multisoc.make_vec_env); got {venv!r}")
+    if sim.backend != "batched" and not hasattr(sim.venv, "vec_envs"):
+        raise ValueError("resumable state needs the copies in this process (num_cpus 0 or 1)")
+    return sim
+
+
+def check_resumable(venv: VecEnv) -> None:
+    """Raise a ValueError now if the state of ``venv`` cannot be saved (rather than at the deadline)."""
+    _simulator(venv)
+
+
+def save_resume_state(model: Any, run_dir: str | Path) -> Path:
+    """Write ``<run_dir>/resume/`` (``model.zip``, ``state.pkl`` and, with VecNormalize, ``vecnormalize.pkl``).
+
+    Call it between a PPO update and the next rollout. The folder is built beside the old one and swapped in,
+    so a crash leaves either the previous state or the new one.
+
+    :param model: the algorithm (RecurrentPPO or PPO) being trained
+    :param run_dir: the run directory
+    :return: the ``resume`` folder
+    """
+    run_dir = Path(run_dir)
+    final = run_dir / RESUME_DIR
+    building = run_dir / f".{RESUME_DIR}.tmp{os.getpid()}"
+    if building.exists():
+        shutil.rmtree(building)
+    building.mkdir(parents=True)
+    venv = model.get_env()
+    sim = _simulator(venv)
+    monitor = _unwrap(venv, VecMonitor)
+    normalize = _unwrap(venv, VecNormalize)
+    state = {
+        "version": STATE_VERSION,
+        "num_timesteps": int(model.num_timesteps),
+        "model": {key: getattr(model, key, None) for key in MODEL_STATE_KEYS},
+        "simulator": sim.venv,
+        "monitor": None if monitor is None else {
+            "episode_returns": monitor.episode_returns, "episode_lengths": monitor.episode_lengths,
+            "episode_count": monitor.episode_count,
+        },
+        "normalize_returns": None if normalize is None else normalize.returns,
+        # SB3 shuffles the minibatches with numpy's global generator
+        "rng": {"torch": th.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},  # noqa: NPY002
+    }
+    try:
+        model.save(str(building / "model.zip"))
+        if normalize is not None:
+            normalize.save(str(building / "vecnormalize.pkl"))
+        atomic_write(building / "state.pkl", lambda tmp: tmp.write_bytes(pickle.dumps(state, protocol=4)))
+        old = run_dir / f".{RESUME_DIR}.old{os.getpid()}"
+        if final.exists():
+            os.replace(final, old)
+        os.replace(building, final)
+        if old.exists():
+            shutil.rmtree(old)
+    finally:
+        if building.exists():
+            shutil.rmtree(building)
+    return final
+
+
+def resume_dir(path: str | Path) -> Path | None:
+    """The ``resume`` folder that ``path`` names (a run directory or the folder itself), or None."""
+    path = Path(path)
+    for candidate in (path, path / RESUME_DIR):
+        if (candidate / "state.pkl").is_file() and (candidate / "model.zip").is_file():
+            return candidate
+    return None
+
+
+def load_resume_state(model: Any, folder: str | Path) -> int:
+    """Put the state saved by :func:`save_resume_state` into ``model`` and its env (built as the run built it,
+    and loaded from ``folder/model.zip``).
+
+    :return: the agent-step count of the state
+    """
+    folder = Path(folder)
+    with open(folder / "state.pkl", "rb") as handle:
+        state = pickle.load(handle)
+    if state.get("version") != STATE_VERSION:
+        raise ValueError(f"{folder / 'state.pkl'} has layout version {state.get('version')!r}; this version of "
+                         f"sb3-multisoc reads version {STATE_VERSION}")
+    if int(state["num_timesteps"]) != int(model.num_timesteps):
+        raise ValueError(f"{folder}: state.pkl is at {state['num_timesteps']} agent-steps but model.zip at "
+                         f"{model.num_timesteps}")
+    venv = model.get_env()
+    sim = _simulator(venv)
+    saved = state["simulator"]
+    if type(saved) is not type(sim.venv) or getattr(saved, "n_envs", None) not in (None, sim.num_envs):
+        raise ValueError(f"{folder}: the saved simulators ({type(saved).__name__}) do not match this run's "
+                         f"({type(sim.venv).__name__}, {sim.num_envs} sub-envs)")
+    sim.venv.close()
+    sim.venv = saved
+    monitor = _unwrap(venv, VecMonitor)
+    if monitor is not None and state["monitor"] is not None:
+        for key, value in state["monitor"].items():
+            setattr(monitor, key, value)
+    normalize = _unwrap(venv, VecNormalize)
+    if normalize is not None and state["normalize_returns"] is not None:
+        normalize.returns = state["normalize_returns"]
+    for key, value in state["model"].items():
+        if value is not None:
+            setattr(model, key, value)
+    th.set_rng_state(state["rng"]["torch"])
+    np.random.set_state(state["rng"]["numpy"])  # noqa: NPY002
+    random.setstate(state["rng"]["python"])
+    return int(state["num_timesteps"])
+
+
+class StopCallback(BaseCallback):
+    """Stop ``learn`` at a rollout boundary, after saving the resumable state to ``<run_dir>/resume/``.
+
+    It stops at the first rollout start at or after ``stop_at`` agent-steps, or at the first one where the
+    slowest rollout-and-update seen so far (times ``margin``) would end past ``time_limit`` seconds after
+    training started. ``stopped`` tells the caller that the run is unfinished.
+
+    :param run_dir: the run directory
+    :param time_limit: wall-clock seconds (None: no limit)
+    :param stop_at: agent-steps (None: no such stop)
+    :param margin: safety factor on the measured duration of one iteration
+    """
+
+    def __init__(self, run_dir: str | Path, time_limit: float | None = None, stop_at: int | None = None,
+                 margin: float = 1.5, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if time_limit is not None and not (np.isfinite(time_limit) and time_limit > 0):
+            raise ValueError(f"time_limit={time_limit!r} must be a positive number of seconds or None")
+        if stop_at is not None and (isinstance(stop_at, bool) or not isinstance(stop_at, int) or stop_at < 0):
+            raise ValueError(f"stop_at={stop_at!r} must be an agent-step count >= 0 or None")
+        if not margin >= 1.0:
+            raise ValueError(f"margin={margin!r} must be >= 1")
+        self.run_dir = Path(run_dir)
+        self.time_limit = time_limit
+        self.stop_at = stop_at
+        self.margin = float(margin)
+        self.stopped = False
+        #: agent-steps of the saved state (None until stopped)
+        self.saved_at: int | None = None
+        self._start = 0.0
+        self._last_start: float | None = None
+        self._longest = 0.0
+
+    def _init_callback(self) -> None:
+        check_resumable(self.model.get_env())
+        self._start = time.monotonic()
+
+    def _should_stop(self, now: float) -> bool:
+        if self.stop_at is not None and self.model.num_timesteps >= self.stop_at:
+            return True
+        if self.time_limit is None:
+            return False
+        if self._last_start is not None:
+            self._longest = max(self._longest, now - self._last_start)
+        self._last_start = now
+        return now - self._start + self.margin * self._longest >= self.time_limit
+
+    def _on_rollout_start(self) -> None:
+        if self.stopped or not self._should_stop(time.monotonic()):
+            return
+        path = save_resume_state(self.model, self.run_dir)
+        self.stopped = True
+        self.saved_at = int(self.model.num_timesteps)
+        if self.verbose:
+            print(f"stopping at {self.saved_at} agent-steps; resumable state in {path}")
+
+    def _on_step(self) -> bool:
+        return not self.stopped

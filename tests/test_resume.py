@@ -1,0 +1,160 @@
+"""Runs that stop at a time limit or a step count and continue with ``-i <run>``: the same run, exactly.
+
+A run split in two at a rollout boundary must end with the parameters, the VecNormalize statistics and the
+evaluations of the run that was not split (same seed), and keep one run directory with one ``progress.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+import yaml
+from sb3_contrib import RecurrentPPO
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_multisoc.resume import RESUME_DIR, StopCallback, parse_duration, resume_dir
+from sb3_multisoc.training import AppendingCSVOutputFormat, merge_env_kwargs, train
+
+# 2 robots among 3 humans, 4 copies x 16 steps = 128 agent-steps a rollout; every part of the state that a
+# rollout starts from is in play: VecNormalize (obs and reward), staggered clocks, a training-only reward,
+# the Gumbel schedule, time limits within the budget (max_steps 20)
+ENTRY = {
+    "resume-test": {
+        "policy": "MultiSocPolicy",
+        "env": "R2H3",
+        "n_timesteps": 640,
+        "n_envs": 4,
+        "n_steps": 16,
+        "batch_size": 64,
+        "n_epochs": 2,
+        "learning_rate": "lin_1e-3",
+        "normalize": {"norm_obs_keys": ["ego"]},
+        "policy_kwargs": {"architecture": "compact"},
+        "env_kwargs": {"mode": "respawn", "robot_area": 4.0, "robot_min_travel": 3.0, "max_steps": 20},
+        "train_env_kwargs": {"reward": {"goal_reward": 10.0}},
+        "vec_env_kwargs": {"stagger_time_limits": True},
+    }
+}
+COMMON = {"seed": 3, "eval_freq": 256, "eval_episodes": 2, "verbose": 0, "num_threads": 1}
+
+
+@pytest.fixture(scope="module")
+def config_file(tmp_path_factory: pytest.TempPathFactory) -> str:
+    path = tmp_path_factory.mktemp("conf") / "resume.yml"
+    path.write_text(yaml.safe_dump(ENTRY))
+    return str(path)
+
+
+def _final(run: Path) -> tuple[dict[str, th.Tensor], VecNormalize, list[dict[str, str]]]:
+    model = RecurrentPPO.load(run / "R2H3.zip", device="cpu")
+    with open(run / "vecnormalize.pkl", "rb") as handle:
+        import pickle
+
+        normalize = pickle.load(handle)
+    with open(run / "evaluations.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert model.num_timesteps == 640
+    return model.policy.state_dict(), normalize, rows
+
+
+@pytest.mark.slow
+def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path: Path, config_file: str) -> None:
+    whole = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path / "a"), **COMMON)
+    split = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path / "b"), stop_at=300,
+                  **COMMON)
+    assert not (split / "R2H3.zip").exists()
+    assert resume_dir(split) == split / RESUME_DIR
+    assert RecurrentPPO.load(split / RESUME_DIR / "model.zip").num_timesteps == 384  # the boundary after 300
+    # the continued run takes its settings from the run directory, not from the command line
+    continued = train(trained_agent=str(split), verbose=0, num_threads=1)
+    assert continued == split
+    assert not (split / RESUME_DIR).exists(), "a finished run keeps no resumable state"
+
+    params_a, norm_a, evals_a = _final(whole)
+    params_b, norm_b, evals_b = _final(split)
+    for key, value in params_a.items():
+        assert th.equal(value, params_b[key]), key
+    np.testing.assert_array_equal(norm_a.obs_rms["ego"].mean, norm_b.obs_rms["ego"].mean)
+    np.testing.assert_array_equal(norm_a.ret_rms.var, norm_b.ret_rms.var)
+    assert evals_a == evals_b and [int(r["timesteps"]) for r in evals_a] == [256, 512]
+    with open(split / "progress.csv") as handle:
+        steps = [int(float(r["time/total_timesteps"])) for r in csv.DictReader(handle)]
+    assert steps == [128, 256, 384, 512, 640]
+    assert len((split / "command.txt").read_text().splitlines()) == 2
+
+
+@pytest.mark.slow
+def test_cli_time_limit_saves_resumable_state_and_exits_0(tmp_path: Path, config_file: str) -> None:
+    command = [sys.executable, "-m", "sb3_multisoc.cli", "train", "--env", "resume-test", "-conf", config_file,
+               "--seed", "1", "--num-threads", "1", "--verbose", "0", "-n", "100000", "--time-limit", "20s"]
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    run = tmp_path / "logs" / "recurrent_ppo" / "resume-test_1"
+    assert "continue with: sb3-multisoc train -i" in result.stdout
+    steps = RecurrentPPO.load(run / RESUME_DIR / "model.zip").num_timesteps
+    assert 0 < steps < 100000 and steps % 128 == 0
+    assert not (run / "R2H3.zip").exists()
+    # continue for one more rollout, stopping by step count
+    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "train", "-i", str(run), "--stop-at",
+                             str(steps + 1), "--num-threads", "1", "--verbose", "0"],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert RecurrentPPO.load(run / RESUME_DIR / "model.zip").num_timesteps == steps + 128
+
+
+def test_continuing_a_run_rejects_new_settings_and_missing_state(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="no resumable state"):
+        train(trained_agent=str(tmp_path))
+    (tmp_path / RESUME_DIR).mkdir()
+    (tmp_path / RESUME_DIR / "state.pkl").write_bytes(b"")
+    (tmp_path / RESUME_DIR / "model.zip").write_bytes(b"")
+    with pytest.raises(ValueError, match="-params cannot change a run"):
+        train(trained_agent=str(tmp_path), hyperparams={"learning_rate": 1e-3})
+
+
+@pytest.mark.parametrize(("text", "seconds"), [("2h30m", 9000.0), ("90m", 5400.0), ("45s", 45.0), ("1.5h", 5400.0),
+                                               ("3600", 3600.0), (120, 120.0), ("1h0m30s", 3630.0)])
+def test_parse_duration(text: str | int, seconds: float) -> None:
+    assert parse_duration(text) == seconds
+
+
+@pytest.mark.parametrize("text", ["", "soon", "2x", "-5", "0", "h"])
+def test_parse_duration_rejects_bad_input(text: str) -> None:
+    with pytest.raises(ValueError, match="time limit"):
+        parse_duration(text)
+
+
+def test_stop_callback_rejects_bad_arguments(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="time_limit"):
+        StopCallback(tmp_path, time_limit=0)
+    with pytest.raises(ValueError, match="stop_at"):
+        StopCallback(tmp_path, stop_at=-1)
+
+
+def test_merge_env_kwargs_is_one_level_deep() -> None:
+    base = {"mode": "respawn", "reward": {"collision_penalty": -10.0}}
+    merged = merge_env_kwargs(base, {"reward": {"goal_reward": 10.0}, "max_steps": 99})
+    assert merged == {"mode": "respawn", "reward": {"collision_penalty": -10.0, "goal_reward": 10.0}, "max_steps": 99}
+    assert base == {"mode": "respawn", "reward": {"collision_penalty": -10.0}}
+    with pytest.raises(ValueError, match="train_env_kwargs"):
+        merge_env_kwargs(base, ["reward"])  # type: ignore[arg-type]
+
+
+def test_appending_csv_keeps_rows_and_adds_columns(tmp_path: Path) -> None:
+    """The SB3 internals AppendingCSVOutputFormat relies on: CSVOutputFormat's file/keys/separator/quotechar."""
+    path = tmp_path / "progress.csv"
+    first = AppendingCSVOutputFormat(str(path))
+    first.write({"a": 1, "b": 2}, {"a": None, "b": None})
+    first.close()
+    second = AppendingCSVOutputFormat(str(path))
+    second.write({"a": 3, "b": 4, "c": 5}, {"a": None, "b": None, "c": None})
+    second.close()
+    with open(path) as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["a"], r["b"], r["c"]) for r in rows] == [("1", "2", ""), ("3", "4", "5")]
