@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from multicrowdnav import make_config
 from sb3_multisoc.policies import MultiSocPolicy
 from sb3_multisoc.vec_env import make_vec_env
 from sb3_multisoc.zoo import CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
@@ -137,8 +138,28 @@ def test_every_zoo_entry_builds_its_model(algo: str, entry: str) -> None:
     env_id = "R2H3" if entry == "default" else env_id
     venv = make_vec_env(env_id, n_copies=1, **env_kwargs)
     model = algo_class(algo)(params["policy"], venv, **model_kwargs(params))
-    assert model.policy is not None
+    assert type(model.policy) is model.policy_aliases.get(params["policy"], params["policy"])
+    for key in ("n_steps", "batch_size", "n_epochs", "gamma", "ent_coef"):
+        if key in params:
+            assert getattr(model, key) == params[key], key
     venv.close()
+
+
+#: the paper's entries and their robot counts: 16 copies x R robots x 50 steps a rollout, in 2 minibatches,
+#: and 20M env steps (each moves every robot) = 2e7 x R agent-steps
+PAPER_ENTRIES = {"default": 5, "R1H20": 1, "R5H20": 5, "R6H6": 6, "R3H0": 3, "R1H20-attngraph": 1,
+                 "R5H20-attngraph": 5}
+
+
+@pytest.mark.parametrize(("entry", "n_robots"), PAPER_ENTRIES.items())
+def test_paper_entries_have_two_minibatches_and_20m_env_steps(entry: str, n_robots: int) -> None:
+    env_id, params = load_hyperparams("recurrent_ppo", entry)
+    if entry != "default":
+        assert make_config(env_id).n_robots == n_robots
+    rollout = params["n_envs"] * n_robots * params["n_steps"]
+    assert (params["n_envs"], params["n_steps"], params["n_epochs"]) == (16, 50, 5)
+    assert rollout / params["batch_size"] == 2, f"{entry}: {rollout / params['batch_size']} minibatches"
+    assert float(params["n_timesteps"]) == 2e7 * n_robots
 
 
 def test_schedules() -> None:

@@ -1,13 +1,17 @@
 # RecurrentPPO hyperparameters, rl-baselines3-zoo format: one entry per env preset, `default` for the rest.
-# n_envs counts simulator copies (the paper's rollout threads); each copy adds one sub-env per robot.
+# n_envs counts simulator copies (the paper's rollout threads); each copy adds one sub-env per robot, and
+# n_timesteps, batch_size and every frequency count agent-steps (sub-env steps), as SB3 does.
 # Paper (Table "MAPPO hyperparameters"): 16 threads, rollout 50, 2 minibatches, 5 epochs, lr 4e-5,
-# clip 0.2, entropy 0, value coef 0.5, gamma 0.99, GAE 0.95, grad norm 0.5, 20M env steps.
+# clip 0.2, entropy 0, value coef 0.5, gamma 0.99, GAE 0.95, grad norm 0.5, 20M env steps. MAPPO counts
+# steps of the vectorised env, each of which moves every robot: 20M env steps are 2e7 x R agent-steps, and a
+# rollout of 16 x R x 50 agent-steps in 2 minibatches means batch_size = 16 x R x 50 / 2 = 400 x R
+# (tests/test_cli.py derives both for every paper entry).
 default: &paper
   policy: MultiSocPolicy
-  n_timesteps: !!float 2e7
+  n_timesteps: !!float 1e8  # 20M env steps x 5 robots (the paper's R5H20; set -n for other robot counts)
   n_envs: 16
   n_steps: 50
-  batch_size: 4000        # 2 minibatches per rollout with 5 robots x 16 copies x 50 steps
+  batch_size: 2000        # 2 minibatches per rollout with 5 robots x 16 copies x 50 steps
   n_epochs: 5
   learning_rate: !!float 4e-5
   gamma: 0.99
@@ -27,18 +31,21 @@ default: &paper
 
 R1H20:
   <<: *paper
-  batch_size: 800
+  n_timesteps: !!float 2e7
+  batch_size: 400
 
 R5H20:
   <<: *paper
 
 R6H6:
   <<: *paper
-  batch_size: 4800
+  n_timesteps: !!float 1.2e8
+  batch_size: 2400
 
 R3H0:
   <<: *paper
-  batch_size: 2400
+  n_timesteps: !!float 6e7
+  batch_size: 1200
 
 # CPU-friendly: the compact architecture and a larger learning rate
 R5H20-compact:
@@ -99,7 +106,8 @@ R1H20-attngraph:
   <<: *paper
   env: R1H20
   policy: AttnGraphPolicy
-  batch_size: 800
+  n_timesteps: !!float 2e7
+  batch_size: 400
   policy_kwargs:
     architecture: paper
   callback: null
