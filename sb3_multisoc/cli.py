@@ -121,6 +121,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
                       **_env_overrides(args))
     metrics = result.metrics
+    # beside a model file the user named; under --out-dir for built-ins and shipped models (never the package)
     out_dir = Path(args.model).parent if args.model.endswith(".zip") else Path(args.out_dir)
     stem = f"eval_{Path(args.model).stem}_{_env_id(args)}_{args.human_policy.replace('+', '-')}_seed{args.seed}"
     if not args.no_save:
@@ -235,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def scene(p: argparse.ArgumentParser, episodes: bool) -> None:
-        p.add_argument("model", help="a .zip model or a built-in controller name (goal, orca, orca-full, sf)")
+        p.add_argument("model", help="a .zip model, a shipped model's name (e.g. multisoc_r1h20) or a built-in "
+                       "controller (goal, orca, orca-full, sf)")
         p.add_argument("--robots", type=_positive_int, default=5)
         p.add_argument("--humans", type=_non_negative_int, default=20)
         p.add_argument("--human-policy", default="orca", choices=HUMAN_POLICIES)

@@ -128,13 +128,33 @@ def load_model(path: str | Path) -> Any:
         raise ValueError(f"model={str(path)!r} could not be loaded: {type(error).__name__}: {error}") from error
 
 
+#: the models shipped with the package, one folder each: ``pretrained/<name>/<name>.zip`` beside its
+#: ``vecnormalize.pkl`` and model card (``README.md``)
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+
+
+def shipped_models() -> dict[str, Path]:
+    """The shipped models by name (``multisoc_r1h20``, ...) and the path of each ``.zip``."""
+    if not PRETRAINED_DIR.is_dir():
+        return {}
+    return {
+        folder.name: folder / f"{folder.name}.zip"
+        for folder in sorted(PRETRAINED_DIR.iterdir())
+        if (folder / f"{folder.name}.zip").is_file()
+    }
+
+
 def make_controller_factory(model: str | Path) -> Callable[[], Any]:
-    """A picklable factory: the name of a built-in controller, or a path to a ``.zip`` model."""
+    """A picklable factory: the name of a built-in controller or of a shipped model, or a path to a ``.zip``."""
     name = str(model)
     if name in BUILTIN_CONTROLLERS:
         return BUILTIN_CONTROLLERS[name]
+    shipped = shipped_models()
+    if name in shipped:
+        return functools.partial(ModelController.from_path, str(shipped[name]))
     if name.endswith(".zip") or Path(name).exists():
         return functools.partial(ModelController.from_path, name)
     raise ValueError(
-        f"model={name!r} is neither a .zip file nor a built-in controller; built-ins: {sorted(BUILTIN_CONTROLLERS)}"
+        f"model={name!r} is neither a .zip file, a shipped model ({sorted(shipped)}) nor a built-in controller "
+        f"({sorted(BUILTIN_CONTROLLERS)})"
     )

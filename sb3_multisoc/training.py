@@ -319,8 +319,8 @@ def train(
                         **vec_env_kwargs, **train_env_kwargs)
     start_model = str(resume / "model.zip") if resume is not None else trained_agent
     venv = _normalized(venv, params.get("normalize", False), start_model)
-    model = _build_model(algo, params, venv, start_model, seed=None if continued else seed, verbose=verbose,
-                         tensorboard_log=str(run_dir) if tensorboard else None)
+    model = _build_model(algo, None if continued else params, venv, start_model, seed=None if continued else seed,
+                         verbose=verbose, tensorboard_log=str(run_dir) if tensorboard else None)
     if resume is not None:
         load_resume_state(model, resume)
     formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
@@ -422,15 +422,23 @@ def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
     return make_vec_normalize(venv, **norm_kwargs)
 
 
-def _build_model(algo: str, params: Mapping[str, Any], venv: Any, start_model: str | None, *, seed: int | None,
+def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_model: str | None, *, seed: int | None,
                  verbose: int, tensorboard_log: str | None) -> Any:
-    """A new model from the hyperparameters, or ``start_model`` loaded onto ``venv``."""
+    """A new model from the hyperparameters, or ``start_model`` loaded onto ``venv``.
+
+    A model loaded for a new run (``-i model.zip``) trains with the entry's hyperparameters, as in the zoo:
+    only its network (``policy_kwargs``) comes from the file. One continued from its resumable state keeps
+    everything it was saved with (``params`` is None).
+    """
     cls = algo_class(algo)
     if start_model:
-        model = cls.load(start_model, env=venv, device="cpu", tensorboard_log=tensorboard_log)
+        overrides = {} if params is None else {k: v for k, v in model_kwargs(params).items()
+                                               if k not in ("policy_kwargs", "seed", "verbose", "device")}
+        model = cls.load(start_model, env=venv, device="cpu", tensorboard_log=tensorboard_log, **overrides)
         if seed is not None:
             model.set_random_seed(seed)
         return model
+    assert params is not None
     kwargs = model_kwargs(params)
     policy = params.get("policy", "MultiSocPolicy")
     policy_class = cls.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
