@@ -199,9 +199,15 @@ def next_run_dir(log_folder: Path, algo: str, env_name: str) -> Path:
     base = Path(log_folder) / algo
     base.mkdir(parents=True, exist_ok=True)
     ids = [int(p.name.rsplit("_", 1)[1]) for p in base.glob(f"{env_name}_*") if p.name.rsplit("_", 1)[1].isdigit()]
-    run_dir = base / f"{env_name}_{max(ids, default=0) + 1}"
-    run_dir.mkdir()
-    return run_dir
+    next_id = max(ids, default=0) + 1
+    while True:  # runs started together race for the same id: mkdir decides, the loser takes the next one
+        run_dir = base / f"{env_name}_{next_id}"
+        try:
+            run_dir.mkdir()
+        except FileExistsError:
+            next_id += 1
+            continue
+        return run_dir
 
 
 def package_versions() -> dict[str, str]:

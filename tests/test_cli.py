@@ -43,14 +43,16 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
     assert list(run.glob("events.out.tfevents.*")), "no TensorBoard events"
     # resume from a checkpoint into a new run directory
     cli("train", *TINY, "-n", "256", "-i", str(run / "checkpoints" / "model_512_steps.zip"), "--num-threads", "1",
-        "--rollout-threads", "1", "--update-workers", "1", cwd=tmp_path)
+        "--rollout-threads", "1", "--update-workers", "1", "-params", "n_epochs:3", cwd=tmp_path)
     resumed = tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_2"
     resumed_args = yaml.safe_load((resumed / "args.yml").read_text())
     assert resumed_args["num_threads"] == 1 and resumed_args["rollout_threads"] == 1
     assert resumed_args["update_workers"] == 1
     from sb3_contrib import RecurrentPPO
 
-    assert RecurrentPPO.load(resumed / "R2H0.zip").num_timesteps >= 512 + 256
+    resumed_model = RecurrentPPO.load(resumed / "R2H0.zip")
+    assert resumed_model.num_timesteps >= 512 + 256
+    assert resumed_model.n_epochs == 3, "a model loaded with -i trains with the entry's hyperparameters"
     # evaluate with other robot/human counts than trained on
     out = cli("evaluate", str(run / "R2H0.zip"), "--robots", "3", "--humans", "6", "--episodes", "3",
               "--format", "json", cwd=tmp_path)

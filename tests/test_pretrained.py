@@ -58,3 +58,16 @@ def test_package_data_ships_every_model_file() -> None:
             assert any(fnmatch.fnmatch(relative, p) and relative.count("/") == p.count("/") for p in patterns), (
                 f"{relative} is not matched by package_data {patterns}"
             )
+
+
+def test_shipped_models_resolve_by_name() -> None:
+    from sb3_multisoc.controllers import make_controller_factory, shipped_models
+
+    shipped = shipped_models()
+    assert "attngraph_r3h5" in shipped
+    for name, path in shipped.items():
+        assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
+        assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
+        assert make_controller_factory(name).args == (str(path),)
+    with pytest.raises(ValueError, match="shipped model"):
+        make_controller_factory("multisoc_nope")

@@ -1,0 +1,236 @@
+"""Ship a trained model: copy it into ``sb3_multisoc/pretrained/<name>/`` with its model card.
+
+The folder gets ``<name>.zip`` and its ``vecnormalize.pkl``, the run's ``config.yml`` and ``evaluations.csv``,
+a learning-curve PNG, ``metrics.json`` and a ``README.md`` (the model card): the zoo entry and the commands,
+the seed, the budget in agent-steps and wall-clock, the machine, and a table of the paper's protocol (1000
+episodes, seed 1000, ORCA humans, deterministic actions) beside the paper's row and ``orca-full`` on the same
+episodes, plus the same on episodes no checkpoint selection saw (``--unseen-seed``).
+
+Usage, from the repository root::
+
+    python scripts/ship_model.py logs/recurrent_ppo/R1H20-cpu_3 multisoc_r1h20 --checkpoint best \\
+        --tests R1H20 R5H20 --n-workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import shutil
+import sys
+from pathlib import Path
+
+import yaml
+
+from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory
+from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.files import atomic_write, atomic_write_text
+
+#: the paper's MultiSoc rows (Tables I and II): (trained on, tested on) -> metrics
+PAPER = {
+    ("R1H20", "R1H20"): {"success_rate": 0.96, "collision_rate": 0.03, "intrusion_ratio": 4.33, "travel_time": 14.70,
+                         "travel_length": 14.79, "reward": 19.07},
+    ("R1H20", "R5H20"): {"success_rate": 0.94, "collision_rate": 0.04, "intrusion_ratio": 3.42, "travel_time": 15.35,
+                         "travel_length": 15.87, "reward": 17.24},
+    ("R1H20", "R6H6"): {"success_rate": 0.81, "collision_rate": 0.02, "intrusion_ratio": 3.98, "travel_time": 16.62,
+                        "travel_length": 20.02, "reward": 5.91},
+    ("R5H20", "R1H20"): {"success_rate": 0.95, "collision_rate": 0.03, "intrusion_ratio": 8.94, "travel_time": 14.33,
+                         "travel_length": 13.82, "reward": 17.67},
+    ("R5H20", "R5H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 6.79, "travel_time": 14.22,
+                         "travel_length": 13.68, "reward": 14.0},
+    ("R5H20", "R10H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 6.95, "travel_time": 14.85,
+                          "travel_length": 14.40, "reward": 12.68},
+    ("R5H20", "R6H6"): {"success_rate": 0.85, "collision_rate": 0.14, "intrusion_ratio": 13.61, "travel_time": 12.8,
+                        "travel_length": 12.28, "reward": -1.85},
+    ("R3H0", "R3H0"): {"success_rate": 0.91, "collision_rate": 0.03, "intrusion_ratio": 1.1, "travel_time": 12.27,
+                       "travel_length": 13.81, "reward": 18.75},
+}
+
+COLUMNS = (("success_rate", "Success", "{:.1%}"), ("collision_rate", "Collision", "{:.1%}"),
+           ("timeout_rate", "Timeout", "{:.1%}"), ("intrusion_ratio", "Intrusion [%]", "{:.2f}"),
+           ("travel_time", "Time [s]", "{:.2f}"), ("travel_length", "Length [m]", "{:.2f}"),
+           ("reward", "Reward", "{:.2f}"))
+
+
+def _row(label: str, test: str, metrics: dict[str, float]) -> str:
+    cells = []
+    for key, _, fmt in COLUMNS:
+        value = metrics.get(key)
+        cells.append("-" if value is None else fmt.format(value))
+    return f"| {label} | {test} | " + " | ".join(cells) + " |"
+
+
+def wall_clock_hours(progress: Path) -> float:
+    """Training hours in ``progress.csv``, summed over the segments of a run continued with ``-i``."""
+    if not progress.is_file():
+        return float("nan")
+    with open(progress) as handle:
+        elapsed = [float(r["time/time_elapsed"]) for r in csv.DictReader(handle) if r.get("time/time_elapsed")]
+    total, last = 0.0, 0.0
+    for value in elapsed:
+        if value < last:  # a new segment starts its clock at 0
+            total += last
+        last = value
+    return (total + last) / 3600
+
+
+def learning_curve(evaluations: Path, out: Path, title: str, references: dict[str, float],
+                   start_steps: int = 0) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(evaluations) as handle:
+        rows = list(csv.DictReader(handle))
+    steps = [(int(r["timesteps"]) - start_steps) / 1e6 for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for key, style in (("success_rate", "o-"), ("collision_rate", "s--"), ("timeout_rate", "^:")):
+        ax.plot(steps, [100 * float(r[key]) for r in rows], style, markersize=3, label=key.split("_")[0])
+    for (label, value), color in zip(references.items(), ("k", "grey", "tab:red"), strict=False):
+        ax.axhline(100 * value, color=color, linewidth=0.8, linestyle="-.", label=label)
+    ax.set_xlabel("agent-steps trained in this run [M]" if start_steps else "agent-steps [M]")
+    ax.set_ylabel("% of robots (periodic evaluations)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    try:
+        atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    finally:
+        plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", type=Path, help="run directory (logs/<algo>/<env>_<id>)")
+    parser.add_argument("name", help="shipped name, e.g. multisoc_r1h20")
+    parser.add_argument("--checkpoint", default="best", help="best, final, resume, or a .zip path in the run")
+    parser.add_argument("--tests", nargs="+", default=None, help="env ids to test on (default: the training env)")
+    parser.add_argument("--human-policy", default="orca")
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--unseen-seed", type=int, default=100000,
+                        help="seed of a second evaluation on episodes no checkpoint selection saw")
+    parser.add_argument("--n-workers", type=int, default=2)
+    parser.add_argument("--status", default="", help="a line on the model's state (e.g. 'training continues')")
+    parser.add_argument("--notes", default="", help="markdown appended to the card")
+    args = parser.parse_args(argv)
+
+    run = args.run
+    run_args = yaml.safe_load((run / "args.yml").read_text())
+    env_id = run_args["env_id"]
+    sources = {
+        "best": (run / "best_model.zip", run / "best_vecnormalize.pkl"),
+        "final": (run / f"{env_id}.zip", run / "vecnormalize.pkl"),
+        "resume": (run / "resume" / "model.zip", run / "resume" / "vecnormalize.pkl"),
+    }
+    model_src, norm_src = sources.get(args.checkpoint,
+                                      (run / args.checkpoint, run / "checkpoints" / "vecnormalize.pkl"))
+    if not model_src.is_file():
+        raise SystemExit(f"{model_src} does not exist")
+    folder = PRETRAINED_DIR / args.name
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(model_src, folder / f"{args.name}.zip")
+    if norm_src.is_file():
+        shutil.copyfile(norm_src, folder / "vecnormalize.pkl")
+    for name in ("config.yml", "evaluations.csv"):
+        if (run / name).is_file():
+            shutil.copyfile(run / name, folder / name)
+
+    from sb3_multisoc.controllers import load_model
+
+    model = load_model(folder / f"{args.name}.zip")
+    n_params = sum(p.numel() for p in model.policy.parameters())
+    steps = int(model.num_timesteps)
+    start_model = run_args.get("trained_agent")
+    start_steps = int(load_model(start_model).num_timesteps) if start_model and str(start_model).endswith(".zip") else 0
+    tests = args.tests or [env_id]
+    results: dict[str, dict[str, dict[str, float]]] = {}
+    for test in tests:
+        overrides = {"human": {"policy": args.human_policy}}
+        for label, seed in (("paper", args.seed), ("unseen", args.unseen_seed)):
+            for controller in (args.name, "orca-full"):
+                result = evaluate(make_controller_factory(controller), test, n_episodes=args.episodes, seed=seed,
+                                  n_workers=args.n_workers, **overrides)
+                results.setdefault(f"{test}/{label}", {})[controller] = result.metrics
+                print(f"{controller} {test} seed {seed}: success {result.metrics['success_rate']:.3f}", flush=True)
+    atomic_write_text(folder / "metrics.json", json.dumps(results, indent=1) + "\n")
+
+    paper_main = PAPER.get((env_id, env_id), {})
+    references = {"orca-full (seed 1000)": results[f"{tests[0]}/paper"]["orca-full"]["success_rate"]}
+    if paper_main:
+        references["paper MultiSoc"] = paper_main["success_rate"]
+    if (folder / "evaluations.csv").is_file():
+        learning_curve(folder / "evaluations.csv", folder / "learning_curve.png",
+                       f"{args.name}: periodic evaluations on {env_id} (100 episodes, seeds 1000-1099)",
+                       references, start_steps)
+    hours = wall_clock_hours(run / "progress.csv")
+    commands = (run / "command.txt").read_text().strip().splitlines()
+    lines = [
+        f"# {args.name}",
+        "",
+        f"{type(model.policy).__name__} ({n_params:,} parameters, `{model.policy.architecture}` sizes) trained "
+        f"with RecurrentPPO on {env_id} ({args.human_policy.upper()} humans that ignore the robots).",
+        "",
+    ]
+    if args.status:
+        lines += [f"**Status:** {args.status}", ""]
+    lines += [
+        "| | |",
+        "|---|---|",
+        f"| zoo entry | `{run_args['env']}` (`zoo_configs/recurrent_ppo.yml`; its settings are in `config.yml`) |",
+        f"| seed | {run_args['seed']} |",
+        f"| budget | {steps:,} agent-steps" + (f", of which {start_steps:,} in the model it started from "
+                                               f"(`{start_model}`)" if start_steps else "") + " |",
+        f"| wall-clock | {hours:.2f} h of training in this run"
+        + (" (plus the starting model's own)" if start_steps else "") + " |",
+        f"| machine | {platform.machine()}, {platform.system()}, CPU only, Python {platform.python_version()} |",
+        f"| checkpoint | `{args.checkpoint}`: "
+        + ("the best of the periodic evaluations (100 episodes, seeds 1000-1099)" if args.checkpoint == "best"
+           else "as named") + " |",
+        "",
+        "Commands of the run, in order (a run continued with `-i <run dir>` appends its command):",
+        "",
+        "```bash",
+        *commands,
+        "```",
+        "",
+        "## Evaluation",
+        "",
+        f"Paper protocol: {args.episodes} episodes, seed {args.seed} (episode `k` uses seed `{args.seed} + k`), "
+        "episode mode, deterministic actions, at most 150 steps. `orca-full` is the built-in ORCA robot taking all "
+        f"of the avoidance, on the same episodes. \"unseen\" repeats it with seed {args.unseen_seed}: the "
+        "best-checkpoint selection saw episodes 1000-1099, which the paper's seed-1000 set contains.",
+        "",
+        "| Model | Test | " + " | ".join(title for _, title, _ in COLUMNS) + " |",
+        "|---|---|" + "---|" * len(COLUMNS),
+    ]
+    for test in tests:
+        for label in ("paper", "unseen"):
+            seed = args.seed if label == "paper" else args.unseen_seed
+            for controller, metrics in results[f"{test}/{label}"].items():
+                lines.append(_row(f"{controller} (seed {seed})", test, metrics))
+        if (env_id, test) in PAPER:
+            lines.append(_row("paper: MultiSoc", test, PAPER[(env_id, test)]))
+    lines += ["", "## Learning curve", "", "![learning curve](learning_curve.png)", ""]
+    if args.notes:
+        lines += [args.notes.strip(), ""]
+    lines += [
+        "## Use",
+        "",
+        "```bash",
+        f"sb3-multisoc evaluate {args.name} --robots 1 --humans 20 --episodes 1000 --seed 1000",
+        "```",
+        "",
+    ]
+    atomic_write_text(folder / "README.md", "\n".join(lines))
+    print(f"shipped {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
