@@ -298,3 +298,14 @@ def test_an_interrupt_inside_a_writer_whose_cleanup_fails_still_reaches_the_call
     with pytest.raises(interrupt):
         atomic_save(Model(), tmp_path / "model_768_steps.zip")
     assert [p.name for p in tmp_path.iterdir()] == ["model_512_steps.zip"]
+
+
+def test_runs_started_together_get_distinct_directories(tmp_path: Path) -> None:
+    """Several trainings launched at once (e.g. one per seed) race for the next run id; none may fail."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from sb3_multisoc.training import next_run_dir
+
+    with ThreadPoolExecutor(8) as pool:
+        dirs = list(pool.map(lambda _: next_run_dir(tmp_path, "recurrent_ppo", "R1H20"), range(16)))
+    assert sorted(int(d.name.rsplit("_", 1)[1]) for d in dirs) == list(range(1, 17))
