@@ -151,7 +151,10 @@ R3H5-attngraph:
 # CPU recipe for R1H20 (docs/RESULTS.md, "Training recipe"): compact MultiSoc, 64 copies (the single-robot
 # copies are cheap: more of them step faster), 2 minibatches of 1600, the copies' time limits staggered, a
 # goal reward of 10 for training only (evaluations keep the paper's reward), VecNormalize on `ego` only
-# (node rows are relative positions in metres, shared by every slot), exploration std 0.6 (log_std -0.5)
+# (node rows are relative positions in metres, shared by every slot), exploration std 0.6 (log_std -0.5),
+# and the Gumbel temperature from 0.05 (the reference code's effective schedule): the paper table's start of
+# 5, annealed over 10% of a 2e7 budget, flattens the Edge-Selector's gradient for 2M steps and learned less
+# than half as fast on 2 seeds
 R1H20-cpu:
   policy: MultiSocPolicy
   env: R1H20
@@ -172,6 +175,8 @@ R1H20-cpu:
   policy_kwargs:
     architecture: compact
     log_std_init: -0.5
+    gumbel_schedule:
+      start: 0.05
   env_kwargs:
     mode: respawn
   train_env_kwargs:
