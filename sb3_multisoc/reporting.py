@@ -70,7 +70,9 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     return out
 
 
-GRID_KEYS = {"title", "description", "episodes", "seed", "max_steps", "models", "trained_on", "conditions", "train"}
+GRID_KEYS = {
+    "title", "description", "episodes", "seed", "max_steps", "models", "trained_on", "conditions", "train", "paper",
+}
 
 
 def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> str:
@@ -90,7 +92,9 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> st
     ``train`` (optional) maps a model label to ``{env, n_timesteps, seed, ...}`` arguments of
     :func:`~sb3_multisoc.training.train`; such a model is trained first when its path does not exist.
     ``trained_on`` (optional) maps a model label to its training condition, shown in a "Trained on" column
-    (as in the paper's Table I). ``title`` and ``description`` (markdown) go above the table in ``out``,
+    (as in the paper's Table I). ``paper`` (optional) maps a condition to ``{row label: metrics}`` rows
+    quoted from a paper (rates and the intrusion ratio as fractions; missing metrics print as ``-``), shown
+    after that condition's evaluated rows. ``title`` and ``description`` (markdown) go above the table in ``out``,
     followed by the command that produced it.
     """
     spec = yaml.safe_load(Path(grid_file).read_text()) or {}
@@ -115,7 +119,13 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> st
     from .controllers import make_controller_factory
 
     trained_on = {str(k): str(v) for k, v in (spec.get("trained_on") or {}).items()}
-    unknown_labels = set(trained_on) - set(models)
+    paper = dict(spec.get("paper") or {})
+    unknown_conditions = set(paper) - set(conditions)
+    if unknown_conditions:
+        raise ValueError(f"paper entries {sorted(unknown_conditions)} are not conditions; conditions: "
+                         f"{sorted(conditions)}")
+    quoted_labels = {str(label) for rows in paper.values() for label in dict(rows or {})}
+    unknown_labels = set(trained_on) - set(models) - quoted_labels
     if unknown_labels:
         raise ValueError(f"trained_on entries {sorted(unknown_labels)} are not models; models: {sorted(models)}")
     lines = []
@@ -140,6 +150,13 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> st
             lines.append(cells + format_row(result.metrics))
             if out is not None:  # rewrite after every row: a long grid that is stopped keeps what it did
                 atomic_write_text(Path(out), preamble + "\n".join(lines) + "\n")
+        for label, quoted in (paper.get(condition) or {}).items():
+            cells = f"| {condition} ({human_policy}) | {label} "
+            if trained_on:
+                cells += f"| {trained_on.get(label, '-')} "
+            lines.append(cells + format_row({k: float(v) for k, v in dict(quoted).items()}))
+        if out is not None:
+            atomic_write_text(Path(out), preamble + "\n".join(lines) + "\n")
     return "\n".join(lines)
 
 

@@ -28,28 +28,29 @@ from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory
 from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.files import atomic_write, atomic_write_text
 
-#: the paper's MultiSoc rows (Tables I and II): (trained on, tested on) -> metrics
+#: the paper's MultiSoc rows (Tables I and II): (trained on, tested on) -> metrics (rates and the intrusion
+#: ratio as fractions, as sb3_multisoc.evaluation reports them; the paper prints the intrusion ratio in %)
 PAPER = {
-    ("R1H20", "R1H20"): {"success_rate": 0.96, "collision_rate": 0.03, "intrusion_ratio": 4.33, "travel_time": 14.70,
+    ("R1H20", "R1H20"): {"success_rate": 0.96, "collision_rate": 0.03, "intrusion_ratio": 0.0433, "travel_time": 14.70,
                          "travel_length": 14.79, "reward": 19.07},
-    ("R1H20", "R5H20"): {"success_rate": 0.94, "collision_rate": 0.04, "intrusion_ratio": 3.42, "travel_time": 15.35,
+    ("R1H20", "R5H20"): {"success_rate": 0.94, "collision_rate": 0.04, "intrusion_ratio": 0.0342, "travel_time": 15.35,
                          "travel_length": 15.87, "reward": 17.24},
-    ("R1H20", "R6H6"): {"success_rate": 0.81, "collision_rate": 0.02, "intrusion_ratio": 3.98, "travel_time": 16.62,
+    ("R1H20", "R6H6"): {"success_rate": 0.81, "collision_rate": 0.02, "intrusion_ratio": 0.0398, "travel_time": 16.62,
                         "travel_length": 20.02, "reward": 5.91},
-    ("R5H20", "R1H20"): {"success_rate": 0.95, "collision_rate": 0.03, "intrusion_ratio": 8.94, "travel_time": 14.33,
+    ("R5H20", "R1H20"): {"success_rate": 0.95, "collision_rate": 0.03, "intrusion_ratio": 0.0894, "travel_time": 14.33,
                          "travel_length": 13.82, "reward": 17.67},
-    ("R5H20", "R5H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 6.79, "travel_time": 14.22,
+    ("R5H20", "R5H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 0.0679, "travel_time": 14.22,
                          "travel_length": 13.68, "reward": 14.0},
-    ("R5H20", "R10H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 6.95, "travel_time": 14.85,
+    ("R5H20", "R10H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 0.0695, "travel_time": 14.85,
                           "travel_length": 14.40, "reward": 12.68},
-    ("R5H20", "R6H6"): {"success_rate": 0.85, "collision_rate": 0.14, "intrusion_ratio": 13.61, "travel_time": 12.8,
+    ("R5H20", "R6H6"): {"success_rate": 0.85, "collision_rate": 0.14, "intrusion_ratio": 0.1361, "travel_time": 12.8,
                         "travel_length": 12.28, "reward": -1.85},
-    ("R3H0", "R3H0"): {"success_rate": 0.91, "collision_rate": 0.03, "intrusion_ratio": 1.1, "travel_time": 12.27,
+    ("R3H0", "R3H0"): {"success_rate": 0.91, "collision_rate": 0.03, "intrusion_ratio": 0.0110, "travel_time": 12.27,
                        "travel_length": 13.81, "reward": 18.75},
 }
 
 COLUMNS = (("success_rate", "Success", "{:.1%}"), ("collision_rate", "Collision", "{:.1%}"),
-           ("timeout_rate", "Timeout", "{:.1%}"), ("intrusion_ratio", "Intrusion [%]", "{:.2f}"),
+           ("timeout_rate", "Timeout", "{:.1%}"), ("intrusion_ratio", "Intrusion", "{:.1%}"),
            ("travel_time", "Time [s]", "{:.2f}"), ("travel_length", "Length [m]", "{:.2f}"),
            ("reward", "Reward", "{:.2f}"))
 

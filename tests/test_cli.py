@@ -82,11 +82,13 @@ def test_grid_writes_a_markdown_table(tmp_path: Path) -> None:
     grid = tmp_path / "grid.yml"
     grid.write_text(yaml.safe_dump({
         "title": "Tiny grid", "description": "Two conditions.", "episodes": 2, "seed": 1000,
-        "models": {"goal": "goal", "orca": "orca"}, "trained_on": {"orca": "nothing"},
+        "models": {"goal": "goal", "orca": "orca"}, "trained_on": {"orca": "nothing", "paper: X": "R1H20"},
         "conditions": {"R1H4": {"robots": 1, "humans": 4}, "R2H0": {"robots": 2, "humans": 0}},
+        "paper": {"R2H0": {"paper: X": {"success_rate": 0.96, "intrusion_ratio": 0.0433}}},
     }))
     out = cli("grid", str(grid), "--out", str(tmp_path / "table.md"), cwd=tmp_path)
     text = (tmp_path / "table.md").read_text()
+    assert text.rstrip().endswith("| R2H0 (orca) | paper: X | R1H20 | 96.0% | - | - | 4.3% | - | - | - | - | - |")
     assert text.count("| R1H4 (orca) |") == 2 and "| R2H0 (orca) | goal | - |" in text
     assert "| R1H4 (orca) | orca | nothing |" in text and "| Test | Model | Trained on | Success |" in text
     assert "# Tiny grid" in text and "Two conditions." in text
