@@ -63,6 +63,12 @@ def _row(label: str, test: str, metrics: dict[str, float]) -> str:
     return f"| {label} | {test} | " + " | ".join(cells) + " |"
 
 
+def sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def wall_clock_hours(progress: Path) -> float:
     """Training hours in ``progress.csv``, summed over the segments of a run continued with ``-i``."""
     if not progress.is_file():
@@ -226,6 +232,17 @@ def main(argv: list[str] | None = None) -> int:
         "```bash",
         f"sb3-multisoc evaluate {args.name} --robots 1 --humans 20 --episodes 1000 --seed 1000",
         "```",
+        "",
+        "## Files",
+        "",
+        "Loading a model runs code from it: an SB3 `.zip` holds cloudpickled objects and `vecnormalize.pkl` is a "
+        "pickle. Load only files you trust; these are the SHA-256 digests of the files as shipped "
+        "(`tests/test_pretrained.py` checks them).",
+        "",
+        "| file | SHA-256 |",
+        "|---|---|",
+        *(f"| `{path.name}` | `{sha256(path)}` |" for path in sorted(folder.iterdir())
+          if path.is_file() and path.name != "README.md"),
         "",
     ]
     atomic_write_text(folder / "README.md", "\n".join(lines))

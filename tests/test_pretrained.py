@@ -71,3 +71,17 @@ def test_shipped_models_resolve_by_name() -> None:
         assert make_controller_factory(name).args == (str(path),)
     with pytest.raises(ValueError, match="shipped model"):
         make_controller_factory("multisoc_nope")
+
+
+def test_model_cards_list_the_digests_of_their_files() -> None:
+    """Every model card names the SHA-256 of each shipped file (loading a pickle runs it: users can check)."""
+    import hashlib
+    import re
+
+    cards = sorted(PRETRAINED.glob("*/README.md"))
+    for card in cards:
+        listed = dict(re.findall(r"^\| `([^`]+)` \| `([0-9a-f]{64})` \|$", card.read_text(), flags=re.M))
+        files = {p.name for p in card.parent.iterdir() if p.is_file() and p.name != "README.md"}
+        assert set(listed) == files, f"{card}: lists {sorted(listed)}, folder has {sorted(files)}"
+        for name, digest in listed.items():
+            assert hashlib.sha256((card.parent / name).read_bytes()).hexdigest() == digest, f"{card.parent / name}"
