@@ -83,6 +83,44 @@ def wall_clock_hours(progress: Path) -> float:
     return (total + last) / 3600
 
 
+def hours_at(progress: Path, steps: int) -> float:
+    """Training hours (over all segments) when the run reached ``steps`` agent-steps."""
+    if not progress.is_file():
+        return float("nan")
+    with open(progress) as handle:
+        rows = [r for r in csv.DictReader(handle) if r.get("time/time_elapsed") and r.get("time/total_timesteps")]
+    total, last = 0.0, 0.0
+    for row in rows:
+        value = float(row["time/time_elapsed"])
+        if value < last:
+            total += last
+        last = value
+        if float(row["time/total_timesteps"]) >= steps:
+            return (total + value) / 3600
+    return float("nan")
+
+
+def milestones(evaluations: Path, progress: Path, threshold: float = 0.9) -> list[str]:
+    """Card lines: agent-steps and hours to the first periodic evaluation at ``threshold`` and to the best."""
+    if not evaluations.is_file():
+        return []
+    with open(evaluations) as handle:
+        rows = [(int(r["timesteps"]), float(r["success_rate"])) for r in csv.DictReader(handle)]
+    if not rows:
+        return []
+    out = []
+    first = next(((t, v) for t, v in rows if v >= threshold), None)
+    if first is None:
+        out.append(f"| first periodic evaluation >= {threshold:.0%} | not reached |")
+    else:
+        out.append(f"| first periodic evaluation >= {threshold:.0%} | {first[0]:,} agent-steps, "
+                   f"{hours_at(progress, first[0]):.2f} h ({first[1]:.0%}) |")
+    best = max(rows, key=lambda item: item[1])
+    out.append(f"| best periodic evaluation | {best[1]:.0%} at {best[0]:,} agent-steps, "
+               f"{hours_at(progress, best[0]):.2f} h |")
+    return out
+
+
 def learning_curve(evaluations: Path, out: Path, title: str, references: dict[str, float],
                    start_steps: int = 0) -> None:
     import matplotlib
@@ -196,6 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         f"| wall-clock | {hours:.2f} h of training in this run"
         + (" (plus the starting model's own)" if start_steps else "") + " |",
         f"| machine | {platform.machine()}, {platform.system()}, CPU only, Python {platform.python_version()} |",
+        *milestones(folder / "evaluations.csv", run / "progress.csv"),
         f"| checkpoint | `{args.checkpoint}`: "
         + ("the best of the periodic evaluations (100 episodes, seeds 1000-1099)" if args.checkpoint == "best"
            else "as named") + " |",
