@@ -141,7 +141,7 @@ def learning_curve(evaluations: Path, out: Path, title: str, references: dict[st
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     try:
         atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         references["paper MultiSoc"] = paper_main["success_rate"]
     if (folder / "evaluations.csv").is_file():
         learning_curve(folder / "evaluations.csv", folder / "learning_curve.png",
-                       f"{args.name}: periodic evaluations on {env_id} (100 episodes, seeds 1000-1099)",
+                       f"{args.name}: periodic evaluations on {env_id} (seeds 1000+)",
                        references, start_steps)
     hours = wall_clock_hours(run / "progress.csv")
     commands = (run / "command.txt").read_text().strip().splitlines()
