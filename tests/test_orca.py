@@ -14,9 +14,11 @@ import pytest
 from multicrowdnav.humans import orca
 from multicrowdnav.humans.orca import orca_velocities
 
-FIXTURE = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "rvo2_circle20.npz"
+#: RVO2's own run of the scenario, shipped with the tests (``tests/data/make_rvo2_reference.py`` remakes it
+#: from the pyrvo wheel, bit for bit: ``test_shipped_reference_is_rvo2s_run``)
+FIXTURE = Path(__file__).resolve().parent / "data" / "rvo2_circle20.npz"
 
-# Parameters of the fixture run (see rvo2_circle20.md).
+# Parameters of the fixture run (see tests/data/make_rvo2_reference.py).
 DT = 0.25
 NEIGHBOR_DIST = 10.0
 MAX_NEIGHBORS = 10
@@ -27,10 +29,25 @@ MAX_SPEED = 1.0
 
 @pytest.fixture(scope="module")
 def circle() -> dict[str, np.ndarray]:
-    if not FIXTURE.exists():
-        pytest.skip(f"RVO2 reference fixture not found at {FIXTURE} (shared/ must sit beside the repo)")
     with np.load(FIXTURE) as data:
         return {key: data[key] for key in data.files}
+
+
+def test_shipped_reference_is_rvo2s_run(circle: dict[str, np.ndarray]) -> None:
+    """The shipped reference is what RVO2 (the pyrvo wheel) computes for the scenario today, bit for bit."""
+    pytest.importorskip("pyrvo")
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_rvo2_reference", FIXTURE.with_name("make_rvo2_reference.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    fresh = module.run()
+    assert sorted(fresh) == sorted(circle)
+    for key, value in fresh.items():
+        if value.dtype.kind == "U":
+            assert list(value) == list(circle[key]), key
+        else:
+            np.testing.assert_array_equal(value, circle[key], err_msg=key)
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
