@@ -63,7 +63,8 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The same tiny training run twice, and once more with its copies in 2 worker processes."""
     root = tmp_path_factory.mktemp("train")
     out: dict[str, Path] = {}
-    for name, extra in (("a", []), ("b", []), ("cpus", ["--num-cpus", "2"])):
+    # "initial": the same command with a budget of 0, i.e. the seeded initialisation the others start from
+    for name, extra in (("a", []), ("b", []), ("cpus", ["--num-cpus", "2"]), ("initial", ["-n", "0"])):
         cli("train", *TINY, "-f", str(root / name), *extra, cwd=root)
         out[name] = root / name / "recurrent_ppo" / "R2H0-tiny_1" / "R2H0.zip"
         assert out[name].is_file()
@@ -78,27 +79,32 @@ def _state(path: Path):
     return RecurrentPPO.load(path, device="cpu")
 
 
-def _assert_same_parameters(first: Path, second: Path) -> None:
+def _assert_same_parameters(first: Path, second: Path, initial: Path) -> None:
     import torch
 
     a, b = _state(first), _state(second)
-    assert a.num_timesteps == b.num_timesteps
+    assert a.num_timesteps == b.num_timesteps >= 256
     sa, sb = a.policy.state_dict(), b.policy.state_dict()
     assert sa.keys() == sb.keys()
     different = [k for k in sa if not torch.equal(sa[k], sb[k])]
     assert not different, f"parameters differ: {different}"
-    # and the optimiser moved them: not trivially equal to a fresh initialisation
-    assert a.num_timesteps >= 256
+    # and the optimiser moved them: equal runs are not merely the seeded initialisation, untrained
+    start = _state(initial)
+    assert start.num_timesteps == 0
+    s0 = start.policy.state_dict()
+    moved = [k for k in sa if sa[k].is_floating_point() and not torch.equal(sa[k], s0[k])]
+    weights = [k for k in sa if k.endswith("weight")]
+    assert set(weights) <= set(moved), f"not trained: {sorted(set(weights) - set(moved))}"
 
 
 @pytest.mark.slow
 def test_training_with_the_same_seed_gives_identical_parameters(trained: dict[str, Path]) -> None:
-    _assert_same_parameters(trained["a"], trained["b"])
+    _assert_same_parameters(trained["a"], trained["b"], trained["initial"])
 
 
 @pytest.mark.slow
 def test_training_with_worker_processes_gives_the_same_parameters(trained: dict[str, Path]) -> None:
-    _assert_same_parameters(trained["a"], trained["cpus"])
+    _assert_same_parameters(trained["a"], trained["cpus"], trained["initial"])
 
 
 @pytest.mark.slow
