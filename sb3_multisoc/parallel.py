@@ -40,8 +40,6 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 __all__ = ["ParallelUpdateCallback", "UpdateWorkers", "attached_workers", "balanced_bounds", "sequence_costs"]
 
-#: policy -> its attached workers (a weak map: nothing keeps a policy or its processes alive)
-_ATTACHED: weakref.WeakKeyDictionary[th.nn.Module, UpdateWorkers] = weakref.WeakKeyDictionary()
 #: policy -> started workers, attached or not, reused by the next ``learn`` on the same policy
 _STARTED: weakref.WeakKeyDictionary[th.nn.Module, UpdateWorkers] = weakref.WeakKeyDictionary()
 
@@ -102,8 +100,9 @@ def balanced_bounds(costs: th.Tensor, n_parts: int, min_per_part: int = 1) -> li
 
 
 def attached_workers(policy: th.nn.Module) -> UpdateWorkers | None:
-    """The :class:`UpdateWorkers` serving ``policy``'s gradient-enabled ``evaluate_actions``, if any."""
-    return _ATTACHED.get(policy)
+    """The :class:`UpdateWorkers` serving ``policy``'s gradient-enabled ``evaluate_actions``, if any (the
+    policy's ``update_workers``)."""
+    return getattr(policy, "update_workers", None)
 
 
 def _constant_schedule(_: float) -> float:
@@ -467,10 +466,10 @@ class ParallelUpdateCallback(BaseCallback):
                 workers.close()
             workers = UpdateWorkers(policy, self.n_workers)
             _STARTED[policy] = workers
-        _ATTACHED[policy] = workers
+        policy.update_workers = workers
 
     def _on_training_end(self) -> None:
-        _ATTACHED.pop(self.model.policy, None)
+        self.model.policy.update_workers = None
 
     def _on_step(self) -> bool:
         return True

@@ -28,7 +28,6 @@ from torch import nn
 
 from .kernels import kernels_enabled
 from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
-from .parallel import attached_workers
 from .rnn import gru_sequence, gru_sequence_applies
 
 #: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
@@ -275,6 +274,9 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
             self.lstm_actor = nn.GRU(self.features_dim, sizes["rnn_hidden"], num_layers=1)
         # the parent built the optimizer before the swap: rebuild it so the new RNN is trained
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        #: worker processes that share the gradient-enabled evaluate_actions of PPO minibatches
+        #: (:class:`~sb3_multisoc.parallel.UpdateWorkers`, set by ParallelUpdateCallback during learn), or None
+        self.update_workers: Any = None
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
         return {}
@@ -417,7 +419,7 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
     def evaluate_actions(
         self, obs: th.Tensor, actions: th.Tensor, lstm_states: RNNStates, episode_starts: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        workers = attached_workers(self)
+        workers = self.update_workers
         if workers is not None and th.is_grad_enabled():
             # a PPO minibatch shared with worker processes (ParallelUpdateCallback)
             return workers.evaluate_actions(self, obs, actions, lstm_states, episode_starts)

@@ -12,6 +12,7 @@ import yaml
 
 from .evaluation import evaluate
 from .files import atomic_write, atomic_write_text
+from .tables import TABLE_COLUMNS, format_row, table_header
 
 #: the shipped demo model (trained by ``benchmarks/train_demo_model.py``), if present
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
@@ -115,7 +116,6 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> st
 
             run_dir = train(**{"verbose": 0, **dict(train_spec)})
             models[label] = str(next(run_dir.glob("R*H*.zip")))
-    from .cli import TABLE_COLUMNS, format_row
     from .controllers import make_controller_factory
 
     trained_on = {str(k): str(v) for k, v in (spec.get("trained_on") or {}).items()}
@@ -178,7 +178,6 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
     :param seed: evaluation seed
     :param episodes: evaluation episodes
     """
-    from .cli import format_row, table_header
     from .controllers import GoalSeekingController, ModelController
 
     spec = yaml.safe_load((PRETRAINED_DIR / "demo.yml").read_text()) if (PRETRAINED_DIR / "demo.yml").is_file() else {}

@@ -14,7 +14,6 @@ from sb3_contrib import RecurrentPPO
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
 from sb3_multisoc.buffers import BatchedSequencesCallback
 from sb3_multisoc.parallel import (
-    _ATTACHED,
     SEQUENCE_STEP_COST,
     ParallelUpdateCallback,
     UpdateWorkers,
@@ -44,11 +43,11 @@ def minibatch(model: RecurrentPPO):
 def attached(policy, n_workers: int = 1) -> Iterator[UpdateWorkers]:
     """Workers attached to ``policy`` within the block, stopped after it."""
     workers = UpdateWorkers(policy, n_workers)
-    _ATTACHED[policy] = workers
+    policy.update_workers = workers
     try:
         yield workers
     finally:
-        _ATTACHED.pop(policy, None)
+        policy.update_workers = None
         workers.close()
 
 
