@@ -148,7 +148,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
+def cmd_train(args: argparse.Namespace) -> int:
     from .training import train
     from .zoo import parse_pairs
 
@@ -174,7 +174,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         time_limit=args.time_limit,
         stop_at=args.stop_at,
         verbose=args.verbose,
-        argv=list(argv),
+        argv=list(args.argv),
     )
     return 0
 
@@ -202,10 +202,37 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version() -> str:
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("sb3-multisoc")
+    except importlib.metadata.PackageNotFoundError:  # a source tree that is not installed
+        return "unknown (not installed)"
+
+
+def cmd_configs(args: argparse.Namespace) -> int:
+    from .zoo import list_entries
+
+    for name, env_id, params in list_entries(args.algo, args.conf):
+        budget = params.get("n_timesteps")
+        policy_kwargs = params.get("policy_kwargs") or {}
+        env_id = "any" if name == "default" else env_id
+        print(f"{name:<18} env={env_id:<7} policy={params.get('policy', '-')}"
+              f" architecture={policy_kwargs.get('architecture', '-')}"
+              f" n_timesteps={'-' if budget is None else f'{float(budget):.3g}'} n_envs={params.get('n_envs', '-')}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-multisoc", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
+    co = sub.add_parser("configs", help="list the entries of the zoo YAML file, one line each")
+    co.set_defaults(func=cmd_configs)
+    co.add_argument("--algo", default="recurrent_ppo")
+    co.add_argument("-conf", "--conf-file", dest="conf", default=None, help="a YAML file of your own")
 
     def scene(p: argparse.ArgumentParser, episodes: bool) -> None:
         p.add_argument("model", help="a .zip model, a shipped model's name (e.g. multisoc_r1h20) or a built-in "
@@ -226,14 +253,17 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--no-save", action="store_true", help="do not write the CSV/JSON files")
 
     ev = sub.add_parser("evaluate", help="the paper's test protocol; prints the row of its tables")
+    ev.set_defaults(func=cmd_evaluate)
     scene(ev, episodes=True)
 
     rd = sub.add_parser("render", help="render one episode to .gif or .mp4")
+    rd.set_defaults(func=cmd_render)
     scene(rd, episodes=False)
     rd.add_argument("--out", default="episode.gif")
     rd.add_argument("--fps", type=float, default=8.0)
 
     tr = sub.add_parser("train", help="train with a zoo-style YAML config")
+    tr.set_defaults(func=cmd_train)
     tr.add_argument("--algo", default="recurrent_ppo")
     tr.add_argument("--env", default="R5H20", help="env id or entry of the YAML file")
     tr.add_argument("-conf", "--conf-file", dest="conf", default=None,
@@ -265,15 +295,18 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--verbose", type=int, default=1)
 
     pl = sub.add_parser("plot", help="learning curves of a run as a PNG")
+    pl.set_defaults(func=cmd_plot)
     pl.add_argument("run", help="run directory (logs/<algo>/<env>_<id>)")
     pl.add_argument("--out", default=None, help="PNG path (default <run>/learning_curves.png)")
 
     gr = sub.add_parser("grid", help="evaluate (and optionally train) a grid of conditions; markdown table")
+    gr.set_defaults(func=cmd_grid)
     gr.add_argument("grid", help="grid YAML file")
     gr.add_argument("--out", default=None, help="markdown file to write")
     gr.add_argument("--n-workers", type=_positive_int, default=1)
 
     de = sub.add_parser("demo", help="the built-in default: evaluate (or quickly train) a model, table and GIF")
+    de.set_defaults(func=cmd_demo)
     de.add_argument("--out", default="demo_episode.gif")
     de.add_argument("--seed", type=int, default=1000)
     de.add_argument("--episodes", type=_positive_int, default=50)
@@ -284,19 +317,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = argv  # train records its command line
     try:
-        if args.command == "evaluate":
-            return cmd_evaluate(args)
-        if args.command == "render":
-            return cmd_render(args)
-        if args.command == "train":
-            return cmd_train(args, argv)
-        if args.command == "plot":
-            return cmd_plot(args)
-        if args.command == "grid":
-            return cmd_grid(args)
-        if args.command == "demo":
-            return cmd_demo(args)
+        return args.func(args)
     except ValueError as error:
         parser.exit(2, f"sb3-multisoc {args.command}: error: {error}\n")
     except KeyboardInterrupt as interrupt:

@@ -35,8 +35,13 @@ ZOO_KEYS = {
     "env", "frame_stack",
 }
 
-#: the directory of the YAML files shipped with the project (beside the package in a source checkout)
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: the directory of the YAML files shipped with the project: inside the installed package, or at the top of a
+#: source checkout (setup.cfg installs ``zoo_configs/`` as ``sb3_multisoc/zoo_configs/``)
+CONFIG_DIR = next(
+    (path for path in (Path(__file__).resolve().parent / "zoo_configs",
+                       Path(__file__).resolve().parent.parent / "zoo_configs") if path.is_dir()),
+    Path(__file__).resolve().parent / "zoo_configs",
+)
 
 
 def resolve(path: str) -> Any:
@@ -115,6 +120,17 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     validate_keys(algo, params, where=f"{path.name}:{entry}")
     env_id = str(params.pop("env", entry))
     return env_id, params
+
+
+def list_entries(algo: str, config_file: str | Path | None = None) -> list[tuple[str, str, dict[str, Any]]]:
+    """Every entry of the algorithm's YAML file as ``(name, env_id, hyperparams)``, in file order."""
+    path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
+    if not path.is_file():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    table = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(table, Mapping):
+        raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
+    return [(name, *load_hyperparams(algo, name, path)) for name in table]
 
 
 def validate_keys(algo: str, params: Mapping[str, Any], where: str = "hyperparams") -> None:

@@ -172,3 +172,27 @@ def test_schedules() -> None:
     assert parse_schedule(0.1) == 0.1
     with pytest.raises(ValueError, match="lin_"):
         parse_schedule("lin_fast")
+
+
+def test_version_and_configs_listing(tmp_path: Path) -> None:
+    import importlib.metadata
+
+    out = cli("--version", cwd=tmp_path)
+    assert out.stdout.strip() == f"sb3-multisoc {importlib.metadata.version('sb3-multisoc')}"
+    listing = cli("configs", cwd=tmp_path).stdout.splitlines()
+    entries = list(yaml.safe_load((CONFIG_DIR / "recurrent_ppo.yml").read_text()))
+    assert [line.split()[0] for line in listing] == entries
+    assert any(line.startswith("R1H20-cpu ") and "env=R1H20" in line and "n_envs=64" in line for line in listing)
+
+
+def test_zoo_configs_install_with_the_package() -> None:
+    """setup.cfg installs zoo_configs/ as sb3_multisoc/zoo_configs/ (found from any directory once installed)."""
+    import configparser
+
+    config = configparser.ConfigParser()
+    config.read(Path(__file__).parents[1] / "setup.cfg")
+    package_dir = dict(line.split(" = ") for line in config["options"]["package_dir"].strip().splitlines()
+                       if " = " in line)
+    assert package_dir["sb3_multisoc.zoo_configs"] == "zoo_configs"
+    assert "sb3_multisoc.zoo_configs" in config["options"]["packages"].split()
+    assert config["options.package_data"]["sb3_multisoc.zoo_configs"].strip() == "*.yml"
