@@ -84,6 +84,21 @@ def _check_n_head(model: str, n_head: int | None) -> None:
         raise ValueError(f"--n-head {n_head} does not match the model, trained with n_head={trained}")
 
 
+def results_dir(model: str, out_dir: str | None) -> Path:
+    """Where ``evaluate`` writes: ``out_dir`` if given; else beside a model file of the user's (a run
+    directory); else ``./evaluations`` (built-in controllers, shipped models, and any model inside an installed
+    package: nothing is written into the package or site-packages)."""
+    if out_dir is not None:
+        return Path(out_dir)
+    if model.endswith(".zip"):
+        parent = Path(model).resolve().parent
+        package = Path(__file__).resolve().parent
+        installed = {"site-packages", "dist-packages"} & set(parent.parts)
+        if not installed and parent != package and package not in parent.parents:
+            return parent
+    return Path("evaluations")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .controllers import make_controller_factory
     from .evaluation import evaluate
@@ -93,8 +108,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
                       **_env_overrides(args))
     metrics = result.metrics
-    # beside a model file the user named; under --out-dir for built-ins and shipped models (never the package)
-    out_dir = Path(args.model).parent if args.model.endswith(".zip") else Path(args.out_dir)
+    out_dir = results_dir(args.model, args.out_dir)
     stem = f"eval_{Path(args.model).stem}_{_env_id(args)}_{args.human_policy.replace('+', '-')}_seed{args.seed}"
     if not args.no_save:
         from .files import atomic_write, atomic_write_text
@@ -249,7 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--n-head", type=_positive_int, default=None,
                            help="check that the model was trained with this Edge-Selector density")
             p.add_argument("--format", choices=FORMATS, default="table", help="what goes to stdout")
-            p.add_argument("--out-dir", default="evaluations", help="where results of built-in controllers go")
+            p.add_argument("--out-dir", default=None,
+                           help="where the CSV and JSON go (default: beside a model file of yours, else ./evaluations)")
             p.add_argument("--no-save", action="store_true", help="do not write the CSV/JSON files")
 
     ev = sub.add_parser("evaluate", help="the paper's test protocol; prints the row of its tables")

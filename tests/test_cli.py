@@ -196,3 +196,18 @@ def test_zoo_configs_install_with_the_package() -> None:
     assert package_dir["sb3_multisoc.zoo_configs"] == "zoo_configs"
     assert "sb3_multisoc.zoo_configs" in config["options"]["packages"].split()
     assert config["options.package_data"]["sb3_multisoc.zoo_configs"].strip() == "*.yml"
+
+
+def test_evaluate_never_writes_into_the_package(tmp_path: Path) -> None:
+    """A shipped model, named by path or by name, is evaluated into ./evaluations, not beside itself."""
+    import sb3_multisoc
+
+    package = Path(sb3_multisoc.__file__).parent
+    before = {p for p in package.rglob("*") if p.is_file()}
+    shipped = package / "pretrained" / "attngraph_r3h5" / "attngraph_r3h5.zip"
+    for model in (str(shipped), "attngraph_r3h5"):
+        cli("evaluate", model, "--robots", "1", "--humans", "2", "--episodes", "1", "--max-steps", "5", cwd=tmp_path)
+    assert {p for p in package.rglob("*") if p.is_file() and "__pycache__" not in p.parts} == {
+        p for p in before if "__pycache__" not in p.parts}
+    assert sorted(p.name for p in (tmp_path / "evaluations").iterdir()) == [
+        "eval_attngraph_r3h5_R1H2_orca_seed1000.csv", "eval_attngraph_r3h5_R1H2_orca_seed1000.json"]
