@@ -103,7 +103,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .controllers import make_controller_factory
     from .evaluation import evaluate
 
-    factory = make_controller_factory(args.model)
+    factory = make_controller_factory(args.model, args.device)
     _check_n_head(args.model, args.n_head)
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
                       **_env_overrides(args))
@@ -143,7 +143,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     from .controllers import make_controller_factory
 
-    controller = make_controller_factory(args.model)()
+    controller = make_controller_factory(args.model, args.device)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
     controller.reset(env.possible_agents)
@@ -187,6 +187,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         update_workers=args.update_workers,
         time_limit=args.time_limit,
         stop_at=args.stop_at,
+        device=args.device,
         verbose=args.verbose,
         argv=list(args.argv),
     )
@@ -257,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=1000)
         p.add_argument("--max-steps", type=_positive_int, default=150)
         p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V", help="other env config overrides")
+        p.add_argument("--device", default="cpu", help="device of a .zip model: cpu (default), cuda[:N] or auto")
         if episodes:
             p.add_argument("--episodes", type=_positive_int, default=1000)
             p.add_argument("--n-workers", type=_positive_int, default=1, help="processes (same results)")
@@ -307,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--update-workers", type=_non_negative_int, default=0,
                     help="worker processes sharing each PPO minibatch (graph policies; 0: none). On 2 cores: "
                     "--update-workers 1 --num-threads 1")
+    tr.add_argument("--device", default="auto", help="auto (cuda when available), cpu or cuda[:N]")
     tr.add_argument("--verbose", type=int, default=1)
 
     pl = sub.add_parser("plot", help="learning curves of a run as a PNG")

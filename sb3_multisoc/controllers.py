@@ -32,9 +32,10 @@ class ModelController:
         self.recurrent = hasattr(model.policy, "lstm_hidden_state_shape")
 
     @classmethod
-    def from_path(cls, path: str | Path, deterministic: bool = True) -> ModelController:
-        """Load a ``.zip`` saved by RecurrentPPO (or PPO) and wrap it, with the ``vecnormalize.pkl`` beside
-        it (``best_vecnormalize.pkl`` for ``best_model.zip``) when there is one."""
+    def from_path(cls, path: str | Path, deterministic: bool = True, device: str = "cpu") -> ModelController:
+        """Load a ``.zip`` saved by RecurrentPPO (or PPO) onto ``device`` and wrap it, with the
+        ``vecnormalize.pkl`` beside it (``best_vecnormalize.pkl`` for ``best_model.zip``) when there is one.
+        Both files run code when loaded: load only files you trust."""
         path = Path(path)
         stats = path.parent / ("best_vecnormalize.pkl" if path.stem == "best_model" else "vecnormalize.pkl")
         normalizer = None
@@ -44,7 +45,7 @@ class ModelController:
             with open(stats, "rb") as handle:
                 normalizer = pickle.load(handle)
             normalizer.training = False
-        return cls(load_model(path), deterministic, normalizer)
+        return cls(load_model(path, device), deterministic, normalizer)
 
     def reset(self, agents: Sequence[str]) -> None:
         self._index = {agent: i for i, agent in enumerate(agents)}
@@ -94,11 +95,40 @@ BUILTIN_CONTROLLERS: dict[str, Callable[[], Any]] = {
 }
 
 
-def load_model(path: str | Path) -> Any:
-    """Load an SB3 ``.zip``; the algorithm is read from the file (RecurrentPPO or PPO).
+def resolve_device(device: str = "auto") -> str:
+    """Check a ``--device`` value (SB3's convention: ``auto`` is ``cuda`` when available, else ``cpu``).
 
-    :raises ValueError: when the file is missing, truncated or not an SB3 model
+    :param device: ``auto``, ``cpu``, ``cuda`` or ``cuda:N``
+    :return: the device to use
+    :raises ValueError: for another value, or a CUDA device that this machine does not have
     """
+    import torch as th
+
+    if device == "auto":
+        return "cuda" if th.cuda.is_available() else "cpu"
+    try:
+        parsed = th.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"device={device!r} is not a device; allowed: auto, cpu, cuda, cuda:N") from error
+    if parsed.type not in ("cpu", "cuda"):
+        raise ValueError(f"device={device!r} is not supported; allowed: auto, cpu, cuda, cuda:N")
+    if parsed.type == "cuda":
+        if not th.cuda.is_available():
+            raise ValueError(f"device={device!r}: this machine has no CUDA device (use auto or cpu)")
+        if parsed.index is not None and parsed.index >= th.cuda.device_count():
+            raise ValueError(f"device={device!r}: there are {th.cuda.device_count()} CUDA devices")
+    return str(parsed)
+
+
+def load_model(path: str | Path, device: str = "cpu") -> Any:
+    """Load an SB3 ``.zip`` onto ``device``; the algorithm is read from the file (RecurrentPPO or PPO). A model
+    trained on either device loads on either.
+
+    Loading runs code from the file (SB3 stores cloudpickled objects): load only files you trust.
+
+    :raises ValueError: when the file is missing, truncated or not an SB3 model, or for a bad device
+    """
+    device = resolve_device(device)
     import zipfile
 
     path = Path(path)
@@ -123,7 +153,7 @@ def load_model(path: str | Path) -> Any:
 
         algo = PPO
     try:
-        return algo.load(path, device="cpu")
+        return algo.load(path, device=device)
     except Exception as error:  # noqa: BLE001 - a corrupt archive can fail in many ways inside SB3/torch
         raise ValueError(f"model={str(path)!r} could not be loaded: {type(error).__name__}: {error}") from error
 
@@ -144,16 +174,17 @@ def shipped_models() -> dict[str, Path]:
     }
 
 
-def make_controller_factory(model: str | Path) -> Callable[[], Any]:
-    """A picklable factory: the name of a built-in controller or of a shipped model, or a path to a ``.zip``."""
+def make_controller_factory(model: str | Path, device: str = "cpu") -> Callable[[], Any]:
+    """A picklable factory: the name of a built-in controller or of a shipped model, or a path to a ``.zip``
+    (loaded onto ``device``)."""
     name = str(model)
     if name in BUILTIN_CONTROLLERS:
         return BUILTIN_CONTROLLERS[name]
     shipped = shipped_models()
     if name in shipped:
-        return functools.partial(ModelController.from_path, str(shipped[name]))
+        return functools.partial(ModelController.from_path, str(shipped[name]), device=resolve_device(device))
     if name.endswith(".zip") or Path(name).exists():
-        return functools.partial(ModelController.from_path, name)
+        return functools.partial(ModelController.from_path, name, device=resolve_device(device))
     raise ValueError(
         f"model={name!r} is neither a .zip file, a shipped model ({sorted(shipped)}) nor a built-in controller "
         f"({sorted(BUILTIN_CONTROLLERS)})"

@@ -37,7 +37,7 @@ from multicrowdnav import make_config
 
 from .buffers import BatchedSequencesCallback
 from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
-from .controllers import ModelController
+from .controllers import ModelController, resolve_device
 from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
 from .parallel import ParallelUpdateCallback
@@ -242,6 +242,7 @@ def train(
     update_workers: int = 0,
     time_limit: float | str | None = None,
     stop_at: int | None = None,
+    device: str = "auto",
     verbose: int = 1,
     argv: list[str] | None = None,
 ) -> Path:
@@ -277,6 +278,9 @@ def train(
         at a rollout boundary, the run saves its resumable state to ``<run>/resume/`` and returns
         (:class:`~sb3_multisoc.resume.StopCallback`); ``-i <run>`` continues it
     :param stop_at: stop the same way at the first rollout boundary at or after this many agent-steps
+    :param device: ``auto`` (``cuda`` when available), ``cpu``, ``cuda`` or ``cuda:N``. On a GPU the policy runs
+        its PyTorch formulation (the numba kernels are CPU-only); update workers need the CPU. A resumed run
+        is bit-exact on the CPU (CUDA's generators are not saved)
     :param verbose: verbosity
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
@@ -285,6 +289,10 @@ def train(
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
     time_limit_s = None if time_limit is None else parse_duration(time_limit)
+    device = resolve_device(device)
+    if update_workers and device != "cpu":
+        raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; device={device!r} "
+                         "needs update_workers=0")
     if stop_at is not None and (isinstance(stop_at, bool) or not isinstance(stop_at, int) or stop_at < 0):
         raise ValueError(f"stop_at={stop_at!r} must be an agent-step count >= 0")
     continued = trained_agent is not None and Path(trained_agent).is_dir()
@@ -326,7 +334,7 @@ def train(
     start_model = str(resume / "model.zip") if resume is not None else trained_agent
     venv = _normalized(venv, params.get("normalize", False), start_model)
     model = _build_model(algo, None if continued else params, venv, start_model, seed=None if continued else seed,
-                         verbose=verbose, tensorboard_log=str(run_dir) if tensorboard else None)
+                         verbose=verbose, tensorboard_log=str(run_dir) if tensorboard else None, device=device)
     if resume is not None:
         load_resume_state(model, resume)
     formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
@@ -429,7 +437,7 @@ def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
 
 
 def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_model: str | None, *, seed: int | None,
-                 verbose: int, tensorboard_log: str | None) -> Any:
+                 verbose: int, tensorboard_log: str | None, device: str = "cpu") -> Any:
     """A new model from the hyperparameters, or ``start_model`` loaded onto ``venv``.
 
     A model loaded for a new run (``-i model.zip``) trains with the entry's hyperparameters, as in the zoo:
@@ -440,7 +448,7 @@ def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_m
     if start_model:
         overrides = {} if params is None else {k: v for k, v in model_kwargs(params).items()
                                                if k not in ("policy_kwargs", "seed", "verbose", "device")}
-        model = cls.load(start_model, env=venv, device="cpu", tensorboard_log=tensorboard_log, **overrides)
+        model = cls.load(start_model, env=venv, device=device, tensorboard_log=tensorboard_log, **overrides)
         if seed is not None:
             model.set_random_seed(seed)
         return model
@@ -451,7 +459,7 @@ def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_m
     if isinstance(policy_class, type) and issubclass(policy_class, RecurrentGraphPolicy):
         # the saved model then records its sizes, not just a preset's name (see explicit_sizes)
         kwargs["policy_kwargs"] = policy_class.explicit_sizes(kwargs.get("policy_kwargs"))
-    return cls(policy, venv, seed=seed, verbose=verbose, device="cpu", tensorboard_log=tensorboard_log, **kwargs)
+    return cls(policy, venv, seed=seed, verbose=verbose, device=device, tensorboard_log=tensorboard_log, **kwargs)
 
 
 def _run_callbacks(

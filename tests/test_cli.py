@@ -111,6 +111,10 @@ def test_grid_writes_a_markdown_table(tmp_path: Path) -> None:
         (["train", "--env", "R2H0-tiny", "--num-threads", "-2"], "--num-threads"),
         (["train", "--env", "R2H0-tiny", "--rollout-threads", "x"], "--rollout-threads"),
         (["train", "--env", "R2H0-tiny", "--update-workers", "-1"], "--update-workers"),
+        (["train", "--env", "R2H0-tiny", "--device", "gpu7"], "device='gpu7'"),
+        (["evaluate", "sb3_multisoc/pretrained/demo.zip", "--episodes", "1", "--device", "tpu"], "device='tpu'"),
+        (["train", "--env", "R2H0-tiny", "--time-limit", "soon"], "time limit 'soon'"),
+        (["train", "--env", "R2H0-tiny", "--stop-at", "-3"], "--stop-at"),
     ],
 )
 def test_bad_arguments_give_clear_errors(tmp_path: Path, args: list[str], message: str) -> None:
@@ -211,3 +215,20 @@ def test_evaluate_never_writes_into_the_package(tmp_path: Path) -> None:
         p for p in before if "__pycache__" not in p.parts}
     assert sorted(p.name for p in (tmp_path / "evaluations").iterdir()) == [
         "eval_attngraph_r3h5_R1H2_orca_seed1000.csv", "eval_attngraph_r3h5_R1H2_orca_seed1000.json"]
+
+
+def test_devices() -> None:
+    import torch as th
+
+    from sb3_multisoc.controllers import load_model, resolve_device
+
+    assert resolve_device("cpu") == "cpu"
+    assert resolve_device("auto") == ("cuda" if th.cuda.is_available() else "cpu")
+    for bad in ("gpu", "mps", "cuda:x"):
+        with pytest.raises(ValueError, match="device="):
+            resolve_device(bad)
+    if not th.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            resolve_device("cuda")
+    model = load_model(Path(__file__).parents[1] / "sb3_multisoc" / "pretrained" / "demo.zip", device="cpu")
+    assert next(model.policy.parameters()).device.type == "cpu"
