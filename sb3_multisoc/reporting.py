@@ -171,6 +171,10 @@ def _preamble(spec: Mapping[str, Any], grid_file: Path, out: Path | None) -> str
     return text + f"Produced by `{command}`.\n\n"
 
 
+#: shipped models that ``sb3-multisoc demo`` prefers, in order, with the setting each was trained for
+DEMO_MODELS = (("multisoc_r5h20", "R5H20"), ("multisoc_r1h20", "R1H20"))
+
+
 def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int = 50) -> dict[str, float]:
     """The README's main command: evaluate the shipped model (or train a small one), print, render.
 
@@ -178,15 +182,23 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
     :param seed: evaluation seed
     :param episodes: evaluation episodes
     """
-    from .controllers import GoalSeekingController, ModelController
+    from .controllers import BUILTIN_CONTROLLERS, GoalSeekingController, ModelController, shipped_models
 
     spec = yaml.safe_load((PRETRAINED_DIR / "demo.yml").read_text()) if (PRETRAINED_DIR / "demo.yml").is_file() else {}
     model_path = PRETRAINED_DIR / "demo.zip"
     env_id = spec.get("env", "R3H10")
     env_kwargs = dict(spec.get("env_kwargs", {}))
-    if model_path.is_file():
-        print(f"evaluating the shipped model {model_path.name} ({spec.get('description', 'MultiSoc')})")
+    shipped = shipped_models()
+    # the models trained for the paper's settings first, on the setting each was trained for
+    main_model = next(((name, env) for name, env in DEMO_MODELS if name in shipped), None)
+    if main_model is not None:
+        name, env_id = main_model
+        model_path, env_kwargs = shipped[name], {}
+        print(f"evaluating the shipped model {name} on {env_id} (its card: {model_path.parent / 'README.md'})")
         factory: Any = lambda: ModelController.from_path(model_path)  # noqa: E731
+    elif model_path.is_file():
+        print(f"evaluating the shipped model {model_path.name} ({spec.get('description', 'MultiSoc')})")
+        factory = lambda: ModelController.from_path(model_path)  # noqa: E731
     else:
         from .training import train
 
@@ -196,7 +208,8 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
         env_id, env_kwargs = "R1H0", {"robot_area": 4.0, "robot_min_travel": 3.0, "max_steps": 40}
         factory = lambda: ModelController.from_path(model_path)  # noqa: E731
     rows = {}
-    for label, make in (("MultiSoc", factory), ("straight to goal", GoalSeekingController)):
+    for label, make in (("MultiSoc", factory), ("ORCA robot (full responsibility)", BUILTIN_CONTROLLERS["orca-full"]),
+                        ("straight to goal", GoalSeekingController)):
         result = evaluate(make, env_id, n_episodes=episodes, seed=seed, **env_kwargs)
         rows[label] = result.metrics
     print(f"{env_id}, {episodes} episodes, seed {seed}")

@@ -232,3 +232,12 @@ def test_devices() -> None:
             resolve_device("cuda")
     model = load_model(Path(__file__).parents[1] / "sb3_multisoc" / "pretrained" / "demo.zip", device="cpu")
     assert next(model.policy.parameters()).device.type == "cpu"
+
+
+@pytest.mark.slow
+def test_demo_evaluates_a_shipped_model_and_writes_a_gif(tmp_path: Path) -> None:
+    out = cli("demo", "--episodes", "2", "--out", "demo.gif", cwd=tmp_path).stdout
+    assert "evaluating the shipped model" in out
+    for label in ("| MultiSoc |", "| ORCA robot (full responsibility) |", "| straight to goal |"):
+        assert label in out, out
+    assert (tmp_path / "demo.gif").stat().st_size > 1000
