@@ -1,0 +1,48 @@
+# The paper's Table I with our models (docs/results_table1.md), produced by:
+#   sb3-multisoc grid docs/results_grid.yml --out docs/results_table1.md --n-workers 2
+# (--n-workers changes the speed only, never the numbers). About 15 minutes on 2 CPU cores.
+title: "Table I: the baseline comparison, with our models"
+description: |
+  The paper's test protocol: 1000 episodes of at most 150 steps (37.5 s), seed 1000 (episode `k` uses seed
+  `1000 + k`), ORCA humans that ignore the robots, deterministic actions; every robot of an episode counts as
+  one outcome. Rows named `paper:` quote the paper's Table I (it gives no timeout rate, no minimum distance and
+  no SPL; its intrusion ratio is printed here in % like ours).
+
+  * `MultiSoc (ours)` is the shipped `multisoc_r1h20` (compact MultiSoc trained on R1H20 with the zoo entry
+    `R1H20-cpu`; its card, `sb3_multisoc/pretrained/multisoc_r1h20/README.md`, gives the command, budget and
+    curve). `ORCA robot (full responsibility)` is the built-in `orca-full` controller on the same episodes.
+  * Not yet here: our AttnGraph trained like `multisoc_r1h20` and the R5H20-trained MultiSoc rows (see
+    docs/RESULTS.md, "Still missing").
+episodes: 1000
+seed: 1000
+max_steps: 150
+models:
+  MultiSoc (ours): multisoc_r1h20
+  ORCA robot (full responsibility): orca-full
+trained_on:
+  MultiSoc (ours): R1H20
+  "paper: AttnGraph": R1H20
+  "paper: MultiSoc": R1H20
+  "paper: MultiSoc (R5H20)": R5H20
+conditions:
+  R1H20: {robots: 1, humans: 20}
+  R5H20: {robots: 5, humans: 20}
+  R6H6: {robots: 6, humans: 6}
+paper:
+  R1H20:
+    "paper: AttnGraph": {success_rate: 0.92, collision_rate: 0.05, intrusion_ratio: 0.0651, travel_time: 15.47,
+                         travel_length: 13.99}
+    "paper: MultiSoc": {success_rate: 0.96, collision_rate: 0.03, intrusion_ratio: 0.0433, travel_time: 14.70,
+                        travel_length: 14.79, reward: 19.10}
+  R5H20:
+    "paper: AttnGraph": {success_rate: 0.85, collision_rate: 0.13, intrusion_ratio: 0.0584, travel_time: 15.81,
+                         travel_length: 14.38}
+    "paper: MultiSoc": {success_rate: 0.94, collision_rate: 0.04, intrusion_ratio: 0.0342, travel_time: 15.35,
+                        travel_length: 15.87, reward: 17.24}
+  R6H6:
+    "paper: AttnGraph": {success_rate: 0.68, collision_rate: 0.31, intrusion_ratio: 0.1192, travel_time: 16.39,
+                         travel_length: 14.49}
+    "paper: MultiSoc": {success_rate: 0.81, collision_rate: 0.02, intrusion_ratio: 0.0398, travel_time: 16.62,
+                        travel_length: 20.02, reward: 5.91}
+    "paper: MultiSoc (R5H20)": {success_rate: 0.85, collision_rate: 0.14, intrusion_ratio: 0.1361,
+                                travel_time: 12.8, travel_length: 12.28, reward: -1.85}
