@@ -99,6 +99,11 @@ def results_dir(model: str, out_dir: str | None) -> Path:
     return Path("evaluations")
 
 
+def _progress(args: argparse.Namespace) -> bool:
+    """Progress bars go to stderr, and only to a terminal, unless ``--no-progress``."""
+    return sys.stderr.isatty() and not getattr(args, "no_progress", False)
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .controllers import make_controller_factory
     from .evaluation import evaluate
@@ -106,6 +111,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     factory = make_controller_factory(args.model, args.device)
     _check_n_head(args.model, args.n_head)
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
+                      progress=_progress(args),
                       **_env_overrides(args))
     metrics = result.metrics
     out_dir = results_dir(args.model, args.out_dir)
@@ -205,7 +211,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_grid(args: argparse.Namespace) -> int:
     from .reporting import run_grid
 
-    table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers)
+    table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers,
+                     progress=_progress(args))
     print(table)
     return 0
 
@@ -213,7 +220,7 @@ def cmd_grid(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from .reporting import demo
 
-    demo(out=Path(args.out), seed=args.seed, episodes=args.episodes)
+    demo(out=Path(args.out), seed=args.seed, episodes=args.episodes, progress=_progress(args))
     return 0
 
 
@@ -268,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--out-dir", default=None,
                            help="where the CSV and JSON go (default: beside a model file of yours, else ./evaluations)")
             p.add_argument("--no-save", action="store_true", help="do not write the CSV/JSON files")
+            p.add_argument("--no-progress", action="store_true", help="no progress bar (off anyway off a terminal)")
 
     ev = sub.add_parser("evaluate", help="the paper's test protocol; prints the row of its tables")
     ev.set_defaults(func=cmd_evaluate)
@@ -322,12 +330,14 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("grid", help="grid YAML file")
     gr.add_argument("--out", default=None, help="markdown file to write")
     gr.add_argument("--n-workers", type=_positive_int, default=1)
+    gr.add_argument("--no-progress", action="store_true", help="no progress bars (off anyway off a terminal)")
 
     de = sub.add_parser("demo", help="the built-in default: evaluate (or quickly train) a model, table and GIF")
     de.set_defaults(func=cmd_demo)
     de.add_argument("--out", default="demo_episode.gif")
     de.add_argument("--seed", type=int, default=1000)
     de.add_argument("--episodes", type=_positive_int, default=50)
+    de.add_argument("--no-progress", action="store_true", help="no progress bars (off anyway off a terminal)")
     return parser
 
 

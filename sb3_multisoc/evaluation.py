@@ -20,6 +20,8 @@ Metrics, over all robots of all episodes unless said otherwise:
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -171,8 +173,53 @@ class EvaluationResult:
         return [asdict(o) for o in self.outcomes]
 
 
+class EvaluationProgress:
+    """A progress bar of an evaluation on the terminal (stderr): episodes done, success so far, time left.
+
+    Drawn with rich, as SB3 draws ``learn(progress_bar=True)``, and on stderr, so that it never mixes into what
+    a command prints on stdout (``--format json``).
+
+    :param n_episodes: episodes of the evaluation
+    :param description: the line's label
+    """
+
+    def __init__(self, n_episodes: int, description: str = "evaluating") -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.n_robots = 0
+        self.n_success = 0
+        self._progress = Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
+            TextColumn("success {task.fields[success]}"), TimeRemainingColumn(), console=Console(stderr=True),
+            transient=True,
+        )
+        self._task = self._progress.add_task(description, total=n_episodes, success="-")
+
+    def __enter__(self) -> EvaluationProgress:
+        self._progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._progress.stop()
+
+    def episode_done(self, n_success: int, n_robots: int) -> None:
+        """Count one finished episode with ``n_success`` of its ``n_robots`` robots at their goals."""
+        self.n_success += n_success
+        self.n_robots += n_robots
+        self._progress.update(self._task, advance=1, success=f"{self.n_success / max(self.n_robots, 1):.1%}")
+
+
+def _put(queue: Any, n_success: int, n_robots: int) -> None:
+    queue.put((n_success, n_robots))
+
+
 def _run_chunk(
-    make_controller: Callable[[], Controller], config: MultiCrowdNavConfig, episodes: Sequence[int], seed: int
+    make_controller: Callable[[], Controller],
+    config: MultiCrowdNavConfig,
+    episodes: Sequence[int],
+    seed: int,
+    report: Callable[[int, int], None] | None = None,
 ) -> list[RobotOutcome]:
     # one torch thread: evaluation batches (the robots of one scene) are too small to gain from more, the
     # workers would oversubscribe the cores, and every worker count then runs the same kernels
@@ -183,7 +230,10 @@ def _run_chunk(
         env = MultiCrowdNavEnv(config)
         outcomes: list[RobotOutcome] = []
         for k in episodes:
-            outcomes.extend(run_episode(controller, env, seed + k, episode=k))
+            episode = run_episode(controller, env, seed + k, episode=k)
+            outcomes.extend(episode)
+            if report is not None:
+                report(sum(o.status == "reached_goal" for o in episode), len(episode))
     finally:
         th.set_num_threads(threads)
     return outcomes
@@ -195,6 +245,7 @@ def evaluate(
     n_episodes: int = 1000,
     seed: int = 1000,
     n_workers: int = 1,
+    progress: bool = False,
     **overrides: Any,
 ) -> EvaluationResult:
     """Run the test protocol.
@@ -204,6 +255,7 @@ def evaluate(
     :param n_episodes: number of episodes (the paper: 1000)
     :param seed: seed of episode 0 (the paper: 1000); episode ``k`` uses ``seed + k``
     :param n_workers: processes; results are identical for any count
+    :param progress: draw an :class:`EvaluationProgress` bar on stderr (results are the same either way)
     :param overrides: config overrides
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
@@ -212,11 +264,34 @@ def evaluate(
         raise ValueError(f"n_workers={n_workers!r} must be an integer >= 1")
     cfg = make_config(config, **{**overrides, "mode": "episode"})
     episodes = list(range(n_episodes))
-    if n_workers == 1:
-        outcomes = _run_chunk(make_controller, cfg, episodes, seed)
-    else:
-        chunks = [episodes[i::n_workers] for i in range(n_workers)]
-        with ProcessPoolExecutor(n_workers) as pool:
-            parts = pool.map(_run_chunk, [make_controller] * n_workers, [cfg] * n_workers, chunks, [seed] * n_workers)
-            outcomes = sorted((o for part in parts for o in part), key=lambda o: (o.episode, o.robot))
+    bar = EvaluationProgress(n_episodes, f"{cfg.n_robots} robots, {cfg.n_humans} humans") if progress else None
+    with bar if bar is not None else contextlib.nullcontext():
+        if n_workers == 1:
+            outcomes = _run_chunk(make_controller, cfg, episodes, seed, None if bar is None else bar.episode_done)
+        else:
+            outcomes = _run_in_workers(make_controller, cfg, episodes, seed, n_workers, bar)
     return EvaluationResult(metrics=compute_metrics(outcomes), outcomes=outcomes, config=cfg.to_dict())
+
+
+def _run_in_workers(
+    make_controller: Callable[[], Controller], cfg: MultiCrowdNavConfig, episodes: list[int], seed: int,
+    n_workers: int, bar: EvaluationProgress | None,
+) -> list[RobotOutcome]:
+    """The episodes split over ``n_workers`` processes (episode ``k`` in process ``k % n_workers``)."""
+    chunks = [episodes[i::n_workers] for i in range(n_workers)]
+    with contextlib.ExitStack() as stack:
+        pool = stack.enter_context(ProcessPoolExecutor(n_workers))
+        report = None
+        if bar is not None:
+            import multiprocessing
+
+            queue = stack.enter_context(multiprocessing.Manager()).Queue()
+            report = functools.partial(_put, queue)
+        futures = [pool.submit(_run_chunk, make_controller, cfg, chunk, seed, report) for chunk in chunks]
+        while bar is not None and not all(f.done() for f in futures):
+            try:
+                bar.episode_done(*queue.get(timeout=0.2))
+            except Exception:  # noqa: BLE001 - queue.Empty from the manager's proxy
+                continue
+        parts = [f.result() for f in futures]
+    return sorted((o for part in parts for o in part), key=lambda o: (o.episode, o.robot))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -76,7 +77,7 @@ GRID_KEYS = {
 }
 
 
-def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> str:
+def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progress: bool = False) -> str:
     """Evaluate every model on every test condition of a grid file and return a markdown table.
 
     Grid file::
@@ -141,7 +142,9 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1) -> st
         overrides: dict[str, Any] = {"max_steps": int(spec.get("max_steps", 150)), **setting}
         overrides["human"] = {**dict(overrides.get("human", {}) or {}), "policy": human_policy}
         for label, model in models.items():
-            result = evaluate(make_controller_factory(str(model)), f"R{robots}H{humans}",
+            if progress:
+                print(f"{condition}: {label}", file=sys.stderr, flush=True)
+            result = evaluate(make_controller_factory(str(model)), f"R{robots}H{humans}", progress=progress,
                               n_episodes=int(spec.get("episodes", 1000)), seed=int(spec.get("seed", 1000)),
                               n_workers=n_workers, **overrides)
             cells = f"| {condition} ({human_policy}) | {label} "
@@ -175,12 +178,14 @@ def _preamble(spec: Mapping[str, Any], grid_file: Path, out: Path | None) -> str
 DEMO_MODELS = (("multisoc_r5h20", "R5H20"), ("multisoc_r1h20", "R1H20"))
 
 
-def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int = 50) -> dict[str, float]:
+def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int = 50,
+         progress: bool = False) -> dict[str, float]:
     """The README's main command: evaluate the shipped model (or train a small one), print, render.
 
     :param out: GIF of one rendered episode
     :param seed: evaluation seed
     :param episodes: evaluation episodes
+    :param progress: progress bars on stderr
     """
     from .controllers import BUILTIN_CONTROLLERS, GoalSeekingController, ModelController, shipped_models
 
@@ -210,7 +215,7 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
     rows = {}
     for label, make in (("MultiSoc", factory), ("ORCA robot (full responsibility)", BUILTIN_CONTROLLERS["orca-full"]),
                         ("straight to goal", GoalSeekingController)):
-        result = evaluate(make, env_id, n_episodes=episodes, seed=seed, **env_kwargs)
+        result = evaluate(make, env_id, n_episodes=episodes, seed=seed, progress=progress, **env_kwargs)
         rows[label] = result.metrics
     print(f"{env_id}, {episodes} episodes, seed {seed}")
     print("| Model " + table_header().replace("\n|", "\n|---|", 1))

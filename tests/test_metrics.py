@@ -75,3 +75,28 @@ def test_bad_arguments() -> None:
         evaluate(GoalSeekingController, "R1H0", n_episodes=0)
     with pytest.raises(ValueError, match="n_workers"):
         evaluate(GoalSeekingController, "R1H0", n_episodes=1, n_workers=0)
+
+
+def test_progress_bar_changes_nothing_and_counts_every_episode(capsys) -> None:
+    """The progress bar (stderr) sees every episode, in one process or two, and the results stay the same."""
+    from sb3_multisoc.controllers import GoalSeekingController
+    from sb3_multisoc.evaluation import EvaluationProgress, evaluate
+
+    seen: list[EvaluationProgress] = []
+    original = EvaluationProgress.__exit__
+
+    def record(self, *exc):
+        seen.append(self)
+        return original(self, *exc)
+
+    EvaluationProgress.__exit__ = record
+    try:
+        plain = evaluate(GoalSeekingController, "R2H3", n_episodes=4, seed=5, max_steps=30)
+        one = evaluate(GoalSeekingController, "R2H3", n_episodes=4, seed=5, max_steps=30, progress=True)
+        two = evaluate(GoalSeekingController, "R2H3", n_episodes=4, seed=5, max_steps=30, progress=True, n_workers=2)
+    finally:
+        EvaluationProgress.__exit__ = original
+    assert plain.metrics == one.metrics == two.metrics
+    assert [bar.n_robots for bar in seen] == [8, 8]
+    assert all(bar.n_success == round(plain.metrics["success_rate"] * 8) for bar in seen)
+    assert capsys.readouterr().out == ""  # never on stdout
