@@ -69,22 +69,9 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def wall_clock_hours(progress: Path) -> float:
-    """Training hours in ``progress.csv``, summed over the segments of a run continued with ``-i``."""
-    if not progress.is_file():
-        return float("nan")
-    with open(progress) as handle:
-        elapsed = [float(r["time/time_elapsed"]) for r in csv.DictReader(handle) if r.get("time/time_elapsed")]
-    total, last = 0.0, 0.0
-    for value in elapsed:
-        if value < last:  # a new segment starts its clock at 0
-            total += last
-        last = value
-    return (total + last) / 3600
-
-
-def hours_at(progress: Path, steps: int) -> float:
-    """Training hours (over all segments) when the run reached ``steps`` agent-steps."""
+def hours_at(progress: Path, steps: float = float("inf")) -> float:
+    """Training hours in ``progress.csv`` until the run reached ``steps`` agent-steps (default: all of it),
+    summed over the segments of a run continued with ``-i`` (each starts its clock at 0)."""
     if not progress.is_file():
         return float("nan")
     with open(progress) as handle:
@@ -97,7 +84,7 @@ def hours_at(progress: Path, steps: int) -> float:
         last = value
         if float(row["time/total_timesteps"]) >= steps:
             return (total + value) / 3600
-    return float("nan")
+    return (total + last) / 3600 if steps == float("inf") and rows else float("nan")
 
 
 def milestones(evaluations: Path, progress: Path, threshold: float = 0.9) -> list[str]:
@@ -213,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         learning_curve(folder / "evaluations.csv", folder / "learning_curve.png",
                        f"{args.name}: periodic evaluations on {env_id} (seeds 1000+)",
                        references, start_steps)
-    hours = wall_clock_hours(run / "progress.csv")
+    hours = hours_at(run / "progress.csv")
     commands = (run / "command.txt").read_text().strip().splitlines()
     lines = [
         f"# {args.name}",
