@@ -359,3 +359,35 @@ def test_batched_engine_rejects_bad_arguments_by_name() -> None:
     assert obs["ego"].shape == (4, 9) and len(infos) == 4
     with pytest.raises(ValueError, match="actions must be a numeric"):
         engine.step([["a", "b"]] * 4)
+
+
+@pytest.mark.parametrize("backend", ["batched", "supersuit"])
+def test_staggered_time_limits_spread_the_copies_resets(backend: str) -> None:
+    """Copy c starts its clock at c * max_steps // n_copies: the copies hit their time limits on different steps
+    (copy c first after max_steps - offset steps, then every max_steps), the same for the same seed."""
+    max_steps, n_copies = 12, 4
+
+    def truncation_steps() -> dict[int, list[int]]:
+        venv = make_vec_env("R2H3", n_copies=n_copies, seed=0, monitor=False, backend=backend,
+                            stagger_time_limits=True, max_steps=max_steps)
+        assert isinstance(venv, MultiRobotVecEnv) and venv.clock_offsets() == [0, 3, 6, 9]
+        venv.reset()
+        steps: dict[int, list[int]] = {c: [] for c in range(n_copies)}
+        for t in range(1, 2 * max_steps + 1):
+            _, _, dones, infos = venv.step(np.zeros((venv.num_envs, 2), dtype=np.float32))
+            for c in range(n_copies):
+                if infos[2 * c].get("TimeLimit.truncated"):
+                    steps[c].append(t)
+        venv.close()
+        return steps
+
+    steps = truncation_steps()
+    assert steps == {c: [max_steps - 3 * c, 2 * max_steps - 3 * c] for c in range(n_copies)}
+    assert truncation_steps() == steps
+
+
+def test_staggered_time_limits_need_the_copies_in_this_process() -> None:
+    with pytest.raises(ValueError, match="stagger_time_limits"):
+        make_vec_env("R2H3", n_copies=2, num_cpus=2, stagger_time_limits=True)
+    with pytest.raises(ValueError, match="stagger_time_limits"):
+        make_vec_env("R2H3", n_copies=2, stagger_time_limits=1)
