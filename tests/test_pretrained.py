@@ -18,6 +18,7 @@ PRETRAINED = Path(sb3_multisoc.__file__).parent / "pretrained"
 SHIPPED = {
     "demo": (PRETRAINED / "demo.zip", MultiSocPolicy),
     "attngraph_r3h5": (PRETRAINED / "attngraph_r3h5" / "attngraph_r3h5.zip", AttnGraphPolicy),
+    "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
 }
 
 
@@ -64,7 +65,7 @@ def test_shipped_models_resolve_by_name() -> None:
     from sb3_multisoc.controllers import make_controller_factory, shipped_models
 
     shipped = shipped_models()
-    assert "attngraph_r3h5" in shipped
+    assert {"attngraph_r3h5", "multisoc_r1h20"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
@@ -85,3 +86,17 @@ def test_model_cards_list_the_digests_of_their_files() -> None:
         assert set(listed) == files, f"{card}: lists {sorted(listed)}, folder has {sorted(files)}"
         for name, digest in listed.items():
             assert hashlib.sha256((card.parent / name).read_bytes()).hexdigest() == digest, f"{card.parent / name}"
+
+
+@pytest.mark.slow
+def test_multisoc_r1h20_beats_orca_full_at_r1h20() -> None:
+    """The shipped R1H20 model against the built-in ORCA robot on the same 100 episodes, which no checkpoint
+    selection saw (its card has the 1000-episode figures: success 96.1% / 85.1%, collisions 3.7% / 13.8%,
+    intrusion 3.6% / 29.8%)."""
+    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+
+    ours = evaluate(make_controller_factory("multisoc_r1h20"), "R1H20", n_episodes=100, seed=5000).metrics
+    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R1H20", n_episodes=100, seed=5000).metrics
+    assert ours["success_rate"] >= 0.9, ours
+    assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
+    assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
