@@ -14,6 +14,7 @@ MODEL is a ``.zip`` saved by training or the name of a built-in controller (``go
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -155,13 +156,23 @@ def cmd_render(args: argparse.Namespace) -> int:
     controller.reset(env.possible_agents)
     frames = [env.render()]
     final: dict[str, str] = {}
-    while env.agents:
-        actions = controller.act({a: observations[a] for a in env.agents})
-        observations, _, terminations, truncations, infos = env.step(actions)
-        for agent, info in infos.items():
-            if terminations[agent] or truncations[agent]:
-                final[agent] = info["status"]
-        frames.append(env.render())
+    with contextlib.ExitStack() as stack:
+        bar = None
+        if _progress(args):
+            from rich.console import Console
+            from rich.progress import Progress
+
+            bar = stack.enter_context(Progress(console=Console(stderr=True), transient=True))
+            task = bar.add_task("rendering steps", total=env.config.max_steps)
+        while env.agents:
+            actions = controller.act({a: observations[a] for a in env.agents})
+            observations, _, terminations, truncations, infos = env.step(actions)
+            for agent, info in infos.items():
+                if terminations[agent] or truncations[agent]:
+                    final[agent] = info["status"]
+            frames.append(env.render())
+            if bar is not None:
+                bar.update(task, advance=1)
     path = write_video(frames, args.out, fps=args.fps)
     print(", ".join(f"{a}: {s}" for a, s in sorted(final.items())))
     print(f"wrote {path} ({len(frames)} frames)")
@@ -286,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     scene(rd, episodes=False)
     rd.add_argument("--out", default="episode.gif")
     rd.add_argument("--fps", type=float, default=8.0)
+    rd.add_argument("--no-progress", action="store_true", help="no progress bar (off anyway off a terminal)")
 
     tr = sub.add_parser("train", help="train with a zoo-style YAML config")
     tr.set_defaults(func=cmd_train)

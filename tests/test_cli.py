@@ -241,3 +241,22 @@ def test_demo_evaluates_a_shipped_model_and_writes_a_gif(tmp_path: Path) -> None
     for label in ("| MultiSoc |", "| ORCA robot (full responsibility) |", "| straight to goal |"):
         assert label in out, out
     assert (tmp_path / "demo.gif").stat().st_size > 1000
+
+
+def test_progress_on_a_terminal_stays_out_of_json_output(tmp_path: Path) -> None:
+    """With stderr on a terminal the progress bar is drawn there; stdout still holds exactly the JSON."""
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    try:
+        result = subprocess.run(
+            [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", "goal", "--robots", "1", "--humans", "3",
+             "--episodes", "3", "--format", "json", "--no-save"],
+            cwd=tmp_path, stdout=subprocess.PIPE, stderr=slave, timeout=300)
+    finally:
+        os.close(slave)
+        os.close(master)
+    assert result.returncode == 0
+    metrics = json.loads(result.stdout)
+    assert metrics["n_episodes"] == 3
