@@ -167,8 +167,10 @@ def test_kernels_keep_torchs_thread_count() -> None:
         visible = th.rand(400, 5, 8) > 0.3
         for threads in (1, 2, 1):
             th.set_num_threads(threads)
+            # OpenMP's idle workers spin for a moment after a parallel round: let them settle before timing
+            time.sleep(0.5)
             start, cpu = time.perf_counter(), time.process_time()
-            for _ in range(20):
+            for _ in range(200):
                 kernels.attention_pool(nodes, queries, visible).sum()
             assert th.get_num_threads() == threads, (threads, th.get_num_threads())
         # the last round ran on one thread only: no second worker kept busy
