@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import difflib
 import importlib.metadata
 import math
 import shlex
@@ -303,21 +304,19 @@ def train(
                                                      saved["save_freq"])
         if n_timesteps is not None:
             params["n_timesteps"] = n_timesteps
-        total = int(float(params.get("n_timesteps", 1e6)))
-        train_env_kwargs = merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs"))
-        vec_env_kwargs = check_vec_env_kwargs(params.get("vec_env_kwargs"))
         with open(run_dir / "command.txt", "a") as handle:
             handle.write(shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
     else:
         env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
-        train_env_kwargs = merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs"))
-        vec_env_kwargs = check_vec_env_kwargs(params.get("vec_env_kwargs"))
+    total = int(float(params.get("n_timesteps", 1e6)))
+    train_env_kwargs = merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs"))
+    vec_env_kwargs = check_vec_env_kwargs(params.get("vec_env_kwargs"))
+    if not continued:
         # fail on bad env kwargs before anything is written
         make_config(env_id, **params["env_kwargs"])
         make_config(env_id, **train_env_kwargs)
         if trained_agent is not None and not Path(trained_agent).is_file():
             raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
-        total = int(float(params.get("n_timesteps", 1e6)))
         run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
         resume = None
         _write_run_files(run_dir, params, argv, {
@@ -554,8 +553,6 @@ def check_vec_env_kwargs(value: Mapping[str, Any] | None) -> dict[str, Any]:
         raise ValueError(f"vec_env_kwargs={value!r} must be a mapping; allowed keys: {list(VEC_ENV_KEYS)}")
     for key in value:
         if key not in VEC_ENV_KEYS:
-            import difflib
-
             hint = difflib.get_close_matches(str(key), VEC_ENV_KEYS, n=1)
             extra = f" Did you mean {hint[0]!r}?" if hint else ""
             raise ValueError(f"unknown vec_env_kwargs key {key!r}; allowed: {list(VEC_ENV_KEYS)}.{extra}")
