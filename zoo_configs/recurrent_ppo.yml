@@ -155,7 +155,7 @@ R3H5-attngraph:
 # and the Gumbel temperature from 0.05 (the reference code's effective schedule): the paper table's start of
 # 5, annealed over 10% of a 2e7 budget, flattens the Edge-Selector's gradient for 2M steps and learned less
 # than half as fast on 2 seeds
-R1H20-cpu:
+R1H20-cpu: &r1h20_cpu
   policy: MultiSocPolicy
   env: R1H20
   n_timesteps: !!float 2e7
@@ -184,3 +184,12 @@ R1H20-cpu:
       goal_reward: 10.0
   vec_env_kwargs:
     stagger_time_limits: true
+
+# CPU recipe for R5H20: R1H20-cpu's settings with 16 copies of 5 robots (80 sub-envs, a rollout of 4000
+# agent-steps in 2 minibatches of 2000) and the paper's budget of 2e7 env steps (1e8 agent-steps)
+R5H20-cpu:
+  <<: *r1h20_cpu
+  env: R5H20
+  n_timesteps: !!float 1e8
+  n_envs: 16
+  batch_size: 2000
