@@ -2,7 +2,7 @@
 
 For each setting the script runs the PettingZoo env in ``respawn`` mode with random actions (what training
 does: observations, rewards and infos of every robot included, resets when the time limit hits), then
-times the human update alone (``HumanPolicy.compute_velocities`` on mid-episode states) and RVO2's
+times the human update alone (``HumanPolicy.velocities`` on mid-episode states) and RVO2's
 ``doStep`` (the ``pyrvo`` wheel) for the same humans, in the same run. It also runs the batched engine that
 the training vec env uses (:class:`~multicrowdnav.batched.BatchedMultiCrowdNav`, ``--copies`` worlds stepped
 by one call of each kernel, the same episodes) and reports its env steps/s per world: copy-steps per second,
@@ -75,12 +75,12 @@ def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> t
     world = env.world
     if world.n_humans == 0:
         return 0.0, None
-    candidate = env.visibility & env._human_targets
+    candidate = env.engine.visibility & env.engine.human_targets
     ours = []
     for _ in range(repeats + 1):
         start = time.perf_counter()
         for _ in range(n_calls):
-            env.human_policy.compute_velocities(world, candidate)
+            env.human_policy.velocities(env.engine.batch, candidate)
         ours.append((time.perf_counter() - start) / n_calls * 1e6)
     try:
         import pyrvo

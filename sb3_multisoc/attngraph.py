@@ -51,16 +51,16 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
         ego_hidden: int = 256,
         embed_size: int = 64,
     ) -> None:
-        _check_observation_space(observation_space)
+        layout = _check_observation_space(observation_space)
         super().__init__(observation_space, features_dim=2 * embed_size)
         if node_size % hh_heads:
             raise ValueError(f"node_size={node_size} must be divisible by hh_heads={hh_heads}")
-        self.n_trajectory = observation_space["nodes"].shape[-1] - 2
+        self.n_trajectory = layout.trajectory.stop  # the positions, without the labels
         self.hh_heads = hh_heads
         self.node_mlp = mlp([self.n_trajectory, node_hidden, node_size])
         self.hh_qkv = nn.Linear(node_size, 3 * node_size)
         self.hh_out = nn.Linear(node_size, node_size)
-        self.robot_mlp = mlp([observation_space["ego"].shape[0], ego_hidden, embed_size])
+        self.robot_mlp = mlp([layout.EGO_SIZE, ego_hidden, embed_size])
         self.query = nn.Linear(embed_size, node_size, bias=False)
         self.key_value = nn.Linear(node_size, node_size + embed_size, bias=False)
         self.embed_size = embed_size

@@ -12,7 +12,7 @@ exactly what a learned policy sees: the filled node slots of the observation (se
 * radii: the robot's own from ``ego[7]``; the observation carries no radius for the others, so they all get
   ``other_radius``;
 * preferred velocity: straight to the goal (``ego[4:6]``) at ``v_pref`` (``ego[8]``), slowing down within
-  the last step so as not to overshoot it (as :func:`multicrowdnav.controllers.goal_seeking_action`).
+  the last step so as not to overshoot it (:func:`multicrowdnav.world.goal_velocity`).
 
 Both classes are their own picklable factories (``evaluate(..., n_workers=4)`` pickles the class); use
 :func:`functools.partial` for other parameters.
@@ -27,8 +27,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from multicrowdnav.humans import orca_velocities, social_force_velocities
+from multicrowdnav.observation import ObservationLayout
+from multicrowdnav.world import goal_velocity
 
-__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "goal_velocity", "observed_scene"]
+__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "observed_scene"]
 
 
 class ObservedScene:
@@ -80,35 +82,21 @@ def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> O
     filled = np.asarray(observation["node_mask"]) > 0.5
     filled[0] = True  # slot 0 is always the robot itself
     rows = nodes[filled]
-    n_predictions = (nodes.shape[1] - 2) // 2 - 1
-    position = rows[:, 0:2].copy()
-    if n_predictions >= 1:
-        velocity = (rows[:, 2:4] - rows[:, 0:2]) / time_step
+    layout = ObservationLayout(n_nodes=nodes.shape[0], n_predictions=nodes.shape[1] // 2 - 2)
+    position = rows[:, layout.node_position(0)].copy()
+    if layout.n_predictions >= 1:
+        velocity = (rows[:, layout.node_position(1)] - position) / time_step
     else:
         velocity = np.zeros_like(position)
-    velocity[0] = ego[2:4]
+    velocity[0] = ego[layout.EGO_VELOCITY]
     return ObservedScene(
         position=position,
         velocity=velocity,
-        is_human=rows[:, -1] > 0.5,
-        goal=ego[4:6].copy(),
-        radius=float(ego[7]),
-        v_pref=float(ego[8]),
+        is_human=rows[:, layout.label_human] > 0.5,
+        goal=ego[layout.EGO_GOAL].copy(),
+        radius=float(ego[layout.EGO_RADIUS]),
+        v_pref=float(ego[layout.EGO_V_PREF]),
     )
-
-
-def goal_velocity(goal: np.ndarray, v_pref: float, time_step: float) -> np.ndarray:
-    """Straight to the goal at ``v_pref``, slower when the goal is less than one step away.
-
-    :param goal: (2,) goal relative to the robot [m]
-    :param v_pref: preferred speed [m/s]
-    :param time_step: step [s]
-    :return: (2,) float64 preferred velocity [m/s]
-    """
-    dist = math.hypot(float(goal[0]), float(goal[1]))
-    if dist == 0.0:
-        return np.zeros(2)
-    return goal * (min(v_pref, dist / time_step) / dist)
 
 
 def _check_positive(name: str, value: float) -> float:
@@ -154,7 +142,7 @@ class _ObservationController(ABC):
         scene = observed_scene(observation, self.time_step)
         n = scene.n
         preferred = np.zeros((n, 2))
-        preferred[0] = goal_velocity(scene.goal, scene.v_pref, self.time_step)
+        preferred[0] = goal_velocity(scene.goal[None], np.array([scene.v_pref]), self.time_step)[0]
         radius = np.full(n, self.other_radius + self.radius_margin)
         radius[0] = scene.radius + self.radius_margin
         update = np.zeros(n, dtype=bool)

@@ -77,13 +77,19 @@ class ModelController:
 
 
 class GoalSeekingController:
-    """Straight to the goal at v_pref, ignoring everyone (a lower bound for any planner)."""
+    """Straight to the goal at v_pref, ignoring everyone (a lower bound for any planner).
+
+    :param time_step: the env's step dt [s] (``config.time_step``), within which it does not overshoot the goal
+    """
+
+    def __init__(self, time_step: float = 0.25) -> None:
+        self.time_step = time_step
 
     def reset(self, agents: Sequence[str]) -> None:
         pass
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        return {agent: goal_seeking_action(obs) for agent, obs in observations.items()}
+        return {agent: goal_seeking_action(obs, self.time_step) for agent, obs in observations.items()}
 
 
 #: built-in controllers usable wherever a model path is (``sb3-multisoc evaluate goal ...``)

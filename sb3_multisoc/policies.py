@@ -26,6 +26,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from multicrowdnav.observation import ObservationLayout
+
 from .kernels import kernels_enabled
 from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
 from .rnn import gru_sequence, gru_sequence_applies
@@ -67,13 +69,9 @@ DEFAULT_GUMBEL_SCHEDULE = {"start": 5.0, "base": 0.05, "min": 0.03}
 EGO_ROW = slice(0, 1)
 
 
-def _check_observation_space(observation_space: spaces.Space) -> None:
-    needed = {"ego", "nodes", "node_mask", "visibility"}
-    if not isinstance(observation_space, spaces.Dict) or not needed <= set(observation_space.spaces):
-        raise ValueError(
-            f"observation_space={observation_space} is not a MultiCrowdNav observation; "
-            f"MultiSocPolicy needs a Dict with keys {sorted(needed)}"
-        )
+def _check_observation_space(observation_space: spaces.Space) -> ObservationLayout:
+    """The layout of a MultiCrowdNav observation space; ValueError naming what is wrong for another space."""
+    return ObservationLayout.from_space(observation_space)
 
 
 class MultiSocExtractor(BaseFeaturesExtractor):

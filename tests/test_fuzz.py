@@ -475,9 +475,9 @@ def test_non_finite_actions_are_rejected_with_a_value_error(bad, which) -> None:
 
 
 # --------------------------------------------------------------------------------------------- degenerate scenes
-def _observe_all(env: MultiCrowdNavEnv) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-    env._sense()
-    return env._observe(np.arange(env.config.n_robots))
+def _observe_all(env: MultiCrowdNavEnv) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    env.engine.sense()
+    return env.engine.observe()
 
 
 def _split(batch: dict[str, np.ndarray], r: int) -> dict[str, np.ndarray]:
@@ -511,7 +511,7 @@ def test_coincident_entities(n_robots, n_humans, policy, n_points, data, mode, f
     moving = data.draw(st.booleans(), label="moving")
     w.prev_position[:] = w.position - (0.1 if moving else 0.0)
     w.velocity[:] = 0.4 if moving else 0.0
-    batch, slot_entity, n_unobserved = _observe_all(env)
+    batch, n_unobserved = _observe_all(env)
     _assert_batch_ok(env, batch)
     # every coincident entity within the range is seen (the direction test is skipped at distance 0)
     for j in range(n_robots):
@@ -551,7 +551,7 @@ def test_entity_exactly_at_the_sensor_range(r_robot, r_other, sensor_range, head
     def place(distance: float) -> tuple[bool, float]:
         w.position[1] = w.position[0] + distance * direction
         w.prev_position[:] = w.position
-        batch, _, _ = _observe_all(env)
+        batch, _ = _observe_all(env)
         _assert_batch_ok(env, batch)
         delta = w.position[1] - w.position[0]
         surface = math.sqrt(delta[0] ** 2 + delta[1] ** 2) - r_robot - r_other
@@ -590,7 +590,7 @@ def test_zero_velocities(n_robots, n_humans, policy, mode, data, at_goal, motion
     w.heading[:] = data.draw(st.lists(st.floats(-math.pi, math.pi), min_size=w.n_entities, max_size=w.n_entities))
     if at_goal:  # zero distance to the goal too: no direction anywhere
         w.goal[:] = w.position
-    batch, _, _ = _observe_all(env)
+    batch, _ = _observe_all(env)
     _assert_batch_ok(env, batch)
     assert not batch["ego"][:, 2:4].any()
     K = env.config.n_predictions
@@ -628,7 +628,7 @@ def test_every_entity_outside_the_field_of_view(n_robots, n_humans, fov, heading
         angle = heading + sides[k - 1] * (half + beyond[k - 1])
         w.position[k] = dists[k - 1] * np.array([math.cos(angle), math.sin(angle)])
     w.prev_position[:] = w.position
-    batch, slot_entity, n_unobserved = _observe_all(env)
+    batch, n_unobserved = _observe_all(env)
     _assert_batch_ok(env, batch)
     obs = _split(batch, 0)
     expected_mask = np.zeros(env.config.n_nodes, dtype=np.float32)
@@ -655,7 +655,7 @@ def test_social_force_with_a_small_b_and_overlapping_humans_stays_finite(sf_b, p
     w.position[1:] = [[0.0, 3.0], [0.1, 3.0]]  # 0.5 m overlap
     w.prev_position[:] = w.position
     w.velocity[:] = 0.0
-    env._sense()
+    env.engine.sense()
     result = env.step({"robot_0": np.zeros(2)})
     assert_step_ok(env, result)
     human_speed = np.hypot(*w.velocity[1:].T)

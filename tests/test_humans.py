@@ -43,7 +43,7 @@ def _far_robot_env(env_id: str, seed: int = 0, **overrides) -> MultiCrowdNavEnv:
     for j in range(w.n_robots):
         w.position[j] = w.prev_position[j] = [1000.0 + 10.0 * j, 1000.0]
         w.goal[j] = [1000.0 + 10.0 * j, 1100.0]
-    env._sense()  # refresh sensing after editing the state by hand
+    env.engine.sense()  # refresh sensing after editing the state by hand
     return env
 
 
@@ -136,7 +136,7 @@ def test_sf_coincident_humans_stay_finite():
     env = _far_robot_env("R1H3", human={"policy": "sf"})
     w = env.world
     w.position[1:] = w.prev_position[1:] = [0.0, 0.0]
-    env._sense()
+    env.engine.sense()
     for _ in range(5):
         env.step(_zero(env))
     assert np.all(np.isfinite(w.position)) and np.all(np.isfinite(w.velocity))
@@ -191,7 +191,7 @@ def _human_velocity_with_robot_at(robot_position, policy: str, see_robots: bool)
     w.heading[1] = 0.0
     w.position[0] = w.prev_position[0] = robot_position
     w.goal[0] = np.asarray(robot_position) + [0.0, 50.0]
-    env._sense()
+    env.engine.sense()
     env.step({"robot_0": np.zeros(2)})
     return w.velocity[1].copy()
 
@@ -216,7 +216,7 @@ def test_humans_walk_through_robots_by_default():
     w.position[1] = w.prev_position[1] = [-3.0, 0.0]
     w.goal[1] = [3.0, 0.0]
     w.position[0] = w.prev_position[0] = [0.0, 0.0]
-    env._sense()
+    env.engine.sense()
     collided = False
     for _ in range(12):
         if not env.agents:
@@ -241,7 +241,7 @@ def _velocities_with_neighbour_behind(policy: str, behind: bool) -> np.ndarray:
     w.velocity[b] = [1.0, 0.0]
     w.heading[b] = 0.0
     w.goal[b] = pb + [10.0, 0.0]
-    env._sense()
+    env.engine.sense()
     env.step(_zero(env))
     return w.velocity[[a, b]].copy()
 
@@ -287,7 +287,7 @@ def test_orca_sf_mix_is_about_half_and_half():
     for seed in range(60):
         env.reset(seed=seed)
         assert isinstance(env.human_policy, MixedPolicy)
-        assert env.human_policy.uses_orca.shape == (20,)
+        assert env.human_policy.uses_orca.shape == (1, 20)
         draws.append(env.human_policy.uses_orca.copy())
     frac = float(np.mean(draws))
     assert 0.44 < frac < 0.56  # 1200 draws: 3.5 sigma
@@ -325,10 +325,11 @@ def test_orca_sf_mix_moves_each_human_by_its_own_policy():
     candidate[w.humans, w.humans] = True
     np.fill_diagonal(candidate, False)
     cfg = env.config.human
-    mixed = env.human_policy.compute_velocities(w, candidate)
-    orca = ORCAPolicy(cfg).compute_velocities(w, candidate)
-    sf = SocialForcePolicy(cfg).compute_velocities(w, candidate)
-    uses_orca = env.human_policy.uses_orca
+    batch, candidate = env.engine.batch, candidate[None]
+    mixed = env.human_policy.velocities(batch, candidate)[0]
+    orca = ORCAPolicy(cfg).velocities(batch, candidate)[0]
+    sf = SocialForcePolicy(cfg).velocities(batch, candidate)[0]
+    uses_orca = env.human_policy.uses_orca[0]
     assert uses_orca.any() and (~uses_orca).any()
     np.testing.assert_allclose(mixed[uses_orca], orca[uses_orca], atol=1e-12)
     np.testing.assert_allclose(mixed[~uses_orca], sf[~uses_orca], atol=1e-12)
@@ -346,7 +347,7 @@ def test_arrived_human_gets_a_new_goal_on_the_circle():
         old_goals = w.goal.copy()
         w.position[i] = w.prev_position[i] = w.goal[i]  # standing on its goal
         w.velocity[i] = 0.0
-        env._sense()
+        env.engine.sense()
         env.step(_zero(env))
         assert not np.array_equal(w.goal[i], old_goals[i])
         new_goals.append(w.goal[i].copy())
@@ -368,7 +369,7 @@ def test_human_goal_noise_is_configurable():
     env = _far_robot_env("R1H1", human={"goal_noise": 0.0})
     w = env.world
     w.position[1] = w.prev_position[1] = w.goal[1]
-    env._sense()
+    env.engine.sense()
     env.step(_zero(env))
     assert np.hypot(*w.goal[1]) == pytest.approx(CIRCLE_RADIUS)
 
@@ -387,6 +388,6 @@ def test_sf_goal_attraction_uses_the_unit_goal_direction_near_the_goal():
     w.position[1] = w.prev_position[1] = [0.0, 0.0]
     w.velocity[1] = 0.0
     w.goal[1] = [0.5, 0.0]
-    env._sense()
+    env.engine.sense()
     env.step(_zero(env))
     np.testing.assert_allclose(w.velocity[1], [0.25, 0.0], atol=1e-12)

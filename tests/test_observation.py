@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 
 from multicrowdnav import MultiCrowdNavEnv
 from multicrowdnav.observation import EGO_SIZE, node_feature_size
@@ -208,3 +209,29 @@ def test_zero_slots_and_zero_predictions():
         np.testing.assert_array_equal(obs["visibility"], [[1.0]])
         assert infos[name]["n_unobserved"] == 7
         assert space.contains(obs)
+
+
+def test_observation_layout_names_what_the_engine_writes() -> None:
+    from multicrowdnav import ObservationLayout
+
+    env = MultiCrowdNavEnv("R2H3", n_predictions=3, max_observed=6)
+    obs, _ = env.reset(seed=4)
+    layout = ObservationLayout.from_space(env.observation_space("robot_0"))
+    assert layout == ObservationLayout(n_nodes=7, n_predictions=3)
+    assert layout.space() == env.observation_space("robot_0")
+    w = env.world
+    ego = obs["robot_1"]["ego"]
+    assert len(layout.EGO_FIELDS) == layout.EGO_SIZE == ego.shape[0]
+    np.testing.assert_array_equal(ego[layout.EGO_POSITION], w.position[1].astype(np.float32))
+    np.testing.assert_array_equal(ego[layout.EGO_GOAL], (w.goal[1] - w.position[1]).astype(np.float32))
+    assert ego[layout.EGO_V_PREF] == np.float32(w.v_pref[1]) and ego[layout.EGO_RADIUS] == np.float32(w.radius[1])
+    nodes, filled = obs["robot_1"]["nodes"], obs["robot_1"]["node_mask"] > 0
+    # slot 0 is the robot itself, at the origin, labelled a robot; every filled slot has exactly one label
+    np.testing.assert_array_equal(nodes[0, layout.node_position(0)], [0.0, 0.0])
+    assert nodes[0, layout.label_robot] == 1.0 and nodes[0, layout.label_human] == 0.0
+    np.testing.assert_array_equal(nodes[filled, layout.label_robot] + nodes[filled, layout.label_human], 1.0)
+    assert layout.trajectory == slice(0, 8) and layout.node_position(3) == slice(6, 8)
+    with pytest.raises(ValueError, match="step=4 is out of range"):
+        layout.node_position(4)
+    with pytest.raises(ValueError, match="is not a MultiCrowdNav observation: it needs a Dict with keys"):
+        ObservationLayout.from_space(spaces.Box(0.0, 1.0, shape=(3,)))

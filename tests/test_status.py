@@ -212,7 +212,7 @@ def test_goal_seeking_rollout_every_robot_finishes_once():
     for _ in range(env.config.max_steps):
         if not env.agents:
             break
-        actions = {a: goal_seeking_action(observations[a]) for a in env.agents}
+        actions = {a: goal_seeking_action(observations[a], env.config.time_step) for a in env.agents}
         observations, _, terminations, truncations, infos = env.step(actions)
         for name in terminations:
             if terminations[name] or truncations[name]:
@@ -339,7 +339,7 @@ def test_respawn_goal_seeking_rollout_counts_many_robot_episodes():
     observations, _ = env.reset(seed=5)
     done = 0
     for _ in range(120):
-        actions = {a: goal_seeking_action(observations[a]) for a in env.agents}
+        actions = {a: goal_seeking_action(observations[a], env.config.time_step) for a in env.agents}
         observations, _, terminations, _, infos = env.step(actions)
         assert not any(terminations.values())
         for name, info in infos.items():

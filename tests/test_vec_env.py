@@ -9,7 +9,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import VecMonitor
 
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
-from multicrowdnav import make_config
+from multicrowdnav import MultiCrowdNavEnv, make_config
 from sb3_multisoc.vec_env import MultiRobotVecEnv, make_vec_env, make_vec_normalize
 
 #: robots that reach their goals within a few steps when driven straight at them
@@ -343,8 +343,8 @@ def test_batched_engine_rejects_bad_arguments_by_name() -> None:
     from multicrowdnav import BatchedMultiCrowdNav
 
     config = make_config("R2H2", mode="respawn")
-    with pytest.raises(ValueError, match="mode='episode' cannot be batched; allowed: 'respawn'"):
-        BatchedMultiCrowdNav(make_config("R2H2"), 2)
+    with pytest.raises(ValueError, match="auto_reset=True is not allowed with mode='episode'"):
+        BatchedMultiCrowdNav(make_config("R2H2"), 2, auto_reset=True)
     for bad in (0, -1, 2.0, True):
         with pytest.raises(ValueError, match=f"n_copies={bad!r} must be an integer >= 1"):
             BatchedMultiCrowdNav(config, bad)
@@ -359,6 +359,41 @@ def test_batched_engine_rejects_bad_arguments_by_name() -> None:
     assert obs["ego"].shape == (4, 9) and len(infos) == 4
     with pytest.raises(ValueError, match="actions must be a numeric"):
         engine.step([["a", "b"]] * 4)
+
+
+@pytest.mark.parametrize("motion", ["goal_seeking", "stop", "constant_velocity"])
+def test_episode_mode_engine_copies_run_the_envs_episodes(motion: str) -> None:
+    """In episode mode, copy ``c`` of an engine runs what a MultiCrowdNavEnv with the same seed runs, bit for bit,
+    until its episode ends (finished robots keep moving; each one's reward and status freeze)."""
+    from multicrowdnav import BatchedMultiCrowdNav
+
+    config = make_config("R3H4", max_steps=60, finished_robot_motion=motion)
+    seeds = [5, 6, 7]
+    engine = BatchedMultiCrowdNav(config, len(seeds))
+    obs, _ = engine.reset(seeds=seeds)
+    envs = [MultiCrowdNavEnv(config) for _ in seeds]
+    env_obs = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
+    rng = np.random.default_rng(0)
+    n_ended = 0
+    for _ in range(config.max_steps):
+        velocity = rng.uniform(-1.0, 1.0, size=(len(seeds), config.n_robots, 2))
+        result = engine.advance(velocity)
+        for c, env in enumerate(envs):
+            if not env.agents:
+                continue
+            live = [env.robot_index(a) for a in env.agents]
+            assert result.live[c].tolist() == [j in live for j in range(config.n_robots)]
+            env_obs, rewards, terms, truncs, infos = env.step({a: velocity[c, env.robot_index(a)] for a in env.agents})
+            np.testing.assert_array_equal(engine.batch.position[c], env.world.position)
+            for agent, ob in env_obs.items():
+                row = c * config.n_robots + env.robot_index(agent)
+                for key, value in ob.items():
+                    np.testing.assert_array_equal(result.observations[key][row], value)
+                assert result.infos[row] == infos[agent]
+                assert float(result.rewards[c, env.robot_index(agent)]) == rewards[agent]
+                assert bool(result.finished[c, env.robot_index(agent)]) == terms[agent]
+            n_ended += not env.agents
+    assert n_ended == len(seeds)
 
 
 @pytest.mark.parametrize("backend", ["batched", "supersuit"])

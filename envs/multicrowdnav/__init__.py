@@ -19,6 +19,7 @@ from .config import (
     parse_env_id,
 )
 from .env import MultiCrowdNavEnv, parallel_env
+from .observation import ObservationLayout
 from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World, WorldBatch
 
 __version__ = "0.1.0"
@@ -36,6 +37,7 @@ __all__ = [
     "HumanConfig",
     "MultiCrowdNavConfig",
     "MultiCrowdNavEnv",
+    "ObservationLayout",
     "RewardConfig",
     "RobotConfig",
     "World",

@@ -1,43 +1,71 @@
-"""Many copies of MultiCrowdNav stepped together: the engine of the training vector env.
+"""The MultiCrowdNav engine: ``n_copies`` worlds stepped together, in both modes.
 
-A :class:`~multicrowdnav.MultiCrowdNavEnv` steps one world per Python call, and most of a step's time is
-the Python around its kernels (about 0.3 ms per copy and step at R5H20). :class:`BatchedMultiCrowdNav`
-keeps ``n_copies`` worlds in one :class:`~multicrowdnav.world.WorldBatch` (arrays with a leading copy
-axis) and runs each kernel (human policy, integration, sensing, prediction, reward, observations) once over
-all copies. Per-copy Python runs only on events: a robot reaching its goal or colliding (respawn), a human
-reaching its goal (new goal), a copy hitting the time limit (reset).
+:class:`BatchedMultiCrowdNav` keeps ``n_copies`` worlds in one :class:`~multicrowdnav.world.WorldBatch`
+(arrays with a leading copy axis) and runs each kernel (human policy, integration, sensing, prediction,
+reward, observations) once over all copies. Per-copy Python runs only on events: a robot reaching its goal
+or colliding, a human reaching its goal (new goal), a copy hitting the time limit.
 
-Every copy keeps its own ``np.random.Generator``, scenario and human-policy state and draws in the same
-order as a :class:`~multicrowdnav.MultiCrowdNavEnv` does, so its episodes are those of that env with the
-same seed, bit for bit. The step returns what SuperSuit's ``MarkovVectorEnv`` over each copy returns,
-concatenated (``test_vec_env.py`` checks the two against each other).
+It is the only step path. :class:`~multicrowdnav.MultiCrowdNavEnv` is a PettingZoo adapter over an engine of
+one copy, and the training vector env steps an engine of many. Every copy keeps its own
+``np.random.Generator`` and draws in a fixed order, so copy ``c`` reseeded with ``s`` runs the episodes of a
+``MultiCrowdNavEnv`` reset with seed ``s``, bit for bit.
+
+Modes (``config.mode``):
+
+* ``"respawn"``: a robot that reaches its goal or collides is respawned in the same step. With
+  ``auto_reset=True`` (the vector env's use) a copy at ``max_steps`` is also reset in that step.
+* ``"episode"``: a robot that finishes keeps its status, leaves the live set and moves as
+  ``finished_robot_motion`` says; it gets no more reward. At ``max_steps`` the robots still active time out.
+  Copies are not reset on their own (``auto_reset=False``): the caller resets them.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
 
 from .config import MultiCrowdNavConfig
-from .env import sensor_parameters
 from .humans import make_human_policy
-from .observation import build_batch_observations, build_observations, observation_space
-from .scenarios import make_scenario
-from .sensing import visibility_matrices, visibility_matrix
-from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, WorldBatch, clip_speed
+from .humans.policies import MixedPolicy
+from .observation import build_batch_observations, observation_space
+from .scenarios import RewardTerms, make_scenario
+from .sensing import sensor_parameters, visibility_matrices
+from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, WorldBatch, clip_speed, goal_velocity
 
 RENDER_MODES = ("rgb_array",)
 
 
+class Advance(NamedTuple):
+    """What one :meth:`BatchedMultiCrowdNav.advance` returns; per-robot arrays are (n_copies, n_robots).
+
+    :param observations: float32 arrays with a leading (n_copies * n_robots,) axis, every robot's (finished
+        ones included), after respawns and resets
+    :param rewards: float64 rewards (0 for robots that were not active)
+    :param live: the robots that were live (in the episode) at the start of the step
+    :param finished: robots that reached their goal or collided in this step
+    :param truncated: (n_copies,) bool, copies that reached ``max_steps`` in this step
+    :param infos: one info dict per robot, rows ``c * n_robots + j`` (those of robots that were not live hold
+        nothing useful)
+    """
+
+    observations: dict[str, np.ndarray]
+    rewards: np.ndarray
+    live: np.ndarray
+    finished: np.ndarray
+    truncated: np.ndarray
+    infos: list[dict[str, Any]]
+
+
 class BatchedMultiCrowdNav:
-    """``n_copies`` MultiCrowdNav simulators in ``respawn`` mode, stepped together.
+    """``n_copies`` MultiCrowdNav simulators stepped together (see the module docstring for the modes).
 
     Row ``c * n_robots + j`` of every returned array (and item of every info list) is robot ``j`` of copy
-    ``c``. A step does what ``MarkovVectorEnv(MultiCrowdNavEnv(config))`` does for each copy:
+    ``c``. In ``respawn`` mode with ``auto_reset``, :meth:`step` does what
+    ``MarkovVectorEnv(MultiCrowdNavEnv(config))`` does for each copy:
 
     * a robot that reaches its goal or collides gets ``robot_episode_done``, ``final_status``,
       ``episode_return`` and ``terminal_observation`` in its info and is respawned (its row already holds the
@@ -46,33 +74,47 @@ class BatchedMultiCrowdNav:
       ``terminal_observation`` (and ``final_status="timed_out"`` unless it finished in that step), and the copy
       is reset from its own random stream; the returned row and the reset's info keys are the new episode's.
 
-    Terminations are always False here (a respawned robot is not a PettingZoo termination); an SB3 adapter
+    Terminations are always False there (a respawned robot is not a PettingZoo termination); an SB3 adapter
     marks ``robot_episode_done`` as terminal.
 
-    :param config: simulator config with ``mode="respawn"``
+    :param config: simulator config
     :param n_copies: number of simulators
     :param render_mode: None or ``"rgb_array"`` (renders copy 0)
+    :param auto_reset: reset a copy at its time limit inside :meth:`step`; default True in ``respawn`` mode.
+        ``episode`` mode needs False.
     """
 
-    def __init__(self, config: MultiCrowdNavConfig, n_copies: int, render_mode: str | None = None) -> None:
-        if config.mode != "respawn":
-            raise ValueError(f"mode={config.mode!r} cannot be batched; allowed: 'respawn'")
+    def __init__(
+        self,
+        config: MultiCrowdNavConfig,
+        n_copies: int,
+        render_mode: str | None = None,
+        auto_reset: bool | None = None,
+    ) -> None:
         if isinstance(n_copies, bool) or not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies={n_copies!r} must be an integer >= 1")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None, {list(RENDER_MODES)}")
+        if auto_reset is None:
+            auto_reset = config.mode == "respawn"
+        if auto_reset and config.mode != "respawn":
+            raise ValueError(
+                f"auto_reset=True is not allowed with mode={config.mode!r}: an episode-mode copy ends when all its "
+                "robots finished, and the caller resets it; allowed: auto_reset=False, or mode='respawn'"
+            )
         self.config = config
         self.n_copies = n_copies
         self.n_robots = config.n_robots
         self.n_envs = n_copies * config.n_robots
         self.render_mode = render_mode
+        self.auto_reset = bool(auto_reset)
         self.observation_space = observation_space(config.max_observed, config.n_predictions)
         v = np.float32(config.robot.v_pref)
         self.action_space = spaces.Box(-v, v, shape=(2,), dtype=np.float32)
         self.scenario = make_scenario(config)
-        self.human_policies = [make_human_policy(config.human) for _ in range(n_copies)]
+        self.human_policy = make_human_policy(config.human, n_copies)
         self.batch = WorldBatch(n_copies, config.n_robots, config.n_humans, config.time_step)
-        self._sensor_range, self._fov, self._human_targets = sensor_parameters(config)
+        self._sensor_range, self._fov, self.human_targets = sensor_parameters(config)
         self._rngs = [np.random.default_rng() for _ in range(n_copies)]
         n = config.n_entities
         self._sees = np.zeros((n_copies, n, n), dtype=bool)
@@ -80,6 +122,18 @@ class BatchedMultiCrowdNav:
         self._robot_return = np.zeros((n_copies, config.n_robots))
         self._trail: deque[np.ndarray] = deque(maxlen=20)  # copy 0's positions, for render()
         self._has_reset = False
+
+    def __setstate__(self, state: dict) -> None:
+        # resumable training states pickled before the engine ran both modes: one human policy per copy
+        if "human_policies" in state:
+            policies = state.pop("human_policies")
+            policy = make_human_policy(state["config"].human, state["n_copies"])
+            if isinstance(policy, MixedPolicy):
+                policy.uses_orca = np.stack([p.uses_orca for p in policies])
+            state["human_policy"] = policy
+            state["auto_reset"] = True
+            state["human_targets"] = state.pop("_human_targets")
+        self.__dict__.update(state)
 
     # ------------------------------------------------------------------ API
     def reset(self, seeds: Sequence[int | None] | None = None) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
@@ -96,62 +150,93 @@ class BatchedMultiCrowdNav:
                 self._rngs[c] = np.random.default_rng(seeds[c])
             self._reset_world(c)
         self._has_reset = True
-        self._sense()
-        obs, n_unobserved = self._observe()
+        self.sense()
+        obs, n_unobserved = self.observe()
         return obs, [self._reset_info(int(k)) for k in n_unobserved]
 
     def step(
         self, actions: np.ndarray
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        """Advance every copy by one step.
+        """Advance every copy by one step (the vector env's call; every robot is live in ``respawn`` mode).
 
-        :param actions: (n_copies * n_robots, 2) velocities (vx, vy) [m/s], clipped to v_pref
+        :param actions: (n_copies * n_robots, 2) velocities (vx, vy) [m/s], clipped to v_pref; taken as float32,
+            as SuperSuit's concatenation hands them over
         :return: ``(observations, rewards, terminations, truncations, infos)``: observation arrays as in
             :meth:`reset`; (n_copies * n_robots,) float32 rewards and bool flags; one info dict per robot
+        """
+        result = self.advance(self._check_actions(actions))
+        rewards = result.rewards.astype(np.float32).reshape(self.n_envs)
+        terminations = np.zeros(self.n_envs, dtype=bool)
+        truncations = np.repeat(result.truncated, self.n_robots)
+        return result.observations, rewards, terminations, truncations, result.infos
+
+    def advance(self, velocity: np.ndarray) -> Advance:
+        """Advance every copy by one step with the robots' commanded velocities.
+
+        :param velocity: (n_copies, n_robots, 2) float64 finite velocities [m/s], clipped here to v_pref; the rows
+            of robots that are not active are ignored (they move as ``finished_robot_motion`` says)
+        :return: the step's :class:`Advance`
         """
         if not self._has_reset:
             raise RuntimeError("step() called before reset()")
         cfg = self.config
         batch = self.batch
         n_robots = self.n_robots
-        robot_velocity = self._robot_velocities(actions)
+        active = batch.robot_status == ACTIVE
+        velocity = self._robot_velocities(velocity, active)
         to_goal = batch.goal[:, :n_robots] - batch.position[:, :n_robots]
         prev_goal_distance = np.sqrt(np.einsum("cij,cij->ci", to_goal, to_goal))
 
         # humans decide from the state at the start of the step (visibility of the previous step)
         if batch.n_humans:
-            candidate = self._sees & self._human_targets
-            policy_class = type(self.human_policies[0])
-            batch.velocity[:, n_robots:] = policy_class.batch_velocities(self.human_policies, batch, candidate)
-        batch.velocity[:, :n_robots] = robot_velocity
-        batch.integrate()
+            candidate = self._sees & self.human_targets
+            batch.velocity[:, n_robots:] = self.human_policy.velocities(batch, candidate)
+        batch.velocity[:, :n_robots] = velocity
+        batch.integrate(active)
         if batch.n_humans:
             for c in np.flatnonzero(self.scenario.copies_with_arrivals(batch)):
                 self.scenario.update_human_goals(batch.worlds[c], self._rngs[c])
-        self._sense()
+        self.sense()
 
         terms = self.scenario.reward_batch(batch, prev_goal_distance, self._predictions, self._sees)
-        self._robot_return += terms.reward
+        rewards = np.where(active, terms.reward, 0.0)
+        self._robot_return += rewards
         status = self.scenario.new_status(terms)
-        batch.robot_status[:] = status  # every robot was active: respawns keep them so
-        truncate = batch.step_counts >= cfg.max_steps
-        infos = self._step_infos(terms, status)
+        finished = active & (status != ACTIVE)
+        batch.robot_status[finished] = status[finished]
+        truncated = batch.step_counts >= cfg.max_steps
+        if cfg.mode == "episode":
+            batch.robot_status[truncated[:, None] & active & ~finished] = TIMED_OUT
+        infos = self._step_infos(terms)
 
-        finished = status != ACTIVE
-        for c in np.flatnonzero(finished.any(axis=1)):
-            self._finish_robots(int(c), np.flatnonzero(finished[c]), bool(truncate[c]), infos)
-        obs, n_unobserved = self._observe()
+        if cfg.mode == "respawn":
+            for c in np.flatnonzero(finished.any(axis=1)):
+                self._finish_robots(int(c), np.flatnonzero(finished[c]), bool(truncated[c]), infos)
+        obs, n_unobserved = self.observe()
         for i, count in enumerate(n_unobserved.tolist()):
             infos[i]["n_unobserved"] = count
         if self.render_mode is not None:
             self._trail.append(batch.position[0].copy())
-        for c in np.flatnonzero(truncate):
-            self._end_copy(int(c), finished[c], obs, infos)
+        if cfg.mode == "respawn":
+            for c in np.flatnonzero(truncated):
+                self._end_copy(int(c), finished[c], obs, infos)
+        return Advance(obs, rewards, active, finished, truncated, infos)
 
-        rewards = terms.reward.astype(np.float32).reshape(self.n_envs)
-        terminations = np.zeros(self.n_envs, dtype=bool)
-        truncations = np.repeat(truncate, n_robots)
-        return obs, rewards, terminations, truncations, infos
+    def sense(self) -> None:
+        """Recompute visibility and predictions from the current state (after editing the state by hand)."""
+        self._sense(slice(None))
+
+    def observe(self, copies: slice = slice(None)) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Observations of every robot of ``copies`` from the current state and sensing.
+
+        :return: ``(obs, n_unobserved)`` as :func:`~multicrowdnav.observation.build_batch_observations` returns
+        """
+        batch = self.batch
+        return build_batch_observations(
+            batch.position[copies], batch.velocity[copies], batch.goal[copies], batch.heading[copies],
+            batch.radius[copies], batch.v_pref[copies], self._predictions[copies], batch.kind == 0,
+            self._sees[copies], self.n_robots, self.config.max_observed,
+        )
 
     def render(self) -> np.ndarray | None:
         """An RGB frame of copy 0 (``render_mode="rgb_array"``), else None."""
@@ -170,9 +255,14 @@ class BatchedMultiCrowdNav:
         """(n_copies, n, n) bool: ``[c, i, k]`` True when entity ``i`` of copy ``c`` sees ``k``."""
         return self._sees
 
+    @property
+    def predictions(self) -> np.ndarray:
+        """(n_copies, n, n_predictions, 2) constant-velocity predictions from the current state [m]."""
+        return self._predictions
+
     # ------------------------------------------------------------------ steps
-    def _robot_velocities(self, actions: np.ndarray) -> np.ndarray:
-        """Validate the actions and return (n_copies, n_robots, 2) velocities clipped to v_pref [m/s]."""
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Validate flat actions and return them as (n_copies, n_robots, 2) float64 velocities [m/s]."""
         try:
             # as SuperSuit's concatenation hands them over: float32, then float64 in the simulator
             velocity = np.asarray(actions, dtype=np.float32).astype(np.float64)
@@ -190,30 +280,36 @@ class BatchedMultiCrowdNav:
                 f"action {i} (copy {i // self.n_robots}, robot {i % self.n_robots}) is {velocity[i].tolist()}; "
                 "it must be finite (no NaN/inf)"
             )
-        clip_speed(velocity, self.batch.v_pref[:, : self.n_robots].reshape(self.n_envs))
         return velocity.reshape(self.n_copies, self.n_robots, 2)
 
-    def _sense(self) -> None:
+    def _robot_velocities(self, velocity: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """Commanded velocities clipped to v_pref, and the finished robots' own motion: (n_copies, n_robots, 2)."""
         batch = self.batch
-        visibility_matrices(batch.position, batch.heading, batch.radius, self._sensor_range, self._fov, self._sees)
-        batch.predict(self.config.n_predictions, out=self._predictions)
+        velocity = np.array(velocity, dtype=np.float64).reshape(self.n_envs, 2)
+        clip_speed(velocity, batch.v_pref[:, : self.n_robots].reshape(self.n_envs))
+        velocity = velocity.reshape(self.n_copies, self.n_robots, 2)
+        if not active.all():
+            finished = ~active
+            motion = self.config.finished_robot_motion
+            if motion == "stop":
+                velocity[finished] = 0.0
+            elif motion == "constant_velocity":
+                velocity[finished] = batch.velocity[:, : self.n_robots][finished]
+            else:  # goal_seeking
+                to_goal = batch.goal[:, : self.n_robots][finished] - batch.position[:, : self.n_robots][finished]
+                velocity[finished] = goal_velocity(to_goal, batch.v_pref[:, : self.n_robots][finished], batch.time_step)
+        return velocity
 
-    def _sense_copy(self, c: int) -> None:
-        world = self.batch.worlds[c]
-        self._sees[c] = visibility_matrix(world.position, world.heading, world.radius, self._sensor_range, self._fov)
-        self._predictions[c] = world.predict(self.config.n_predictions)
-
-    def _observe(self, copies: slice = slice(None)) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def _sense(self, copies: slice) -> None:
         batch = self.batch
-        return build_batch_observations(
-            batch.position[copies], batch.velocity[copies], batch.goal[copies], batch.heading[copies],
-            batch.radius[copies], batch.v_pref[copies], self._predictions[copies], batch.kind == 0,
-            self._sees[copies], self.n_robots, self.config.max_observed,
-        )
+        visibility_matrices(batch.position[copies], batch.heading[copies], batch.radius[copies], self._sensor_range,
+                            self._fov, self._sees[copies])
+        batch.predict(self.config.n_predictions, out=self._predictions, copies=copies)
 
-    def _step_infos(self, terms: Any, status: np.ndarray) -> list[dict[str, Any]]:
-        """The per-robot infos of a step (``MultiCrowdNavEnv``'s keys), rows ``c * n_robots + j``."""
+    def _step_infos(self, terms: RewardTerms) -> list[dict[str, Any]]:
+        """The per-robot infos of a step, rows ``c * n_robots + j``, from the robots' status after the step."""
         batch = self.batch
+        status = batch.robot_status
         status_names = [STATUS_NAMES[s] for s in status.ravel().tolist()]
         path_length = batch.robot_path_length.ravel().tolist()
         travel_time = (batch.robot_steps * batch.time_step).ravel().tolist()
@@ -242,33 +338,34 @@ class BatchedMultiCrowdNav:
     def _finish_robots(self, c: int, robots: np.ndarray, truncate: bool, infos: list[dict[str, Any]]) -> None:
         """Record the end of the episodes of ``robots`` of copy ``c`` and respawn them (unless truncated)."""
         world = self.batch.worlds[c]
-        terminal, _, _ = build_observations(
-            robots.astype(np.int64), world.position, world.velocity, world.goal, world.heading, world.radius,
-            world.v_pref, self._predictions[c], world.kind == 0, self._sees[c], self.config.max_observed,
-        )
-        for r, j in enumerate(robots.tolist()):
+        terminal, _ = self.observe(slice(c, c + 1))
+        for j in robots.tolist():
             info = infos[c * self.n_robots + j]
             info["robot_episode_done"] = True
             info["final_status"] = info["status"]
             info["episode_return"] = float(self._robot_return[c, j])
-            info["terminal_observation"] = {key: value[r] for key, value in terminal.items()}
-            if not truncate:  # at the time limit the copy is reset instead
+            info["terminal_observation"] = {key: value[j] for key, value in terminal.items()}
+            if not truncate:  # at the time limit every robot ends here: nothing to respawn into
                 self.scenario.respawn_robot(world, j, self._rngs[c])
                 self._robot_return[c, j] = 0.0
                 info["status"] = STATUS_NAMES[ACTIVE]
         if not truncate:
-            self._sense_copy(c)
+            self._sense(slice(c, c + 1))
 
     def _end_copy(self, c: int, finished: np.ndarray, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> None:
-        """Time limit of copy ``c``: close its robots' episodes, reset it and put the new episode in ``obs``."""
+        """Time limit of copy ``c`` (respawn mode): close its robots' episodes; with ``auto_reset``, also reset it
+        and put the new episode in ``obs``."""
         rows = slice(c * self.n_robots, (c + 1) * self.n_robots)
         for j, info in enumerate(infos[rows]):
             if not finished[j]:
                 info["final_status"] = STATUS_NAMES[TIMED_OUT]
-            info["terminal_observation"] = {key: value[rows.start + j].copy() for key, value in obs.items()}
+            if self.auto_reset:
+                info["terminal_observation"] = {key: value[rows.start + j].copy() for key, value in obs.items()}
+        if not self.auto_reset:
+            return
         self._reset_world(c)
-        self._sense_copy(c)
-        new_obs, n_unobserved = self._observe(slice(c, c + 1))
+        self._sense(slice(c, c + 1))
+        new_obs, n_unobserved = self.observe(slice(c, c + 1))
         for key, value in new_obs.items():
             obs[key][rows] = value
         for info, count in zip(infos[rows], n_unobserved.tolist(), strict=True):
@@ -277,7 +374,7 @@ class BatchedMultiCrowdNav:
     def _reset_world(self, c: int) -> None:
         world = self.batch.worlds[c]
         self.scenario.reset_world(world, self._rngs[c])
-        self.human_policies[c].reset(world, self._rngs[c])
+        self.human_policy.reset(world, c, self._rngs[c])
         self._robot_return[c] = 0.0
         if c == 0 and self.render_mode is not None:
             self._trail.clear()

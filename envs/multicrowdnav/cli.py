@@ -46,7 +46,7 @@ def simulate(
     final: dict[str, dict] = {}
     returns = dict.fromkeys(env.possible_agents, 0.0)
     while env.agents:
-        actions = {agent: goal_seeking_action(observations[agent]) for agent in env.agents}
+        actions = {agent: goal_seeking_action(observations[agent], env.config.time_step) for agent in env.agents}
         observations, rewards, terminations, truncations, infos = env.step(actions)
         for agent, info in infos.items():
             returns[agent] += rewards[agent]

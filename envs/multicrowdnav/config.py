@@ -15,12 +15,12 @@ import dataclasses
 import difflib
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-HUMAN_POLICIES = ("orca", "sf", "orca+sf", "orca+fov")
-SCENARIOS = ("circle_crossing", "multi_robot")
+from .registry import HUMAN_POLICIES, SCENARIOS
+
 MODES = ("episode", "respawn")
 FINISHED_ROBOT_MOTIONS = ("goal_seeking", "stop", "constant_velocity")
 
@@ -62,9 +62,9 @@ def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None
         raise ValueError(f"{name}={value!r} is out of range; allowed: integers in [{low}, {hi}]")
 
 
-def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+def _check_choice(name: str, value: Any, choices: Sequence[str]) -> None:
     if not isinstance(value, str) or value not in choices:
-        hint = difflib.get_close_matches(str(value), choices, n=1)
+        hint = difflib.get_close_matches(str(value), list(choices), n=1)
         extra = f" Did you mean {hint[0]!r}?" if hint else ""
         raise ValueError(f"{name}={value!r} is not allowed; choose one of {list(choices)}.{extra}")
 

@@ -1,45 +1,18 @@
-"""The MultiCrowdNav PettingZoo ParallelEnv: the API adapter over world, scenario, humans and sensing."""
+"""The MultiCrowdNav PettingZoo ParallelEnv: the API adapter over an engine of one copy."""
 
 from __future__ import annotations
 
-import math
-from collections import deque
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from .batched import RENDER_MODES, BatchedMultiCrowdNav
 from .config import MultiCrowdNavConfig, make_config
-from .humans import human_fov_deg, make_human_policy
-from .observation import build_observations, observation_space
-from .scenarios import make_scenario
-from .sensing import visibility_matrix
-from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World, clip_speed
-
-RENDER_MODES = ("rgb_array",)
-
-
-def sensor_parameters(config: MultiCrowdNavConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-entity sensing of a config (robots first, then humans).
-
-    :return: ``(sensor_range, fov, human_targets)``: (n,) sensor ranges [m], (n,) field-of-view angles [rad]
-        and the (n, n) bool matrix of the entities each human may react to (other humans, and robots if
-        ``human.see_robots``; rows of robots are False)
-    """
-    n_robots, n = config.n_robots, config.n_entities
-    sensor_range = np.empty(n)
-    sensor_range[:n_robots] = config.robot.sensor_range
-    sensor_range[n_robots:] = config.human.sensor_range
-    fov = np.empty(n)
-    fov[:n_robots] = math.radians(config.robot.fov_deg)
-    fov[n_robots:] = math.radians(human_fov_deg(config.human))
-    human_targets = np.zeros((n, n), dtype=bool)
-    human_targets[n_robots:, n_robots:] = True
-    if config.human.see_robots:
-        human_targets[n_robots:, :n_robots] = True
-    np.fill_diagonal(human_targets, False)
-    return sensor_range, fov, human_targets
+from .humans import HumanPolicy
+from .scenarios import Scenario
+from .world import World
 
 
 class MultiCrowdNavEnv(ParallelEnv):
@@ -82,27 +55,28 @@ class MultiCrowdNavEnv(ParallelEnv):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None, {list(RENDER_MODES)}")
         self.config = make_config(config, **overrides)
-        self.render_mode = render_mode
         cfg = self.config
+        #: the engine that steps this env's one world (:class:`~multicrowdnav.batched.BatchedMultiCrowdNav`)
+        self.engine = BatchedMultiCrowdNav(cfg, 1, render_mode=render_mode, auto_reset=False)
+        self.render_mode = render_mode
         self.possible_agents = [f"robot_{j}" for j in range(cfg.n_robots)]
         self.agents: list[str] = []
         self._agent_index = {name: j for j, name in enumerate(self.possible_agents)}
-        self._observation_space = observation_space(cfg.max_observed, cfg.n_predictions)
-        v = np.float32(cfg.robot.v_pref)
-        self._action_space = spaces.Box(-v, v, shape=(2,), dtype=np.float32)
-        self.scenario = make_scenario(cfg)
-        self.human_policy = make_human_policy(cfg.human)
-        self.world = World(n_robots=cfg.n_robots, n_humans=cfg.n_humans, time_step=cfg.time_step)
-        self._sensor_range, self._fov, self._human_targets = sensor_parameters(cfg)
-        n = cfg.n_entities
-        self._rng = np.random.default_rng()
-        self._sees = np.zeros((n, n), dtype=bool)
-        self._predictions = np.zeros((n, cfg.n_predictions, 2))
-        self._trail: deque[np.ndarray] = deque(maxlen=20)
-        self._robot_return = np.zeros(cfg.n_robots)
+        self._observation_space = self.engine.observation_space
+        self._action_space = self.engine.action_space
+        #: the world's state: named arrays, views of the engine's copy 0 (write through them to edit a scene)
+        self.world: World = self.engine.batch.worlds[0]
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario that spawns, rewards and terminates (the engine's)."""
+        return self.engine.scenario
+
+    @property
+    def human_policy(self) -> HumanPolicy:
+        """The humans' policy (the engine's, over a batch of one)."""
+        return self.engine.human_policy
 
     # ------------------------------------------------------------------ spaces
     # the same space objects every call (no functools.lru_cache: on a method it would keep every env alive)
@@ -127,114 +101,34 @@ class MultiCrowdNavEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        world = self.world
-        self.scenario.reset_world(world, self._rng)
-        self.human_policy.reset(world, self._rng)
+        obs, infos = self.engine.reset(seeds=[seed])
         self.agents = list(self.possible_agents)
-        self._robot_return[:] = 0.0
-        self._sense()
-        self._trail.clear()
-        if self.render_mode is not None:
-            self._trail.append(world.position.copy())
-        obs, _, n_unobserved = self._observe(np.arange(world.n_robots))
-        infos = {
-            name: {
-                "status": STATUS_NAMES[ACTIVE],
-                "path_length": 0.0,
-                "travel_time": 0.0,
-                "n_unobserved": int(n_unobserved[j]),
-            }
-            for j, name in enumerate(self.agents)
-        }
-        return self._split(obs, range(world.n_robots)), infos
+        return self._split(obs, list(range(self.config.n_robots))), dict(zip(self.agents, infos, strict=True))
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        cfg = self.config
-        world = self.world
-        robot_velocity = self._robot_velocities(actions)
-        active = world.robot_status == ACTIVE
-        prev_goal = world.goal[world.robots] - world.position[world.robots]
-        prev_goal_distance = np.sqrt(np.einsum("ij,ij->i", prev_goal, prev_goal))
-
-        # humans decide from the state at the start of the step (visibility of the previous step)
-        if world.n_humans:
-            candidate = self._sees & self._human_targets
-            world.velocity[world.humans] = self.human_policy.compute_velocities(world, candidate)
-        world.velocity[world.robots] = robot_velocity
-        world.integrate(active)
-        if world.n_humans:
-            self.scenario.update_human_goals(world, self._rng)
-        self._sense()
-
-        terms = self.scenario.reward(world, prev_goal_distance, self._predictions, self._sees)
-        rewards_all = np.where(active, terms.reward, 0.0)
-        self._robot_return += rewards_all
-        status = self.scenario.new_status(terms)
-        finished_now = active & (status != ACTIVE)
-        world.robot_status[finished_now] = status[finished_now]
-        truncate = world.step_count >= cfg.max_steps
-
         live = [self._agent_index[a] for a in self.agents]
-        infos: dict[str, dict[str, Any]] = {}
-        for j in live:
-            infos[self.possible_agents[j]] = self._info(j, terms)
-        terminations = {self.possible_agents[j]: False for j in live}
-        truncations = {self.possible_agents[j]: bool(truncate) for j in live}
-        rewards = {self.possible_agents[j]: float(rewards_all[j]) for j in live}
-
-        if cfg.mode == "episode":
-            for j in live:
-                name = self.possible_agents[j]
-                if finished_now[j]:
-                    terminations[name] = True
-                    truncations[name] = False  # one end flag: it finished, whatever the clock says
-                elif truncate:
-                    world.robot_status[j] = TIMED_OUT
-                    infos[name]["status"] = STATUS_NAMES[TIMED_OUT]
-            obs_robots = np.array(live, dtype=np.int64)
-            obs, _, n_unobserved = self._observe(obs_robots)
-            observations = self._split(obs, live)
-            for r, j in enumerate(live):
-                infos[self.possible_agents[j]]["n_unobserved"] = int(n_unobserved[r])
+        result = self.engine.advance(self._robot_velocities(actions)[None])
+        names = [self.possible_agents[j] for j in live]
+        infos = {name: result.infos[j] for name, j in zip(names, live, strict=True)}
+        rewards = {name: float(result.rewards[0, j]) for name, j in zip(names, live, strict=True)}
+        truncate = bool(result.truncated[0])
+        if self.config.mode == "episode":
+            # one end flag per robot: one that finished is terminated, whatever the clock says
+            terminations = {name: bool(result.finished[0, j]) for name, j in zip(names, live, strict=True)}
+            truncations = {name: truncate and not terminations[name] for name in names}
             self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         else:
-            finished = np.flatnonzero(finished_now)
-            if finished.size:
-                terminal, _, _ = self._observe(finished)
-                for r, j in enumerate(finished):
-                    info = infos[self.possible_agents[j]]
-                    info["robot_episode_done"] = True
-                    info["final_status"] = info["status"]
-                    info["episode_return"] = float(self._robot_return[j])
-                    info["terminal_observation"] = {k: v[r] for k, v in terminal.items()}
-                    if not truncate:  # at the time limit every robot ends here: nothing to respawn into
-                        self.scenario.respawn_robot(world, int(j), self._rng)
-                        self._robot_return[j] = 0.0
-                        info["status"] = STATUS_NAMES[ACTIVE]
-                if not truncate:
-                    self._sense()
-            if truncate:
-                for j in live:
-                    if not finished_now[j]:
-                        infos[self.possible_agents[j]]["final_status"] = STATUS_NAMES[TIMED_OUT]
-            obs, _, n_unobserved = self._observe(np.array(live, dtype=np.int64))
-            observations = self._split(obs, live)
-            for r, j in enumerate(live):
-                infos[self.possible_agents[j]]["n_unobserved"] = int(n_unobserved[r])
+            terminations = dict.fromkeys(names, False)
+            truncations = dict.fromkeys(names, truncate)
             if truncate:
                 self.agents = []
-        if self.render_mode is not None:
-            self._trail.append(world.position.copy())
-        return observations, rewards, terminations, truncations, infos
+        return self._split(result.observations, live), rewards, terminations, truncations, infos
 
     # ------------------------------------------------------------------ helpers
     def _robot_velocities(self, actions: dict[str, Any]) -> np.ndarray:
-        """Validate the actions and return (n_robots, 2) robot velocities (finished robots included)."""
-        world = self.world
+        """Validate the actions and return (n_robots, 2) float64 velocities (zero for robots that are not live)."""
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict agent -> (2,) velocity, got {type(actions).__name__}")
         unknown = set(actions) - set(self.agents)
@@ -254,53 +148,15 @@ class MultiCrowdNavEnv(ParallelEnv):
                     raise ValueError(f"action of {name} has shape {a.shape}; expected (2,) velocity (vx, vy) [m/s]")
                 if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
                     raise ValueError(f"action of {name} is {a.tolist()}; it must be finite (no NaN/inf)")
-        if self.agents == self.possible_agents:  # every robot live (always in respawn mode)
-            velocity = stacked
-        else:
-            velocity = np.zeros((world.n_robots, 2))
-            velocity[[self._agent_index[name] for name in self.agents]] = stacked
-        clip_speed(velocity, world.v_pref[: world.n_robots])
-        finished = world.robot_status != ACTIVE
-        if finished.any():
-            velocity[finished] = self._finished_robot_velocity(finished)
+        if len(self.agents) == self.config.n_robots:  # every robot live (always in respawn mode)
+            return stacked
+        velocity = np.zeros((self.config.n_robots, 2))
+        velocity[[self._agent_index[name] for name in self.agents]] = stacked
         return velocity
 
-    def _finished_robot_velocity(self, finished: np.ndarray) -> np.ndarray:
-        world = self.world
-        motion = self.config.finished_robot_motion
-        index = np.flatnonzero(finished)
-        if motion == "stop":
-            return np.zeros((index.size, 2))
-        if motion == "constant_velocity":
-            return world.velocity[index]
-        # goal_seeking: straight to the goal, without overshooting it within one step
-        delta = world.goal[index] - world.position[index]
-        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        speed = np.minimum(world.v_pref[index], dist / world.time_step)
-        return delta * (speed / np.maximum(dist, 1e-12))[:, None]
-
-    def _sense(self) -> None:
-        world = self.world
-        self._sees = visibility_matrix(world.position, world.heading, world.radius, self._sensor_range, self._fov)
-        self._predictions = world.predict(self.config.n_predictions)
-
-    def _observe(self, robots: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-        world = self.world
-        return build_observations(
-            robots.astype(np.int64),
-            world.position,
-            world.velocity,
-            world.goal,
-            world.heading,
-            world.radius,
-            world.v_pref,
-            self._predictions,
-            world.kind == 0,
-            self._sees,
-            self.config.max_observed,
-        )
-
-    def _split(self, obs: dict[str, np.ndarray], robots) -> dict[str, dict[str, np.ndarray]]:
+    def _split(self, obs: dict[str, np.ndarray], robots: list[int]) -> dict[str, dict[str, np.ndarray]]:
+        if len(robots) != self.config.n_robots:
+            obs = {key: value[robots] for key, value in obs.items()}
         names = [self.possible_agents[j] for j in robots]
         self._observation_batch = (names, obs)
         return {name: {k: v[r] for k, v in obs.items()} for r, name in enumerate(names)}
@@ -317,27 +173,16 @@ class MultiCrowdNavEnv(ParallelEnv):
             raise RuntimeError("no observations yet; call reset() first")
         return self._observation_batch
 
-    def _info(self, j: int, terms) -> dict[str, Any]:
-        world = self.world
-        status = int(world.robot_status[j])
-        collision = None
-        if status == COLLIDED and terms.collided[j]:
-            collision = "human" if terms.collided_with_human[j] else "robot"
-        return {
-            "status": STATUS_NAMES[status],
-            "path_length": float(world.robot_path_length[j]),
-            "travel_time": float(world.robot_steps[j] * world.time_step),
-            "intrusion": bool(terms.intrusion[j]),
-            "min_human_distance": float(terms.min_human_distance[j]) if world.n_humans else None,
-            "collision": collision,
-            "reached_goal": status == REACHED_GOAL,
-        }
-
     # ------------------------------------------------------------------ rendering
     @property
     def visibility(self) -> np.ndarray:
         """(n, n) bool: ``[i, k]`` True when entity ``i`` sees ``k`` in the current state."""
-        return self._sees
+        return self.engine.visibility[0]
+
+    @property
+    def predictions(self) -> np.ndarray:
+        """(n, n_predictions, 2) constant-velocity predictions from the current state [m]."""
+        return self.engine.predictions[0]
 
     def render(self) -> np.ndarray | None:
         """An RGB frame of the scene (``render_mode="rgb_array"``), else None with a warning."""
@@ -346,13 +191,10 @@ class MultiCrowdNavEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
             return None
-        from .rendering import render_state
-
-        trail = np.stack(self._trail) if self._trail else None
-        return render_state(self.world, self.config, self._sees, self._predictions, trail)
+        return self.engine.render()
 
     def close(self) -> None:
-        pass
+        self.engine.close()
 
 
 def parallel_env(config: str | MultiCrowdNavConfig | None = None, **kwargs: Any) -> MultiCrowdNavEnv:

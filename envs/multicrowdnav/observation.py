@@ -24,30 +24,112 @@ is returned as ``n_unobserved`` and reported by the environment in the info.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numba
 import numpy as np
 from gymnasium import spaces
 
-EGO_SIZE = 9
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Where each quantity sits in a robot's observation (the module docstring describes it in words).
+
+    Code that reads observations (policies, the classical controllers, the tools) takes its indices from here,
+    never as bare numbers. The class attributes are the same for every config; the rest follows from the
+    number of node slots and of predictions.
+
+    :param n_nodes: node slots ``N = 1 + max_observed`` (slot 0 is the robot itself)
+    :param n_predictions: predicted positions per node ``K``
+    """
+
+    n_nodes: int
+    n_predictions: int
+
+    #: the observation's keys
+    KEYS: ClassVar[tuple[str, ...]] = ("ego", "nodes", "node_mask", "visibility")
+    #: the fields of ``ego``, in order
+    EGO_FIELDS: ClassVar[tuple[str, ...]] = (
+        "position_x", "position_y", "velocity_x", "velocity_y", "goal_x", "goal_y", "heading", "radius", "v_pref",
+    )
+    #: ``ego`` columns: position [m], velocity [m/s], goal relative to the position [m], heading [rad],
+    #: radius [m] and preferred speed [m/s]
+    EGO_POSITION: ClassVar[slice] = slice(0, 2)
+    EGO_VELOCITY: ClassVar[slice] = slice(2, 4)
+    EGO_GOAL: ClassVar[slice] = slice(4, 6)
+    EGO_HEADING: ClassVar[int] = 6
+    EGO_RADIUS: ClassVar[int] = 7
+    EGO_V_PREF: ClassVar[int] = 8
+    EGO_SIZE: ClassVar[int] = 9
+
+    @property
+    def node_size(self) -> int:
+        """Width of a node row: current plus predicted relative positions, then the two-way label."""
+        return 2 * (self.n_predictions + 1) + 2
+
+    def node_position(self, step: int = 0) -> slice:
+        """``nodes`` columns of the position at ``t + step`` relative to the robot [m] (``step`` 0 is now)."""
+        if not 0 <= step <= self.n_predictions:
+            raise ValueError(f"step={step!r} is out of range; allowed: integers in [0, {self.n_predictions}]")
+        return slice(2 * step, 2 * step + 2)
+
+    @property
+    def trajectory(self) -> slice:
+        """``nodes`` columns of the current and predicted positions (everything but the labels)."""
+        return slice(0, 2 * (self.n_predictions + 1))
+
+    @property
+    def label_robot(self) -> int:
+        """``nodes`` column of the ``is_robot`` label."""
+        return 2 * (self.n_predictions + 1)
+
+    @property
+    def label_human(self) -> int:
+        """``nodes`` column of the ``is_human`` label."""
+        return 2 * (self.n_predictions + 1) + 1
+
+    def space(self) -> spaces.Dict:
+        """The Dict space of one robot's observation."""
+        n, inf = self.n_nodes, np.float32(np.inf)
+        return spaces.Dict(
+            {
+                "ego": spaces.Box(-inf, inf, shape=(self.EGO_SIZE,), dtype=np.float32),
+                "nodes": spaces.Box(-inf, inf, shape=(n, self.node_size), dtype=np.float32),
+                "node_mask": spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32),
+                "visibility": spaces.Box(0.0, 1.0, shape=(n, n), dtype=np.float32),
+            }
+        )
+
+    @classmethod
+    def from_space(cls, space: spaces.Space) -> ObservationLayout:
+        """The layout of an observation space, checked.
+
+        :raises ValueError: when ``space`` is not a MultiCrowdNav observation space
+        """
+        problem = None
+        if not isinstance(space, spaces.Dict) or not set(cls.KEYS) <= set(space.spaces):
+            problem = f"it needs a Dict with keys {list(cls.KEYS)}"
+        else:
+            n_nodes, width = (space["nodes"].shape + (0, 0))[:2]
+            if space["ego"].shape != (cls.EGO_SIZE,) or len(space["nodes"].shape) != 2 or width < 4 or width % 2:
+                problem = f"it needs ego of shape ({cls.EGO_SIZE},) and nodes of shape (N, 2 (K + 1) + 2)"
+        if problem is not None:
+            raise ValueError(f"observation_space={space} is not a MultiCrowdNav observation: {problem}")
+        return cls(n_nodes=int(n_nodes), n_predictions=int(width) // 2 - 2)
+
+
+EGO_SIZE = ObservationLayout.EGO_SIZE
 
 
 def node_feature_size(n_predictions: int) -> int:
     """Width of a node row: current plus predicted relative positions, then the two-way label."""
-    return 2 * (n_predictions + 1) + 2
+    return ObservationLayout(1, n_predictions).node_size
 
 
 def observation_space(max_observed: int, n_predictions: int) -> spaces.Dict:
     """The Dict space of one robot's observation (see the module docstring for the layout)."""
-    n_nodes = 1 + max_observed
-    inf = np.float32(np.inf)
-    return spaces.Dict(
-        {
-            "ego": spaces.Box(-inf, inf, shape=(EGO_SIZE,), dtype=np.float32),
-            "nodes": spaces.Box(-inf, inf, shape=(n_nodes, node_feature_size(n_predictions)), dtype=np.float32),
-            "node_mask": spaces.Box(0.0, 1.0, shape=(n_nodes,), dtype=np.float32),
-            "visibility": spaces.Box(0.0, 1.0, shape=(n_nodes, n_nodes), dtype=np.float32),
-        }
-    )
+    return ObservationLayout(1 + max_observed, n_predictions).space()
 
 
 @numba.njit(cache=True)
@@ -105,56 +187,6 @@ def _build(
                     visibility[r, s, t] = 1.0
 
 
-def build_observations(
-    robots: np.ndarray,
-    position: np.ndarray,
-    velocity: np.ndarray,
-    goal: np.ndarray,
-    heading: np.ndarray,
-    radius: np.ndarray,
-    v_pref: np.ndarray,
-    predictions: np.ndarray,
-    is_robot: np.ndarray,
-    sees: np.ndarray,
-    max_observed: int,
-) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-    """Observations of several robots at once.
-
-    :param robots: (m,) int entity indices of the robots to observe for
-    :param position: (n, 2) positions [m]
-    :param velocity: (n, 2) velocities [m/s]
-    :param goal: (n, 2) goals [m]
-    :param heading: (n,) headings [rad]
-    :param radius: (n,) radii [m]
-    :param v_pref: (n,) preferred speeds [m/s]
-    :param predictions: (n, K, 2) predicted positions [m]
-    :param is_robot: (n,) bool
-    :param sees: (n, n) bool visibility (``[i, k]``: i sees k)
-    :param max_observed: number of slots for other entities
-    :return: ``(obs, slot_entity, n_unobserved)``: a dict of float32 arrays with a leading robot axis
-        (``ego`` (m, 9), ``nodes`` (m, N, F), ``node_mask`` (m, N), ``visibility`` (m, N, N)); the (m, N)
-        entity index in each slot (-1 for padding); and the (m,) number of seen entities that did not fit
-    """
-    m = robots.shape[0]
-    n_pred = predictions.shape[1]
-    n_slots = 1 + max_observed
-    nodes = np.zeros((m, n_slots, node_feature_size(n_pred)), dtype=np.float32)
-    node_mask = np.zeros((m, n_slots), dtype=np.float32)
-    visibility = np.zeros((m, n_slots, n_slots), dtype=np.float32)
-    slot_entity = np.empty((m, n_slots), dtype=np.int64)
-    n_unobserved = np.zeros(m, dtype=np.int64)
-    _build(robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved)
-    ego = np.empty((m, EGO_SIZE), dtype=np.float32)
-    ego[:, 0:2] = position[robots]
-    ego[:, 2:4] = velocity[robots]
-    ego[:, 4:6] = goal[robots] - position[robots]
-    ego[:, 6] = heading[robots]
-    ego[:, 7] = radius[robots]
-    ego[:, 8] = v_pref[robots]
-    obs = {"ego": ego, "nodes": nodes, "node_mask": node_mask, "visibility": visibility}
-    return obs, slot_entity, n_unobserved
-
-
 def build_batch_observations(
     position: np.ndarray,
     velocity: np.ndarray,
@@ -168,7 +200,7 @@ def build_batch_observations(
     n_robots: int,
     max_observed: int,
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """:func:`build_observations` of every robot of many copies: rows ``c * n_robots + j``.
+    """Observations of every robot of many copies: rows ``c * n_robots + j``.
 
     :param position: (n_copies, n, 2) positions [m]; robots are entities ``0 .. n_robots - 1``
     :param velocity: (n_copies, n, 2) velocities [m/s]
@@ -181,8 +213,9 @@ def build_batch_observations(
     :param sees: (n_copies, n, n) bool visibility
     :param n_robots: robots per copy
     :param max_observed: number of slots for other entities
-    :return: ``(obs, n_unobserved)``: float32 arrays with a leading (n_copies * n_robots,) axis, as
-        :func:`build_observations` returns them, and the (n_copies * n_robots,) count of dropped entities
+    :return: ``(obs, n_unobserved)``: a dict of float32 arrays with a leading (m,) = (n_copies * n_robots,)
+        robot axis (``ego`` (m, 9), ``nodes`` (m, N, F), ``node_mask`` (m, N), ``visibility`` (m, N, N)), and
+        the (m,) number of seen entities that did not fit in the slots
     """
     n_copies = position.shape[0]
     m = n_copies * n_robots
@@ -197,13 +230,14 @@ def build_batch_observations(
         n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved
     )
     robots = slice(0, n_robots)
+    layout = ObservationLayout
     ego = np.empty((n_copies, n_robots, EGO_SIZE), dtype=np.float32)
-    ego[..., 0:2] = position[:, robots]
-    ego[..., 2:4] = velocity[:, robots]
-    ego[..., 4:6] = goal[:, robots] - position[:, robots]
-    ego[..., 6] = heading[:, robots]
-    ego[..., 7] = radius[:, robots]
-    ego[..., 8] = v_pref[:, robots]
+    ego[..., layout.EGO_POSITION] = position[:, robots]
+    ego[..., layout.EGO_VELOCITY] = velocity[:, robots]
+    ego[..., layout.EGO_GOAL] = goal[:, robots] - position[:, robots]
+    ego[..., layout.EGO_HEADING] = heading[:, robots]
+    ego[..., layout.EGO_RADIUS] = radius[:, robots]
+    ego[..., layout.EGO_V_PREF] = v_pref[:, robots]
     obs = {"ego": ego.reshape(m, EGO_SIZE), "nodes": nodes, "node_mask": node_mask, "visibility": visibility}
     return obs, n_unobserved
 

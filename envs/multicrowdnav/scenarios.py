@@ -1,5 +1,11 @@
 """Scenarios: how a MultiCrowdNav world is spawned, rewarded and terminated.
 
+A scenario is a :class:`Scenario` subclass registered under the name configs use (``scenario=...``), as
+MPE's and VMAS's ``BaseScenario``: it spawns the world (:meth:`Scenario.reset_world`), respawns a robot
+(:meth:`Scenario.respawn_robot`), gives humans new goals (:meth:`Scenario.update_human_goals`), and rewards
+and terminates the robots (:meth:`Scenario.reward_batch`, :meth:`Scenario.new_status`; the paper's reward
+by default).
+
 :class:`CircleCrossing` is the paper's scenario: humans start on a circle (with noise) and walk to the
 antipode, getting a new goal on the circle when they arrive; robots start and aim at random points of a
 square. :class:`MultiRobot` is the same with robots only.
@@ -8,12 +14,14 @@ square. :class:`MultiRobot` is the same with robots only.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
 
 from .config import MultiCrowdNavConfig
+from .registry import SCENARIO_CLASSES, register_scenario
 from .world import ACTIVE, COLLIDED, HUMAN, REACHED_GOAL, World, WorldBatch
 
 #: rejection-sampling tries per entity before the spawn region is widened
@@ -210,14 +218,147 @@ def _any_arrived(
     return out
 
 
-class CircleCrossing:
-    """The paper's circle-crossing scenario.
+class Scenario(ABC):
+    """How a world is spawned, rewarded and terminated (subclass it and register it with
+    :func:`~multicrowdnav.registry.register_scenario`).
+
+    The engine calls the hooks per copy, on events only (a reset, a robot that finished in ``respawn`` mode, a
+    human at its goal), and the reward once over every copy. Draw only from the ``rng`` passed in: it is the
+    copy's own stream, which keeps episodes reproducible from the seed.
 
     :param config: environment configuration
     """
 
     def __init__(self, config: MultiCrowdNavConfig) -> None:
         self.config = config
+
+    # ------------------------------------------------------------------ spawning
+    @abstractmethod
+    def reset_world(self, world: World, rng: np.random.Generator) -> None:
+        """Draw attributes, starts and goals of every entity; zero velocities, step count and robot odometry."""
+
+    @abstractmethod
+    def respawn_robot(self, world: World, j: int, rng: np.random.Generator) -> None:
+        """Give robot ``j`` a new start and goal (``respawn`` mode), clear of every other entity."""
+
+    def update_human_goals(self, world: World, rng: np.random.Generator) -> np.ndarray:
+        """Give new goals to the humans that reached theirs (called for copies where
+        :meth:`copies_with_arrivals` is True); by default they keep them.
+
+        :return: indices of the humans (entity indices) that got a new goal
+        """
+        return np.zeros(0, dtype=np.int64)
+
+    def copies_with_arrivals(self, batch: WorldBatch) -> np.ndarray:
+        """(n_copies,) bool: the copies in which :meth:`update_human_goals` has a human to give a new goal."""
+        return _any_arrived(batch.position, batch.goal, batch.radius, batch.n_robots, self._goal_tolerance)
+
+    @property
+    def _goal_tolerance(self) -> float:
+        """Human goal tolerance [m], or -1 for "the human's radius"."""
+        tolerance = self.config.human.goal_tolerance
+        return -1.0 if tolerance is None else float(tolerance)
+
+
+    # ------------------------------------------------------------------ reward
+    def reward(
+        self,
+        world: World,
+        prev_goal_distance: np.ndarray,
+        predictions: np.ndarray,
+        sees: np.ndarray,
+    ) -> RewardTerms:
+        """Reward of every robot on the state after the action (REFERENCE §1).
+
+        :param world: state after the step
+        :param prev_goal_distance: (n_robots,) distance to the goal before the step [m]
+        :param predictions: (n, K, 2) constant-velocity predictions from the state after the step [m]
+        :param sees: (n, n) visibility after the step; the prediction penalty only uses what a robot sees
+        """
+        terms = self._reward_terms(
+            world.n_robots, world.position[None], world.radius[None], world.goal[None], world.kind,
+            prev_goal_distance[None], predictions[None], sees[None],
+        )
+        return RewardTerms(**{f.name: getattr(terms, f.name)[0] for f in fields(RewardTerms)})
+
+    def reward_batch(
+        self,
+        batch: WorldBatch,
+        prev_goal_distance: np.ndarray,
+        predictions: np.ndarray,
+        sees: np.ndarray,
+    ) -> RewardTerms:
+        """:meth:`reward` of every copy of a batch: terms of shape (n_copies, n_robots).
+
+        :param batch: states after the step
+        :param prev_goal_distance: (n_copies, n_robots) distances to the goals before the step [m]
+        :param predictions: (n_copies, n, K, 2) predictions from the states after the step [m]
+        :param sees: (n_copies, n, n) visibility after the step
+        """
+        return self._reward_terms(
+            batch.n_robots, batch.position, batch.radius, batch.goal, batch.kind, prev_goal_distance,
+            predictions, sees,
+        )
+
+    def _reward_terms(
+        self,
+        n_robots: int,
+        position: np.ndarray,
+        radius: np.ndarray,
+        goal: np.ndarray,
+        kind: np.ndarray,
+        prev_goal_distance: np.ndarray,
+        predictions: np.ndarray,
+        sees: np.ndarray,
+    ) -> RewardTerms:
+        """Reward terms from arrays with a leading copy axis ((n_copies, n, 2) positions, ...)."""
+        rcfg = self.config.reward
+        shape = (position.shape[0], n_robots)
+        min_distance = np.empty(shape)
+        nearest = np.empty(shape, dtype=np.int64)
+        min_human_distance = np.empty(shape)
+        goal_distance = np.empty(shape)
+        pred_penalty = np.empty(shape)
+        in_human_path = np.empty(shape, dtype=np.bool_)
+        weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, predictions.shape[2] + 1) + 1.0)
+        collided = np.empty(shape, dtype=np.bool_)
+        reached_goal = np.empty(shape, dtype=np.bool_)
+        reward = np.empty(shape)
+        _reward_batch(
+            n_robots, position, radius, goal, kind, predictions, sees, weights,
+            rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
+            rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance,
+            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path,
+            collided, reached_goal, reward,
+        )
+        collided_with_human = collided & (kind[nearest] == HUMAN)
+        intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
+        return RewardTerms(
+            reward=reward,
+            collided=collided,
+            collided_with_human=collided_with_human,
+            reached_goal=reached_goal,
+            intrusion=intrusion,
+            min_distance=min_distance,
+            min_human_distance=min_human_distance,
+        )
+
+    @staticmethod
+    def new_status(terms: RewardTerms) -> np.ndarray:
+        """(n_robots,) status a robot reaches this step if active: collision first, then the goal."""
+        status = np.full(terms.reward.shape, ACTIVE, dtype=np.int8)
+        status[terms.reached_goal] = REACHED_GOAL
+        status[terms.collided] = COLLIDED
+        return status
+
+
+
+@register_scenario("circle_crossing")
+class CircleCrossing(Scenario):
+    """The paper's circle-crossing scenario.
+
+    :param config: environment configuration
+    """
 
     # ------------------------------------------------------------------ spawning
     def reset_world(self, world: World, rng: np.random.Generator) -> None:
@@ -322,115 +463,12 @@ class CircleCrossing:
             world.goal[i] = goal + rng.uniform(-cfg.human.goal_noise, cfg.human.goal_noise, size=2)
         return arrived
 
-    def copies_with_arrivals(self, batch: WorldBatch) -> np.ndarray:
-        """(n_copies,) bool: the copies in which :meth:`update_human_goals` has a human to give a new goal."""
-        return _any_arrived(batch.position, batch.goal, batch.radius, batch.n_robots, self._goal_tolerance)
 
-    @property
-    def _goal_tolerance(self) -> float:
-        """Human goal tolerance [m], or -1 for "the human's radius"."""
-        tolerance = self.config.human.goal_tolerance
-        return -1.0 if tolerance is None else float(tolerance)
-
-    # ------------------------------------------------------------------ reward
-    def reward(
-        self,
-        world: World,
-        prev_goal_distance: np.ndarray,
-        predictions: np.ndarray,
-        sees: np.ndarray,
-    ) -> RewardTerms:
-        """Reward of every robot on the state after the action (REFERENCE §1).
-
-        :param world: state after the step
-        :param prev_goal_distance: (n_robots,) distance to the goal before the step [m]
-        :param predictions: (n, K, 2) constant-velocity predictions from the state after the step [m]
-        :param sees: (n, n) visibility after the step; the prediction penalty only uses what a robot sees
-        """
-        terms = self._reward_terms(
-            world.n_robots, world.position[None], world.radius[None], world.goal[None], world.kind,
-            prev_goal_distance[None], predictions[None], sees[None],
-        )
-        return RewardTerms(**{f.name: getattr(terms, f.name)[0] for f in fields(RewardTerms)})
-
-    def reward_batch(
-        self,
-        batch: WorldBatch,
-        prev_goal_distance: np.ndarray,
-        predictions: np.ndarray,
-        sees: np.ndarray,
-    ) -> RewardTerms:
-        """:meth:`reward` of every copy of a batch: terms of shape (n_copies, n_robots).
-
-        :param batch: states after the step
-        :param prev_goal_distance: (n_copies, n_robots) distances to the goals before the step [m]
-        :param predictions: (n_copies, n, K, 2) predictions from the states after the step [m]
-        :param sees: (n_copies, n, n) visibility after the step
-        """
-        return self._reward_terms(
-            batch.n_robots, batch.position, batch.radius, batch.goal, batch.kind, prev_goal_distance,
-            predictions, sees,
-        )
-
-    def _reward_terms(
-        self,
-        n_robots: int,
-        position: np.ndarray,
-        radius: np.ndarray,
-        goal: np.ndarray,
-        kind: np.ndarray,
-        prev_goal_distance: np.ndarray,
-        predictions: np.ndarray,
-        sees: np.ndarray,
-    ) -> RewardTerms:
-        """Reward terms from arrays with a leading copy axis ((n_copies, n, 2) positions, ...)."""
-        rcfg = self.config.reward
-        shape = (position.shape[0], n_robots)
-        min_distance = np.empty(shape)
-        nearest = np.empty(shape, dtype=np.int64)
-        min_human_distance = np.empty(shape)
-        goal_distance = np.empty(shape)
-        pred_penalty = np.empty(shape)
-        in_human_path = np.empty(shape, dtype=np.bool_)
-        weights = rcfg.collision_penalty / 2.0 ** (np.arange(1, predictions.shape[2] + 1) + 1.0)
-        collided = np.empty(shape, dtype=np.bool_)
-        reached_goal = np.empty(shape, dtype=np.bool_)
-        reward = np.empty(shape)
-        _reward_batch(
-            n_robots, position, radius, goal, kind, predictions, sees, weights,
-            rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
-            rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance,
-            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path,
-            collided, reached_goal, reward,
-        )
-        collided_with_human = collided & (kind[nearest] == HUMAN)
-        intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
-        return RewardTerms(
-            reward=reward,
-            collided=collided,
-            collided_with_human=collided_with_human,
-            reached_goal=reached_goal,
-            intrusion=intrusion,
-            min_distance=min_distance,
-            min_human_distance=min_human_distance,
-        )
-
-    @staticmethod
-    def new_status(terms: RewardTerms) -> np.ndarray:
-        """(n_robots,) status a robot reaches this step if active: collision first, then the goal."""
-        status = np.full(terms.reward.shape, ACTIVE, dtype=np.int8)
-        status[terms.reached_goal] = REACHED_GOAL
-        status[terms.collided] = COLLIDED
-        return status
-
-
+@register_scenario("multi_robot")
 class MultiRobot(CircleCrossing):
     """Robots only: random starts and goals in the square, no humans."""
 
 
-SCENARIO_CLASSES = {"circle_crossing": CircleCrossing, "multi_robot": MultiRobot}
-
-
-def make_scenario(config: MultiCrowdNavConfig) -> CircleCrossing:
+def make_scenario(config: MultiCrowdNavConfig) -> Scenario:
     """The scenario named by ``config.scenario``."""
     return SCENARIO_CLASSES[config.scenario](config)

@@ -13,6 +13,9 @@ import math
 import numba
 import numpy as np
 
+from .config import MultiCrowdNavConfig
+from .humans import human_fov_deg
+
 
 @numba.njit(cache=True)
 def _visibility_matrix(
@@ -60,10 +63,7 @@ def visibility_matrix(
     :param fov: (n,) field-of-view angle of each observer [rad], in (0, 2 pi]
     :return: (n, n) bool, ``[i, k]`` True when ``i`` sees ``k`` (diagonal True)
     """
-    n = position.shape[0]
-    out = np.empty((n, n), dtype=np.bool_)
-    _visibility_matrix(position, heading, radius, sensor_range, 0.5 * fov, out)
-    return out
+    return visibility_matrices(position[None], heading[None], radius[None], sensor_range, fov)[0]
 
 
 def visibility_matrices(
@@ -81,7 +81,7 @@ def visibility_matrices(
     :param radius: (n_copies, n) radii [m]
     :param sensor_range: (n,) sensing ranges, the same in every copy [m]
     :param fov: (n,) field-of-view angles, the same in every copy [rad]
-    :param out: optional (n_copies, n, n) bool array to fill
+    :param out: optional (n_copies, n, n) bool array to fill (C-contiguous)
     :return: (n_copies, n, n) bool, ``[c, i, k]`` True when ``i`` sees ``k`` in copy ``c``
     """
     n_copies, n = position.shape[:2]
@@ -118,3 +118,25 @@ def surface_distances(position: np.ndarray, radius: np.ndarray, rows: slice | np
     dist = np.sqrt(np.einsum("mnk,mnk->mn", delta, delta)) - radius[index, None] - radius[None, :]
     dist[np.arange(index.size), index] = np.inf
     return dist
+
+
+def sensor_parameters(config: MultiCrowdNavConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-entity sensing of a config (robots first, then humans).
+
+    :return: ``(sensor_range, fov, human_targets)``: (n,) sensor ranges [m], (n,) field-of-view angles [rad]
+        and the (n, n) bool matrix of the entities each human may react to (other humans, and robots if
+        ``human.see_robots``; rows of robots are False)
+    """
+    n_robots, n = config.n_robots, config.n_entities
+    sensor_range = np.empty(n)
+    sensor_range[:n_robots] = config.robot.sensor_range
+    sensor_range[n_robots:] = config.human.sensor_range
+    fov = np.empty(n)
+    fov[:n_robots] = math.radians(config.robot.fov_deg)
+    fov[n_robots:] = math.radians(human_fov_deg(config.human))
+    human_targets = np.zeros((n, n), dtype=bool)
+    human_targets[n_robots:, n_robots:] = True
+    if config.human.see_robots:
+        human_targets[n_robots:, :n_robots] = True
+    np.fill_diagonal(human_targets, False)
+    return sensor_range, fov, human_targets

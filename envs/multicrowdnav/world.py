@@ -111,20 +111,9 @@ class World:
         :param n_predictions: prediction horizon in steps
         :return: (n, n_predictions, 2) predicted positions [m]
         """
-        out = np.empty((self.n_entities, n_predictions, 2))
-        _predict(self.position, self.prev_position, out)
-        return out
-
-    def integrate(self, active_robots: np.ndarray) -> None:
-        """Advance one step with the current :attr:`velocity`: move, update headings and robot odometry.
-
-        :param active_robots: (n_robots,) bool, robots whose path length and step count advance
-        """
-        _integrate(
-            self.position, self.prev_position, self.velocity, self.heading, self.time_step,
-            active_robots, self.robot_path_length, self.robot_steps,
-        )
-        self.step_count += 1
+        out = np.empty((1, self.n_entities, n_predictions, 2))
+        _predict_batch(self.position[None], self.prev_position[None], out)
+        return out[0]
 
     def face_goals(self, index: np.ndarray | slice) -> None:
         """Point the heading of the given entities towards their goals (used at spawn)."""
@@ -139,6 +128,24 @@ def clip_speed(velocity: np.ndarray, v_pref: np.ndarray) -> None:
     :param v_pref: (m,) speed limits [m/s]
     """
     _clip_speed(velocity, v_pref)
+
+
+def goal_velocity(to_goal: np.ndarray, v_pref: np.ndarray, time_step: float) -> np.ndarray:
+    """Straight to the goal at ``v_pref``, slower when the goal is less than one step away (no overshoot).
+
+    The one definition of "drive straight to the goal": robots that finished in ``episode`` mode
+    (``finished_robot_motion="goal_seeking"``), the ``goal`` controller and the classical robots' preferred
+    velocity all use it.
+
+    :param to_goal: (m, 2) goals relative to the positions [m]
+    :param v_pref: (m,) preferred speeds [m/s]
+    :param time_step: simulation step dt [s]
+    :return: (m, 2) float64 velocities [m/s]; zero at the goal
+    """
+    to_goal = np.asarray(to_goal, dtype=np.float64)
+    dist = np.sqrt(np.einsum("ij,ij->i", to_goal, to_goal))
+    speed = np.minimum(v_pref, dist / time_step)
+    return to_goal * (speed / np.maximum(dist, 1e-12))[:, None]
 
 
 @numba.njit(cache=True)
@@ -249,18 +256,27 @@ class WorldBatch:
         """(n_copies,) env steps since each world's reset."""
         return np.array([world.step_count for world in self.worlds])
 
-    def predict(self, n_predictions: int, out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`World.predict` of every copy: (n_copies, n, n_predictions, 2) predicted positions [m]."""
+    def predict(self, n_predictions: int, out: np.ndarray | None = None, copies: slice = slice(None)) -> np.ndarray:
+        """:meth:`World.predict` of some copies.
+
+        :param n_predictions: prediction horizon in steps
+        :param out: optional (n_copies, n, n_predictions, 2) array; ``out[copies]`` is filled
+        :param copies: the copies to predict
+        :return: ``out``, with ``out[copies]`` the predicted positions [m]
+        """
         if out is None:
             out = np.empty((self.n_copies, self.n_entities, n_predictions, 2))
-        _predict_batch(self.position, self.prev_position, out)
+        _predict_batch(self.position[copies], self.prev_position[copies], out[copies])
         return out
 
-    def integrate(self) -> None:
-        """:meth:`World.integrate` of every copy with every robot active."""
+    def integrate(self, active_robots: np.ndarray) -> None:
+        """Advance every copy one step with the current :attr:`velocity`: move, update headings and odometry.
+
+        :param active_robots: (n_copies, n_robots) bool, robots whose path length and step count advance
+        """
         _integrate_batch(
             self.position, self.prev_position, self.velocity, self.heading, self.time_step,
-            self.robot_path_length, self.robot_steps,
+            active_robots, self.robot_path_length, self.robot_steps,
         )
         for world in self.worlds:
             world.step_count += 1
@@ -279,12 +295,12 @@ def _integrate_batch(
     velocity: np.ndarray,
     heading: np.ndarray,
     time_step: float,
+    active_robots: np.ndarray,
     robot_path_length: np.ndarray,
     robot_steps: np.ndarray,
 ) -> None:
-    active = np.ones(robot_steps.shape[1], dtype=np.bool_)
     for c in range(position.shape[0]):
         _integrate(
-            position[c], prev_position[c], velocity[c], heading[c], time_step, active,
+            position[c], prev_position[c], velocity[c], heading[c], time_step, active_robots[c],
             robot_path_length[c], robot_steps[c],
         )

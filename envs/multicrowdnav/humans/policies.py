@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
 
 import numba
 import numpy as np
 
 from ..config import HumanConfig
+from ..registry import HUMAN_POLICY_CLASSES, register_human_policy
 from ..world import World, WorldBatch
-from .orca import _orca_kernel, orca_velocities
-from .social_force import _social_force, social_force_velocities
+from .orca import _orca_kernel
+from .social_force import _social_force
 
 #: extra radius CrowdNav adds on top of the safety space when it feeds humans to RVO2 [m]
 ORCA_RADIUS_EPSILON = 0.01
@@ -106,78 +106,42 @@ def _social_force_batch(
 
 
 class HumanPolicy(ABC):
-    """Computes the humans' velocities for the next step.
+    """Computes the humans' velocities for the next step, for every copy of a :class:`WorldBatch` at once.
+
+    One policy object drives all the copies of an engine; a policy with per-human state (e.g. which humans
+    run ORCA in :class:`MixedPolicy`) keeps it with a leading copy axis and draws it in :meth:`reset`.
 
     :param config: human configuration
+    :param n_copies: number of copies of the batch it drives
     """
 
-    def __init__(self, config: HumanConfig) -> None:
+    def __init__(self, config: HumanConfig, n_copies: int = 1) -> None:
         self.config = config
+        self.n_copies = n_copies
 
-    def reset(self, world: World, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook
-        """Called after the world is spawned; stateful or randomised policies draw here."""
+    def reset(self, world: World, copy: int, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook
+        """Called after copy ``copy`` (``world``) is spawned; stateful or randomised policies draw here."""
 
     @abstractmethod
-    def compute_velocities(self, world: World, candidate: np.ndarray) -> np.ndarray:
-        """New velocities of every human.
+    def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
+        """New velocities of every human of every copy.
 
-        :param world: state at the start of the step
-        :param candidate: (n, n) bool over all entities, ``[i, k]`` True when human ``i`` may react to
-            entity ``k`` (rows of robots are ignored)
-        :return: (n_humans, 2) velocities [m/s]
-        """
-
-    @classmethod
-    def batch_velocities(
-        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
-    ) -> np.ndarray:
-        """:meth:`compute_velocities` of every copy of a batch, ``policies[c]`` driving copy ``c``.
-
-        This default calls each policy on its copy; ORCA and social force override it with one kernel call
-        over all copies (the same numbers).
-
-        :param policies: one policy of this class per copy
         :param batch: states at the start of the step
-        :param candidate: (n_copies, n, n) bool, as in :meth:`compute_velocities`
+        :param candidate: (n_copies, n, n) bool over all entities, ``[c, i, k]`` True when human ``i`` of copy
+            ``c`` may react to entity ``k`` (rows of robots are ignored)
         :return: (n_copies, n_humans, 2) velocities [m/s]
         """
-        pairs = enumerate(zip(policies, batch.worlds, strict=True))
-        return np.stack([policy.compute_velocities(world, candidate[c]) for c, (policy, world) in pairs])
 
 
+@register_human_policy("orca")
 class ORCAPolicy(HumanPolicy):
     """Optimal Reciprocal Collision Avoidance with CrowdNav's parameters (see :class:`HumanConfig`)."""
 
-    def compute_velocities(self, world: World, candidate: np.ndarray) -> np.ndarray:
-        return self._orca(world, candidate, world.kind == 1)
+    def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
+        return self._orca(batch, candidate, batch.human_rows)[:, batch.n_robots :]
 
-    def _orca(self, world: World, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
-        cfg = self.config
-        pref = np.zeros_like(world.velocity)
-        pref[world.humans] = preferred_velocity(world, world.humans)
-        velocity = orca_velocities(
-            world.position,
-            world.velocity,
-            pref,
-            world.radius + ORCA_RADIUS_EPSILON + cfg.safety_space,
-            world.v_pref,
-            candidate,
-            update,
-            cfg.neighbor_dist,
-            cfg.max_neighbors,
-            cfg.time_horizon,
-            world.time_step,
-        )
-        return velocity[world.humans]
-
-    @classmethod
-    def batch_velocities(
-        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
-    ) -> np.ndarray:
-        return policies[0]._orca_batch(batch, candidate, batch.human_rows)[:, batch.n_robots :]
-
-    def _orca_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
-        """:meth:`_orca` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
+    def _orca(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
+        """ORCA velocities of the entities marked in ``update`` (n_copies, n) bool: (n_copies, n, 2) [m/s]."""
         cfg = self.config
         pref = np.zeros_like(batch.velocity)
         _preferred_velocity_batch(batch.position, batch.goal, batch.v_pref, batch.n_robots, pref)
@@ -190,42 +154,17 @@ class ORCAPolicy(HumanPolicy):
         return out
 
 
+@register_human_policy("sf")
 class SocialForcePolicy(HumanPolicy):
     """Social force model with the CrowdNav++ constants A, B, KI (see :class:`HumanConfig`)."""
 
-    def compute_velocities(self, world: World, candidate: np.ndarray) -> np.ndarray:
-        return self._social_force(world, candidate, world.kind == 1)
+    def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
+        return self._social_force(batch, candidate, batch.human_rows)[:, batch.n_robots :]
 
-    def _social_force(self, world: World, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
+    def _social_force(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
+        """Social force velocities of the entities marked in ``update`` (n_copies, n) bool: (n_copies, n, 2)."""
         cfg = self.config
         # social force pulls at full speed v_pref * e_goal all the way (no slow-down near the goal as in ORCA)
-        delta = world.goal - world.position
-        dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        pref = delta * (world.v_pref / np.maximum(dist, 1e-12))[:, None]
-        velocity = social_force_velocities(
-            world.position,
-            world.velocity,
-            pref,
-            world.radius,
-            world.v_pref,
-            candidate,
-            update,
-            a=cfg.sf_a,
-            b=cfg.sf_b,
-            ki=cfg.sf_ki,
-            time_step=world.time_step,
-        )
-        return velocity[world.humans]
-
-    @classmethod
-    def batch_velocities(
-        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
-    ) -> np.ndarray:
-        return policies[0]._social_force_batch(batch, candidate, batch.human_rows)[:, batch.n_robots :]
-
-    def _social_force_batch(self, batch: WorldBatch, candidate: np.ndarray, update: np.ndarray) -> np.ndarray:
-        """:meth:`_social_force` of every copy: (n_copies, n, 2) velocities, ``update`` (n_copies, n) bool."""
-        cfg = self.config
         delta = batch.goal - batch.position
         dist = np.sqrt(np.einsum("cij,cij->ci", delta, delta))
         pref = delta * (batch.v_pref / np.maximum(dist, 1e-12))[..., None]
@@ -237,51 +176,40 @@ class SocialForcePolicy(HumanPolicy):
         return out
 
 
+@register_human_policy("orca+sf")
 class MixedPolicy(ORCAPolicy, SocialForcePolicy):
     """Each human runs ORCA with probability ``mix_orca_probability``, else social force (drawn at reset)."""
 
-    def __init__(self, config: HumanConfig) -> None:
-        super().__init__(config)
-        #: (n_humans,) bool, True for the humans driven by ORCA
-        self.uses_orca = np.zeros(0, dtype=bool)
+    def __init__(self, config: HumanConfig, n_copies: int = 1) -> None:
+        super().__init__(config, n_copies)
+        #: (n_copies, n_humans) bool, True for the humans driven by ORCA
+        self.uses_orca = np.zeros((n_copies, 0), dtype=bool)
 
-    def reset(self, world: World, rng: np.random.Generator) -> None:
-        self.uses_orca = rng.random(world.n_humans) < self.config.mix_orca_probability
+    def reset(self, world: World, copy: int, rng: np.random.Generator) -> None:
+        if self.uses_orca.shape[1] != world.n_humans:
+            self.uses_orca = np.zeros((self.n_copies, world.n_humans), dtype=bool)
+        self.uses_orca[copy] = rng.random(world.n_humans) < self.config.mix_orca_probability
 
-    def compute_velocities(self, world: World, candidate: np.ndarray) -> np.ndarray:
-        is_orca = np.zeros(world.n_entities, dtype=bool)
-        is_orca[world.humans] = self.uses_orca
-        is_sf = world.kind == 1
-        is_sf &= ~is_orca
-        velocity = np.empty((world.n_humans, 2))
-        velocity[self.uses_orca] = self._orca(world, candidate, is_orca)[self.uses_orca]
-        velocity[~self.uses_orca] = self._social_force(world, candidate, is_sf)[~self.uses_orca]
-        return velocity
-
-    @classmethod
-    def batch_velocities(
-        cls, policies: Sequence[HumanPolicy], batch: WorldBatch, candidate: np.ndarray
-    ) -> np.ndarray:
-        uses_orca = np.stack([policy.uses_orca for policy in policies])  # (n_copies, n_humans)
+    def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
         is_orca = np.zeros(batch.radius.shape, dtype=bool)
-        is_orca[:, batch.n_robots :] = uses_orca
+        is_orca[:, batch.n_robots :] = self.uses_orca
         is_sf = np.zeros_like(is_orca)
-        is_sf[:, batch.n_robots :] = ~uses_orca
+        is_sf[:, batch.n_robots :] = ~self.uses_orca
         humans = slice(batch.n_robots, None)
-        orca = policies[0]._orca_batch(batch, candidate, is_orca)[:, humans]
-        social_force = policies[0]._social_force_batch(batch, candidate, is_sf)[:, humans]
-        return np.where(uses_orca[..., None], orca, social_force)
+        orca = self._orca(batch, candidate, is_orca)[:, humans]
+        social_force = self._social_force(batch, candidate, is_sf)[:, humans]
+        return np.where(self.uses_orca[..., None], orca, social_force)
 
 
-def make_human_policy(config: HumanConfig) -> HumanPolicy:
-    """The policy named by ``config.policy``; ``"orca+fov"`` is ORCA (the FoV limit is in the candidates)."""
-    if config.policy in ("orca", "orca+fov"):
-        return ORCAPolicy(config)
-    if config.policy == "sf":
-        return SocialForcePolicy(config)
-    if config.policy == "orca+sf":
-        return MixedPolicy(config)
-    raise ValueError(f"human.policy={config.policy!r} is not allowed; choose one of orca, sf, orca+sf, orca+fov")
+# "orca+fov" is ORCA: the field-of-view limit is in the candidates (see human_fov_deg)
+register_human_policy("orca+fov")(ORCAPolicy)
+
+
+def make_human_policy(config: HumanConfig, n_copies: int = 1) -> HumanPolicy:
+    """The policy named by ``config.policy``, for a batch of ``n_copies`` worlds."""
+    if config.policy not in HUMAN_POLICY_CLASSES:  # unreachable through a validated config
+        raise ValueError(f"human.policy={config.policy!r} is not allowed; choose one of {list(HUMAN_POLICY_CLASSES)}")
+    return HUMAN_POLICY_CLASSES[config.policy](config, n_copies)
 
 
 def human_fov_deg(config: HumanConfig) -> float:
