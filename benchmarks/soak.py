@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from multicrowdnav import HUMAN_POLICIES, MultiCrowdNavEnv, make_config
-from multicrowdnav.config import CIRCLE_RADIUS
+from multicrowdnav.config import CIRCLE_RADIUS, FINISHED_ROBOT_MOTIONS, MODES
 
 ACTION_KINDS = ("random", "extreme", "adversarial", "mixed")
 #: values of the extreme actions, per component (float64 actions may also use the float32-overflowing ones)
@@ -80,7 +80,7 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         h = rng.random()
         n_humans = (0 if h < 0.15 else int(rng.integers(1, 21)) if h < 0.65 else int(rng.integers(21, 51))
                     if h < 0.9 else int(rng.integers(51, 101)))
-    policy = str(rng.choice(HUMAN_POLICIES))
+    policy = str(rng.choice(list(HUMAN_POLICIES)))
     scenario = "multi_robot" if n_humans == 0 and rng.random() < 0.7 else "circle_crossing"
     fov = 360.0 if rng.random() < 0.25 else 90.0 if rng.random() < 0.1 else float(rng.uniform(90.0, 360.0))
     robot: dict[str, Any] = {
@@ -112,7 +112,7 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         "n_robots": n_robots,
         "n_humans": n_humans,
         "scenario": scenario,
-        "mode": str(rng.choice(["episode", "respawn"])),
+        "mode": str(rng.choice(list(MODES))),
         "max_steps": int(np.exp(rng.uniform(0.0, math.log(30.0)))) if rng.random() < 0.15 else int(
             rng.integers(40, 301)),
         "max_observed": int(rng.integers(0, 41)) if rng.random() < 0.6 else 20,
@@ -122,7 +122,7 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         # near the limit (0.95 of the diagonal) spawning needs many tries: only sometimes
         "robot_min_travel": float(rng.uniform(0.0, min(8.0, 2.0 * math.sqrt(2.0) * area * (
             0.94 if rng.random() < 0.01 else 0.6)))),
-        "finished_robot_motion": str(rng.choice(["goal_seeking", "stop", "constant_velocity"])),
+        "finished_robot_motion": str(rng.choice(list(FINISHED_ROBOT_MOTIONS))),
         "robot": robot,
         "human": human,
     }

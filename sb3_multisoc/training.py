@@ -343,9 +343,13 @@ def train(
     if time_limit_s is not None or stop_at is not None:
         check_resumable(venv)
         stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose)
-    callbacks = _run_callbacks(model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads,
-                               num_threads=num_threads, update_workers=update_workers, save_freq=save_freq,
-                               eval_freq=eval_freq, eval_episodes=eval_episodes, verbose=verbose)
+    callbacks, record = _run_callbacks(
+        model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads, num_threads=num_threads,
+        update_workers=update_workers, save_freq=save_freq, eval_freq=eval_freq, eval_episodes=eval_episodes,
+        verbose=verbose)
+    # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
+    atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain({**params, "run_callbacks": record}),
+                                                             sort_keys=True))
     final_path = run_dir / f"{env_id}.zip"
     # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
     remaining = total - model.num_timesteps if continued else total
@@ -465,32 +469,47 @@ def _run_callbacks(
     model: Any, params: Mapping[str, Any], run_dir: Path, env_id: str, *, stop: StopCallback | None,
     rollout_threads: int, num_threads: int, update_workers: int, save_freq: int, eval_freq: int,
     eval_episodes: int, verbose: int,
-) -> list[BaseCallback]:
-    """The entry's callbacks, then those that ``train`` adds, in the order they must run."""
-    callbacks = build_callbacks(params.get("callback"))
+) -> tuple[list[BaseCallback], list[Any]]:
+    """The entry's callbacks, then those that ``train`` adds, in the order they must run.
+
+    :return: ``(callbacks, record)``: the callbacks, and each one in the zoo's ``callback`` syntax
+        (``"module.Class"`` or ``{"module.Class": kwargs}``) for the run's ``config.yml``
+    """
+    entry = params.get("callback")
+    callbacks = build_callbacks(entry)
+    record: list[Any] = list(entry if isinstance(entry, list) else [] if entry is None else [entry])
+
+    def add(callback: BaseCallback, **kwargs: Any) -> None:
+        callbacks.append(callback)
+        name = f"{type(callback).__module__}.{type(callback).__qualname__}"
+        record.append({name: kwargs} if kwargs else name)
+
     if hasattr(model.policy, "gumbel_schedule") and not any(
         isinstance(c, GumbelTemperatureCallback) for c in callbacks
     ):
-        callbacks.append(GumbelTemperatureCallback())
+        add(GumbelTemperatureCallback())
     if isinstance(model.rollout_buffer, RecurrentDictRolloutBuffer):
-        callbacks.append(BatchedSequencesCallback())  # the same minibatches, built faster
+        add(BatchedSequencesCallback())  # the same minibatches, built faster
     if rollout_threads:
-        callbacks.append(TorchThreadsCallback(rollout_threads, num_threads or th.get_num_threads()))
+        update_threads = num_threads or th.get_num_threads()
+        add(TorchThreadsCallback(rollout_threads, update_threads), rollout_threads=rollout_threads,
+            update_threads=update_threads)
     if update_workers:
         if not isinstance(model.policy, RecurrentGraphPolicy):
             raise ValueError(f"update_workers={update_workers} needs a graph policy (MultiSocPolicy or "
                              f"AttnGraphPolicy), not {type(model.policy).__name__}")
-        callbacks.append(ParallelUpdateCallback(update_workers))
+        add(ParallelUpdateCallback(update_workers), n_workers=update_workers)
     if save_freq > 0:
-        callbacks.append(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose, stop=stop))
+        add(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose, stop=stop), save_freq=save_freq,
+            save_dir="checkpoints")
     if eval_freq > 0:
-        callbacks.append(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, 1000, run_dir,
-                                           verbose=verbose, stop=stop))
+        add(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, 1000, run_dir, verbose=verbose,
+                              stop=stop), eval_freq=eval_freq, env_id=env_id, n_episodes=eval_episodes, seed=1000)
     if stop is not None:
-        callbacks.append(stop)
+        add(stop, time_limit_s=stop.time_limit, stop_at=stop.stop_at)
     # last: it hands the step's time-limit terminal observations over once their values are in the rewards
-    callbacks.append(TimeLimitBootstrapCallback())
-    return callbacks
+    add(TimeLimitBootstrapCallback())
+    return callbacks, record
 
 
 class AppendingCSVOutputFormat(CSVOutputFormat):

@@ -33,6 +33,7 @@ ALGOS = {
 ZOO_KEYS = {
     "n_timesteps", "policy", "n_envs", "env_kwargs", "train_env_kwargs", "vec_env_kwargs", "normalize", "callback",
     "env", "frame_stack",
+    "run_callbacks",  # written by train into a run's config.yml: the callbacks it ran (a record, not read back)
 }
 
 #: the directory of the YAML files shipped with the project: inside the installed package, or at the top of a

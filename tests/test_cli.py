@@ -34,7 +34,17 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
         assert (run / name).is_file(), name
     assert sorted(p.name for p in (run / "checkpoints").glob("*.zip")) == ["model_1024_steps.zip",
                                                                           "model_512_steps.zip"]
-    assert yaml.safe_load((run / "config.yml").read_text())["n_timesteps"] == 1024
+    config = yaml.safe_load((run / "config.yml").read_text())
+    assert config["n_timesteps"] == 1024
+    # the whole run: the callbacks train added, in the order they ran (the bootstrap one last)
+    assert config["run_callbacks"] == [
+        "sb3_multisoc.callbacks.GumbelTemperatureCallback",
+        "sb3_multisoc.buffers.BatchedSequencesCallback",
+        {"sb3_multisoc.training.CheckpointCallback": {"save_freq": 512, "save_dir": "checkpoints"}},
+        {"sb3_multisoc.training.PaperEvalCallback": {"eval_freq": 1024, "env_id": "R2H0", "n_episodes": 3,
+                                                     "seed": 1000}},
+        "sb3_multisoc.callbacks.TimeLimitBootstrapCallback",
+    ]
     # the model records its sizes, not only the preset's name: it loads the same whatever the presets become
     with zipfile.ZipFile(run / "R2H0.zip") as archive:
         saved_kwargs = json.loads(archive.read("data"))["policy_kwargs"]

@@ -24,13 +24,15 @@ from hypothesis import strategies as st
 
 from multicrowdnav import HUMAN_POLICIES, MultiCrowdNavEnv, make_config
 from multicrowdnav.config import (
+    CHECK_KINDS,
     FINISHED_ROBOT_MOTIONS,
     MODES,
-    SCENARIOS,
+    Check,
     HumanConfig,
     MultiCrowdNavConfig,
     RewardConfig,
     RobotConfig,
+    config_schema,
 )
 
 FUZZ = settings(max_examples=60, deadline=None, database=None, derandomize=True,
@@ -41,66 +43,27 @@ INF = math.inf
 NAN = math.nan
 
 # --------------------------------------------------------------------------------------------- field specs
-# (class, field, name in messages, kind, low, high, low_inclusive, high_inclusive); kinds: real, int, bool,
-# choice (low = the choices), pair, optional_real, nested
+# (class, field, name in messages, kind, low, high, low_inclusive, high_inclusive), derived from the checks the
+# config classes declare (multicrowdnav.config.config_schema); kinds: real, int, bool, choice (low = the
+# choices), pair, optional_real, nested (low = the class)
+PREFIXES = {RobotConfig: "robot.", HumanConfig: "human.", RewardConfig: "reward.", MultiCrowdNavConfig: ""}
 SPECS: list[tuple[type, str, str, str, Any, Any, bool, bool]] = [
-    (RobotConfig, "radius", "robot.radius", "real", 0.0, 5.0, False, True),
-    (RobotConfig, "v_pref", "robot.v_pref", "real", 0.0, 10.0, False, True),
-    (RobotConfig, "fov_deg", "robot.fov_deg", "real", 0.0, 360.0, False, True),
-    (RobotConfig, "sensor_range", "robot.sensor_range", "real", 0.0, 1e3, True, True),
-    (RobotConfig, "kinematics", "robot.kinematics", "choice", ("holonomic",), None, True, True),
-    (HumanConfig, "policy", "human.policy", "choice", HUMAN_POLICIES, None, True, True),
-    (HumanConfig, "radius", "human.radius", "real", 0.0, 5.0, False, True),
-    (HumanConfig, "v_pref", "human.v_pref", "real", 0.0, 10.0, False, True),
-    (HumanConfig, "randomize_attributes", "human.randomize_attributes", "bool", None, None, True, True),
-    (HumanConfig, "radius_range", "human.radius_range", "pair", 1e-3, 5.0, True, True),
-    (HumanConfig, "v_pref_range", "human.v_pref_range", "pair", 1e-3, 10.0, True, True),
-    (HumanConfig, "sensor_range", "human.sensor_range", "real", 0.0, 1e3, True, True),
-    (HumanConfig, "fov_deg", "human.fov_deg", "real", 0.0, 360.0, False, True),
-    (HumanConfig, "limited_fov_deg", "human.limited_fov_deg", "real", 0.0, 360.0, False, True),
-    (HumanConfig, "see_robots", "human.see_robots", "bool", None, None, True, True),
-    (HumanConfig, "mix_orca_probability", "human.mix_orca_probability", "real", 0.0, 1.0, True, True),
-    (HumanConfig, "neighbor_dist", "human.neighbor_dist", "real", 0.0, 1e3, True, True),
-    (HumanConfig, "max_neighbors", "human.max_neighbors", "int", 0, 1000, True, True),
-    (HumanConfig, "time_horizon", "human.time_horizon", "real", 0.0, 1e3, False, True),
-    (HumanConfig, "safety_space", "human.safety_space", "real", 0.0, 5.0, True, True),
-    (HumanConfig, "sf_a", "human.sf_a", "real", 0.0, 1e3, True, True),
-    (HumanConfig, "sf_b", "human.sf_b", "real", 0.0, 1e3, False, True),
-    (HumanConfig, "sf_ki", "human.sf_ki", "real", 0.0, 1e3, True, True),
-    (HumanConfig, "goal_tolerance", "human.goal_tolerance", "optional_real", 0.0, 10.0, False, True),
-    (HumanConfig, "goal_noise", "human.goal_noise", "real", 0.0, 10.0, True, True),
-    (RewardConfig, "collision_penalty", "reward.collision_penalty", "real", -1e4, 0.0, True, True),
-    (RewardConfig, "potential_factor", "reward.potential_factor", "real", 0.0, 1e4, True, True),
-    (RewardConfig, "discomfort_dist", "reward.discomfort_dist", "real", 0.0, 10.0, True, True),
-    (RewardConfig, "discomfort_factor", "reward.discomfort_factor", "real", 0.0, 1e4, True, True),
-    (RewardConfig, "prediction_penalty", "reward.prediction_penalty", "bool", None, None, True, True),
-    (RewardConfig, "goal_reward", "reward.goal_reward", "real", -1e4, 1e4, True, True),
-    (MultiCrowdNavConfig, "n_robots", "n_robots", "int", 1, 1000, True, True),
-    (MultiCrowdNavConfig, "n_humans", "n_humans", "int", 0, 5000, True, True),
-    (MultiCrowdNavConfig, "scenario", "scenario", "choice", SCENARIOS, None, True, True),
-    (MultiCrowdNavConfig, "mode", "mode", "choice", MODES, None, True, True),
-    (MultiCrowdNavConfig, "time_step", "time_step", "real", 0.0, 10.0, False, True),
-    (MultiCrowdNavConfig, "max_steps", "max_steps", "int", 1, None, True, True),
-    (MultiCrowdNavConfig, "max_observed", "max_observed", "int", 0, 10000, True, True),
-    (MultiCrowdNavConfig, "n_predictions", "n_predictions", "int", 0, 100, True, True),
-    (MultiCrowdNavConfig, "circle_radius", "circle_radius", "real", 0.0, 1e3, False, True),
-    (MultiCrowdNavConfig, "spawn_noise", "spawn_noise", "real", 0.0, 1e2, True, True),
-    (MultiCrowdNavConfig, "spawn_margin", "spawn_margin", "real", 0.0, 10.0, True, True),
-    (MultiCrowdNavConfig, "robot_area", "robot_area", "real", 0.0, 1e3, False, True),
-    (MultiCrowdNavConfig, "robot_min_travel", "robot_min_travel", "real", 0.0, 1e3, True, True),
-    (MultiCrowdNavConfig, "finished_robot_motion", "finished_robot_motion", "choice", FINISHED_ROBOT_MOTIONS, None,
-     True, True),
-    (MultiCrowdNavConfig, "robot", "robot", "nested", RobotConfig, None, True, True),
-    (MultiCrowdNavConfig, "human", "human", "nested", HumanConfig, None, True, True),
-    (MultiCrowdNavConfig, "reward", "reward", "nested", RewardConfig, None, True, True),
+    (cls, name, prefix + name, check.kind, check.low, check.high, check.low_inclusive, check.high_inclusive)
+    for cls, prefix in PREFIXES.items()
+    for name, check in config_schema(cls)
 ]
 SPEC_IDS = [s[2] for s in SPECS]
 
 
-def test_specs_cover_every_field() -> None:
-    for cls in (RobotConfig, HumanConfig, RewardConfig, MultiCrowdNavConfig):
-        fields = {f.name for f in dataclasses.fields(cls)}
-        assert fields == {s[1] for s in SPECS if s[0] is cls}, cls.__name__
+def test_every_field_declares_its_check() -> None:
+    for cls in PREFIXES:
+        for f in dataclasses.fields(cls):
+            check = f.metadata.get("check")
+            assert isinstance(check, Check) and check.kind in CHECK_KINDS, f"{cls.__name__}.{f.name}"
+    # spot checks that the declared ranges are the documented ones
+    assert dict(config_schema(RobotConfig))["fov_deg"] == Check("real", 0.0, 360.0, low_inclusive=False)
+    assert dict(config_schema(HumanConfig))["policy"].low is HUMAN_POLICIES
+    assert dict(config_schema(MultiCrowdNavConfig))["human"] == Check("nested", HumanConfig)
 
 
 # --------------------------------------------------------------------------------------------- strategies

@@ -23,6 +23,7 @@ from .registry import HUMAN_POLICIES, SCENARIOS
 
 MODES = ("episode", "respawn")
 FINISHED_ROBOT_MOTIONS = ("goal_seeking", "stop", "constant_velocity")
+KINEMATICS = ("holonomic",)
 
 #: Radius of the circle humans spawn on [m], as in CrowdNav++: 6 * sqrt(2).
 CIRCLE_RADIUS = 6.0 * math.sqrt(2.0)
@@ -83,6 +84,93 @@ def _check_pair(name: str, value: Any, low: float, high: float | None = None) ->
         raise ValueError(f"{name}={value!r} must satisfy min <= max")
 
 
+CHECK_KINDS = ("real", "optional_real", "int", "bool", "choice", "pair", "nested")
+
+
+@dataclass(frozen=True)
+class Check:
+    """The allowed values of one config field, kept in its metadata (``field(metadata={"check": ...})``).
+
+    The config classes declare each field's range once, with the helpers below; :func:`validate_fields`
+    applies them when a config is built, and the tests draw valid and invalid values from :func:`config_schema`.
+
+    :param kind: one of :data:`CHECK_KINDS`
+    :param low: lower bound (``choice``: the allowed names; ``nested``: the config class)
+    :param high: upper bound, or None for none
+    :param low_inclusive: whether ``low`` itself is allowed
+    :param high_inclusive: whether ``high`` itself is allowed
+    """
+
+    kind: str
+    low: Any = None
+    high: Any = None
+    low_inclusive: bool = True
+    high_inclusive: bool = True
+
+    def validate(self, name: str, value: Any) -> Any:
+        """Raise ``ValueError`` naming ``name``, the value and what is allowed; return the value normalised."""
+        if self.kind == "real" or (self.kind == "optional_real" and value is not None):
+            _check_range(name, value, self.low, self.high, low_inclusive=self.low_inclusive,
+                         high_inclusive=self.high_inclusive)
+        elif self.kind == "int":
+            _check_int(name, value, self.low, self.high)
+        elif self.kind == "bool":
+            _check_bool(name, value)
+        elif self.kind == "choice":
+            _check_choice(name, value, self.low)
+        elif self.kind == "pair":
+            _check_pair(name, value, self.low, self.high)
+            return tuple(float(v) for v in value)  # lists from YAML become tuples, so configs stay hashable
+        elif self.kind == "nested":
+            if isinstance(value, Mapping):
+                return config_from_dict(self.low, value, prefix=f"{name}.")
+            if not isinstance(value, self.low):
+                raise ValueError(f"{name}={value!r} must be a {self.low.__name__} or a mapping of its fields")
+        return value
+
+
+def _real(default: float, low: float | None, high: float | None, *, low_inclusive: bool = True) -> Any:
+    return field(default=default, metadata={"check": Check("real", low, high, low_inclusive)})
+
+
+def _optional_real(default: float | None, low: float, high: float, *, low_inclusive: bool = True) -> Any:
+    return field(default=default, metadata={"check": Check("optional_real", low, high, low_inclusive)})
+
+
+def _int(default: int, low: int, high: int | None = None) -> Any:
+    return field(default=default, metadata={"check": Check("int", low, high)})
+
+
+def _bool(default: bool) -> Any:
+    return field(default=default, metadata={"check": Check("bool")})
+
+
+def _choice(default: str, choices: Sequence[str]) -> Any:
+    return field(default=default, metadata={"check": Check("choice", choices)})
+
+
+def _pair(default: tuple[float, float], low: float, high: float) -> Any:
+    return field(default=default, metadata={"check": Check("pair", low, high)})
+
+
+def _nested(cls: type) -> Any:
+    return field(default_factory=cls, metadata={"check": Check("nested", cls)})
+
+
+def config_schema(cls: type) -> list[tuple[str, Check]]:
+    """``(field name, check)`` of every field of a config class, in declaration order."""
+    return [(f.name, f.metadata["check"]) for f in dataclasses.fields(cls)]
+
+
+def validate_fields(config: Any, prefix: str = "") -> None:
+    """Check every field of a config against its :class:`Check` (in declaration order), normalising in place."""
+    for name, check in config_schema(type(config)):
+        value = getattr(config, name)
+        normalised = check.validate(prefix + name, value)
+        if normalised is not value:
+            object.__setattr__(config, name, normalised)
+
+
 @dataclass(frozen=True, kw_only=True)
 class RobotConfig:
     """Robot attributes and sensor.
@@ -94,18 +182,14 @@ class RobotConfig:
     :param kinematics: only ``"holonomic"`` (action = velocity (vx, vy), instantaneous)
     """
 
-    radius: float = 0.3
-    v_pref: float = 1.0
-    fov_deg: float = 360.0
-    sensor_range: float = 5.0
-    kinematics: str = "holonomic"
+    radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
+    v_pref: float = _real(1.0, 0.0, 10.0, low_inclusive=False)
+    fov_deg: float = _real(360.0, 0.0, 360.0, low_inclusive=False)
+    sensor_range: float = _real(5.0, 0.0, 1e3)
+    kinematics: str = _choice("holonomic", KINEMATICS)
 
     def __post_init__(self) -> None:
-        _check_range("robot.radius", self.radius, 0.0, 5.0, low_inclusive=False)
-        _check_range("robot.v_pref", self.v_pref, 0.0, 10.0, low_inclusive=False)
-        _check_range("robot.fov_deg", self.fov_deg, 0.0, 360.0, low_inclusive=False)
-        _check_range("robot.sensor_range", self.sensor_range, 0.0, 1e3)
-        _check_choice("robot.kinematics", self.kinematics, ("holonomic",))
+        validate_fields(self, "robot.")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,52 +219,29 @@ class HumanConfig:
     :param goal_noise: uniform noise half-width on each axis of a new goal [m]
     """
 
-    policy: str = "orca"
-    radius: float = 0.3
-    v_pref: float = 1.0
-    randomize_attributes: bool = False
-    radius_range: tuple[float, float] = (0.3, 0.5)
-    v_pref_range: tuple[float, float] = (0.5, 1.5)
-    sensor_range: float = 7.0
-    fov_deg: float = 360.0
-    limited_fov_deg: float = 180.0
-    see_robots: bool = False
-    mix_orca_probability: float = 0.5
-    neighbor_dist: float = 10.0
-    max_neighbors: int = 10
-    time_horizon: float = 5.0
-    safety_space: float = 0.15
-    sf_a: float = 2.0
-    sf_b: float = 1.0
-    sf_ki: float = 1.0
-    goal_tolerance: float | None = None
-    goal_noise: float = 1.0
+    policy: str = _choice("orca", HUMAN_POLICIES)
+    radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
+    v_pref: float = _real(1.0, 0.0, 10.0, low_inclusive=False)
+    randomize_attributes: bool = _bool(False)
+    radius_range: tuple[float, float] = _pair((0.3, 0.5), 1e-3, 5.0)
+    v_pref_range: tuple[float, float] = _pair((0.5, 1.5), 1e-3, 10.0)
+    sensor_range: float = _real(7.0, 0.0, 1e3)
+    fov_deg: float = _real(360.0, 0.0, 360.0, low_inclusive=False)
+    limited_fov_deg: float = _real(180.0, 0.0, 360.0, low_inclusive=False)
+    see_robots: bool = _bool(False)
+    mix_orca_probability: float = _real(0.5, 0.0, 1.0)
+    neighbor_dist: float = _real(10.0, 0.0, 1e3)
+    max_neighbors: int = _int(10, 0, 1000)
+    time_horizon: float = _real(5.0, 0.0, 1e3, low_inclusive=False)
+    safety_space: float = _real(0.15, 0.0, 5.0)
+    sf_a: float = _real(2.0, 0.0, 1e3)
+    sf_b: float = _real(1.0, 0.0, 1e3, low_inclusive=False)
+    sf_ki: float = _real(1.0, 0.0, 1e3)
+    goal_tolerance: float | None = _optional_real(None, 0.0, 10.0, low_inclusive=False)
+    goal_noise: float = _real(1.0, 0.0, 10.0)
 
     def __post_init__(self) -> None:
-        _check_choice("human.policy", self.policy, HUMAN_POLICIES)
-        _check_range("human.radius", self.radius, 0.0, 5.0, low_inclusive=False)
-        _check_range("human.v_pref", self.v_pref, 0.0, 10.0, low_inclusive=False)
-        _check_bool("human.randomize_attributes", self.randomize_attributes)
-        _check_pair("human.radius_range", self.radius_range, 1e-3, 5.0)
-        _check_pair("human.v_pref_range", self.v_pref_range, 1e-3, 10.0)
-        # normalise lists from YAML into tuples so configs stay hashable
-        object.__setattr__(self, "radius_range", tuple(float(v) for v in self.radius_range))
-        object.__setattr__(self, "v_pref_range", tuple(float(v) for v in self.v_pref_range))
-        _check_range("human.sensor_range", self.sensor_range, 0.0, 1e3)
-        _check_range("human.fov_deg", self.fov_deg, 0.0, 360.0, low_inclusive=False)
-        _check_range("human.limited_fov_deg", self.limited_fov_deg, 0.0, 360.0, low_inclusive=False)
-        _check_bool("human.see_robots", self.see_robots)
-        _check_range("human.mix_orca_probability", self.mix_orca_probability, 0.0, 1.0)
-        _check_range("human.neighbor_dist", self.neighbor_dist, 0.0, 1e3)
-        _check_int("human.max_neighbors", self.max_neighbors, 0, 1000)
-        _check_range("human.time_horizon", self.time_horizon, 0.0, 1e3, low_inclusive=False)
-        _check_range("human.safety_space", self.safety_space, 0.0, 5.0)
-        _check_range("human.sf_a", self.sf_a, 0.0, 1e3)
-        _check_range("human.sf_b", self.sf_b, 0.0, 1e3, low_inclusive=False)
-        _check_range("human.sf_ki", self.sf_ki, 0.0, 1e3)
-        if self.goal_tolerance is not None:
-            _check_range("human.goal_tolerance", self.goal_tolerance, 0.0, 10.0, low_inclusive=False)
-        _check_range("human.goal_noise", self.goal_noise, 0.0, 10.0)
+        validate_fields(self, "human.")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -196,20 +257,15 @@ class RewardConfig:
         10 for a single robot)
     """
 
-    collision_penalty: float = -20.0
-    potential_factor: float = 2.0
-    discomfort_dist: float = 0.25
-    discomfort_factor: float = 2.5
-    prediction_penalty: bool = True
-    goal_reward: float = 0.0
+    collision_penalty: float = _real(-20.0, -1e4, 0.0)
+    potential_factor: float = _real(2.0, 0.0, 1e4)
+    discomfort_dist: float = _real(0.25, 0.0, 10.0)
+    discomfort_factor: float = _real(2.5, 0.0, 1e4)
+    prediction_penalty: bool = _bool(True)
+    goal_reward: float = _real(0.0, -1e4, 1e4)
 
     def __post_init__(self) -> None:
-        _check_range("reward.collision_penalty", self.collision_penalty, -1e4, 0.0)
-        _check_range("reward.potential_factor", self.potential_factor, 0.0, 1e4)
-        _check_range("reward.discomfort_dist", self.discomfort_dist, 0.0, 10.0)
-        _check_range("reward.discomfort_factor", self.discomfort_factor, 0.0, 1e4)
-        _check_bool("reward.prediction_penalty", self.prediction_penalty)
-        _check_range("reward.goal_reward", self.goal_reward, -1e4, 1e4)
+        validate_fields(self, "reward.")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -239,52 +295,33 @@ class MultiCrowdNavConfig:
     :param reward: reward terms
     """
 
-    n_robots: int = 1
-    n_humans: int = 20
-    scenario: str = "circle_crossing"
-    mode: str = "episode"
-    time_step: float = 0.25
-    max_steps: int = 150
-    max_observed: int = 20
-    n_predictions: int = 5
-    circle_radius: float = CIRCLE_RADIUS
-    spawn_noise: float = 1.0
-    spawn_margin: float = 0.25
-    robot_area: float = CIRCLE_RADIUS
-    robot_min_travel: float = 6.0
-    finished_robot_motion: str = "goal_seeking"
-    robot: RobotConfig = field(default_factory=RobotConfig)
-    human: HumanConfig = field(default_factory=HumanConfig)
-    reward: RewardConfig = field(default_factory=RewardConfig)
+    n_robots: int = _int(1, 1, 1000)
+    n_humans: int = _int(20, 0, 5000)
+    scenario: str = _choice("circle_crossing", SCENARIOS)
+    mode: str = _choice("episode", MODES)
+    time_step: float = _real(0.25, 0.0, 10.0, low_inclusive=False)
+    max_steps: int = _int(150, 1)
+    max_observed: int = _int(20, 0, 10000)
+    n_predictions: int = _int(5, 0, 100)
+    circle_radius: float = _real(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
+    spawn_noise: float = _real(1.0, 0.0, 1e2)
+    spawn_margin: float = _real(0.25, 0.0, 10.0)
+    robot_area: float = _real(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
+    robot_min_travel: float = _real(6.0, 0.0, 1e3)
+    finished_robot_motion: str = _choice("goal_seeking", FINISHED_ROBOT_MOTIONS)
+    robot: RobotConfig = _nested(RobotConfig)
+    human: HumanConfig = _nested(HumanConfig)
+    reward: RewardConfig = _nested(RewardConfig)
 
     def __post_init__(self) -> None:
-        _check_int("n_robots", self.n_robots, 1, 1000)
-        _check_int("n_humans", self.n_humans, 0, 5000)
-        _check_choice("scenario", self.scenario, SCENARIOS)
+        validate_fields(self)
         if self.scenario == "multi_robot" and self.n_humans != 0:
             raise ValueError(f"n_humans={self.n_humans} is not allowed with scenario='multi_robot'; use 0")
-        _check_choice("mode", self.mode, MODES)
-        _check_range("time_step", self.time_step, 0.0, 10.0, low_inclusive=False)
-        _check_int("max_steps", self.max_steps, 1)
-        _check_int("max_observed", self.max_observed, 0, 10000)
-        _check_int("n_predictions", self.n_predictions, 0, 100)
-        _check_range("circle_radius", self.circle_radius, 0.0, 1e3, low_inclusive=False)
-        _check_range("spawn_noise", self.spawn_noise, 0.0, 1e2)
-        _check_range("spawn_margin", self.spawn_margin, 0.0, 10.0)
-        _check_range("robot_area", self.robot_area, 0.0, 1e3, low_inclusive=False)
-        _check_range("robot_min_travel", self.robot_min_travel, 0.0, 1e3)
         if self.robot_min_travel > 2.0 * math.sqrt(2.0) * self.robot_area * 0.95:
             raise ValueError(
                 f"robot_min_travel={self.robot_min_travel!r} cannot be met inside robot_area="
                 f"{self.robot_area!r}; allowed: below {2.0 * math.sqrt(2.0) * self.robot_area * 0.95:.3g}"
             )
-        _check_choice("finished_robot_motion", self.finished_robot_motion, FINISHED_ROBOT_MOTIONS)
-        for name, cls in (("robot", RobotConfig), ("human", HumanConfig), ("reward", RewardConfig)):
-            value = getattr(self, name)
-            if isinstance(value, Mapping):
-                object.__setattr__(self, name, config_from_dict(cls, value, prefix=f"{name}."))
-            elif not isinstance(value, cls):
-                raise ValueError(f"{name}={value!r} must be a {cls.__name__} or a mapping of its fields")
 
     @property
     def n_entities(self) -> int:
