@@ -3,7 +3,7 @@
 For each policy (``MultiSocPolicy`` with ``architecture="compact"`` and ``"paper"``, and sb3-contrib's stock
 ``MultiInputLstmPolicy`` with its default sizes) the script builds ``RecurrentPPO`` on
 ``make_vec_env("R5H20", n_copies=16, seed=0)`` (num_envs = 16 copies x 5 robots = 80 sub-envs) with the
-paper's PPO settings scaled to the benchmark (REFERENCE §4): rollout length ``n_steps=50`` (a rollout buffer of
+paper's PPO settings (its MAPPO table) scaled to the benchmark: rollout length ``n_steps=50`` (a rollout buffer of
 50 x 80 = 4000 agent-steps), ``batch_size=2000`` (2 minibatches), 5 epochs, lr 4e-5, gamma 0.99, GAE lambda
 0.95, clip 0.2, entropy 0, value coefficient 0.5, max grad norm 0.5. It then measures:
 
@@ -91,7 +91,7 @@ TARGETS = {"compact": 3000.0, "paper": 300.0}
 #: compact must need at least this many times fewer FLOPs per forward than paper
 FLOPS_RATIO_TARGET = 8.0
 
-#: PPO settings of the paper (REFERENCE §4) scaled to the benchmark
+#: PPO settings of the paper's MAPPO table, scaled to the benchmark
 PPO_SETTINGS: dict[str, Any] = {
     "n_steps": 50,
     "batch_size": 2000,

@@ -1,4 +1,4 @@
-"""The paper's test protocol and metrics (REFERENCE §5).
+"""The paper's test protocol and metrics.
 
 Episodes run on the ParallelEnv in ``episode`` mode with deterministic actions: each robot's outcome is the
 first of {goal, collision}, else a timeout at ``max_steps``. Episode ``k`` of an evaluation with seed ``s``

@@ -32,7 +32,7 @@ from .kernels import kernels_enabled
 from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
 from .rnn import gru_sequence, gru_sequence_applies
 
-#: Architecture presets. ``paper`` follows REFERENCE §3 (about 2M parameters); ``compact`` is for CPUs.
+#: Architecture presets. ``paper`` follows the paper's sizes (about 2M parameters); ``compact`` is for CPUs.
 ARCHITECTURES: dict[str, dict[str, int]] = {
     "paper": {
         "node_hidden": 128,
@@ -47,7 +47,7 @@ ARCHITECTURES: dict[str, dict[str, int]] = {
         "head_width": 256,
     },
     # node and GAT layers 48 wide: 10-15% faster CPU training than 64 wide (benchmarks/train_throughput.py
-    # --sizes), learning about as well on the demo recipe (4 seeds, README); 32 wide learned worse
+    # --sizes), learning about as well on the demo recipe (4 seeds, docs/benchmarks.md); 32 wide learned worse
     "compact": {
         "node_hidden": 48,
         "node_size": 48,

@@ -5,7 +5,7 @@ turns each copy of the simulator into a vector env with one slot per robot, and 
 engine of ``concat_vec_envs_v1``) concatenates ``n_copies`` of them, optionally in ``num_cpus`` processes.
 Both are subclassed only to stack observations and split actions with plain numpy (the same arrays, tested
 against SuperSuit's generic path, at a fraction of its cost).
-:class:`MultiRobotVecEnv` then fixes what SB3 needs and SuperSuit 3.11 gets wrong (REFERENCE §7):
+:class:`MultiRobotVecEnv` then fixes what SB3 needs and SuperSuit 3.11 gets wrong:
 
 * ``seed()`` exists (``RecurrentPPO(..., seed=s)`` works) and every copy gets its own random stream,
   also with ``num_cpus > 1`` (SuperSuit's ``seed + i`` offsets overlap across processes, and its copies are

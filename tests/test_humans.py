@@ -381,7 +381,7 @@ def test_human_config_defaults_follow_the_reference():
 
 
 def test_sf_goal_attraction_uses_the_unit_goal_direction_near_the_goal():
-    # REFERENCE §1 and the social_force module: dv = KI (v_pref e_goal - v), e_goal a unit vector, so a
+    # the social_force module: dv = KI (v_pref e_goal - v), e_goal a unit vector, so a
     # human at rest 0.5 m from its goal gets |v| = KI * v_pref * dt = 0.25 m/s after one step
     env = _far_robot_env("R1H1", human={"policy": "sf"})
     w = env.world

@@ -1,4 +1,4 @@
-"""Reward terms of the paper on hand-built situations (REFERENCE.md §1)."""
+"""Reward terms of the paper on hand-built situations."""
 
 from __future__ import annotations
 

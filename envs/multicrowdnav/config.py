@@ -1,6 +1,6 @@
 """Validated, frozen configuration of the MultiCrowdNav simulator.
 
-Every default follows the MultiSoc paper and CrowdNav++ (see ``REFERENCE.md`` §1). Configs are frozen,
+Every default follows the MultiSoc paper, and CrowdNav++ where the paper is silent. Configs are frozen,
 keyword-only dataclasses; each field is range-checked when the object is built and a bad value raises
 :class:`ValueError` naming the parameter, the value and what is allowed. :func:`config_from_dict` builds a
 (nested) config from plain mappings, e.g. a YAML file, and rejects unknown keys with a suggestion.
@@ -246,7 +246,7 @@ class HumanConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class RewardConfig:
-    """Reward of the paper (REFERENCE §1), computed on the state after the action.
+    """Reward of the paper, computed on the state after the action.
 
     :param collision_penalty: r_c, given on collision with any entity (surface distance < 0)
     :param potential_factor: weight of the progress term ``d_goal(t-1) - d_goal(t)``

@@ -268,7 +268,7 @@ class Scenario(ABC):
         predictions: np.ndarray,
         sees: np.ndarray,
     ) -> RewardTerms:
-        """Reward of every robot on the state after the action (REFERENCE §1).
+        """Reward of every robot on the state after the action (the paper's reward).
 
         :param world: state after the step
         :param prev_goal_distance: (n_robots,) distance to the goal before the step [m]
