@@ -8,7 +8,7 @@ the training vec env uses (:class:`~multicrowdnav.batched.BatchedMultiCrowdNav`,
 by one call of each kernel, the same episodes) and reports its env steps/s per world: copy-steps per second,
 comparable with the single env's figure. Figures are medians over repeats.
 
-    python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--copies 16] [--json]
+    python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--copies 16] [--clock wall|cpu] [--json]
 
 Targets (one core): R1H20 >= 5,000 env steps/s, R5H20 >= 3,000, ORCA update of 20 humans within 3x of
 RVO2's doStep.
@@ -26,6 +26,10 @@ import numpy as np
 import multicrowdnav
 from multicrowdnav.batched import BatchedMultiCrowdNav
 
+#: the clock of every measurement: wall time by default; ``--clock cpu`` (this process's CPU time) compares code
+#: on a machine shared with other work, where the wall clock mostly measures the others
+CLOCK = time.perf_counter
+
 SETTINGS = ("R1H20", "R5H20", "R10H20", "R3H0", "R20H0", "R5H50")
 
 
@@ -37,7 +41,7 @@ def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0)
     rates = []
     step = 0
     for repeat in range(repeats + 1):  # the first repeat warms up (numba dispatch, caches)
-        start = time.perf_counter()
+        start = CLOCK()
         for _ in range(n_steps):
             if not env.agents:
                 env.reset()
@@ -45,7 +49,7 @@ def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0)
             env.step({agent: pool[j] for j, agent in enumerate(env.agents)})
             step += 1
         if repeat:
-            rates.append(n_steps / (time.perf_counter() - start))
+            rates.append(n_steps / (CLOCK() - start))
     return statistics.median(rates)
 
 
@@ -58,11 +62,11 @@ def batched_copy_steps_per_second(env_id: str, n_copies: int, n_steps: int, repe
     n_calls = max(n_steps // n_copies, 20)  # about as many copy-steps as the single env's repeat
     rates = []
     for repeat in range(repeats + 1):
-        start = time.perf_counter()
+        start = CLOCK()
         for step in range(n_calls):
             engine.step(actions_pool[step % 256])
         if repeat:
-            rates.append(n_calls * n_copies / (time.perf_counter() - start))
+            rates.append(n_calls * n_copies / (CLOCK() - start))
     return statistics.median(rates)
 
 
@@ -78,10 +82,10 @@ def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> t
     candidate = env.engine.visibility & env.engine.human_targets
     ours = []
     for _ in range(repeats + 1):
-        start = time.perf_counter()
+        start = CLOCK()
         for _ in range(n_calls):
             env.human_policy.velocities(env.engine.batch, candidate)
-        ours.append((time.perf_counter() - start) / n_calls * 1e6)
+        ours.append((CLOCK() - start) / n_calls * 1e6)
     try:
         import pyrvo
     except ImportError:
@@ -108,15 +112,15 @@ def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> t
 
     theirs = []
     for _ in range(repeats + 1):
-        start = time.perf_counter()
+        start = CLOCK()
         for _ in range(n_calls):
             restore()
             sim.do_step()
-        with_step = time.perf_counter() - start
-        start = time.perf_counter()
+        with_step = CLOCK() - start
+        start = CLOCK()
         for _ in range(n_calls):
             restore()
-        theirs.append((with_step - (time.perf_counter() - start)) / n_calls * 1e6)
+        theirs.append((with_step - (CLOCK() - start)) / n_calls * 1e6)
     return statistics.median(ours[1:]), statistics.median(theirs[1:])
 
 
@@ -127,7 +131,11 @@ def main() -> None:
     parser.add_argument("--settings", nargs="*", default=list(SETTINGS))
     parser.add_argument("--copies", type=int, default=16, help="worlds of the batched engine")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="wall: elapsed time; cpu: this process's CPU time (for a machine busy with other work)")
     args = parser.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     rows = []
     for env_id in args.settings:
         rate = env_steps_per_second(env_id, args.steps, args.repeats)

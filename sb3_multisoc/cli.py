@@ -5,7 +5,8 @@
     sb3-multisoc evaluate MODEL --robots R --humans H --human-policy orca --episodes 1000 --seed 1000
     sb3-multisoc render MODEL --robots R --humans H --out episode.gif
     sb3-multisoc plot logs/recurrent_ppo/R5H20_1
-    sb3-multisoc grid grid.yml
+    sb3-multisoc grid grid.yml [--out table.md] [--n-workers N] [--backend local|ray] [--address HOST:PORT]
+    sb3-multisoc tune --env R1H20-cpu -n 2e6 --n-trials 20 [--storage study.journal|sqlite:///study.db]
     sb3-multisoc demo
 
 MODEL is a ``.zip`` saved by training or the name of a built-in controller (``goal``, ``orca``, ``sf``).
@@ -211,6 +212,42 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .tune import tune
+
+    result = tune(
+        algo=args.algo,
+        env=args.env,
+        config_file=args.conf,
+        search_space=args.search_space,
+        n_trials=args.n_trials,
+        n_jobs=args.n_jobs,
+        sampler=args.sampler,
+        pruner=args.pruner,
+        n_startup_trials=args.n_startup_trials,
+        n_warmup_evals=args.n_warmup_evals,
+        storage=args.storage,
+        study_name=args.study_name,
+        n_timesteps=args.n_timesteps,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        seed=args.seed,
+        log_folder=args.log_folder,
+        heartbeat_interval=args.heartbeat_interval,
+        num_threads=args.num_threads,
+        device=args.device,
+        verbose=args.verbose,
+    )
+    print(f"reports in {result.directory} (summary.md, trials.csv, history.png)")
+    if result.best_file is None:
+        print("no trial of the study completed", file=sys.stderr)
+        return 1
+    best = result.study.best_trial
+    print(f"best: trial {best.number}, success rate {best.value:.3f}, {best.params}")
+    print(f"train it: sb3-multisoc train --env {result.study.study_name} -conf {result.best_file}")
+    return 0
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from .reporting import plot_run
 
@@ -220,10 +257,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_grid(args: argparse.Namespace) -> int:
-    from .reporting import run_grid
+    from .reporting import GridFailed, run_grid
 
-    table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers,
-                     progress=_progress(args))
+    try:
+        table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers,
+                         progress=_progress(args), backend=args.backend, address=args.address)
+    except GridFailed as failed:  # the other cells were done: print their table, then what failed
+        print(failed.table)
+        print(f"sb3-multisoc grid: {failed}", file=sys.stderr)
+        return 1
     print(table)
     return 0
 
@@ -332,6 +374,41 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", default="auto", help="auto (cuda when available), cpu or cuda[:N]")
     tr.add_argument("--verbose", type=int, default=1)
 
+    tu = sub.add_parser("tune", help="search hyperparameters with Optuna (docs/tuning.md)")
+    tu.set_defaults(func=cmd_tune)
+    tu.add_argument("--algo", default="recurrent_ppo")
+    tu.add_argument("--env", required=True, help="entry of the YAML file whose hyperparameters are tuned")
+    tu.add_argument("-conf", "--conf-file", dest="conf", default=None,
+                    help="YAML file (default zoo_configs/<algo>.yml)")
+    tu.add_argument("--search-space", default=None, metavar="FILE",
+                    help="search spaces by entry (default zoo_configs/<algo>_search.yml)")
+    tu.add_argument("-n", "--n-timesteps", type=_non_negative_int, default=None,
+                    help="agent-steps budget of each trial (default: the entry's)")
+    tu.add_argument("--n-trials", type=int, default=10, help="trials this process runs")
+    tu.add_argument("--n-jobs", type=int, default=1,
+                    help="trials at once in threads (they share the GIL: run several processes on one --storage "
+                    "to use more cores)")
+    tu.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
+    tu.add_argument("--pruner", choices=("median", "none"), default="median")
+    tu.add_argument("--n-startup-trials", type=int, default=5,
+                    help="random trials before TPE, finished trials before the median pruner prunes")
+    tu.add_argument("--n-warmup-evals", type=int, default=1,
+                    help="evaluations (from the first) at which the median pruner never prunes")
+    tu.add_argument("--storage", default=None,
+                    help="shared study: an RDB URL (sqlite:///study.db, postgresql://...) or a journal file path")
+    tu.add_argument("--study-name", default=None, help="default: the entry (--env)")
+    tu.add_argument("--eval-freq", type=_non_negative_int, default=None,
+                    help="agent-steps between evaluations (default: a quarter of the budget)")
+    tu.add_argument("--eval-episodes", type=int, default=20)
+    tu.add_argument("--seed", type=int, default=0, help="sampler seed; trial n trains with seed S + n")
+    tu.add_argument("--heartbeat-interval", type=int, default=None, metavar="SECONDS",
+                    help="RDB storages: heartbeats of running trials, so that a killed trial is marked FAIL")
+    tu.add_argument("-f", "--log-folder", default="logs", help="outputs go to <log-folder>/tune/<study-name>/")
+    tu.add_argument("--num-threads", type=_non_negative_int, default=0,
+                    help="torch threads of each trial (0: torch's default; 1 with --n-jobs > 1)")
+    tu.add_argument("--device", default="auto", help="auto (cuda when available), cpu or cuda[:N]")
+    tu.add_argument("--verbose", type=int, default=0, help="verbosity of each trial's training")
+
     pl = sub.add_parser("plot", help="learning curves of a run as a PNG")
     pl.set_defaults(func=cmd_plot)
     pl.add_argument("run", help="run directory (logs/<algo>/<env>_<id>)")
@@ -341,7 +418,12 @@ def build_parser() -> argparse.ArgumentParser:
     gr.set_defaults(func=cmd_grid)
     gr.add_argument("grid", help="grid YAML file")
     gr.add_argument("--out", default=None, help="markdown file to write")
-    gr.add_argument("--n-workers", type=_positive_int, default=1)
+    gr.add_argument("--n-workers", type=_positive_int, default=1,
+                    help="processes of each evaluation (the CPUs each evaluate cell reserves on Ray)")
+    gr.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local: cells one after the other here; ray: each cell a Ray task (docs/distributed.md)")
+    gr.add_argument("--address", default=None, metavar="HOST:PORT",
+                    help="the Ray cluster of --backend ray (default: $RAY_ADDRESS, else a Ray instance here)")
     gr.add_argument("--no-progress", action="store_true", help="no progress bars (off anyway off a terminal)")
 
     de = sub.add_parser("demo", help="the built-in default: evaluate (or quickly train) a model, table and GIF")

@@ -5,12 +5,17 @@ from __future__ import annotations
 import csv
 import math
 import sys
-from collections.abc import Mapping
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from multicrowdnav import make_config
+
+from .distributed import Cell, CellOutcome, check_backend, run_cells
 from .evaluation import evaluate
 from .files import atomic_write, atomic_write_text
 from .tables import TABLE_COLUMNS, format_row, table_header
@@ -75,9 +80,136 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
 GRID_KEYS = {
     "title", "description", "episodes", "seed", "max_steps", "models", "trained_on", "conditions", "train", "paper",
 }
+#: what a cell of a partial table shows until it is done, and once it failed twice
+PENDING, FAILED = "…", "failed"
+#: keys of a ``train`` entry that are paths: resolved on this machine, since a Ray task runs elsewhere
+_TRAIN_PATH_KEYS = ("log_folder", "config_file", "trained_agent")
 
 
-def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progress: bool = False) -> str:
+class GridFailed(RuntimeError):
+    """Cells of a grid failed twice (or could not run because a model they need failed to train). The other
+    cells were done; the table, also written to ``out``, marks the failed ones ``failed``.
+
+    :param table: the markdown table, as :func:`run_grid` would have returned it
+    :param failures: the error of every failed cell, by cell name
+    :param n_cells: cells of the grid
+    """
+
+    def __init__(self, table: str, failures: Mapping[str, str], n_cells: int) -> None:
+        self.table = table
+        self.failures = dict(failures)
+        lines = [f"{len(self.failures)} of {n_cells} grid cells failed (a failing cell is retried once); the table "
+                 f"marks them {FAILED!r}:"]
+        lines += [f"  {name}: {error}" for name, error in self.failures.items()]
+        super().__init__("\n".join(lines))
+
+
+@dataclass(frozen=True)
+class _Condition:
+    """A column block of the grid: its label, env id, human policy and env overrides."""
+
+    name: str
+    env_id: str
+    human_policy: str
+    overrides: dict[str, Any]
+
+
+def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
+    conditions = []
+    for name, setting in dict(spec.get("conditions") or {}).items():
+        setting = dict(setting or {})
+        robots = int(setting.pop("robots", 1))
+        humans = int(setting.pop("humans", 20))
+        human_policy = setting.pop("human_policy", "orca")
+        overrides: dict[str, Any] = {"max_steps": int(spec.get("max_steps", 150)), **setting}
+        overrides["human"] = {**dict(overrides.get("human", {}) or {}), "policy": human_policy}
+        conditions.append(_Condition(str(name), f"R{robots}H{humans}", str(human_policy), overrides))
+    return conditions
+
+
+def _train_cell(args: dict[str, Any]) -> dict[str, Any]:
+    """A grid's train cell (run by :func:`~sb3_multisoc.distributed.run_cells`): train, and return the saved
+    model's path and the bytes of its files, so that evaluate cells on other machines can load it.
+
+    :param args: ``{"train": keyword arguments of train()}``
+    """
+    from .training import train
+
+    run_dir = train(**{"verbose": 0, **args["train"]})
+    saved = sorted(run_dir.glob("R*H*.zip"))
+    if not saved:
+        raise RuntimeError(f"training wrote no R*H*.zip model into {str(run_dir)!r}")
+    files = {saved[0].name: saved[0].read_bytes()}
+    stats = saved[0].parent / "vecnormalize.pkl"
+    if stats.is_file():
+        files[stats.name] = stats.read_bytes()
+    return {"model": str(saved[0]), "files": files}
+
+
+def _evaluate_cell(args: dict[str, Any], trained: dict[str, Any] | None = None) -> dict[str, float]:
+    """A grid's evaluate cell: one model on one condition, the paper's protocol; returns the metrics.
+
+    :param args: ``model``, ``env_id``, ``episodes``, ``seed``, ``n_workers``, ``overrides``, ``progress``
+        (and ``condition``, ``label`` for the progress line)
+    :param trained: the result of the model's train cell, if it was trained by the grid
+    """
+    from .controllers import make_controller_factory
+
+    if args["progress"]:
+        print(f"{args['condition']}: {args['label']}", file=sys.stderr, flush=True)
+    with tempfile.TemporaryDirectory(prefix="sb3-multisoc-model-") as tmp:
+        model = str(args["model"])
+        if trained is not None:
+            # the model comes from the train task's result, not its path: the training may have run on
+            # another machine (the files keep their names: the loader finds vecnormalize.pkl beside the .zip)
+            for name, content in trained["files"].items():
+                (Path(tmp) / name).write_bytes(content)
+            model = str(Path(tmp) / Path(trained["model"]).name)
+        result = evaluate(make_controller_factory(model), args["env_id"], progress=args["progress"],
+                          n_episodes=args["episodes"], seed=args["seed"], n_workers=args["n_workers"],
+                          **args["overrides"])
+    return result.metrics
+
+
+def _cell_name(label: str, condition: str | None = None) -> str:
+    return f"train {label!r}" if condition is None else f"evaluate {label!r} on {condition!r}"
+
+
+def _status_row(text: str) -> str:
+    """A row of a cell that is not done (``…``) or failed: no numbers."""
+    cells = [text] + ([PENDING] if text == PENDING else ["-"]) * (len(TABLE_COLUMNS) - 1)
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table_lines(conditions: list[_Condition], models: Mapping[str, Any], trained_on: Mapping[str, str],
+                 paper: Mapping[str, Any], outcomes: Mapping[str, CellOutcome]) -> list[str]:
+    """The markdown table, with the cells done so far; pending ones show ``…``, failed ones ``failed``."""
+    extra = ["Trained on"] if trained_on else []
+    header = "| Test | Model | " + " | ".join([*extra, *(h for _, h in TABLE_COLUMNS)]) + " |"
+    lines = [header, "|" + "---|" * (len(TABLE_COLUMNS) + 2 + len(extra))]
+
+    def prefix(condition: _Condition, label: str) -> str:
+        cells = f"| {condition.name} ({condition.human_policy}) | {label} "
+        return cells + (f"| {trained_on.get(label, '-')} " if trained_on else "")
+
+    for condition in conditions:
+        for label in models:
+            outcome = outcomes.get(_cell_name(label, condition.name))
+            if outcome is None:
+                row = _status_row(PENDING)
+            elif not outcome.ok:
+                row = _status_row(FAILED)
+            else:
+                row = format_row(outcome.result)
+            lines.append(prefix(condition, label) + row)
+        for label, quoted in (paper.get(condition.name) or {}).items():
+            lines.append(prefix(condition, label) + format_row({k: float(v) for k, v in dict(quoted).items()}))
+    return lines
+
+
+def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progress: bool = False, *,
+             backend: str = "local", address: str | None = None,
+             report: Callable[[str], None] | None = None) -> str:
     """Evaluate every model on every test condition of a grid file and return a markdown table.
 
     Grid file::
@@ -92,13 +224,36 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
           R5H20: {robots: 5, humans: 20}
 
     ``train`` (optional) maps a model label to ``{env, n_timesteps, seed, ...}`` arguments of
-    :func:`~sb3_multisoc.training.train`; such a model is trained first when its path does not exist.
+    :func:`~sb3_multisoc.training.train`; such a model is trained first when its path does not exist (``cpus``,
+    which is not passed on, sets the CPU cores its Ray task reserves; default the most that ``num_cpus``,
+    ``num_threads`` and ``update_workers + 1`` use, at least 1).
     ``trained_on`` (optional) maps a model label to its training condition, shown in a "Trained on" column
     (as in the paper's Table I). ``paper`` (optional) maps a condition to ``{row label: metrics}`` rows
     quoted from a paper (rates and the intrusion ratio as fractions; missing metrics print as ``-``), shown
     after that condition's evaluated rows. ``title`` and ``description`` (markdown) go above the table in ``out``,
     followed by the command that produced it.
+
+    Every training and every evaluation of one model on one condition is a *cell*
+    (:mod:`sb3_multisoc.distributed`). ``out`` is rewritten (atomically) each time a cell is done, with ``…``
+    for the cells still to come, so a stopped grid leaves a partial table. A failing cell is reported and
+    retried once; a cell that fails twice shows as ``failed``, the other cells go on, and :class:`GridFailed`
+    is raised at the end. The numbers do not depend on the backend, nor on ``n_workers``.
+
+    :param grid_file: the grid YAML file
+    :param out: markdown file to write (title, description, producing command and the table)
+    :param n_workers: processes of each evaluation (the CPU cores each evaluate cell reserves on Ray)
+    :param progress: progress lines and bars on stderr
+    :param backend: ``"local"`` (the cells one after the other in this process) or ``"ray"`` (each cell a Ray
+        task, as many at once as the cluster has CPUs for)
+    :param address: the Ray cluster (``HOST:PORT``); only with ``backend="ray"``. None: ``RAY_ADDRESS``, else a
+        Ray instance on this machine
+    :param report: where failure reports go (default: stderr)
+    :return: the table (without the title and description)
+    :raises GridFailed: after the other cells are done, when cells failed twice
     """
+    check_backend(backend, address)
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
+        raise ValueError(f"n_workers={n_workers!r} must be an integer >= 1")
     spec = yaml.safe_load(Path(grid_file).read_text()) or {}
     if not isinstance(spec, Mapping):
         raise ValueError(f"grid file {str(grid_file)!r} must be a mapping")
@@ -106,61 +261,92 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     if unknown:
         raise ValueError(f"unknown keys {sorted(unknown)} in grid file; allowed: {sorted(GRID_KEYS)}")
     models = dict(spec.get("models") or {})
-    conditions = dict(spec.get("conditions") or {})
+    conditions = _conditions(spec)
     if not models or not conditions:
         raise ValueError("a grid needs at least one entry under 'models' and one under 'conditions'")
-    for label, train_spec in (spec.get("train") or {}).items():
-        if label not in models:
-            raise ValueError(f"train entry {label!r} is not one of the models {sorted(models)}")
-        if not Path(str(models[label])).exists():
-            from .training import train
-
-            run_dir = train(**{"verbose": 0, **dict(train_spec)})
-            models[label] = str(next(run_dir.glob("R*H*.zip")))
-    from .controllers import make_controller_factory
-
     trained_on = {str(k): str(v) for k, v in (spec.get("trained_on") or {}).items()}
     paper = dict(spec.get("paper") or {})
-    unknown_conditions = set(paper) - set(conditions)
+    unknown_conditions = set(paper) - {c.name for c in conditions}
     if unknown_conditions:
         raise ValueError(f"paper entries {sorted(unknown_conditions)} are not conditions; conditions: "
-                         f"{sorted(conditions)}")
+                         f"{sorted(c.name for c in conditions)}")
     quoted_labels = {str(label) for rows in paper.values() for label in dict(rows or {})}
     unknown_labels = set(trained_on) - set(models) - quoted_labels
     if unknown_labels:
         raise ValueError(f"trained_on entries {sorted(unknown_labels)} are not models; models: {sorted(models)}")
-    lines = []
-    extra = ["Trained on"] if trained_on else []
-    header = "| Test | Model | " + " | ".join([*extra, *(h for _, h in TABLE_COLUMNS)]) + " |"
-    lines += [header, "|" + "---|" * (len(TABLE_COLUMNS) + 2 + len(extra))]
-    preamble = _preamble(spec, grid_file, out)
-    for condition, setting in conditions.items():
-        setting = dict(setting or {})
-        robots = int(setting.pop("robots", 1))
-        humans = int(setting.pop("humans", 20))
-        human_policy = setting.pop("human_policy", "orca")
-        overrides: dict[str, Any] = {"max_steps": int(spec.get("max_steps", 150)), **setting}
-        overrides["human"] = {**dict(overrides.get("human", {}) or {}), "policy": human_policy}
+    episodes = spec.get("episodes", 1000)
+    if isinstance(episodes, float) and episodes.is_integer():  # e.g. 1e3 written as 1000.0
+        episodes = int(episodes)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} in grid file {str(grid_file)!r} must be an integer >= 1")
+    for condition in conditions:  # a bad setting fails here, before any cell runs
+        try:
+            make_config(condition.env_id, **{**condition.overrides, "mode": "episode"})
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"condition {condition.name!r}: {error}") from error
+
+    cells = []
+    for label, train_spec in (spec.get("train") or {}).items():
+        if label not in models:
+            raise ValueError(f"train entry {label!r} is not one of the models {sorted(models)}")
+        if not Path(str(models[label])).exists():
+            cells.append(_train_cell_spec(str(label), dict(train_spec or {}), backend))
+    trains = {cell.args["label"]: cell.name for cell in cells}
+    from .controllers import make_controller_factory
+
+    for label, model in models.items():
+        if str(label) not in trains:
+            make_controller_factory(str(model))  # an unknown controller name fails here, before any cell runs
+    for condition in conditions:
         for label, model in models.items():
-            if progress:
-                print(f"{condition}: {label}", file=sys.stderr, flush=True)
-            result = evaluate(make_controller_factory(str(model)), f"R{robots}H{humans}", progress=progress,
-                              n_episodes=int(spec.get("episodes", 1000)), seed=int(spec.get("seed", 1000)),
-                              n_workers=n_workers, **overrides)
-            cells = f"| {condition} ({human_policy}) | {label} "
-            if trained_on:
-                cells += f"| {trained_on.get(label, '-')} "
-            lines.append(cells + format_row(result.metrics))
-            if out is not None:  # rewrite after every row: a long grid that is stopped keeps what it did
-                atomic_write_text(Path(out), preamble + "\n".join(lines) + "\n")
-        for label, quoted in (paper.get(condition) or {}).items():
-            cells = f"| {condition} ({human_policy}) | {label} "
-            if trained_on:
-                cells += f"| {trained_on.get(label, '-')} "
-            lines.append(cells + format_row({k: float(v) for k, v in dict(quoted).items()}))
+            args = {"condition": condition.name, "label": str(label), "model": str(model), "env_id": condition.env_id,
+                    "episodes": episodes, "seed": int(spec.get("seed", 1000)),
+                    "n_workers": n_workers, "overrides": condition.overrides,
+                    # bars drawn by Ray workers would reach this terminal as garbled log lines
+                    "progress": progress and backend == "local"}
+            cells.append(Cell(_cell_name(label, condition.name), _evaluate_cell, args, num_cpus=n_workers,
+                              after=(trains[str(label)],) if str(label) in trains else ()))
+
+    preamble = _preamble(spec, grid_file, out)
+    outcomes: dict[str, CellOutcome] = {}
+
+    def write() -> str:
+        table = "\n".join(_table_lines(conditions, models, trained_on, paper, outcomes))
         if out is not None:
-            atomic_write_text(Path(out), preamble + "\n".join(lines) + "\n")
-    return "\n".join(lines)
+            atomic_write_text(Path(out), preamble + table + "\n")
+        return table
+
+    def on_result(outcome: CellOutcome) -> None:
+        outcomes[outcome.cell.name] = outcome
+        if progress and backend != "local":
+            state = "done" if outcome.ok else f"failed ({outcome.error})"
+            print(f"[{len(outcomes)}/{len(cells)}] {outcome.cell.name}: {state}", file=sys.stderr, flush=True)
+        write()  # after every cell: a long grid that is stopped keeps what it did
+
+    write()
+    run_cells(cells, backend=backend, address=address, on_result=on_result, report=report)
+    table = write()
+    failures = {name: str(outcome.error) for name, outcome in outcomes.items() if not outcome.ok}
+    if failures:
+        raise GridFailed(table, failures, len(cells))
+    return table
+
+
+def _train_cell_spec(label: str, train_spec: dict[str, Any], backend: str) -> Cell:
+    """The train cell of a model: the arguments of train() and the CPU cores it keeps busy."""
+    cpus = train_spec.pop("cpus", None)
+    if cpus is None:
+        cpus = max(1, *(int(train_spec.get(key, 0) or 0) for key in ("num_cpus", "num_threads")),
+                   int(train_spec.get("update_workers", 0) or 0) + 1)
+    if isinstance(cpus, bool) or not isinstance(cpus, int) or cpus < 1:
+        raise ValueError(f"train entry {label!r}: cpus={cpus!r} must be an integer >= 1")
+    if backend != "local":
+        # a Ray worker runs in another directory (maybe on another machine): relative paths mean this one's
+        train_spec["log_folder"] = train_spec.get("log_folder", "logs")
+        for key in _TRAIN_PATH_KEYS:
+            if train_spec.get(key) is not None:
+                train_spec[key] = str(Path(str(train_spec[key])).resolve())
+    return Cell(_cell_name(label), _train_cell, {"label": label, "train": train_spec}, num_cpus=cpus)
 
 
 def _preamble(spec: Mapping[str, Any], grid_file: Path, out: Path | None) -> str:

@@ -8,6 +8,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch as th
 from sb3_contrib import RecurrentPPO
 
@@ -61,6 +62,7 @@ def test_padding_permutation_and_labels() -> None:
         assert th.isfinite(extractor(alone)).all()
 
 
+@pytest.mark.slow
 def test_train_save_load_in_fresh_process(tmp_path: Path) -> None:
     venv = make_vec_env("R2H3", n_copies=2, max_steps=20)
     model = RecurrentPPO("AttnGraphPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0,

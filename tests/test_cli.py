@@ -14,7 +14,7 @@ import yaml
 from multicrowdnav import make_config
 from sb3_multisoc.policies import MultiSocPolicy
 from sb3_multisoc.vec_env import make_vec_env
-from sb3_multisoc.zoo import CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
+from sb3_multisoc.zoo import ALGOS, CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
 
 TINY = ["--env", "R2H0-tiny", "--seed", "0", "--verbose", "0"]
 
@@ -79,6 +79,7 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
     assert (run / "learning_curves.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_evaluate_builtin_formats(tmp_path: Path) -> None:
     table = cli("evaluate", "goal", "--robots", "2", "--humans", "4", "--episodes", "2", "--no-save", cwd=tmp_path)
     assert "Success" in table.stdout and "%" in table.stdout
@@ -144,6 +145,8 @@ def test_bad_config_file(tmp_path: Path) -> None:
 def _entries() -> list[tuple[str, str]]:
     out = []
     for path in sorted(CONFIG_DIR.glob("*.yml")):
+        if path.stem not in ALGOS:  # e.g. recurrent_ppo_search.yml, the search spaces of `tune`
+            continue
         for entry in yaml.safe_load(path.read_text()):
             out.append((path.stem, entry))
     return out
@@ -188,6 +191,7 @@ def test_schedules() -> None:
         parse_schedule("lin_fast")
 
 
+@pytest.mark.slow
 def test_version_and_configs_listing(tmp_path: Path) -> None:
     import importlib.metadata
 
@@ -212,6 +216,7 @@ def test_zoo_configs_install_with_the_package() -> None:
     assert config["options.package_data"]["sb3_multisoc.zoo_configs"].strip() == "*.yml"
 
 
+@pytest.mark.slow
 def test_evaluate_never_writes_into_the_package(tmp_path: Path) -> None:
     """A shipped model, named by path or by name, is evaluated into ./evaluations, not beside itself."""
     import sb3_multisoc

@@ -114,6 +114,7 @@ def test_neighbour_attention_kernel_is_the_one_used_on_cpu(monkeypatch) -> None:
     assert calls == [1], "SB3_MULTISOC_KERNELS=0 must take the PyTorch path"
 
 
+@pytest.mark.slow
 def test_a_cached_build_computes_what_the_compiling_process_computed(tmp_path) -> None:
     """The first run compiles the kernels and writes numba's cache; a later run loads it: same bits."""
     script = textwrap.dedent(
@@ -156,6 +157,7 @@ def test_kernel_switch_rejects_unknown_values(monkeypatch) -> None:
         kernels.kernels_enabled()
 
 
+@pytest.mark.slow
 def test_kernels_keep_torchs_thread_count() -> None:
     """One torch thread runs the serial build; starting numba's pool must not change torch's count."""
     script = textwrap.dedent(

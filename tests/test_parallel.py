@@ -101,6 +101,7 @@ def test_workers_see_optimizer_steps_through_shared_memory() -> None:
         th.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5 * max(1.0, float(expected.abs().max())))
 
 
+@pytest.mark.slow
 def test_gumbel_noise_is_seeded_from_the_trainer() -> None:
     model = tiny_model()
     data = minibatch(model)
@@ -225,6 +226,7 @@ def test_bad_arguments() -> None:
         lstm.learn(8, callback=ParallelUpdateCallback(1))
 
 
+@pytest.mark.slow
 def test_a_ppo_update_with_workers_equals_the_serial_update() -> None:
     """RecurrentPPO's own train(): 2 epochs x 2 minibatches, with edges and temperature as in training."""
     model = tiny_model()

@@ -291,6 +291,7 @@ def test_bad_policy_arguments(env_space) -> None:
         MultiSocPolicy(action_space, action_space, lambda _: 1e-3)
 
 
+@pytest.mark.slow
 def test_temperature_schedule_and_callback() -> None:
     assert gumbel_temperature(0.0, 5.0, 0.05, 0.03) == pytest.approx(5.0)
     assert gumbel_temperature(0.1, 5.0, 0.05, 0.03) == pytest.approx(0.05)
@@ -357,6 +358,7 @@ def test_same_seed_same_parameters() -> None:
     assert any(not th.equal(pa, pc) for pa, pc in zip(a.policy.parameters(), c.policy.parameters(), strict=True))
 
 
+@pytest.mark.slow
 def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
     model = _train(0)
     path = tmp_path / "multisoc.zip"

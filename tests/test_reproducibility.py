@@ -42,6 +42,7 @@ def _assert_bit_identical(runs: dict[str, str]) -> None:
         assert text == reference, f"{name} differs from {reference_name}:\n{text}\n{reference}"
 
 
+@pytest.mark.slow
 def test_builtin_controller_evaluation_is_bit_identical(tmp_path: Path) -> None:
     runs = {
         "first": _evaluate_json("goal", tmp_path, "--out-dir", str(tmp_path / "a")),

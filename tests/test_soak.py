@@ -31,6 +31,7 @@ def _load_soak():
 soak_module = _load_soak()
 
 
+@pytest.mark.slow
 def test_short_soak_has_no_failures() -> None:
     result = soak_module.soak(steps=5000, seed=123, max_config_steps=250)
     assert result.failures == 0, result.summary()
@@ -113,6 +114,7 @@ def test_envs_are_released_once_dropped() -> None:
     assert ref() is None, "the env is still referenced after it was dropped"
 
 
+@pytest.mark.slow
 def test_soak_is_reproducible_from_its_seed() -> None:
     first = soak_module.soak(steps=800, seed=5, max_config_steps=80)
     second = soak_module.soak(steps=800, seed=5, max_config_steps=80)

@@ -164,7 +164,7 @@ class BatchedMultiCrowdNav:
         :return: ``(observations, rewards, terminations, truncations, infos)``: observation arrays as in
             :meth:`reset`; (n_copies * n_robots,) float32 rewards and bool flags; one info dict per robot
         """
-        result = self.advance(self._check_actions(actions))
+        result = self._advance(self._check_actions(actions))
         rewards = result.rewards.astype(np.float32).reshape(self.n_envs)
         terminations = np.zeros(self.n_envs, dtype=bool)
         truncations = np.repeat(result.truncated, self.n_robots)
@@ -177,13 +177,19 @@ class BatchedMultiCrowdNav:
             of robots that are not active are ignored (they move as ``finished_robot_motion`` says)
         :return: the step's :class:`Advance`
         """
+        return self._advance(np.array(velocity, dtype=np.float64))  # a copy: the caller's array is left alone
+
+    def _advance(self, velocity: np.ndarray) -> Advance:
+        """:meth:`advance` with a (n_copies, n_robots, 2) float64 array of its own, clipped in place."""
         if not self._has_reset:
             raise RuntimeError("step() called before reset()")
         cfg = self.config
         batch = self.batch
         n_robots = self.n_robots
         active = batch.robot_status == ACTIVE
-        velocity = self._robot_velocities(velocity, active)
+        # always all active in respawn mode: the masks below are then no-ops, skipped (count_nonzero: the cheap test)
+        all_active = np.count_nonzero(active) == active.size
+        velocity = self._robot_velocities(velocity, active, all_active)
         to_goal = batch.goal[:, :n_robots] - batch.position[:, :n_robots]
         prev_goal_distance = np.sqrt(np.einsum("cij,cij->ci", to_goal, to_goal))
 
@@ -194,30 +200,37 @@ class BatchedMultiCrowdNav:
         batch.velocity[:, :n_robots] = velocity
         batch.integrate(active)
         if batch.n_humans:
-            for c in np.flatnonzero(self.scenario.copies_with_arrivals(batch)):
-                self.scenario.update_human_goals(batch.worlds[c], self._rngs[c])
+            arrivals = self.scenario.copies_with_arrivals(batch)
+            if np.count_nonzero(arrivals):
+                for c in np.flatnonzero(arrivals):
+                    self.scenario.update_human_goals(batch.worlds[c], self._rngs[c])
         self.sense()
 
         terms = self.scenario.reward_batch(batch, prev_goal_distance, self._predictions, self._sees)
-        rewards = np.where(active, terms.reward, 0.0)
+        rewards = terms.reward if all_active else np.where(active, terms.reward, 0.0)
         self._robot_return += rewards
         status = self.scenario.new_status(terms)
-        finished = active & (status != ACTIVE)
-        batch.robot_status[finished] = status[finished]
+        finished = status != ACTIVE
+        if not all_active:
+            finished &= active
+        any_finished = np.count_nonzero(finished) > 0
+        if any_finished:
+            batch.robot_status[finished] = status[finished]
         truncated = batch.step_counts >= cfg.max_steps
-        if cfg.mode == "episode":
+        any_truncated = np.count_nonzero(truncated) > 0
+        if cfg.mode == "episode" and any_truncated:
             batch.robot_status[truncated[:, None] & active & ~finished] = TIMED_OUT
         infos = self._step_infos(terms)
 
-        if cfg.mode == "respawn":
+        if cfg.mode == "respawn" and any_finished:
             for c in np.flatnonzero(finished.any(axis=1)):
                 self._finish_robots(int(c), np.flatnonzero(finished[c]), bool(truncated[c]), infos)
         obs, n_unobserved = self.observe()
-        for i, count in enumerate(n_unobserved.tolist()):
-            infos[i]["n_unobserved"] = count
+        for info, count in zip(infos, n_unobserved.tolist(), strict=True):
+            info["n_unobserved"] = count
         if self.render_mode is not None:
             self._trail.append(batch.position[0].copy())
-        if cfg.mode == "respawn":
+        if cfg.mode == "respawn" and any_truncated:
             for c in np.flatnonzero(truncated):
                 self._end_copy(int(c), finished[c], obs, infos)
         return Advance(obs, rewards, active, finished, truncated, infos)
@@ -282,13 +295,11 @@ class BatchedMultiCrowdNav:
             )
         return velocity.reshape(self.n_copies, self.n_robots, 2)
 
-    def _robot_velocities(self, velocity: np.ndarray, active: np.ndarray) -> np.ndarray:
+    def _robot_velocities(self, velocity: np.ndarray, active: np.ndarray, all_active: bool) -> np.ndarray:
         """Commanded velocities clipped to v_pref, and the finished robots' own motion: (n_copies, n_robots, 2)."""
         batch = self.batch
-        velocity = np.array(velocity, dtype=np.float64).reshape(self.n_envs, 2)
-        clip_speed(velocity, batch.v_pref[:, : self.n_robots].reshape(self.n_envs))
-        velocity = velocity.reshape(self.n_copies, self.n_robots, 2)
-        if not active.all():
+        clip_speed(velocity.reshape(self.n_envs, 2), batch.v_pref[:, : self.n_robots].reshape(self.n_envs))
+        if not all_active:
             finished = ~active
             motion = self.config.finished_robot_motion
             if motion == "stop":
@@ -319,8 +330,10 @@ class BatchedMultiCrowdNav:
         else:
             min_human_distance = [None] * self.n_envs
         collision: list[str | None] = [None] * self.n_envs
-        for i in np.flatnonzero((status == COLLIDED) & terms.collided):
-            collision[i] = "human" if terms.collided_with_human.flat[i] else "robot"
+        collided = (status == COLLIDED) & terms.collided
+        if np.count_nonzero(collided):
+            for i in np.flatnonzero(collided):
+                collision[i] = "human" if terms.collided_with_human.flat[i] else "robot"
         reached = (status == REACHED_GOAL).ravel().tolist()
         return [
             {

@@ -109,7 +109,7 @@ class MultiCrowdNavEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         live = [self._agent_index[a] for a in self.agents]
-        result = self.engine.advance(self._robot_velocities(actions)[None])
+        result = self.engine._advance(self._robot_velocities(actions)[None])  # a fresh array: no copy needed
         names = [self.possible_agents[j] for j in live]
         infos = {name: result.infos[j] for name, j in zip(names, live, strict=True)}
         rewards = {name: float(result.rewards[0, j]) for name, j in zip(names, live, strict=True)}

@@ -1,0 +1,54 @@
+# The paper's Table II (model qualification), the parts our shipped models cover (docs/results_table2.md),
+# produced by:
+#   sb3-multisoc grid docs/results_grid_table2.yml --out docs/results_table2.md --n-workers 2
+# (--n-workers changes the speed only, never the numbers).
+title: "Table II: scalability and human-policy robustness, with our models"
+description: |
+  The paper's test protocol: 1000 episodes of at most 150 steps (37.5 s), seed 1000 (episode `k` uses seed
+  `1000 + k`), deterministic actions; every robot of an episode counts as one outcome. Humans are trained
+  against ORCA and tested against the policy in the column's name. Rows named `paper:` quote the paper's
+  Table II (its intrusion ratio is printed here in % like ours).
+
+  * `MultiSoc (ours, R5H20)` is the shipped `multisoc_r5h20` (compact MultiSoc trained on R5H20 with the zoo
+    entry `R5H20-cpu`; its card gives the command, budget and curve).
+  * Block 3 (scalability) is the paper's: the R5H20-trained model tested with 1, 5 and 10 robots among 20
+    humans. Block 2 (human-policy robustness): the paper trains a model on R3H17 for it; ours is the R5H20 model
+    tested on R3H17, so its rows answer the same question with a model trained on another setting.
+  * Not here yet: block 1 (pure multi-agent, models trained on R3H0 and R10H0) and block 4 (the density factor
+    N_head 2/4/8, three models trained on R5H15). See docs/RESULTS.md, "Still missing". The built-in
+    `orca-full` robot's rows on R1H20 and R5H20 are in Table I.
+episodes: 1000
+seed: 1000
+max_steps: 150
+models:
+  MultiSoc (ours, R5H20): multisoc_r5h20
+trained_on:
+  MultiSoc (ours, R5H20): R5H20
+  "paper: MultiSoc (R5H20)": R5H20
+  "paper: MultiSoc (R3H17)": R3H17
+conditions:
+  R1H20: {robots: 1, humans: 20}
+  R5H20: {robots: 5, humans: 20}
+  R10H20: {robots: 10, humans: 20}
+  R3H17 ORCA: {robots: 3, humans: 17, human_policy: orca}
+  R3H17 ORCA+SF: {robots: 3, humans: 17, human_policy: orca+sf}
+  R3H17 ORCA+FoV: {robots: 3, humans: 17, human_policy: orca+fov}
+paper:
+  R1H20:
+    "paper: MultiSoc (R5H20)": {success_rate: 0.95, collision_rate: 0.03, intrusion_ratio: 0.0894, travel_time: 14.33,
+                                travel_length: 13.82, reward: 17.67}
+  R5H20:
+    "paper: MultiSoc (R5H20)": {success_rate: 0.89, collision_rate: 0.08, intrusion_ratio: 0.0679, travel_time: 14.22,
+                                travel_length: 13.68, reward: 14.0}
+  R10H20:
+    "paper: MultiSoc (R5H20)": {success_rate: 0.89, collision_rate: 0.08, intrusion_ratio: 0.0695, travel_time: 14.85,
+                                travel_length: 14.40, reward: 12.68}
+  R3H17 ORCA:
+    "paper: MultiSoc (R3H17)": {success_rate: 0.92, collision_rate: 0.07, intrusion_ratio: 0.0760, travel_time: 13.59,
+                                travel_length: 13.18, reward: 14.96}
+  R3H17 ORCA+SF:
+    "paper: MultiSoc (R3H17)": {success_rate: 0.94, collision_rate: 0.06, intrusion_ratio: 0.0759, travel_time: 13.45,
+                                travel_length: 13.12, reward: 15.35}
+  R3H17 ORCA+FoV:
+    "paper: MultiSoc (R3H17)": {success_rate: 0.66, collision_rate: 0.33, intrusion_ratio: 0.0827, travel_time: 12.32,
+                                travel_length: 10.66, reward: 5.47}
