@@ -40,6 +40,7 @@ import numpy as np
 
 from multicrowdnav import HUMAN_POLICIES, MultiCrowdNavEnv, make_config
 from multicrowdnav.config import CIRCLE_RADIUS, FINISHED_ROBOT_MOTIONS, MODES
+from multicrowdnav.observation import ObservationLayout
 
 ACTION_KINDS = ("random", "extreme", "adversarial", "mixed")
 #: values of the extreme actions, per component (float64 actions may also use the float32-overflowing ones)
@@ -152,7 +153,9 @@ def _extreme_action(rng: np.random.Generator) -> np.ndarray:
 
 def _adversarial_action(obs: dict[str, np.ndarray], v_pref: float, scale: float) -> np.ndarray:
     """Full speed (times ``scale``) at the nearest seen entity, else at the goal."""
-    target = obs["nodes"][1, 0:2] if obs["node_mask"].shape[0] > 1 and obs["node_mask"][1] > 0 else obs["ego"][4:6]
+    layout = ObservationLayout.from_observation(obs)
+    seen = layout.n_nodes > 1 and obs["node_mask"][1] > 0
+    target = obs["nodes"][1, layout.node_position(0)] if seen else obs["ego"][layout.EGO_GOAL]
     target = target.astype(np.float64)
     norm = math.hypot(target[0], target[1])
     if norm == 0.0:

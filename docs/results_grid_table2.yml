@@ -12,7 +12,7 @@ description: |
   * `MultiSoc (ours, R5H20)` is the shipped `multisoc_r5h20` (compact MultiSoc trained on R5H20 with the zoo
     entry `R5H20-cpu`; its card gives the command, budget and curve).
   * Block 3 (scalability) is the paper's: the R5H20-trained model tested with 1, 5 and 10 robots among 20
-    humans. Block 2 (human-policy robustness): the paper trains a model on R3H17 for it; ours is the R5H20 model
+    humans. R6H6 adds Table I's R5H20-trained row (quoted from Table I). Block 2 (human-policy robustness): the paper trains a model on R3H17 for it; ours is the R5H20 model
     tested on R3H17, so its rows answer the same question with a model trained on another setting.
   * Not here yet: block 1 (pure multi-agent, models trained on R3H0 and R10H0) and block 4 (the density factor
     N_head 2/4/8, three models trained on R5H15). See docs/RESULTS.md, "Still missing". The built-in
@@ -30,6 +30,7 @@ conditions:
   R1H20: {robots: 1, humans: 20}
   R5H20: {robots: 5, humans: 20}
   R10H20: {robots: 10, humans: 20}
+  R6H6: {robots: 6, humans: 6}
   R3H17 ORCA: {robots: 3, humans: 17, human_policy: orca}
   R3H17 ORCA+SF: {robots: 3, humans: 17, human_policy: orca+sf}
   R3H17 ORCA+FoV: {robots: 3, humans: 17, human_policy: orca+fov}
@@ -43,6 +44,9 @@ paper:
   R10H20:
     "paper: MultiSoc (R5H20)": {success_rate: 0.89, collision_rate: 0.08, intrusion_ratio: 0.0695, travel_time: 14.85,
                                 travel_length: 14.40, reward: 12.68}
+  R6H6:
+    "paper: MultiSoc (R5H20)": {success_rate: 0.85, collision_rate: 0.14, intrusion_ratio: 0.1361, travel_time: 12.8,
+                                travel_length: 12.28, reward: -1.85}
   R3H17 ORCA:
     "paper: MultiSoc (R3H17)": {success_rate: 0.92, collision_rate: 0.07, intrusion_ratio: 0.0760, travel_time: 13.59,
                                 travel_length: 13.18, reward: 14.96}

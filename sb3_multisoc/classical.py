@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from multicrowdnav.config import MultiCrowdNavConfig
 from multicrowdnav.humans import orca_velocities, social_force_velocities
 from multicrowdnav.observation import ObservationLayout
 from multicrowdnav.world import goal_velocity
@@ -82,7 +83,7 @@ def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> O
     filled = np.asarray(observation["node_mask"]) > 0.5
     filled[0] = True  # slot 0 is always the robot itself
     rows = nodes[filled]
-    layout = ObservationLayout(n_nodes=nodes.shape[0], n_predictions=nodes.shape[1] // 2 - 2)
+    layout = ObservationLayout.from_observation(observation)
     position = rows[:, layout.node_position(0)].copy()
     if layout.n_predictions >= 1:
         velocity = (rows[:, layout.node_position(1)] - position) / time_step
@@ -121,6 +122,10 @@ class _ObservationController(ABC):
     def __init__(self, time_step: float, other_radius: float) -> None:
         self.time_step = _check_positive("time_step", time_step)
         self.other_radius = _check_non_negative("other_radius", other_radius)
+
+    def configure(self, config: MultiCrowdNavConfig) -> None:
+        """Take the env's time step, which spaces the observation's predictions (called by the evaluation)."""
+        self.time_step = _check_positive("time_step", config.time_step)
 
     def reset(self, agents: Sequence[str]) -> None:  # noqa: B027 - the Controller protocol's hook
         """Stateless: nothing to reset."""
@@ -251,7 +256,7 @@ class SocialForceRobotController(_ObservationController):
     """Every robot follows the social force model towards its goal, repelled by the entities it observes.
 
     ``v <- clip(v + dt (KI (v_goal - v) + sum_k A exp((r + r_k - d_k) / B) n_k), v_pref)`` with the robot's
-    current velocity ``v`` from ``ego[2:4]`` (``multicrowdnav.humans.social_force_velocities``, the model
+    current velocity ``v`` from ``ego``'s velocity (``multicrowdnav.humans.social_force_velocities``, the model
     the humans use). ``v_goal`` is the preferred velocity of the module docstring.
 
     :param time_step: integration step, the env's ``time_step`` [s]

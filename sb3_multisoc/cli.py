@@ -150,11 +150,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     from multicrowdnav.rendering import write_video
 
     from .controllers import make_controller_factory
+    from .evaluation import start_episode
 
     controller = make_controller_factory(args.model, args.device)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
-    controller.reset(env.possible_agents)
+    start_episode(controller, env)
     frames = [env.render()]
     final: dict[str, str] = {}
     with contextlib.ExitStack() as stack:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from multicrowdnav.config import MultiCrowdNavConfig
 from multicrowdnav.controllers import goal_seeking_action
 
 from .classical import ORCARobotController, SocialForceRobotController
@@ -84,6 +85,10 @@ class GoalSeekingController:
 
     def __init__(self, time_step: float = 0.25) -> None:
         self.time_step = time_step
+
+    def configure(self, config: MultiCrowdNavConfig) -> None:
+        """Take the env's time step (called by the evaluation before each episode)."""
+        self.time_step = config.time_step
 
     def reset(self, agents: Sequence[str]) -> None:
         pass

@@ -48,7 +48,12 @@ METRIC_NAMES = (
 
 
 class Controller(Protocol):
-    """Anything that drives the robots of one episode from their observations."""
+    """Anything that drives the robots of one episode from their observations.
+
+    A controller may also have ``configure(config)``: :func:`start_episode` then calls it with the env's
+    :class:`~multicrowdnav.MultiCrowdNavConfig` before each episode (the built-in controllers take their time
+    step from it).
+    """
 
     def reset(self, agents: Sequence[str]) -> None:
         """Called at the start of every episode with the env's ``possible_agents``."""
@@ -85,12 +90,20 @@ class RobotOutcome:
     episode_return: float
 
 
+def start_episode(controller: Controller, env: MultiCrowdNavEnv) -> None:
+    """Tell a controller about the episode that ``env`` just reset: its config (if it takes one), its agents."""
+    configure = getattr(controller, "configure", None)
+    if configure is not None:
+        configure(env.config)
+    controller.reset(env.possible_agents)
+
+
 def run_episode(controller: Controller, env: MultiCrowdNavEnv, seed: int, episode: int = 0) -> list[RobotOutcome]:
     """Run one ``episode``-mode episode and return the outcome of every robot."""
     if env.config.mode != "episode":
         raise ValueError(f"evaluation needs mode='episode', got mode={env.config.mode!r}")
     observations, _ = env.reset(seed=seed)
-    controller.reset(env.possible_agents)
+    start_episode(controller, env)
     n_robots = env.config.n_robots
     straight = np.linalg.norm(env.world.goal[:n_robots] - env.world.position[:n_robots], axis=1)
     returns = np.zeros(n_robots)

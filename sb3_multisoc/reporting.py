@@ -16,7 +16,7 @@ import yaml
 from multicrowdnav import make_config
 
 from .distributed import Cell, CellOutcome, check_backend, run_cells
-from .evaluation import evaluate
+from .evaluation import evaluate, start_episode
 from .files import atomic_write, atomic_write_text
 from .tables import TABLE_COLUMNS, format_row, table_header
 
@@ -413,7 +413,7 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
     env = MultiCrowdNavEnv(env_id, render_mode="rgb_array", **{**env_kwargs, "mode": "episode"})
     controller = factory()
     observations, _ = env.reset(seed=seed)
-    controller.reset(env.possible_agents)
+    start_episode(controller, env)
     frames = [env.render()]
     while env.agents:
         observations, *_ = env.step(controller.act({a: observations[a] for a in env.agents}))

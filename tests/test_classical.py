@@ -185,3 +185,18 @@ def test_without_predictions_or_slots(controller: Callable[[], Any]) -> None:
 def test_bad_parameters(controller: Callable[..., Any], kwargs: dict[str, Any], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         controller(**kwargs)
+
+
+def test_builtin_controllers_take_the_envs_time_step() -> None:
+    """The predictions of an observation are one env step apart: a controller reads them with the env's dt."""
+    from multicrowdnav import MultiCrowdNavEnv
+    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS
+    from sb3_multisoc.evaluation import run_episode, start_episode
+
+    env = MultiCrowdNavEnv("R2H3", time_step=0.1, max_steps=20)
+    for name, make in BUILTIN_CONTROLLERS.items():
+        controller = make()
+        env.reset(seed=0)
+        start_episode(controller, env)
+        assert controller.time_step == 0.1, name
+        assert len(run_episode(controller, env, seed=0)) == 2

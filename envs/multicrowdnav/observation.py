@@ -102,6 +102,12 @@ class ObservationLayout:
         )
 
     @classmethod
+    def from_observation(cls, observation: dict[str, np.ndarray]) -> ObservationLayout:
+        """The layout of one robot's observation (its ``nodes`` array of shape (N, 2 (K + 1) + 2))."""
+        n_nodes, width = np.shape(observation["nodes"])
+        return cls(n_nodes=int(n_nodes), n_predictions=int(width) // 2 - 2)
+
+    @classmethod
     def from_space(cls, space: spaces.Space) -> ObservationLayout:
         """The layout of an observation space, checked.
 

@@ -71,8 +71,10 @@ class Digest:
 
 
 def _actions(rng: np.random.Generator, ego: np.ndarray) -> np.ndarray:
-    """(m, 2) velocities towards each robot's goal (``ego[:, 4:6]``) with noise, unclipped [m/s]."""
-    to_goal = ego[:, 4:6].astype(np.float64)
+    """(m, 2) velocities towards each robot's goal with noise, unclipped [m/s]."""
+    from multicrowdnav import ObservationLayout
+
+    to_goal = ego[:, ObservationLayout.EGO_GOAL].astype(np.float64)
     norm = np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1e-9)
     return to_goal / norm * rng.uniform(0.3, 1.4, size=(len(ego), 1)) + rng.normal(0.0, 0.5, size=(len(ego), 2))
 
