@@ -5,15 +5,17 @@
 title: "Table II: scalability and human-policy robustness, with our models"
 description: |
   The paper's test protocol: 1000 episodes of at most 150 steps (37.5 s), seed 1000 (episode `k` uses seed
-  `1000 + k`), deterministic actions; every robot of an episode counts as one outcome. Humans are trained
-  against ORCA and tested against the policy in the column's name. Rows named `paper:` quote the paper's
+  `1000 + k`), deterministic actions; every robot of an episode counts as one outcome. The models were trained
+  among ORCA humans and are tested among the human policy in brackets. Rows named `paper:` quote the paper's
   Table II (its intrusion ratio is printed here in % like ours).
 
   * `MultiSoc (ours, R5H20)` is the shipped `multisoc_r5h20` (compact MultiSoc trained on R5H20 with the zoo
     entry `R5H20-cpu`; its card gives the command, budget and curve).
   * Block 3 (scalability) is the paper's: the R5H20-trained model tested with 1, 5 and 10 robots among 20
-    humans. R6H6 adds Table I's R5H20-trained row (quoted from Table I). Block 2 (human-policy robustness): the paper trains a model on R3H17 for it; ours is the R5H20 model
-    tested on R3H17, so its rows answer the same question with a model trained on another setting.
+    humans. R6H6 adds Table I's R5H20-trained row (quoted from Table I).
+  * Block 2 (human-policy robustness, R3H17 with ORCA, ORCA+SF and ORCA+FoV humans): the paper trains a model on
+    R3H17 for it; ours is the R5H20 model tested on R3H17, so its rows answer the same question with a model
+    trained on another setting.
   * Not here yet: block 1 (pure multi-agent, models trained on R3H0 and R10H0) and block 4 (the density factor
     N_head 2/4/8, three models trained on R5H15). See docs/RESULTS.md, "Still missing". The built-in
     `orca-full` robot's rows on R1H20 and R5H20 are in Table I.
@@ -31,9 +33,9 @@ conditions:
   R5H20: {robots: 5, humans: 20}
   R10H20: {robots: 10, humans: 20}
   R6H6: {robots: 6, humans: 6}
-  R3H17 ORCA: {robots: 3, humans: 17, human_policy: orca}
-  R3H17 ORCA+SF: {robots: 3, humans: 17, human_policy: orca+sf}
-  R3H17 ORCA+FoV: {robots: 3, humans: 17, human_policy: orca+fov}
+  R3H17: {robots: 3, humans: 17, human_policy: orca}
+  R3H17 mixed: {robots: 3, humans: 17, human_policy: orca+sf}
+  R3H17 fov: {robots: 3, humans: 17, human_policy: orca+fov}
 paper:
   R1H20:
     "paper: MultiSoc (R5H20)": {success_rate: 0.95, collision_rate: 0.03, intrusion_ratio: 0.0894, travel_time: 14.33,
@@ -47,12 +49,12 @@ paper:
   R6H6:
     "paper: MultiSoc (R5H20)": {success_rate: 0.85, collision_rate: 0.14, intrusion_ratio: 0.1361, travel_time: 12.8,
                                 travel_length: 12.28, reward: -1.85}
-  R3H17 ORCA:
+  R3H17:
     "paper: MultiSoc (R3H17)": {success_rate: 0.92, collision_rate: 0.07, intrusion_ratio: 0.0760, travel_time: 13.59,
                                 travel_length: 13.18, reward: 14.96}
-  R3H17 ORCA+SF:
+  R3H17 mixed:
     "paper: MultiSoc (R3H17)": {success_rate: 0.94, collision_rate: 0.06, intrusion_ratio: 0.0759, travel_time: 13.45,
                                 travel_length: 13.12, reward: 15.35}
-  R3H17 ORCA+FoV:
+  R3H17 fov:
     "paper: MultiSoc (R3H17)": {success_rate: 0.66, collision_rate: 0.33, intrusion_ratio: 0.0827, travel_time: 12.32,
                                 travel_length: 10.66, reward: 5.47}
