@@ -24,6 +24,7 @@ from pathlib import Path
 
 import yaml
 
+from multicrowdnav import parse_env_id
 from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory
 from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.files import atomic_write, atomic_write_text
@@ -201,6 +202,9 @@ def main(argv: list[str] | None = None) -> int:
                        f"{args.name}: periodic evaluations on {env_id} (seeds 1000+)",
                        references, start_steps)
     hours = hours_at(run / "progress.csv")
+    n_robots, n_humans = parse_env_id(env_id)
+    if start_model and Path(start_model).resolve().parent.parent == PRETRAINED_DIR.resolve():
+        start_model = f"the shipped {Path(start_model).stem}"  # not this machine's absolute path
     commands = (run / "command.txt").read_text().strip().splitlines()
     lines = [
         f"# {args.name}",
@@ -256,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         "## Use",
         "",
         "```bash",
-        f"sb3-multisoc evaluate {args.name} --robots 1 --humans 20 --episodes 1000 --seed 1000",
+        f"sb3-multisoc evaluate {args.name} --robots {n_robots} --humans {n_humans} --episodes 1000 --seed 1000",
         "```",
         "",
         "## Files",
