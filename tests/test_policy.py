@@ -371,8 +371,12 @@ def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
     script = textwrap.dedent(
         f"""
         import numpy as np
+        import torch as th
         from sb3_contrib import RecurrentPPO
         import sb3_multisoc  # noqa: F401
+        # the thread count of this test's process (earlier tests may have changed it): it sets the order of
+        # the float sums, and the comparison below is exact
+        th.set_num_threads({th.get_num_threads()})
         model = RecurrentPPO.load({str(path)!r})
         obs = dict(np.load({str(tmp_path / "obs.npz")!r}))
         actions, _ = model.predict(obs, episode_start=np.ones({batch}), deterministic=True)
