@@ -9,7 +9,7 @@ PYTHON=${PYTHON:-python3}
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 PIP=(--quiet --disable-pip-version-check)
-MODEL=${SHIPPED_MODEL:-multisoc_r1h20}
+MODEL=${SHIPPED_MODEL:-multisoc_r5h20}
 
 .venv/bin/python -m pip wheel "${PIP[@]}" --no-deps --no-build-isolation -w "$WORK/dist" .
 .venv/bin/python -m build --sdist --no-isolation --outdir "$WORK/dist" . > /dev/null

@@ -204,7 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     hours = hours_at(run / "progress.csv")
     n_robots, n_humans = parse_env_id(env_id)
     if start_model and Path(start_model).resolve().parent.parent == PRETRAINED_DIR.resolve():
-        start_model = f"the shipped {Path(start_model).stem}"  # not this machine's absolute path
+        start_name = f"the shipped `{Path(start_model).stem}`"  # not this machine's absolute path
+    else:
+        start_name = f"`{start_model}`"
     commands = (run / "command.txt").read_text().strip().splitlines()
     lines = [
         f"# {args.name}",
@@ -220,8 +222,8 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|",
         f"| zoo entry | `{run_args['env']}` (`zoo_configs/recurrent_ppo.yml`; its settings are in `config.yml`) |",
         f"| seed | {run_args['seed']} |",
-        f"| budget | {steps:,} agent-steps" + (f", of which {start_steps:,} in the model it started from "
-                                               f"(`{start_model}`)" if start_steps else "") + " |",
+        f"| budget | {steps:,} agent-steps"
+        + (f", of which {start_steps:,} in the model it started from ({start_name})" if start_steps else "") + " |",
         f"| wall-clock | {hours:.2f} h of training in this run"
         + (" (plus the starting model's own)" if start_steps else "") + " |",
         f"| machine | {platform.machine()}, {platform.system()}, CPU only, Python {platform.python_version()} |",

@@ -19,6 +19,7 @@ SHIPPED = {
     "demo": (PRETRAINED / "demo.zip", MultiSocPolicy),
     "attngraph_r3h5": (PRETRAINED / "attngraph_r3h5" / "attngraph_r3h5.zip", AttnGraphPolicy),
     "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
+    "multisoc_r5h20": (PRETRAINED / "multisoc_r5h20" / "multisoc_r5h20.zip", MultiSocPolicy),
 }
 
 
@@ -65,7 +66,7 @@ def test_shipped_models_resolve_by_name() -> None:
     from sb3_multisoc.controllers import make_controller_factory, shipped_models
 
     shipped = shipped_models()
-    assert {"attngraph_r3h5", "multisoc_r1h20"} <= set(shipped)
+    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
@@ -97,6 +98,20 @@ def test_multisoc_r1h20_beats_orca_full_at_r1h20() -> None:
 
     ours = evaluate(make_controller_factory("multisoc_r1h20"), "R1H20", n_episodes=100, seed=5000).metrics
     orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R1H20", n_episodes=100, seed=5000).metrics
+    assert ours["success_rate"] >= 0.9, ours
+    assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
+    assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
+
+
+@pytest.mark.slow
+def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
+    """The shipped R5H20 model against the built-in ORCA robot on the same 40 episodes (200 robot-episodes), which
+    no checkpoint selection saw (its card has the 1000-episode figures: success 96.2% / 83.5%, collisions 3.4% /
+    15.5%, intrusion 2.8% / 32.9%)."""
+    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+
+    ours = evaluate(make_controller_factory("multisoc_r5h20"), "R5H20", n_episodes=40, seed=5000).metrics
+    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R5H20", n_episodes=40, seed=5000).metrics
     assert ours["success_rate"] >= 0.9, ours
     assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
