@@ -11,8 +11,9 @@ description: |
   * `MultiSoc (ours)` is the shipped `multisoc_r1h20` (compact MultiSoc trained on R1H20 with the zoo entry
     `R1H20-cpu`; its card, `sb3_multisoc/pretrained/multisoc_r1h20/README.md`, gives the command, budget and
     curve). `ORCA robot (full responsibility)` is the built-in `orca-full` controller on the same episodes.
-  * Not yet here: our AttnGraph trained like `multisoc_r1h20` and the R5H20-trained MultiSoc rows (see
-    docs/RESULTS.md, "Still missing").
+  * The R5H20-trained MultiSoc (`multisoc_r5h20`) at R1H20, R5H20 and R6H6 is in Table II's file
+    (docs/results_table2.md), run on the same episodes. Not yet here: our AttnGraph trained like `multisoc_r1h20`
+    (see docs/RESULTS.md, "Still missing").
 episodes: 1000
 seed: 1000
 max_steps: 150
