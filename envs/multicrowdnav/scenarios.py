@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numba
@@ -396,46 +397,55 @@ class CircleCrossing(Scenario):
         gap = np.sqrt(np.einsum("ij,ij->i", delta, delta)) - world.radius[others] - world.radius[i]
         return bool(np.all(gap >= self.config.spawn_margin))
 
-    def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
-        """Random start and goal in the square, ``robot_min_travel`` apart, clear of placed entities."""
-        cfg = self.config
-        area = cfg.robot_area
-        placed_robots = placed.copy()
-        placed_robots[world.humans] = False
-        for attempt in range(10**6):
-            if attempt and attempt % _TRIES_BEFORE_WIDENING == 0:
-                area += _WIDENING_STEP
-            start = rng.uniform(-area, area, size=2)
-            goal = rng.uniform(-area, area, size=2)
-            if np.hypot(*(goal - start)) < cfg.robot_min_travel:
-                continue
-            if self._clear(world, j, start, placed, world.position) and self._clear(
-                world, j, goal, placed_robots, world.goal
-            ):
-                world.position[j] = start
-                world.goal[j] = goal
-                return
-        raise RuntimeError("could not place a robot")  # unreachable: the area keeps growing
+    def _place(self, world: World, i: int, placed: np.ndarray, placed_goals: np.ndarray, spread: float,
+               draw: Callable[[float], tuple[np.ndarray, np.ndarray] | None]) -> None:
+        """Rejection sampling of entity ``i``'s start and goal, clear of the placed starts and goals.
 
-    def _place_human(self, world: World, i: int, rng: np.random.Generator, placed: np.ndarray) -> None:
-        """On the circle at a uniform angle plus noise; the goal is the antipode."""
-        cfg = self.config
-        noise = cfg.spawn_noise
-        placed_humans = placed & (world.kind == HUMAN)
+        :param placed: (n,) bool, entities whose starts the new start must keep clear of
+        :param placed_goals: (n,) bool, entities whose goals the new goal must keep clear of
+        :param spread: the spread ``draw`` starts with [m]; it grows every ``_TRIES_BEFORE_WIDENING`` tries so that
+            a crowded scene always ends
+        :param draw: ``spread -> (start, goal)``, or None to reject the draw at once
+        """
         for attempt in range(10**6):
             if attempt and attempt % _TRIES_BEFORE_WIDENING == 0:
-                noise += _WIDENING_STEP
-            angle = rng.uniform(0.0, 2.0 * math.pi)
-            start = cfg.circle_radius * np.array([math.cos(angle), math.sin(angle)])
-            start += rng.uniform(-noise, noise, size=2)
-            goal = -start
+                spread += _WIDENING_STEP
+            drawn = draw(spread)
+            if drawn is None:
+                continue
+            start, goal = drawn
             if self._clear(world, i, start, placed, world.position) and self._clear(
-                world, i, goal, placed_humans, world.goal
+                world, i, goal, placed_goals, world.goal
             ):
                 world.position[i] = start
                 world.goal[i] = goal
                 return
-        raise RuntimeError("could not place a human")  # unreachable: the noise keeps growing
+        raise RuntimeError(f"could not place entity {i}")  # unreachable: the spread keeps growing
+
+    def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
+        """Random start and goal in the square, ``robot_min_travel`` apart, clear of placed entities."""
+        cfg = self.config
+        placed_robots = placed.copy()
+        placed_robots[world.humans] = False
+
+        def draw(area: float) -> tuple[np.ndarray, np.ndarray] | None:
+            start = rng.uniform(-area, area, size=2)
+            goal = rng.uniform(-area, area, size=2)
+            return None if np.hypot(*(goal - start)) < cfg.robot_min_travel else (start, goal)
+
+        self._place(world, j, placed, placed_robots, cfg.robot_area, draw)
+
+    def _place_human(self, world: World, i: int, rng: np.random.Generator, placed: np.ndarray) -> None:
+        """On the circle at a uniform angle plus noise; the goal is the antipode."""
+        cfg = self.config
+
+        def draw(noise: float) -> tuple[np.ndarray, np.ndarray]:
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            start = cfg.circle_radius * np.array([math.cos(angle), math.sin(angle)])
+            start += rng.uniform(-noise, noise, size=2)
+            return start, -start
+
+        self._place(world, i, placed, placed & (world.kind == HUMAN), cfg.spawn_noise, draw)
 
     def respawn_robot(self, world: World, j: int, rng: np.random.Generator) -> None:
         """Give robot ``j`` a new start and goal (``respawn`` mode), clear of every other entity."""
