@@ -193,3 +193,22 @@ R5H20-cpu:
   n_timesteps: !!float 1e8
   n_envs: 16
   batch_size: 2000
+
+# The paper's equal-budget comparison (Table I): the AttnGraph-style baseline trained exactly like
+# multisoc_r1h20 (R1H20-cpu's settings, seed 1, compared at the same agent-steps); only the policy differs
+R1H20-attngraph-cpu:
+  <<: *r1h20_cpu
+  policy: AttnGraphPolicy
+  policy_kwargs:
+    architecture: compact
+    log_std_init: -0.5
+
+# CPU recipe for R3H0 (pure multi-robot, Table II block 1): R1H20-cpu's settings with 32 copies of 3 robots
+# (96 sub-envs, a rollout of 4800 agent-steps in 2 minibatches of 2400) and the paper's budget of 2e7 env
+# steps (6e7 agent-steps)
+R3H0-cpu:
+  <<: *r1h20_cpu
+  env: R3H0
+  n_timesteps: !!float 6e7
+  n_envs: 32
+  batch_size: 2400

@@ -113,7 +113,7 @@ class BatchedMultiCrowdNav:
         self.action_space = spaces.Box(-v, v, shape=(2,), dtype=np.float32)
         self.scenario = make_scenario(config)
         self.human_policy = make_human_policy(config.human, n_copies)
-        self.batch = WorldBatch(n_copies, config.n_robots, config.n_humans, config.time_step)
+        self.batch = WorldBatch(n_copies, config.n_robots, config.n_humans, config.time_step, self.scenario.obstacles)
         self._sensor_range, self._fov, self.human_targets = sensor_parameters(config)
         self._rngs = [np.random.default_rng() for _ in range(n_copies)]
         n = config.n_entities
@@ -134,6 +134,8 @@ class BatchedMultiCrowdNav:
             state["auto_reset"] = True
             state["human_targets"] = state.pop("_human_targets")
         self.__dict__.update(state)
+        if not hasattr(self.scenario, "obstacles"):  # pickled before obstacles existed
+            self.scenario.obstacles = self.batch.obstacles
 
     # ------------------------------------------------------------------ API
     def reset(self, seeds: Sequence[int | None] | None = None) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:

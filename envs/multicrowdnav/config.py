@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from .obstacles import Obstacle, obstacles_from_value
 from .registry import HUMAN_POLICIES, SCENARIOS
 
 MODES = ("episode", "respawn")
@@ -84,7 +85,7 @@ def _check_pair(name: str, value: Any, low: float, high: float | None = None) ->
         raise ValueError(f"{name}={value!r} must satisfy min <= max")
 
 
-CHECK_KINDS = ("real", "optional_real", "int", "bool", "choice", "pair", "nested")
+CHECK_KINDS = ("real", "optional_real", "int", "bool", "choice", "pair", "nested", "obstacles")
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,8 @@ class Check:
         elif self.kind == "pair":
             _check_pair(name, value, self.low, self.high)
             return tuple(float(v) for v in value)  # lists from YAML become tuples, so configs stay hashable
+        elif self.kind == "obstacles":
+            return obstacles_from_value(value, name)
         elif self.kind == "nested":
             if isinstance(value, Mapping):
                 return config_from_dict(self.low, value, prefix=f"{name}.")
@@ -155,6 +158,10 @@ def _pair(default: tuple[float, float], low: float, high: float) -> Any:
 
 def _nested(cls: type) -> Any:
     return field(default_factory=cls, metadata={"check": Check("nested", cls)})
+
+
+def _obstacles() -> Any:
+    return field(default=(), metadata={"check": Check("obstacles")})
 
 
 def config_schema(cls: type) -> list[tuple[str, Check]]:
@@ -290,6 +297,10 @@ class MultiCrowdNavConfig:
     :param robot_min_travel: minimum start-goal distance of a robot [m]
     :param finished_robot_motion: how robots that finished move in ``episode`` mode: ``"goal_seeking"``
         (straight to their goal at v_pref, so they hover there), ``"stop"`` or ``"constant_velocity"``
+    :param obstacles: static obstacles of the scene, on top of those the scenario builds:
+        :class:`~multicrowdnav.obstacles.Polygon` and :class:`~multicrowdnav.obstacles.Circle` objects, or
+        mappings ``{vertices: [[x, y], ...]}``, ``{center: [x, y], radius: r}`` or ``{start: [x, y], end: [x, y],
+        thickness: t}`` (a wall) [m]
     :param robot: robot attributes
     :param human: human attributes and motion model
     :param reward: reward terms
@@ -309,6 +320,7 @@ class MultiCrowdNavConfig:
     robot_area: float = _real(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
     robot_min_travel: float = _real(6.0, 0.0, 1e3)
     finished_robot_motion: str = _choice("goal_seeking", FINISHED_ROBOT_MOTIONS)
+    obstacles: tuple[Obstacle, ...] = _obstacles()
     robot: RobotConfig = _nested(RobotConfig)
     human: HumanConfig = _nested(HumanConfig)
     reward: RewardConfig = _nested(RewardConfig)

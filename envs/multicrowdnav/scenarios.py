@@ -22,6 +22,7 @@ import numba
 import numpy as np
 
 from .config import MultiCrowdNavConfig
+from .obstacles import Obstacle, ObstacleMap
 from .registry import SCENARIO_CLASSES, register_scenario
 from .world import ACTIVE, COLLIDED, HUMAN, REACHED_GOAL, World, WorldBatch
 
@@ -232,6 +233,12 @@ class Scenario(ABC):
 
     def __init__(self, config: MultiCrowdNavConfig) -> None:
         self.config = config
+        #: the scene's static obstacles: the scenario's own (:meth:`build_obstacles`), then ``config.obstacles``
+        self.obstacles = ObstacleMap(self.build_obstacles() + tuple(config.obstacles))
+
+    def build_obstacles(self) -> tuple[Obstacle, ...]:
+        """The obstacles the scenario itself puts in the scene (walls of a corridor...); none by default."""
+        return ()
 
     # ------------------------------------------------------------------ spawning
     @abstractmethod

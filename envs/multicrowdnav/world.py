@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from .obstacles import ObstacleMap
+
 #: Values of :attr:`World.robot_status`.
 ACTIVE, REACHED_GOAL, COLLIDED, TIMED_OUT = 0, 1, 2, 3
 STATUS_NAMES = ("active", "reached_goal", "collided", "timed_out")
@@ -28,11 +30,13 @@ class World:
     :param n_robots: number of robots (entities ``0 .. n_robots - 1``)
     :param n_humans: number of humans (entities ``n_robots .. n - 1``)
     :param time_step: simulation step dt [s]
+    :param obstacles: the static obstacles (none by default); shared by every copy of a batch
     """
 
     n_robots: int
     n_humans: int
     time_step: float
+    obstacles: ObstacleMap = field(default_factory=ObstacleMap, repr=False)
     #: (n, 2) positions [m]
     position: np.ndarray = field(init=False)
     #: (n, 2) positions one step earlier [m], for the constant-velocity estimate
@@ -218,19 +222,26 @@ class WorldBatch:
     :param n_robots: robots per world
     :param n_humans: humans per world
     :param time_step: simulation step dt [s]
+    :param obstacles: the static obstacles of every copy (none by default)
     """
 
-    def __init__(self, n_copies: int, n_robots: int, n_humans: int, time_step: float) -> None:
+    def __init__(self, n_copies: int, n_robots: int, n_humans: int, time_step: float,
+                 obstacles: ObstacleMap | None = None) -> None:
         self.n_copies = n_copies
         self.n_robots = n_robots
         self.n_humans = n_humans
         self.time_step = time_step
+        #: the static obstacles, the same in every copy
+        self.obstacles = ObstacleMap() if obstacles is None else obstacles
         template = World(n_robots=n_robots, n_humans=n_humans, time_step=time_step)
         self.kind = template.kind
         for name in WORLD_ARRAYS:
             one = getattr(template, name)
             setattr(self, name, np.zeros((n_copies, *one.shape), dtype=one.dtype))
-        self.worlds = [World(n_robots=n_robots, n_humans=n_humans, time_step=time_step) for _ in range(n_copies)]
+        self.worlds = [
+            World(n_robots=n_robots, n_humans=n_humans, time_step=time_step, obstacles=self.obstacles)
+            for _ in range(n_copies)
+        ]
         self._bind_worlds()
         #: (n_copies, n) bool, True on the humans of every copy (C-contiguous, for the kernels)
         self.human_rows = np.ascontiguousarray(np.broadcast_to(self.kind == HUMAN, (n_copies, self.n_entities)))
@@ -245,6 +256,10 @@ class WorldBatch:
     def __setstate__(self, state: dict) -> None:
         # pickling turns the worlds' views into copies: bind them to the batch again (resumable training state)
         self.__dict__.update(state)
+        if "obstacles" not in state:  # pickled before obstacles existed
+            self.obstacles = ObstacleMap()
+        for world in self.worlds:
+            world.__dict__.setdefault("obstacles", self.obstacles)
         self._bind_worlds()
 
     @property
