@@ -35,7 +35,7 @@ class MultiCrowdNavEnv(ParallelEnv):
 
     The info of each robot holds ``status``, ``path_length`` [m], ``travel_time`` [s], ``intrusion``
     (this step), ``min_human_distance`` [m] (surface distance; None without humans), ``n_unobserved``
-    and ``collision`` (``"human"``, ``"robot"`` or None).
+    and ``collision`` (``"human"``, ``"robot"``, ``"obstacle"`` or None).
 
     :param config: environment id (``"R5H20"``), a :class:`MultiCrowdNavConfig`, or None for the default
     :param render_mode: None or ``"rgb_array"``

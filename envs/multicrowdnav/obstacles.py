@@ -92,9 +92,11 @@ class Polygon:
         n = len(points)
         for i in range(n):
             for k in range(i + 1, n):
+                if points[i] == points[k]:
+                    raise ValueError(f"vertices={value!r} repeat the point {points[i]} (vertices {i} and {k})")
+        for i in range(n):
+            for k in range(i + 1, n):
                 if k == i + 1 or (i == 0 and k == n - 1):
-                    if points[i] == points[k]:
-                        raise ValueError(f"vertices={value!r} repeat the point {points[i]} (vertices {i} and {k})")
                     continue
                 if _segments_intersect(points[i], points[(i + 1) % n], points[k], points[(k + 1) % n]):
                     raise ValueError(
