@@ -335,7 +335,10 @@ class BatchedMultiCrowdNav:
         collided = (status == COLLIDED) & terms.collided
         if np.count_nonzero(collided):
             for i in np.flatnonzero(collided):
-                collision[i] = "human" if terms.collided_with_human.flat[i] else "robot"
+                if terms.collided_with_obstacle.flat[i]:
+                    collision[i] = "obstacle"
+                else:
+                    collision[i] = "human" if terms.collided_with_human.flat[i] else "robot"
         reached = (status == REACHED_GOAL).ravel().tolist()
         return [
             {

@@ -43,6 +43,8 @@ class RewardTerms:
     :param intrusion: within the discomfort distance of a human or inside a human's predicted path
     :param min_distance: surface distance to the nearest entity [m]
     :param min_human_distance: surface distance to the nearest human [m] (inf without humans)
+    :param collided_with_obstacle: the robot overlaps a static obstacle and no entity (all False without obstacles)
+    :param min_obstacle_distance: distance from the robot's surface to the nearest obstacle [m] (inf without any)
     """
 
     reward: np.ndarray
@@ -52,6 +54,8 @@ class RewardTerms:
     intrusion: np.ndarray
     min_distance: np.ndarray
     min_human_distance: np.ndarray
+    collided_with_obstacle: np.ndarray
+    min_obstacle_distance: np.ndarray
 
 
 @numba.njit(cache=True)
@@ -340,6 +344,17 @@ class Scenario(ABC):
             collided, reached_goal, reward,
         )
         collided_with_human = collided & (kind[nearest] == HUMAN)
+        collided_with_obstacle = np.zeros(shape, dtype=np.bool_)
+        min_obstacle_distance = np.full(shape, np.inf)
+        if not self.obstacles.empty:
+            # touching a wall or a pillar is a collision like any other: the same penalty, and no goal reached
+            min_obstacle_distance = self.obstacles.clearance(position[:, :n_robots]) - radius[:, :n_robots]
+            hit = min_obstacle_distance < 0.0
+            if np.count_nonzero(hit):
+                collided_with_obstacle = hit & ~collided
+                collided = collided | hit
+                reached_goal = reached_goal & ~hit
+                reward = np.where(hit, rcfg.collision_penalty, reward)
         intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
         return RewardTerms(
             reward=reward,
@@ -349,6 +364,8 @@ class Scenario(ABC):
             intrusion=intrusion,
             min_distance=min_distance,
             min_human_distance=min_human_distance,
+            collided_with_obstacle=collided_with_obstacle,
+            min_obstacle_distance=min_obstacle_distance,
         )
 
     @staticmethod
