@@ -29,21 +29,7 @@ conditions:
   R1H20: {robots: 1, humans: 20}
   R5H20: {robots: 5, humans: 20}
   R6H6: {robots: 6, humans: 6}
-paper:
-  R1H20:
-    "paper: AttnGraph": {success_rate: 0.92, collision_rate: 0.05, intrusion_ratio: 0.0651, travel_time: 15.47,
-                         travel_length: 13.99}
-    "paper: MultiSoc": {success_rate: 0.96, collision_rate: 0.03, intrusion_ratio: 0.0433, travel_time: 14.70,
-                        travel_length: 14.79, reward: 19.10}
-  R5H20:
-    "paper: AttnGraph": {success_rate: 0.85, collision_rate: 0.13, intrusion_ratio: 0.0584, travel_time: 15.81,
-                         travel_length: 14.38}
-    "paper: MultiSoc": {success_rate: 0.94, collision_rate: 0.04, intrusion_ratio: 0.0342, travel_time: 15.35,
-                        travel_length: 15.87, reward: 17.24}
-  R6H6:
-    "paper: AttnGraph": {success_rate: 0.68, collision_rate: 0.31, intrusion_ratio: 0.1192, travel_time: 16.39,
-                         travel_length: 14.49}
-    "paper: MultiSoc": {success_rate: 0.81, collision_rate: 0.02, intrusion_ratio: 0.0398, travel_time: 16.62,
-                        travel_length: 20.02, reward: 5.91}
-    "paper: MultiSoc (R5H20)": {success_rate: 0.85, collision_rate: 0.14, intrusion_ratio: 0.1361,
-                                travel_time: 12.8, travel_length: 12.28, reward: -1.85}
+paper_rows:  # the paper's rows (sb3_multisoc/paper.py) on each condition it reports
+  "paper: AttnGraph": {model: AttnGraph, table: I}
+  "paper: MultiSoc": {table: I}
+  "paper: MultiSoc (R5H20)": {table: I}

@@ -36,25 +36,6 @@ conditions:
   R3H17: {robots: 3, humans: 17, human_policy: orca}
   R3H17 mixed: {robots: 3, humans: 17, human_policy: orca+sf}
   R3H17 fov: {robots: 3, humans: 17, human_policy: orca+fov}
-paper:
-  R1H20:
-    "paper: MultiSoc (R5H20)": {success_rate: 0.95, collision_rate: 0.03, intrusion_ratio: 0.0894, travel_time: 14.33,
-                                travel_length: 13.82, reward: 17.67}
-  R5H20:
-    "paper: MultiSoc (R5H20)": {success_rate: 0.89, collision_rate: 0.08, intrusion_ratio: 0.0679, travel_time: 14.22,
-                                travel_length: 13.68, reward: 14.0}
-  R10H20:
-    "paper: MultiSoc (R5H20)": {success_rate: 0.89, collision_rate: 0.08, intrusion_ratio: 0.0695, travel_time: 14.85,
-                                travel_length: 14.40, reward: 12.68}
-  R6H6:
-    "paper: MultiSoc (R5H20)": {success_rate: 0.85, collision_rate: 0.14, intrusion_ratio: 0.1361, travel_time: 12.8,
-                                travel_length: 12.28, reward: -1.85}
-  R3H17:
-    "paper: MultiSoc (R3H17)": {success_rate: 0.92, collision_rate: 0.07, intrusion_ratio: 0.0760, travel_time: 13.59,
-                                travel_length: 13.18, reward: 14.96}
-  R3H17 mixed:
-    "paper: MultiSoc (R3H17)": {success_rate: 0.94, collision_rate: 0.06, intrusion_ratio: 0.0759, travel_time: 13.45,
-                                travel_length: 13.12, reward: 15.35}
-  R3H17 fov:
-    "paper: MultiSoc (R3H17)": {success_rate: 0.66, collision_rate: 0.33, intrusion_ratio: 0.0827, travel_time: 12.32,
-                                travel_length: 10.66, reward: 5.47}
+paper_rows:  # the paper's rows (sb3_multisoc/paper.py) on each condition it reports; R6H6 is Table I's
+  "paper: MultiSoc (R5H20)": {}
+  "paper: MultiSoc (R3H17)": {}

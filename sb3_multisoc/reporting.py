@@ -79,6 +79,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
 
 GRID_KEYS = {
     "title", "description", "episodes", "seed", "max_steps", "models", "trained_on", "conditions", "train", "paper",
+    "paper_rows",
 }
 #: what a cell of a partial table shows until it is done, and once it failed twice
 PENDING, FAILED = "…", "failed"
@@ -125,6 +126,37 @@ def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
         overrides["human"] = {**dict(overrides.get("human", {}) or {}), "policy": human_policy}
         conditions.append(_Condition(str(name), f"R{robots}H{humans}", str(human_policy), overrides))
     return conditions
+
+
+def _paper_rows(spec: Any, conditions: list[_Condition], trained_on: Mapping[str, str]) -> dict[str, dict[str, Any]]:
+    """The ``paper`` rows that a grid's ``paper_rows`` looks up in :mod:`sb3_multisoc.paper`.
+
+    ``paper_rows`` maps a row label to the keys of the paper's row (``model``, ``table``, ``n_head``; the training
+    setting is the label's ``trained_on`` entry unless given); each condition gets the rows the paper has for its
+    env id and human policy.
+    """
+    from .paper import LOOKUP_KEYS, paper_metrics
+
+    out: dict[str, dict[str, Any]] = {}
+    for label, keys in dict(spec or {}).items():
+        keys = dict(keys or {})
+        allowed = set(LOOKUP_KEYS) - {"test", "human_policy"}  # the conditions give those
+        unknown = set(keys) - allowed
+        if unknown:
+            raise ValueError(f"paper_rows entry {label!r} has the keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+        if "trained_on" not in keys:
+            if str(label) not in trained_on:
+                raise ValueError(f"paper_rows entry {label!r} needs a trained_on key or a trained_on entry")
+            keys["trained_on"] = trained_on[str(label)]
+        found = False
+        for condition in conditions:
+            metrics = paper_metrics(test=condition.env_id, human_policy=condition.human_policy, **keys)
+            if metrics is not None:
+                out.setdefault(condition.name, {})[str(label)] = metrics
+                found = True
+        if not found:
+            raise ValueError(f"paper_rows entry {label!r} ({keys}) matches no row of the paper on these conditions")
+    return out
 
 
 def _train_cell(args: dict[str, Any]) -> dict[str, Any]:
@@ -230,7 +262,10 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     ``trained_on`` (optional) maps a model label to its training condition, shown in a "Trained on" column
     (as in the paper's Table I). ``paper`` (optional) maps a condition to ``{row label: metrics}`` rows
     quoted from a paper (rates and the intrusion ratio as fractions; missing metrics print as ``-``), shown
-    after that condition's evaluated rows. ``title`` and ``description`` (markdown) go above the table in ``out``,
+    after that condition's evaluated rows. ``paper_rows`` (optional) maps a row label to a lookup in the MultiSoc
+    paper's results (:func:`sb3_multisoc.paper.paper_metrics` keys ``model``, ``table``, ``n_head``, and
+    ``trained_on``, by default the label's ``trained_on`` entry): every condition the paper has gets that row.
+    ``title`` and ``description`` (markdown) go above the table in ``out``,
     followed by the command that produced it.
 
     Every training and every evaluation of one model on one condition is a *cell*
@@ -265,11 +300,13 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     if not models or not conditions:
         raise ValueError("a grid needs at least one entry under 'models' and one under 'conditions'")
     trained_on = {str(k): str(v) for k, v in (spec.get("trained_on") or {}).items()}
-    paper = dict(spec.get("paper") or {})
+    paper = {str(k): dict(v or {}) for k, v in dict(spec.get("paper") or {}).items()}
     unknown_conditions = set(paper) - {c.name for c in conditions}
     if unknown_conditions:
         raise ValueError(f"paper entries {sorted(unknown_conditions)} are not conditions; conditions: "
                          f"{sorted(c.name for c in conditions)}")
+    for condition, rows in _paper_rows(spec.get("paper_rows"), conditions, trained_on).items():
+        paper.setdefault(condition, {}).update(rows)
     quoted_labels = {str(label) for rows in paper.values() for label in dict(rows or {})}
     unknown_labels = set(trained_on) - set(models) - quoted_labels
     if unknown_labels:

@@ -28,27 +28,7 @@ from multicrowdnav import parse_env_id
 from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory
 from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.files import atomic_write, atomic_write_text
-
-#: the paper's MultiSoc rows (Tables I and II): (trained on, tested on) -> metrics (rates and the intrusion
-#: ratio as fractions, as sb3_multisoc.evaluation reports them; the paper prints the intrusion ratio in %)
-PAPER = {
-    ("R1H20", "R1H20"): {"success_rate": 0.96, "collision_rate": 0.03, "intrusion_ratio": 0.0433, "travel_time": 14.70,
-                         "travel_length": 14.79, "reward": 19.07},
-    ("R1H20", "R5H20"): {"success_rate": 0.94, "collision_rate": 0.04, "intrusion_ratio": 0.0342, "travel_time": 15.35,
-                         "travel_length": 15.87, "reward": 17.24},
-    ("R1H20", "R6H6"): {"success_rate": 0.81, "collision_rate": 0.02, "intrusion_ratio": 0.0398, "travel_time": 16.62,
-                        "travel_length": 20.02, "reward": 5.91},
-    ("R5H20", "R1H20"): {"success_rate": 0.95, "collision_rate": 0.03, "intrusion_ratio": 0.0894, "travel_time": 14.33,
-                         "travel_length": 13.82, "reward": 17.67},
-    ("R5H20", "R5H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 0.0679, "travel_time": 14.22,
-                         "travel_length": 13.68, "reward": 14.0},
-    ("R5H20", "R10H20"): {"success_rate": 0.89, "collision_rate": 0.08, "intrusion_ratio": 0.0695, "travel_time": 14.85,
-                          "travel_length": 14.40, "reward": 12.68},
-    ("R5H20", "R6H6"): {"success_rate": 0.85, "collision_rate": 0.14, "intrusion_ratio": 0.1361, "travel_time": 12.8,
-                        "travel_length": 12.28, "reward": -1.85},
-    ("R3H0", "R3H0"): {"success_rate": 0.91, "collision_rate": 0.03, "intrusion_ratio": 0.0110, "travel_time": 12.27,
-                       "travel_length": 13.81, "reward": 18.75},
-}
+from sb3_multisoc.paper import paper_metrics
 
 COLUMNS = (("success_rate", "Success", "{:.1%}"), ("collision_rate", "Collision", "{:.1%}"),
            ("timeout_rate", "Timeout", "{:.1%}"), ("intrusion_ratio", "Intrusion", "{:.1%}"),
@@ -193,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{controller} {test} seed {seed}: success {result.metrics['success_rate']:.3f}", flush=True)
     atomic_write_text(folder / "metrics.json", json.dumps(results, indent=1) + "\n")
 
-    paper_main = PAPER.get((env_id, env_id), {})
+    paper_main = paper_metrics(trained_on=env_id, test=env_id) or {}
     references = {"orca-full (seed 1000)": results[f"{tests[0]}/paper"]["orca-full"]["success_rate"]}
     if paper_main:
         references["paper MultiSoc"] = paper_main["success_rate"]
@@ -253,8 +233,9 @@ def main(argv: list[str] | None = None) -> int:
             seed = args.seed if label == "paper" else args.unseen_seed
             for controller, metrics in results[f"{test}/{label}"].items():
                 lines.append(_row(f"{controller} (seed {seed})", test, metrics))
-        if (env_id, test) in PAPER:
-            lines.append(_row("paper: MultiSoc", test, PAPER[(env_id, test)]))
+        paper = paper_metrics(trained_on=env_id, test=test)
+        if paper is not None:
+            lines.append(_row("paper: MultiSoc", test, paper))
     lines += ["", "## Learning curve", "", "![learning curve](learning_curve.png)", ""]
     if args.notes:
         lines += [args.notes.strip(), ""]
