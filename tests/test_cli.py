@@ -183,6 +183,19 @@ def test_paper_entries_have_two_minibatches_and_20m_env_steps(entry: str, n_robo
     assert float(params["n_timesteps"]) == 2e7 * n_robots
 
 
+#: the CPU recipes: any number of copies, but 2 minibatches a rollout and the paper's budget of 20M env steps
+CPU_ENTRIES = {"R1H20-cpu": 1, "R5H20-cpu": 5, "R3H0-cpu": 3, "R10H0-cpu": 10, "R1H20-attngraph-cpu": 1}
+
+
+@pytest.mark.parametrize(("entry", "n_robots"), CPU_ENTRIES.items())
+def test_cpu_entries_have_two_minibatches_and_the_papers_budget(entry: str, n_robots: int) -> None:
+    env_id, params = load_hyperparams("recurrent_ppo", entry)
+    assert make_config(env_id).n_robots == n_robots
+    rollout = params["n_envs"] * n_robots * params["n_steps"]
+    assert rollout / params["batch_size"] == 2, f"{entry}: {rollout / params['batch_size']} minibatches"
+    assert float(params["n_timesteps"]) == 2e7 * n_robots
+
+
 def test_schedules() -> None:
     schedule = parse_schedule("lin_3e-4")
     assert schedule(1.0) == pytest.approx(3e-4) and schedule(0.5) == pytest.approx(1.5e-4)

@@ -212,3 +212,13 @@ R3H0-cpu:
   n_timesteps: !!float 6e7
   n_envs: 32
   batch_size: 2400
+
+# CPU recipe for R10H0 (Table II block 1's second model): R1H20-cpu's settings with 8 copies of 10 robots (80
+# sub-envs, a rollout of 4000 agent-steps in 2 minibatches of 2000) and the paper's budget of 2e7 env steps (2e8
+# agent-steps)
+R10H0-cpu:
+  <<: *r1h20_cpu
+  env: R10H0
+  n_timesteps: !!float 2e8
+  n_envs: 8
+  batch_size: 2000
