@@ -32,7 +32,9 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
     """Entity embedding -> entity self-attention -> robot-to-crowd attention; concatenated with the robot.
 
     Only the trajectory columns of the node features are used (the robot/human label is dropped), and the
-    robot's own slot is excluded from the crowd. With nobody observed the crowd feature is zero.
+    robot's own slot is excluded from the crowd. With nobody observed the crowd feature is zero. In the layout
+    of a scene with obstacles the ``is_obstacle`` label is kept too, after the trajectory (a static wall point
+    is then not taken for a standing human); obstacle nodes enter the same attention as the entities.
 
     :param observation_space: MultiCrowdNav observation space
     :param node_hidden: hidden width of the entity MLP
@@ -56,8 +58,11 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
         if node_size % hh_heads:
             raise ValueError(f"node_size={node_size} must be divisible by hh_heads={hh_heads}")
         self.n_trajectory = layout.trajectory.stop  # the positions, without the labels
+        #: the ``is_obstacle`` column, kept as an input in the layout with obstacles (else None)
+        self.obstacle_column = layout.label_obstacle if layout.has_obstacles else None
+        n_inputs = self.n_trajectory + (self.obstacle_column is not None)
         self.hh_heads = hh_heads
-        self.node_mlp = mlp([self.n_trajectory, node_hidden, node_size])
+        self.node_mlp = mlp([n_inputs, node_hidden, node_size])
         self.hh_qkv = nn.Linear(node_size, 3 * node_size)
         self.hh_out = nn.Linear(node_size, node_size)
         self.robot_mlp = mlp([layout.EGO_SIZE, ego_hidden, embed_size])
@@ -74,6 +79,9 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
         if mask.shape[1] == 0:  # nobody observed in the whole group
             return th.cat([robot.new_zeros(robot.shape[0], self.embed_size), robot], dim=-1)
         crowd = observations["nodes"][:, 1:, : self.n_trajectory]
+        if self.obstacle_column is not None:
+            column = self.obstacle_column
+            crowd = th.cat([crowd, observations["nodes"][:, 1:, column : column + 1]], dim=-1)
         batch, n_nodes, _ = crowd.shape
         valid = mask > 0
         pair = valid.unsqueeze(1) & valid.unsqueeze(2)  # (B, N, N)

@@ -11,8 +11,18 @@ exactly what a learned policy sees: the filled node slots of the observation (se
   predictions);
 * radii: the robot's own from ``ego[7]``; the observation carries no radius for the others, so they all get
   ``other_radius``;
+* obstacle nodes (scenes with obstacles, the ``is_obstacle`` label): static discs of radius
+  ``obstacle_radius`` (default 0: the sensed point of a wall's or pillar's surface) with zero velocity, avoided
+  like the entities. The robot senses the nearest point of every visible edge each step, so the points slide
+  along a wall as it moves and keep it away from the surface;
 * preferred velocity: straight to the goal (``ego[4:6]``) at ``v_pref`` (``ego[8]``), slowing down within
   the last step so as not to overshoot it (:func:`multicrowdnav.world.goal_velocity`).
+
+They plan holonomic velocities. On unicycle robots (``robot.kinematics="unicycle"``, learnt from
+``configure(config)``) each planned velocity becomes the command of
+:func:`multicrowdnav.controllers.robot_action`: turn towards it by at most ``robot.max_rotation`` and drive
+forwards at its speed scaled down by the heading error left after the turn (turning on the spot beyond 45
+degrees).
 
 Both classes are their own picklable factories (``evaluate(..., n_workers=4)`` pickles the class); use
 :func:`functools.partial` for other parameters.
@@ -26,7 +36,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from multicrowdnav.config import MultiCrowdNavConfig
+from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
+from multicrowdnav.controllers import robot_action
 from multicrowdnav.humans import orca_velocities, social_force_velocities
 from multicrowdnav.observation import ObservationLayout
 from multicrowdnav.world import goal_velocity
@@ -43,9 +54,11 @@ class ObservedScene:
     :param goal: (2,) the robot's goal relative to its position [m]
     :param radius: the robot's radius [m]
     :param v_pref: the robot's preferred (maximum) speed [m/s]
+    :param is_obstacle: (n,) bool, the ``is_obstacle`` label of each row (obstacle points, static); None: no row
+        is one (a scene without obstacles)
     """
 
-    __slots__ = ("goal", "is_human", "position", "radius", "v_pref", "velocity")
+    __slots__ = ("goal", "is_human", "is_obstacle", "position", "radius", "v_pref", "velocity")
 
     def __init__(
         self,
@@ -55,6 +68,7 @@ class ObservedScene:
         goal: np.ndarray,
         radius: float,
         v_pref: float,
+        is_obstacle: np.ndarray | None = None,
     ) -> None:
         self.position = position
         self.velocity = velocity
@@ -62,6 +76,7 @@ class ObservedScene:
         self.goal = goal
         self.radius = radius
         self.v_pref = v_pref
+        self.is_obstacle = np.zeros(position.shape[0], dtype=bool) if is_obstacle is None else is_obstacle
 
     @property
     def n(self) -> int:
@@ -90,6 +105,9 @@ def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> O
     else:
         velocity = np.zeros_like(position)
     velocity[0] = ego[layout.EGO_VELOCITY]
+    is_obstacle = rows[:, layout.label_obstacle] > 0.5 if layout.has_obstacles else None
+    if is_obstacle is not None:
+        velocity[is_obstacle] = 0.0  # static (their predictions are their position)
     return ObservedScene(
         position=position,
         velocity=velocity,
@@ -97,6 +115,7 @@ def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> O
         goal=ego[layout.EGO_GOAL].copy(),
         radius=float(ego[layout.EGO_RADIUS]),
         v_pref=float(ego[layout.EGO_V_PREF]),
+        is_obstacle=is_obstacle,
     )
 
 
@@ -117,29 +136,37 @@ class _ObservationController(ABC):
 
     :param time_step: step between observations and between current and first predicted positions [s]
     :param other_radius: radius assumed for every observed entity [m]
+    :param obstacle_radius: radius of the disc around each observed obstacle point [m]
     """
 
-    def __init__(self, time_step: float, other_radius: float) -> None:
+    def __init__(self, time_step: float, other_radius: float, obstacle_radius: float = 0.0) -> None:
         self.time_step = _check_positive("time_step", time_step)
         self.other_radius = _check_non_negative("other_radius", other_radius)
+        self.obstacle_radius = _check_non_negative("obstacle_radius", obstacle_radius)
+        #: the env's robot config (from :meth:`configure`); None acts with holonomic velocities
+        self.robot: RobotConfig | None = None
 
     def configure(self, config: MultiCrowdNavConfig) -> None:
-        """Take the env's time step, which spaces the observation's predictions (called by the evaluation)."""
+        """Take the env's time step, which spaces the observation's predictions, and the robots' kinematics
+        (called by the evaluation)."""
         self.time_step = _check_positive("time_step", config.time_step)
+        self.robot = config.robot
 
     def reset(self, agents: Sequence[str]) -> None:  # noqa: B027 - the Controller protocol's hook
         """Stateless: nothing to reset."""
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        """One velocity action per live robot, each computed from that robot's observation only.
+        """One action per live robot, each computed from that robot's observation only.
 
         :param observations: agent name -> observation
-        :return: agent name -> (2,) float32 velocity [m/s]
+        :return: agent name -> (2,) float32 velocity [m/s], or unicycle ``(speed [m/s], rotation [rad])``
         """
-        return {agent: self.velocity(obs) for agent, obs in observations.items()}
+        if self.robot is None or self.robot.kinematics == "holonomic":
+            return {agent: self.velocity(obs) for agent, obs in observations.items()}
+        return {agent: robot_action(self.velocity(obs), obs, self.robot) for agent, obs in observations.items()}
 
     def velocity(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
-        """The action of one robot.
+        """The planned (holonomic) velocity of one robot, the action of a holonomic robot.
 
         :param observation: that robot's observation
         :return: (2,) float32 velocity [m/s]
@@ -148,7 +175,7 @@ class _ObservationController(ABC):
         n = scene.n
         preferred = np.zeros((n, 2))
         preferred[0] = goal_velocity(scene.goal[None], np.array([scene.v_pref]), self.time_step)[0]
-        radius = np.full(n, self.other_radius + self.radius_margin)
+        radius = np.where(scene.is_obstacle, self.obstacle_radius, self.other_radius) + self.radius_margin
         radius[0] = scene.radius + self.radius_margin
         update = np.zeros(n, dtype=bool)
         update[0] = True  # only the robot is planned; the others keep their observed velocities
@@ -189,7 +216,9 @@ class ORCARobotController(_ObservationController):
     Responsibility: ORCA is reciprocal, so by default (``responsibility=0.5``, RVO2) the robot takes half of the
     avoidance of every neighbour. Humans ignore robots by default, so a robot sharing half the effort with a
     human that does not reciprocate avoids it less than it should (it re-plans every step, which recovers
-    part of it); ``responsibility=1`` (the built-in ``orca-full``) takes all of it.
+    part of it); ``responsibility=1`` (the built-in ``orca-full``) takes all of it. Obstacle points are
+    neighbours like the entities (static agents, under the same responsibility and neighbour limit), the
+    observation holding no polygon for RVO2's obstacle lines.
 
     :param time_step: step of the env and of the first prediction [s] (the env's ``time_step``)
     :param other_radius: radius assumed for every observed entity [m]
@@ -198,6 +227,7 @@ class ORCARobotController(_ObservationController):
     :param time_horizon: ORCA time horizon [s]
     :param safety_space: margin added to every radius [m]
     :param responsibility: share of the avoidance of each neighbour the robot takes, in (0, 1]
+    :param obstacle_radius: radius of the disc around each observed obstacle point [m]
     """
 
     def __init__(
@@ -209,8 +239,9 @@ class ORCARobotController(_ObservationController):
         time_horizon: float = 5.0,
         safety_space: float = 0.1,
         responsibility: float = 0.5,
+        obstacle_radius: float = 0.0,
     ) -> None:
-        super().__init__(time_step, other_radius)
+        super().__init__(time_step, other_radius, obstacle_radius)
         self.neighbor_dist = _check_non_negative("neighbor_dist", neighbor_dist)
         if isinstance(max_neighbors, bool) or not isinstance(max_neighbors, int) or max_neighbors < 0:
             raise ValueError(f"max_neighbors={max_neighbors!r} is not allowed; expected an integer >= 0")
@@ -264,6 +295,7 @@ class SocialForceRobotController(_ObservationController):
     :param a: repulsion strength A [m/s^2]
     :param b: repulsion range B [m]
     :param ki: goal attraction gain KI [1/s]
+    :param obstacle_radius: radius of the disc around each observed obstacle point [m]
     """
 
     def __init__(
@@ -273,8 +305,9 @@ class SocialForceRobotController(_ObservationController):
         a: float = 2.0,
         b: float = 1.0,
         ki: float = 1.0,
+        obstacle_radius: float = 0.0,
     ) -> None:
-        super().__init__(time_step, other_radius)
+        super().__init__(time_step, other_radius, obstacle_radius)
         self.a = _check_non_negative("a", a)
         self.b = _check_positive("b", b)
         self.ki = _check_non_negative("ki", ki)

@@ -1,15 +1,17 @@
 """The ``sb3-multisoc`` command line: train, evaluate, render, plot, grid and demo.
 
     sb3-multisoc train --algo recurrent_ppo --env R5H20 [-conf FILE] [-n N] [--seed S] [-params k:v ...]
-                       [--env-kwargs k:v ...] [-i model.zip] [--eval-freq N] [--save-freq N] [-tb]
-    sb3-multisoc evaluate MODEL --robots R --humans H --human-policy orca --episodes 1000 --seed 1000
-    sb3-multisoc render MODEL --robots R --humans H --out episode.gif
+                       [--env-kwargs k:v ...] [--scenario S] [-i model.zip] [--eval-freq N] [--save-freq N] [-tb]
+    sb3-multisoc evaluate MODEL --robots R --humans H --human-policy orca --episodes 1000 --seed 1000 [--scenario S]
+    sb3-multisoc render MODEL --robots R --humans H --out episode.gif [--scenario S]
     sb3-multisoc plot logs/recurrent_ppo/R5H20_1
     sb3-multisoc grid grid.yml [--out table.md] [--n-workers N] [--backend local|ray] [--address HOST:PORT]
     sb3-multisoc tune --env R1H20-cpu -n 2e6 --n-trials 20 [--storage study.journal|sqlite:///study.db]
     sb3-multisoc demo
 
 MODEL is a ``.zip`` saved by training or the name of a built-in controller (``goal``, ``orca``, ``sf``).
+``--scenario`` picks the scene (``corridor``, ``doorway``, ``intersection``, ``square_crossing``...; see
+docs/scenarios.md), as ``--env-kwargs scenario:NAME`` or ``env_kwargs: {scenario: NAME}`` in YAML do.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from multicrowdnav import HUMAN_POLICIES
+from multicrowdnav import HUMAN_POLICIES, SCENARIOS
 
 from .tables import TABLE_COLUMNS, format_row, table_header
 
@@ -68,6 +70,8 @@ def _env_overrides(args: argparse.Namespace) -> dict[str, Any]:
     human = dict(overrides.pop("human", {}) or {})
     human["policy"] = args.human_policy
     overrides["human"] = human
+    if getattr(args, "scenario", None):
+        overrides["scenario"] = args.scenario
     return overrides
 
 
@@ -117,7 +121,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                       **_env_overrides(args))
     metrics = result.metrics
     out_dir = results_dir(args.model, args.out_dir)
-    stem = f"eval_{Path(args.model).stem}_{_env_id(args)}_{args.human_policy.replace('+', '-')}_seed{args.seed}"
+    scene = f"_{args.scenario}" if args.scenario else ""  # results of other scenarios do not overwrite each other
+    stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{args.human_policy.replace('+', '-')}"
+            f"_seed{args.seed}")
     if not args.no_save:
         from .files import atomic_write, atomic_write_text
 
@@ -139,7 +145,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(",".join(keys))
         print(",".join(f"{metrics[k]:.6g}" for k in keys))
     else:
-        print(f"{args.model} on {_env_id(args)} ({args.human_policy}), {args.episodes} episodes, seed {args.seed}")
+        scene = f", {args.scenario}" if args.scenario else ""
+        print(f"{args.model} on {_env_id(args)} ({args.human_policy}{scene}), {args.episodes} episodes, "
+              f"seed {args.seed}")
         print(table_header())
         print(format_row(metrics))
     return 0
@@ -185,6 +193,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .training import train
     from .zoo import parse_pairs
 
+    env_kwargs = parse_pairs(args.env_kwargs, "--env-kwargs")
+    if args.scenario:
+        if args.trained_agent and Path(args.trained_agent).is_dir():
+            raise ValueError(f"--scenario cannot change a run that -i {args.trained_agent!r} continues: its settings "
+                             "are in its config.yml")
+        env_kwargs["scenario"] = args.scenario
     train(
         algo=args.algo,
         env=args.env,
@@ -192,7 +206,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         n_timesteps=args.n_timesteps,
         seed=args.seed,
         hyperparams=parse_pairs(args.params, "-params"),
-        env_kwargs=parse_pairs(args.env_kwargs, "--env-kwargs"),
+        env_kwargs=env_kwargs,
         trained_agent=args.trained_agent,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
@@ -319,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=1000)
         p.add_argument("--max-steps", type=_positive_int, default=150)
         p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V", help="other env config overrides")
+        p.add_argument("--scenario", default=None, choices=tuple(SCENARIOS),
+                       help="scene (default: circle_crossing, multi_robot without humans); see docs/scenarios.md")
         p.add_argument("--device", default="cpu", help="device of a .zip model: cpu (default), cuda[:N] or auto")
         if episodes:
             p.add_argument("--episodes", type=_positive_int, default=1000)
@@ -352,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=None)
     tr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V")
     tr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V")
+    tr.add_argument("--scenario", default=None, choices=tuple(SCENARIOS),
+                    help="scene of the env (over the YAML entry's env_kwargs); see docs/scenarios.md")
     tr.add_argument("-i", "--trained-agent", default=None,
                     help="a .zip to start a new run from, or a run directory to continue where it stopped")
     tr.add_argument("--time-limit", type=_duration, default=None, metavar="DURATION",

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from multicrowdnav.config import MultiCrowdNavConfig
+from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import goal_seeking_action
 
 from .classical import ORCARobotController, SocialForceRobotController
@@ -80,21 +80,26 @@ class ModelController:
 class GoalSeekingController:
     """Straight to the goal at v_pref, ignoring everyone (a lower bound for any planner).
 
+    Unicycle robots turn towards the goal and drive as :func:`multicrowdnav.controllers.robot_action` says.
+
     :param time_step: the env's step dt [s] (``config.time_step``), within which it does not overshoot the goal
     """
 
     def __init__(self, time_step: float = 0.25) -> None:
         self.time_step = time_step
+        #: the env's robot config (from :meth:`configure`); None acts with holonomic velocities
+        self.robot: RobotConfig | None = None
 
     def configure(self, config: MultiCrowdNavConfig) -> None:
-        """Take the env's time step (called by the evaluation before each episode)."""
+        """Take the env's time step and robot kinematics (called by the evaluation before each episode)."""
         self.time_step = config.time_step
+        self.robot = config.robot
 
     def reset(self, agents: Sequence[str]) -> None:
         pass
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        return {agent: goal_seeking_action(obs, self.time_step) for agent, obs in observations.items()}
+        return {agent: goal_seeking_action(obs, self.time_step, self.robot) for agent, obs in observations.items()}
 
 
 #: built-in controllers usable wherever a model path is (``sb3-multisoc evaluate goal ...``)

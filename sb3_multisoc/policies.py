@@ -82,7 +82,10 @@ class MultiSocExtractor(BaseFeaturesExtractor):
     slots they fill (:func:`~sb3_multisoc.layers.forward_in_size_buckets`); both shortcuts are exact (see
     the tests).
 
-    :param observation_space: MultiCrowdNav observation space
+    Obstacle nodes (the layout of a scene with obstacles) are nodes like the entities: their ``is_obstacle``
+    label is one more node input, and the ego's visibility row lets the selector choose them as edges.
+
+    :param observation_space: MultiCrowdNav observation space (either layout)
     :param node_hidden: hidden width of the node MLP
     :param node_size: node embedding width, also the Edge-Selector attention width
     :param n_head: Edge-Selector heads N_head (edges kept per node)

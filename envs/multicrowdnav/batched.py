@@ -31,9 +31,10 @@ from gymnasium import spaces
 from .config import MultiCrowdNavConfig
 from .humans import make_human_policy
 from .humans.policies import MixedPolicy
+from .kinematics import clip_unicycle, unicycle_command, unicycle_motion
 from .observation import build_batch_observations, observation_space
 from .scenarios import RewardTerms, make_scenario
-from .sensing import sensor_parameters, visibility_matrices
+from .sensing import ObstacleNodes, sensor_parameters, visibility_matrices
 from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, WorldBatch, clip_speed, goal_velocity
 
 RENDER_MODES = ("rgb_array",)
@@ -108,12 +109,19 @@ class BatchedMultiCrowdNav:
         self.n_envs = n_copies * config.n_robots
         self.render_mode = render_mode
         self.auto_reset = bool(auto_reset)
-        self.observation_space = observation_space(config.max_observed, config.n_predictions)
         v = np.float32(config.robot.v_pref)
-        self.action_space = spaces.Box(-v, v, shape=(2,), dtype=np.float32)
+        if config.robot.kinematics == "unicycle":  # (speed [m/s], rotation [rad]), CrowdNav++'s ActionRot
+            high = np.array([v, config.robot.max_rotation], dtype=np.float32)
+            self.action_space = spaces.Box(-high, high, dtype=np.float32)
+        else:  # velocity (vx, vy) [m/s]
+            self.action_space = spaces.Box(-v, v, shape=(2,), dtype=np.float32)
         self.scenario = make_scenario(config)
         self.human_policy = make_human_policy(config.human, n_copies)
-        self.batch = WorldBatch(n_copies, config.n_robots, config.n_humans, config.time_step, self.scenario.obstacles)
+        self.batch = WorldBatch(n_copies, config.n_robots, config.n_humans, config.time_step, self.scenario.obstacles,
+                                robot_heading_is_state=config.robot.kinematics == "unicycle")
+        # the layout with obstacle nodes only in a scene with obstacles (after the scenario, which builds them)
+        self.observation_space = observation_space(config.max_observed, config.n_predictions,
+                                                   obstacles=not self.batch.obstacles.empty)
         self._sensor_range, self._fov, self.human_targets = sensor_parameters(config)
         self._rngs = [np.random.default_rng() for _ in range(n_copies)]
         n = config.n_entities
@@ -161,8 +169,9 @@ class BatchedMultiCrowdNav:
     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """Advance every copy by one step (the vector env's call; every robot is live in ``respawn`` mode).
 
-        :param actions: (n_copies * n_robots, 2) velocities (vx, vy) [m/s], clipped to v_pref; taken as float32,
-            as SuperSuit's concatenation hands them over
+        :param actions: (n_copies * n_robots, 2) velocities (vx, vy) [m/s], clipped to v_pref (unicycle robots:
+            ``(speed [m/s], rotation [rad])``, clipped to the action space); taken as float32, as SuperSuit's
+            concatenation hands them over
         :return: ``(observations, rewards, terminations, truncations, infos)``: observation arrays as in
             :meth:`reset`; (n_copies * n_robots,) float32 rewards and bool flags; one info dict per robot
         """
@@ -175,8 +184,9 @@ class BatchedMultiCrowdNav:
     def advance(self, velocity: np.ndarray) -> Advance:
         """Advance every copy by one step with the robots' commanded velocities.
 
-        :param velocity: (n_copies, n_robots, 2) float64 finite velocities [m/s], clipped here to v_pref; the rows
-            of robots that are not active are ignored (they move as ``finished_robot_motion`` says)
+        :param velocity: (n_copies, n_robots, 2) float64 finite velocities [m/s], clipped here to v_pref (unicycle
+            robots: ``(speed [m/s], rotation [rad])`` commands, clipped to the action space); the rows of robots
+            that are not active are ignored (they move as ``finished_robot_motion`` says)
         :return: the step's :class:`Advance`
         """
         return self._advance(np.array(velocity, dtype=np.float64))  # a copy: the caller's array is left alone
@@ -247,10 +257,13 @@ class BatchedMultiCrowdNav:
         :return: ``(obs, n_unobserved)`` as :func:`~multicrowdnav.observation.build_batch_observations` returns
         """
         batch = self.batch
+        points = count = None
+        if not batch.obstacles.empty:  # the obstacle nodes _sense found
+            points, count = self._obstacle_nodes.points[copies], self._obstacle_nodes.count[copies]
         return build_batch_observations(
             batch.position[copies], batch.velocity[copies], batch.goal[copies], batch.heading[copies],
             batch.radius[copies], batch.v_pref[copies], self._predictions[copies], batch.kind == 0,
-            self._sees[copies], self.n_robots, self.config.max_observed,
+            self._sees[copies], self.n_robots, self.config.max_observed, points, count,
         )
 
     def render(self) -> np.ndarray | None:
@@ -277,15 +290,19 @@ class BatchedMultiCrowdNav:
 
     # ------------------------------------------------------------------ steps
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
-        """Validate flat actions and return them as (n_copies, n_robots, 2) float64 velocities [m/s]."""
+        """Validate flat actions and return them as (n_copies, n_robots, 2) float64 actions: velocities (vx, vy)
+        [m/s], or (speed [m/s], rotation [rad]) for unicycle robots."""
+        unicycle = self.config.robot.kinematics == "unicycle"
+        what = "command (speed [m/s], rotation [rad])" if unicycle else "velocity (vx, vy) [m/s]"
         try:
             # as SuperSuit's concatenation hands them over: float32, then float64 in the simulator
             velocity = np.asarray(actions, dtype=np.float32).astype(np.float64)
         except (TypeError, ValueError) as error:
-            raise ValueError(f"actions must be a numeric ({self.n_envs}, 2) array of velocities: {error}") from None
+            raise ValueError(f"actions must be a numeric ({self.n_envs}, 2) array, one {what} per robot: "
+                             f"{error}") from None
         if velocity.shape != (self.n_envs, 2):
             raise ValueError(
-                f"actions have shape {velocity.shape}; expected ({self.n_envs}, 2): one velocity (vx, vy) [m/s] "
+                f"actions have shape {velocity.shape}; expected ({self.n_envs}, 2): one {what} "
                 f"per robot of each of the {self.n_copies} copies"
             )
         bad = np.flatnonzero(~np.isfinite(velocity).all(axis=1))
@@ -298,7 +315,13 @@ class BatchedMultiCrowdNav:
         return velocity.reshape(self.n_copies, self.n_robots, 2)
 
     def _robot_velocities(self, velocity: np.ndarray, active: np.ndarray, all_active: bool) -> np.ndarray:
-        """Commanded velocities clipped to v_pref, and the finished robots' own motion: (n_copies, n_robots, 2)."""
+        """Commanded velocities clipped to v_pref, and the finished robots' own motion: (n_copies, n_robots, 2).
+
+        Unicycle robots: ``velocity`` holds their ``(speed, rotation)`` commands; this clips them, sets the
+        robots' new headings and returns the step's velocities (see :meth:`_unicycle_velocities`).
+        """
+        if self.config.robot.kinematics == "unicycle":
+            return self._unicycle_velocities(velocity, active, all_active)
         batch = self.batch
         clip_speed(velocity.reshape(self.n_envs, 2), batch.v_pref[:, : self.n_robots].reshape(self.n_envs))
         if not all_active:
@@ -313,10 +336,46 @@ class BatchedMultiCrowdNav:
                 velocity[finished] = goal_velocity(to_goal, batch.v_pref[:, : self.n_robots][finished], batch.time_step)
         return velocity
 
+    def _unicycle_velocities(self, command: np.ndarray, active: np.ndarray, all_active: bool) -> np.ndarray:
+        """Unicycle step of the robots (:mod:`multicrowdnav.kinematics`): clip the (n_copies, n_robots, 2)
+        ``(speed [m/s], rotation [rad])`` commands, give finished robots their own, turn the headings (state,
+        written here: nothing reads them before the integration) and return the (n_copies, n_robots, 2) mean
+        velocities [m/s] that end each robot's arc."""
+        batch = self.batch
+        robots = slice(0, self.n_robots)
+        command = np.ascontiguousarray(command)  # so that ``flat`` is a view of it
+        flat = command.reshape(self.n_envs, 2)
+        max_rotation = self.config.robot.max_rotation
+        clip_unicycle(flat, batch.v_pref[:, robots].reshape(self.n_envs), max_rotation)
+        heading = batch.heading[:, robots]
+        if not all_active:
+            finished = ~active
+            motion = self.config.finished_robot_motion
+            if motion == "stop":
+                command[finished] = 0.0
+            elif motion == "constant_velocity":  # straight on at the signed speed along the heading
+                theta = heading[finished]
+                previous = batch.velocity[:, robots][finished]
+                command[finished, 0] = previous[:, 0] * np.cos(theta) + previous[:, 1] * np.sin(theta)
+                command[finished, 1] = 0.0
+            else:  # goal_seeking: the straight-to-goal velocity, driven through the unicycle
+                to_goal = batch.goal[:, robots][finished] - batch.position[:, robots][finished]
+                desired = goal_velocity(to_goal, batch.v_pref[:, robots][finished], batch.time_step)
+                command[finished] = unicycle_command(desired, heading[finished], max_rotation)
+        velocity, new_heading = unicycle_motion(heading.reshape(self.n_envs), flat, batch.time_step)
+        batch.heading[:, robots] = new_heading.reshape(self.n_copies, self.n_robots)
+        return velocity.reshape(self.n_copies, self.n_robots, 2)
+
     def _sense(self, copies: slice) -> None:
         batch = self.batch
+        # with obstacles, walls block lines of sight (an empty map runs the plain kernel)
         visibility_matrices(batch.position[copies], batch.heading[copies], batch.radius[copies], self._sensor_range,
-                            self._fov, self._sees[copies])
+                            self._fov, self._sees[copies], obstacles=batch.obstacles)
+        if not batch.obstacles.empty:
+            if getattr(self, "_obstacle_nodes", None) is None:  # made on first use (engines pickled before it)
+                self._obstacle_nodes = ObstacleNodes(batch.obstacles, self.n_copies, self.n_robots)
+            self._obstacle_nodes.sense(batch.position[copies], batch.heading[copies], batch.radius[copies],
+                                       self._sensor_range, self._fov, copies)
         batch.predict(self.config.n_predictions, out=self._predictions, copies=copies)
 
     def _step_infos(self, terms: RewardTerms) -> list[dict[str, Any]]:

@@ -9,7 +9,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .config import HUMAN_POLICIES, MODES
+from .config import HUMAN_POLICIES, MODES, SCENARIOS
 from .controllers import goal_seeking_action
 from .env import MultiCrowdNavEnv
 
@@ -23,6 +23,7 @@ def simulate(
     max_steps: int = 150,
     mode: str = "episode",
     fps: float = 8.0,
+    scenario: str | None = None,
 ) -> dict[str, dict]:
     """Run one episode with straight-to-goal robots and return each robot's final info.
 
@@ -33,20 +34,25 @@ def simulate(
     :param max_steps: time limit in steps
     :param mode: ``"episode"`` or ``"respawn"``
     :param fps: frames per second of the video
+    :param scenario: one of :data:`~multicrowdnav.config.SCENARIOS`, or None for the id's default
+        (``circle_crossing``, ``multi_robot`` without humans)
     """
+    extra = {} if scenario is None else {"scenario": scenario}
     env = MultiCrowdNavEnv(
         env_id,
         render_mode="rgb_array" if out else None,
         max_steps=max_steps,
         mode=mode,
         human={"policy": human_policy},
+        **extra,
     )
     observations, _ = env.reset(seed=seed)
     frames = [env.render()] if out else []
     final: dict[str, dict] = {}
     returns = dict.fromkeys(env.possible_agents, 0.0)
     while env.agents:
-        actions = {agent: goal_seeking_action(observations[agent], env.config.time_step) for agent in env.agents}
+        actions = {agent: goal_seeking_action(observations[agent], env.config.time_step, env.config.robot)
+                   for agent in env.agents}
         observations, rewards, terminations, truncations, infos = env.step(actions)
         for agent, info in infos.items():
             returns[agent] += rewards[agent]
@@ -70,6 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sim.add_argument("--human-policy", default="orca", choices=HUMAN_POLICIES)
     sim.add_argument("--max-steps", type=int, default=150)
     sim.add_argument("--mode", default="episode", choices=MODES)
+    sim.add_argument("--scenario", default=None, choices=tuple(SCENARIOS),
+                     help="scene (default: circle_crossing, multi_robot without humans); see docs/scenarios.md")
     sim.add_argument("--json", action="store_true", help="print the outcomes as JSON")
     args = parser.parse_args(argv)
     start = time.perf_counter()
@@ -81,6 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             human_policy=args.human_policy,
             max_steps=args.max_steps,
             mode=args.mode,
+            scenario=args.scenario,
         )
     except ValueError as error:
         parser.error(str(error))

@@ -24,7 +24,7 @@ from .registry import HUMAN_POLICIES, SCENARIOS
 
 MODES = ("episode", "respawn")
 FINISHED_ROBOT_MOTIONS = ("goal_seeking", "stop", "constant_velocity")
-KINEMATICS = ("holonomic",)
+KINEMATICS = ("holonomic", "unicycle")
 
 #: Radius of the circle humans spawn on [m], as in CrowdNav++: 6 * sqrt(2).
 CIRCLE_RADIUS = 6.0 * math.sqrt(2.0)
@@ -186,7 +186,18 @@ class RobotConfig:
     :param v_pref: preferred (and maximum) speed [m/s]; actions are clipped to this norm
     :param fov_deg: field-of-view angle around the heading [deg], in (0, 360]
     :param sensor_range: sensing range measured surface to surface [m]
-    :param kinematics: only ``"holonomic"`` (action = velocity (vx, vy), instantaneous)
+    :param kinematics: how an action moves a robot (see :mod:`multicrowdnav.kinematics`):
+
+        * ``"holonomic"`` (default): the action is a velocity ``(vx, vy)`` [m/s], applied at once, its norm
+          clipped to ``v_pref``; the heading follows the direction of motion.
+        * ``"unicycle"`` (CrowdNav++'s ``ActionRot(v, r)``): the action is ``(speed, rotation)``, a signed
+          speed along the heading [m/s] clipped to ``[-v_pref, v_pref]`` and a heading change over the step
+          [rad] clipped to ``[-max_rotation, max_rotation]``. The heading is state: ``theta' = theta +
+          rotation`` (wrapped to (-pi, pi]), also at zero speed, and the robot drives the arc of constant speed
+          and turn rate from ``theta`` to ``theta'`` (CrowdNav++'s differential-drive update).
+    :param max_rotation: largest heading change of a unicycle robot in one step [rad per step], in (0, pi];
+        CrowdNav++ clips its rotation action to +-0.1 rad (0.4 rad/s at the default ``time_step`` of 0.25 s).
+        Unused by holonomic robots.
     """
 
     radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
@@ -194,6 +205,7 @@ class RobotConfig:
     fov_deg: float = _real(360.0, 0.0, 360.0, low_inclusive=False)
     sensor_range: float = _real(5.0, 0.0, 1e3)
     kinematics: str = _choice("holonomic", KINEMATICS)
+    max_rotation: float = _real(0.1, 0.0, math.pi, low_inclusive=False)
 
     def __post_init__(self) -> None:
         validate_fields(self, "robot.")
@@ -217,10 +229,17 @@ class HumanConfig:
     :param neighbor_dist: ORCA neighbour search distance between centres [m]
     :param max_neighbors: ORCA maximum number of neighbours
     :param time_horizon: ORCA time horizon [s]
+    :param time_horizon_obst: ORCA time horizon for static obstacles [s] (RVO2's ``timeHorizonObst``; CrowdNav
+        uses 5): ORCA humans avoid the obstacle edges within ``time_horizon_obst * v_pref + radius``
     :param safety_space: extra radius used by ORCA on top of radius + 0.01 [m]
     :param sf_a: social-force repulsion strength A [m/s^2]
     :param sf_b: social-force repulsion range B [m]
     :param sf_ki: social-force goal-attraction gain KI [1/s]
+    :param sf_wall_a: social-force obstacle repulsion strength A_w [m/s^2]: each obstacle pushes a human away from
+        its nearest point with ``A_w exp((r_i - d_iw) / B_w)``. The defaults (10 m/s^2, 0.2 m) follow the border
+        potential of Helbing and Molnar (1995), ``U0 = 10 m^2/s^2`` and ``R = 0.2 m``, whose force
+        ``U0 / R exp(-d / R)`` is ``11 exp((0.3 - d) / 0.2)`` for a 0.3 m human
+    :param sf_wall_b: social-force obstacle repulsion range B_w [m]
     :param goal_tolerance: a human whose centre is closer than this to its goal gets a new goal [m];
         ``None`` means its radius
     :param goal_noise: uniform noise half-width on each axis of a new goal [m]
@@ -240,10 +259,13 @@ class HumanConfig:
     neighbor_dist: float = _real(10.0, 0.0, 1e3)
     max_neighbors: int = _int(10, 0, 1000)
     time_horizon: float = _real(5.0, 0.0, 1e3, low_inclusive=False)
+    time_horizon_obst: float = _real(5.0, 0.0, 1e3, low_inclusive=False)
     safety_space: float = _real(0.15, 0.0, 5.0)
     sf_a: float = _real(2.0, 0.0, 1e3)
     sf_b: float = _real(1.0, 0.0, 1e3, low_inclusive=False)
     sf_ki: float = _real(1.0, 0.0, 1e3)
+    sf_wall_a: float = _real(10.0, 0.0, 1e3)
+    sf_wall_b: float = _real(0.2, 0.0, 1e3, low_inclusive=False)
     goal_tolerance: float | None = _optional_real(None, 0.0, 10.0, low_inclusive=False)
     goal_noise: float = _real(1.0, 0.0, 10.0)
 
@@ -276,13 +298,47 @@ class RewardConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class GeometryConfig:
+    """Geometry of the scenarios with walls and of the square crossing [m] (see ``docs/scenarios.md``).
+
+    Each scenario reads only its own fields, and checks when it is built that they leave room for its robots and
+    humans (a corridor wider than an entity plus ``spawn_margin``, a door an entity fits through...).
+
+    :param corridor_length: inner length of the ``corridor`` hallway (along x), and of each of the two corridors of
+        the ``intersection``, end to end [m]
+    :param corridor_width: inner width of the ``corridor`` and of both corridors of the ``intersection`` [m]
+    :param room_length: ``doorway``: inner length of the room across the wall with the door (along x) [m]
+    :param room_width: ``doorway``: inner width of the room along that wall (along y) [m]
+    :param door_width: ``doorway``: width of the door, in the middle of the wall [m]
+    :param wall_thickness: thickness of every wall [m]
+    :param zone_depth: depth of the start and goal zones: at either end of the ``corridor``, at the end of each
+        ``intersection`` arm, at the far side of either half of the ``doorway`` room [m]
+    :param square_width: ``square_crossing``: side of the square [m] (CrowdNav's 10 m)
+    """
+
+    corridor_length: float = _real(16.0, 0.0, 1e3, low_inclusive=False)
+    corridor_width: float = _real(4.0, 0.0, 1e3, low_inclusive=False)
+    room_length: float = _real(12.0, 0.0, 1e3, low_inclusive=False)
+    room_width: float = _real(8.0, 0.0, 1e3, low_inclusive=False)
+    door_width: float = _real(1.2, 0.0, 1e3, low_inclusive=False)
+    wall_thickness: float = _real(0.2, 0.0, 10.0, low_inclusive=False)
+    zone_depth: float = _real(3.0, 0.0, 1e3, low_inclusive=False)
+    square_width: float = _real(10.0, 0.0, 1e3, low_inclusive=False)
+
+    def __post_init__(self) -> None:
+        validate_fields(self, "geometry.")
+
+
+@dataclass(frozen=True, kw_only=True)
 class MultiCrowdNavConfig:
     """Complete configuration of one MultiCrowdNav environment.
 
     :param n_robots: number of robots R (>= 1)
     :param n_humans: number of humans H (>= 0)
-    :param scenario: ``"circle_crossing"`` (humans cross a circle, robots random) or ``"multi_robot"``
-        (robots only; requires ``n_humans == 0``)
+    :param scenario: ``"circle_crossing"`` (humans cross a circle, robots random), ``"multi_robot"``
+        (robots only; requires ``n_humans == 0``), ``"corridor"``, ``"doorway"``, ``"intersection"`` or
+        ``"square_crossing"`` (see ``docs/scenarios.md``), or any name registered with
+        :func:`~multicrowdnav.registry.register_scenario`
     :param mode: ``"episode"`` (paper test protocol: finished robots leave the agent list but keep moving
         as obstacles; the episode ends when all robots finished) or ``"respawn"`` (training: a finished
         robot immediately gets a new start and goal; see :class:`~multicrowdnav.env.MultiCrowdNavEnv`)
@@ -304,6 +360,8 @@ class MultiCrowdNavConfig:
     :param robot: robot attributes
     :param human: human attributes and motion model
     :param reward: reward terms
+    :param geometry: walls, rooms and zones of the ``corridor``, ``doorway``, ``intersection`` and
+        ``square_crossing`` scenarios
     """
 
     n_robots: int = _int(1, 1, 1000)
@@ -324,6 +382,7 @@ class MultiCrowdNavConfig:
     robot: RobotConfig = _nested(RobotConfig)
     human: HumanConfig = _nested(HumanConfig)
     reward: RewardConfig = _nested(RewardConfig)
+    geometry: GeometryConfig = _nested(GeometryConfig)
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -410,7 +469,7 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
     else:
         n_robots, n_humans = parse_env_id(base)
         fields = {"n_robots": n_robots, "n_humans": n_humans}
-        if n_humans == 0:
+        if n_humans == 0 and "scenario" not in overrides:  # an explicit scenario (R3H0 in a corridor) wins
             fields["scenario"] = "multi_robot"
     nested: dict[str, dict[str, Any]] = {}
     top: dict[str, Any] = {}
@@ -423,7 +482,8 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
     unknown = (set(top) | set(nested)) - {f.name for f in dataclasses.fields(MultiCrowdNavConfig)}
     if unknown:
         _suggest_unknown(MultiCrowdNavConfig, unknown, "")
-    for name, cls in (("robot", RobotConfig), ("human", HumanConfig), ("reward", RewardConfig)):
+    nested_classes = [(name, check.low) for name, check in config_schema(MultiCrowdNavConfig) if check.kind == "nested"]
+    for name, cls in nested_classes:
         current = fields.get(name)
         update = dict(nested.pop(name, {}))
         if name in top:

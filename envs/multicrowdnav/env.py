@@ -16,11 +16,12 @@ from .world import World
 
 
 class MultiCrowdNavEnv(ParallelEnv):
-    """Several holonomic robots navigating to their goals among humans.
+    """Several robots navigating to their goals among humans.
 
-    Each robot ``robot_<j>`` acts with a velocity ``(vx, vy)`` [m/s] whose norm is clipped to its v_pref,
-    and observes what its field of view shows (see :mod:`multicrowdnav.observation`). Humans follow the
-    configured policy and, by default, ignore robots.
+    Each robot ``robot_<j>`` acts with a velocity ``(vx, vy)`` [m/s] whose norm is clipped to its v_pref
+    (holonomic, the default), or with ``robot.kinematics="unicycle"`` with ``(speed [m/s], rotation [rad])``
+    that drive and turn its heading (:mod:`multicrowdnav.kinematics`). It observes what its field of view shows
+    (see :mod:`multicrowdnav.observation`). Humans follow the configured policy and, by default, ignore robots.
 
     Modes (``config.mode``):
 
@@ -145,7 +146,9 @@ class MultiCrowdNavEnv(ParallelEnv):
             for name in self.agents:
                 a = np.asarray(actions[name])
                 if a.shape != (2,):
-                    raise ValueError(f"action of {name} has shape {a.shape}; expected (2,) velocity (vx, vy) [m/s]")
+                    what = ("(speed [m/s], rotation [rad])" if self.config.robot.kinematics == "unicycle"
+                            else "velocity (vx, vy) [m/s]")
+                    raise ValueError(f"action of {name} has shape {a.shape}; expected (2,) {what}")
                 if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
                     raise ValueError(f"action of {name} is {a.tolist()}; it must be finite (no NaN/inf)")
         if len(self.agents) == self.config.n_robots:  # every robot live (always in respawn mode)

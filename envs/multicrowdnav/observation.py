@@ -1,25 +1,43 @@
 """Per-robot observations: the MultiSoc input ``s^j = [w^j, G^j]`` as fixed-size arrays.
 
 Layout of the observation of robot ``j`` (a ``gymnasium.spaces.Dict`` of float32 Boxes; ``N = 1 +
-max_observed`` node slots and ``K = n_predictions``), independent of the number of robots and humans:
+max_observed`` node slots, ``K = n_predictions`` and ``L`` labels: 2 in a scene without obstacles, 3 with
+obstacles), independent of the number of robots, humans and obstacles:
 
 ``ego`` (9,)
     intrinsic vector ``w^j``: ``[p_x, p_y, v_x, v_y, g_x - p_x, g_y - p_y, theta, radius, v_pref]`` with
     position [m], velocity [m/s], goal relative to the position [m], heading [rad] in (-pi, pi], radius [m]
     and preferred speed [m/s].
-``nodes`` (N, 2 (K + 1) + 2)
-    one row per node slot. Slot 0 is robot ``j`` itself; slots ``1..`` are the other entities robot ``j``
-    sees, nearest centre first. Columns ``[2m, 2m + 1]`` hold the entity's position at ``t + m``
-    (``m = 0`` now, ``m = 1..K`` constant-velocity predictions) relative to robot ``j``'s current position
-    [m]; the last two columns are the one-hot label ``[is_robot, is_human]``. Empty slots are zero.
+``nodes`` (N, 2 (K + 1) + L)
+    one row per node slot. Slot 0 is robot ``j`` itself; slots ``1..`` are the other nodes robot ``j``
+    senses, nearest first. Columns ``[2m, 2m + 1]`` hold the node's position at ``t + m`` (``m = 0`` now,
+    ``m = 1..K`` constant-velocity predictions) relative to robot ``j``'s current position [m]; the last
+    ``L`` columns are the one-hot label ``[is_robot, is_human]``, or ``[is_robot, is_human, is_obstacle]``
+    with obstacles. Empty slots are zero.
 ``node_mask`` (N,)
     1 for a filled slot, 0 for padding.
 ``visibility`` (N, N)
     the paper's ``M^j`` restricted to the slots: ``[a, b] = 1`` when the entity in slot ``a`` sees the one
     in slot ``b`` (every node in a slot is seen by robot ``j``); diagonal 1 for filled slots; 0 on padding.
 
-Entities that robot ``j`` sees but that do not fit in the slots are dropped (the farthest ones); their count
-is returned as ``n_unobserved`` and reported by the environment in the info.
+Entities (robots and humans) that robot ``j`` sees but that do not fit in the slots are dropped (the
+farthest ones); their count is returned as ``n_unobserved`` and reported by the environment in the info.
+
+With obstacles (:mod:`multicrowdnav.obstacles`), walls also block lines of sight (see
+:mod:`multicrowdnav.sensing`), and the obstacle points robot ``j`` senses (the nearest point of each polygon
+edge and of each circle that it can see, :class:`~multicrowdnav.sensing.ObstacleNodes`) are nodes too:
+
+* they share the slots with the entities, all ordered by the distance from robot ``j``'s centre to the
+  node's current position (ties: entities first, in entity order, then obstacle points);
+* their predicted positions are the current one (they are static) and their label is ``is_obstacle``;
+* in ``visibility``, robot ``j`` (slot 0) sees every obstacle node and an obstacle node sees only itself:
+  its row is 0 off the diagonal, its column 0 but for slot 0 and the diagonal (other entities' views of the
+  walls are not part of the graph);
+* obstacle points that do not fit in the slots are dropped without being counted in ``n_unobserved``,
+  which keeps counting entities only (an entity pushed out of the slots by a nearer wall point counts).
+
+Without obstacles the observation is exactly that of a simulator without the feature (same space, same
+arrays, same kernel).
 """
 
 from __future__ import annotations
@@ -38,14 +56,17 @@ class ObservationLayout:
 
     Code that reads observations (policies, the classical controllers, the tools) takes its indices from here,
     never as bare numbers. The class attributes are the same for every config; the rest follows from the
-    number of node slots and of predictions.
+    number of node slots, of predictions and of labels.
 
     :param n_nodes: node slots ``N = 1 + max_observed`` (slot 0 is the robot itself)
     :param n_predictions: predicted positions per node ``K``
+    :param n_labels: label columns ``L``: 2 (``is_robot``, ``is_human``) in a scene without obstacles, 3 (then
+        ``is_obstacle``) in a scene with obstacles
     """
 
     n_nodes: int
     n_predictions: int
+    n_labels: int = 2
 
     #: the observation's keys
     KEYS: ClassVar[tuple[str, ...]] = ("ego", "nodes", "node_mask", "visibility")
@@ -62,11 +83,22 @@ class ObservationLayout:
     EGO_RADIUS: ClassVar[int] = 7
     EGO_V_PREF: ClassVar[int] = 8
     EGO_SIZE: ClassVar[int] = 9
+    #: the accepted numbers of label columns: without obstacles, with obstacles
+    LABEL_COUNTS: ClassVar[tuple[int, ...]] = (2, 3)
+
+    def __post_init__(self) -> None:
+        if self.n_labels not in self.LABEL_COUNTS:
+            raise ValueError(f"n_labels={self.n_labels!r} is not allowed; allowed: {list(self.LABEL_COUNTS)}")
+
+    @property
+    def has_obstacles(self) -> bool:
+        """The layout of a scene with obstacles: obstacle nodes, with the ``is_obstacle`` label."""
+        return self.n_labels == 3
 
     @property
     def node_size(self) -> int:
-        """Width of a node row: current plus predicted relative positions, then the two-way label."""
-        return 2 * (self.n_predictions + 1) + 2
+        """Width of a node row: current plus predicted relative positions, then the ``L``-way label."""
+        return 2 * (self.n_predictions + 1) + self.n_labels
 
     def node_position(self, step: int = 0) -> slice:
         """``nodes`` columns of the position at ``t + step`` relative to the robot [m] (``step`` 0 is now)."""
@@ -89,6 +121,21 @@ class ObservationLayout:
         """``nodes`` column of the ``is_human`` label."""
         return 2 * (self.n_predictions + 1) + 1
 
+    @property
+    def label_obstacle(self) -> int:
+        """``nodes`` column of the ``is_obstacle`` label (layouts with obstacles only).
+
+        :raises ValueError: for the layout of a scene without obstacles, which has no such column
+        """
+        if not self.has_obstacles:
+            raise ValueError("this layout has no is_obstacle column (a scene without obstacles, n_labels=2)")
+        return 2 * (self.n_predictions + 1) + 2
+
+    @property
+    def labels(self) -> slice:
+        """``nodes`` columns of the one-hot label (``L`` of them)."""
+        return slice(2 * (self.n_predictions + 1), self.node_size)
+
     def space(self) -> spaces.Dict:
         """The Dict space of one robot's observation."""
         n, inf = self.n_nodes, np.float32(np.inf)
@@ -102,10 +149,17 @@ class ObservationLayout:
         )
 
     @classmethod
+    def from_width(cls, n_nodes: int, width: int) -> ObservationLayout:
+        """The layout of ``nodes`` rows of ``width = 2 (K + 1) + L`` columns: an even width has 2 labels, an odd
+        one 3 (obstacles)."""
+        n_labels = 2 + int(width) % 2
+        return cls(n_nodes=int(n_nodes), n_predictions=(int(width) - n_labels) // 2 - 1, n_labels=n_labels)
+
+    @classmethod
     def from_observation(cls, observation: dict[str, np.ndarray]) -> ObservationLayout:
-        """The layout of one robot's observation (its ``nodes`` array of shape (N, 2 (K + 1) + 2))."""
+        """The layout of one robot's observation (its ``nodes`` array of shape (N, 2 (K + 1) + L))."""
         n_nodes, width = np.shape(observation["nodes"])
-        return cls(n_nodes=int(n_nodes), n_predictions=int(width) // 2 - 2)
+        return cls.from_width(n_nodes, width)
 
     @classmethod
     def from_space(cls, space: spaces.Space) -> ObservationLayout:
@@ -118,24 +172,30 @@ class ObservationLayout:
             problem = f"it needs a Dict with keys {list(cls.KEYS)}"
         else:
             n_nodes, width = (space["nodes"].shape + (0, 0))[:2]
-            if space["ego"].shape != (cls.EGO_SIZE,) or len(space["nodes"].shape) != 2 or width < 4 or width % 2:
-                problem = f"it needs ego of shape ({cls.EGO_SIZE},) and nodes of shape (N, 2 (K + 1) + 2)"
+            if space["ego"].shape != (cls.EGO_SIZE,) or len(space["nodes"].shape) != 2 or width < 4 + width % 2:
+                problem = (f"it needs ego of shape ({cls.EGO_SIZE},) and nodes of shape (N, 2 (K + 1) + 2), or "
+                           "(N, 2 (K + 1) + 3) with obstacles")
         if problem is not None:
             raise ValueError(f"observation_space={space} is not a MultiCrowdNav observation: {problem}")
-        return cls(n_nodes=int(n_nodes), n_predictions=int(width) // 2 - 2)
+        return cls.from_width(n_nodes, width)
 
 
 EGO_SIZE = ObservationLayout.EGO_SIZE
 
 
-def node_feature_size(n_predictions: int) -> int:
-    """Width of a node row: current plus predicted relative positions, then the two-way label."""
-    return ObservationLayout(1, n_predictions).node_size
+def node_feature_size(n_predictions: int, obstacles: bool = False) -> int:
+    """Width of a node row: current plus predicted relative positions, then the label (3-way with obstacles)."""
+    return ObservationLayout(1, n_predictions, 3 if obstacles else 2).node_size
 
 
-def observation_space(max_observed: int, n_predictions: int) -> spaces.Dict:
-    """The Dict space of one robot's observation (see the module docstring for the layout)."""
-    return ObservationLayout(1 + max_observed, n_predictions).space()
+def observation_space(max_observed: int, n_predictions: int, obstacles: bool = False) -> spaces.Dict:
+    """The Dict space of one robot's observation (see the module docstring for the layout).
+
+    :param max_observed: node slots for other nodes (``N = 1 + max_observed``)
+    :param n_predictions: predicted positions per node ``K``
+    :param obstacles: the layout of a scene with obstacles (obstacle nodes and the ``is_obstacle`` label)
+    """
+    return ObservationLayout(1 + max_observed, n_predictions, 3 if obstacles else 2).space()
 
 
 @numba.njit(cache=True)
@@ -193,6 +253,90 @@ def _build(
                     visibility[r, s, t] = 1.0
 
 
+@numba.njit(cache=True)
+def _build_obstacles(
+    robots: np.ndarray,
+    position: np.ndarray,
+    predictions: np.ndarray,
+    is_robot: np.ndarray,
+    sees: np.ndarray,
+    obstacle_points: np.ndarray,
+    obstacle_count: np.ndarray,
+    nodes: np.ndarray,
+    node_mask: np.ndarray,
+    visibility: np.ndarray,
+    slot_entity: np.ndarray,
+    n_unobserved: np.ndarray,
+) -> None:
+    """:func:`_build` with obstacle nodes and three labels (the module docstring's layout with obstacles).
+
+    ``slot_entity`` holds ``k < n`` for entity ``k`` and ``n + p`` for the robot's obstacle point ``p``.
+    """
+    n = position.shape[0]
+    n_slots = nodes.shape[1]
+    n_pred = predictions.shape[1]
+    label = 2 * n_pred + 2  # is_robot; then is_human, is_obstacle
+    dist_sq = np.empty(n + obstacle_points.shape[1])
+    for r in range(robots.shape[0]):
+        j = robots[r]
+        px = position[j, 0]
+        py = position[j, 1]
+        # entities seen by j (other than j), then j's obstacle points, ordered by distance to the node
+        n_seen = 0
+        for k in range(n):
+            if k != j and sees[j, k]:
+                dx = position[k, 0] - px
+                dy = position[k, 1] - py
+                dist_sq[k] = dx * dx + dy * dy
+                n_seen += 1
+            else:
+                dist_sq[k] = np.inf
+        n_points = obstacle_count[r]
+        for p in range(obstacle_points.shape[1]):
+            if p < n_points:
+                dx = obstacle_points[r, p, 0] - px
+                dy = obstacle_points[r, p, 1] - py
+                dist_sq[n + p] = dx * dx + dy * dy
+            else:
+                dist_sq[n + p] = np.inf
+        order = np.argsort(dist_sq, kind="mergesort")  # stable: ties keep entities first, in order
+        n_fit = min(n_seen + n_points, n_slots - 1)
+        slot_entity[r, :] = -1
+        slot_entity[r, 0] = j
+        n_kept = 0  # entities among the slots
+        for s in range(n_fit):
+            slot_entity[r, s + 1] = order[s]
+            if order[s] < n:
+                n_kept += 1
+        n_unobserved[r] = n_seen - n_kept  # obstacle points that do not fit are not counted
+        for s in range(n_fit + 1):
+            e = slot_entity[r, s]
+            node_mask[r, s] = 1.0
+            if e >= n:  # an obstacle point: static, seen by j (slot 0), seeing only itself
+                qx = obstacle_points[r, e - n, 0] - px
+                qy = obstacle_points[r, e - n, 1] - py
+                for m in range(n_pred + 1):
+                    nodes[r, s, 2 * m] = qx
+                    nodes[r, s, 2 * m + 1] = qy
+                nodes[r, s, label + 2] = 1.0
+                visibility[r, s, s] = 1.0
+                visibility[r, 0, s] = 1.0
+                continue
+            nodes[r, s, 0] = position[e, 0] - px
+            nodes[r, s, 1] = position[e, 1] - py
+            for m in range(n_pred):
+                nodes[r, s, 2 + 2 * m] = predictions[e, m, 0] - px
+                nodes[r, s, 3 + 2 * m] = predictions[e, m, 1] - py
+            if is_robot[e]:
+                nodes[r, s, label] = 1.0
+            else:
+                nodes[r, s, label + 1] = 1.0
+            for t in range(n_fit + 1):
+                f = slot_entity[r, t]
+                if f < n and sees[e, f]:
+                    visibility[r, s, t] = 1.0
+
+
 def build_batch_observations(
     position: np.ndarray,
     velocity: np.ndarray,
@@ -205,6 +349,8 @@ def build_batch_observations(
     sees: np.ndarray,
     n_robots: int,
     max_observed: int,
+    obstacle_points: np.ndarray | None = None,
+    obstacle_count: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Observations of every robot of many copies: rows ``c * n_robots + j``.
 
@@ -218,23 +364,37 @@ def build_batch_observations(
     :param is_robot: (n,) bool, the same in every copy
     :param sees: (n_copies, n, n) bool visibility
     :param n_robots: robots per copy
-    :param max_observed: number of slots for other entities
+    :param max_observed: number of slots for other nodes
+    :param obstacle_points: None in a scene without obstacles; with obstacles, the (n_copies, n_robots, P, 2)
+        obstacle points each robot senses [m] (:class:`~multicrowdnav.sensing.ObstacleNodes`), which become
+        obstacle nodes in the layout with three labels
+    :param obstacle_count: (n_copies, n_robots) int64, how many of ``obstacle_points`` each robot senses (with
+        ``obstacle_points``)
     :return: ``(obs, n_unobserved)``: a dict of float32 arrays with a leading (m,) = (n_copies * n_robots,)
         robot axis (``ego`` (m, 9), ``nodes`` (m, N, F), ``node_mask`` (m, N), ``visibility`` (m, N, N)), and
-        the (m,) number of seen entities that did not fit in the slots
+        the (m,) number of seen entities (not obstacle points) that did not fit in the slots
     """
     n_copies = position.shape[0]
     m = n_copies * n_robots
     n_pred = predictions.shape[2]
     n_slots = 1 + max_observed
-    nodes = np.zeros((m, n_slots, node_feature_size(n_pred)), dtype=np.float32)
+    with_obstacles = obstacle_points is not None
+    nodes = np.zeros((m, n_slots, node_feature_size(n_pred, with_obstacles)), dtype=np.float32)
     node_mask = np.zeros((m, n_slots), dtype=np.float32)
     visibility = np.zeros((m, n_slots, n_slots), dtype=np.float32)
     slot_entity = np.empty((m, n_slots), dtype=np.int64)
     n_unobserved = np.zeros(m, dtype=np.int64)
-    _build_batch(
-        n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved
-    )
+    if with_obstacles:
+        if obstacle_count is None:
+            raise ValueError("obstacle_points needs obstacle_count, the number of points each robot senses")
+        _build_batch_obstacles(
+            n_robots, position, predictions, is_robot, sees, obstacle_points, obstacle_count, nodes, node_mask,
+            visibility, slot_entity, n_unobserved,
+        )
+    else:
+        _build_batch(
+            n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved
+        )
     robots = slice(0, n_robots)
     layout = ObservationLayout
     ego = np.empty((n_copies, n_robots, EGO_SIZE), dtype=np.float32)
@@ -267,4 +427,28 @@ def _build_batch(
         _build(
             robots, position[c], predictions[c], is_robot, sees[c], nodes[rows], node_mask[rows],
             visibility[rows], slot_entity[rows], n_unobserved[rows],
+        )
+
+
+@numba.njit(cache=True)
+def _build_batch_obstacles(
+    n_robots: int,
+    position: np.ndarray,
+    predictions: np.ndarray,
+    is_robot: np.ndarray,
+    sees: np.ndarray,
+    obstacle_points: np.ndarray,
+    obstacle_count: np.ndarray,
+    nodes: np.ndarray,
+    node_mask: np.ndarray,
+    visibility: np.ndarray,
+    slot_entity: np.ndarray,
+    n_unobserved: np.ndarray,
+) -> None:
+    robots = np.arange(n_robots)
+    for c in range(position.shape[0]):
+        rows = slice(c * n_robots, (c + 1) * n_robots)
+        _build_obstacles(
+            robots, position[c], predictions[c], is_robot, sees[c], obstacle_points[c], obstacle_count[c],
+            nodes[rows], node_mask[rows], visibility[rows], slot_entity[rows], n_unobserved[rows],
         )

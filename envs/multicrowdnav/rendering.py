@@ -4,7 +4,9 @@
 the MultiSoc paper's simulator figure: white background with a light grid, robots as green discs with
 their index, each active robot's field of view as a dashed circle (or sector) and a dashed blue line to its
 goal (a red star), humans as orange discs when at least one robot sees them and black otherwise,
-constant-velocity predictions as small open circles and past trajectories as fading lines.
+constant-velocity predictions as small open circles and past trajectories as fading lines. Static obstacles
+(walls, boxes, pillars: the world's :class:`~multicrowdnav.obstacles.ObstacleMap`) are filled grey shapes under
+everything else.
 :func:`write_video` stores a sequence of frames as a looping GIF or an MP4.
 
 Only :mod:`PIL.ImageDraw` and numpy are used (no matplotlib): a frame with 5 robots and 20 humans at
@@ -31,6 +33,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from multicrowdnav.obstacles import ObstacleMap
 from multicrowdnav.world import ACTIVE, COLLIDED, REACHED_GOAL, World
 
 RGB = tuple[int, int, int]
@@ -58,6 +61,12 @@ FOV_COLOR: RGB = (70, 150, 90)
 GRID_COLOR: RGB = (236, 236, 236)
 BORDER_COLOR: RGB = (170, 170, 170)
 TEXT_COLOR: RGB = (0, 0, 0)
+#: Fill and outline of static obstacles.
+OBSTACLE_FILL: RGB = (150, 150, 158)
+OBSTACLE_OUTLINE: RGB = (85, 85, 95)
+#: Half-width of the view [m] of an environment's frame; it grows (up to the largest) to show every obstacle.
+DEFAULT_EXTENT = 10.0
+MAX_AUTO_EXTENT = 30.0
 
 _VIDEO_EXTENSIONS = (".gif", ".mp4")
 _SAMPLE_STEP = 0.75  # [px] spacing of line samples; < 1 keeps sampled lines 8-connected
@@ -362,6 +371,35 @@ def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
     return ImageFont.load_default(size=size)
 
 
+def _draw_obstacles(canvas: np.ndarray, obstacles: ObstacleMap, settings: RenderSettings, width: int) -> np.ndarray:
+    """Paint the obstacles (polygons and circles, filled) onto ``canvas``.
+
+    :param canvas: (height, width, 3) uint8 image
+    :param obstacles: the scene's obstacles [m]
+    :param settings: view
+    :param width: outline width [px]
+    :return: the painted (height, width, 3) uint8 image (a new array)
+    """
+    image = Image.fromarray(canvas)
+    draw = ImageDraw.Draw(image)
+    size = np.array([settings.width, settings.height], dtype=np.float64)
+    for p in range(obstacles.n_polygons):
+        vertices = _to_pixels(obstacles.vertex[obstacles.polygon_start[p]: obstacles.polygon_start[p + 1]], settings)
+        if (vertices.max(axis=0) < 0).any() or (vertices.min(axis=0) > size).any():
+            continue  # wholly outside the view
+        # PIL takes coordinates far outside the image; clamping only absurd ones (beyond int32) keeps it safe
+        vertices = np.clip(vertices, -1e6, 1e6)
+        draw.polygon(vertices.ravel().tolist(), fill=OBSTACLE_FILL, outline=OBSTACLE_OUTLINE, width=width)
+    centers = _to_pixels(obstacles.circle_center, settings)
+    radii = obstacles.circle_radius * settings.scale
+    for center, radius in zip(centers, radii, strict=True):
+        if not _in_view(center, radius, settings):
+            continue
+        box = [center[0] - radius, center[1] - radius, center[0] + radius, center[1] + radius]
+        draw.ellipse(box, fill=OBSTACLE_FILL, outline=OBSTACLE_OUTLINE, width=width)
+    return np.array(image)
+
+
 def _draw_trails(
     canvas: np.ndarray,
     trail: np.ndarray,
@@ -448,8 +486,8 @@ def render_frame(
 ) -> np.ndarray:
     """Render one world state as an RGB image.
 
-    Layers, bottom to top: grid, trails, fields of view and goal lines of active robots, goal stars,
-    predictions, humans, robots, robot indices, title. A robot whose status is not
+    Layers, bottom to top: grid, obstacles (``world.obstacles``, filled grey), trails, fields of view and goal
+    lines of active robots, goal stars, predictions, humans, robots, robot indices, title. A robot whose status is not
     :data:`~multicrowdnav.world.ACTIVE` is drawn light green with an outline (green: reached its goal,
     red: collided, grey: timed out); its field of view and goal line are not drawn and its goal star is
     pale. Trail segments longer than ``max(1 m, 3 v_pref dt)`` are treated as teleports (respawns) and
@@ -484,6 +522,9 @@ def render_frame(
     width, height, scale = settings.width, settings.height, settings.scale
     stroke = max(1, round(min(width, height) / 400))  # default line width [px]: 2 at 640 px
     canvas = _background(settings).copy()  # line work is painted with numpy, shapes and text with PIL
+    obstacles = getattr(world, "obstacles", None)
+    if obstacles is not None and not obstacles.empty:
+        canvas = _draw_obstacles(canvas, obstacles, settings, stroke)
 
     centers = _to_pixels(world.position, settings)  # (n, 2) px
     radii = np.maximum(world.radius * scale, 1.0)  # (n,) px
@@ -665,6 +706,13 @@ def render_state(
     :param predictions: (n, K, 2) predicted positions [m]
     :param trail: (T, n, 2) past positions [m], or None
     """
+    settings = RenderSettings()
+    obstacles = getattr(world, "obstacles", None)
+    if obstacles is not None and not obstacles.empty:  # show the whole scene, up to MAX_AUTO_EXTENT
+        x0, y0, x1, y1 = obstacles.bounds()
+        reach = max(abs(x0), abs(y0), abs(x1), abs(y1)) + 0.5
+        if reach > DEFAULT_EXTENT:
+            settings = RenderSettings(extent=min(reach, MAX_AUTO_EXTENT))
     return render_frame(
         world,
         seen_by_robots=sees[world.robots].any(axis=0),
@@ -672,5 +720,6 @@ def render_state(
         trail=trail,
         robot_fov_deg=config.robot.fov_deg,
         robot_sensor_range=config.robot.sensor_range,
+        settings=settings,
         title=f"t = {world.time:.2f} s",
     )

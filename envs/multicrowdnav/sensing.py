@@ -1,9 +1,21 @@
-"""Sensing: fields of view, the visibility matrix and surface distances.
+"""Sensing: fields of view, the visibility matrix, lines of sight, obstacle nodes and surface distances.
 
 Entity ``i`` *sees* entity ``k`` when the surface-to-surface distance ``|p_i - p_k| - r_i - r_k`` is at
-most ``i``'s sensor range and the direction from ``i`` to ``k``'s centre lies within ``i``'s field of
-view, an angle centred on ``i``'s heading. Every entity sees itself. For robot ``j`` the paper's
-visibility matrix is ``M^j[i, k] = sees[i, k] and sees[j, i]``.
+most ``i``'s sensor range, the direction from ``i`` to ``k``'s centre lies within ``i``'s field of
+view, an angle centred on ``i``'s heading, and (in a scene with obstacles) no obstacle blocks the line of
+sight: the segment between the two centres crosses no polygon edge and passes through no circle
+(:func:`~multicrowdnav.obstacles._segment_blocked`; touching or grazing does not block). Lines of sight are
+symmetric, so a wall hides ``i`` and ``k`` from each other. Every entity sees itself. For robot ``j`` the
+paper's visibility matrix is ``M^j[i, k] = sees[i, k] and sees[j, i]``.
+
+Robots also sense the obstacles (:class:`ObstacleNodes`): each polygon edge and each circle contributes its
+point nearest to the robot's centre when the robot sees that point: within its sensor range measured from the
+robot's surface (``|q - p_j| - r_j``), within its field of view, and in line of sight (no obstacle blocks the
+segment to the point, the point's own edge or circle aside, so the nearest point of an edge's back side is
+hidden by the front). Coincident points (the corner two edges share) count once. An edge whose nearest point
+is out of view or hidden adds no node, even when other parts of it are in view (with a limited field of
+view, a wall alongside the robot is sensed once its nearest point is in front). Without obstacles none of
+this runs: the visibility kernel is the plain one.
 """
 
 from __future__ import annotations
@@ -15,6 +27,17 @@ import numpy as np
 
 from .config import MultiCrowdNavConfig
 from .humans import human_fov_deg
+from .obstacles import ObstacleMap, _orient, _segment_blocked, closest_on_segment
+
+#: :func:`~multicrowdnav.obstacles._segment_blocked` compiled to be inlined in the sensing loops: as a call, its
+#: array arguments cost several times the test itself
+_blocked = numba.njit(cache=True, inline="always")(_segment_blocked.py_func)
+
+#: a sight line to an obstacle point stops this short of it [m], so that the point's own edge (or circle),
+#: which the point lies on up to rounding, cannot block it
+SIGHT_CLEARANCE = 1e-6
+#: obstacle points within this of each other in both coordinates are one node [m] (a corner shared by two edges)
+MERGE_DISTANCE = 1e-6
 
 
 @numba.njit(cache=True)
@@ -47,12 +70,65 @@ def _visibility_matrix(
                 out[i, k] = (hx * dx + hy * dy) >= cos_half * dist
 
 
+@numba.njit(cache=True)
+def _block_lines_of_sight(
+    position: np.ndarray,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
+    side: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Clear ``out[i, k]`` and ``out[k, i]`` where an obstacle blocks the segment between the centres.
+
+    The test is :func:`~multicrowdnav.obstacles._segment_blocked`'s, term for term, with the side of every edge's
+    line each entity is on computed once per entity (into the (n, n_vertices) scratch ``side``), not per pair.
+    """
+    n = position.shape[0]
+    n_edges = vertex.shape[0]
+    for i in range(n):
+        for e in range(n_edges):
+            m = next_vertex[e]
+            side[i, e] = _orient(vertex[e, 0], vertex[e, 1], vertex[m, 0], vertex[m, 1], position[i, 0], position[i, 1])
+    for i in range(n):
+        ax = position[i, 0]
+        ay = position[i, 1]
+        for k in range(i + 1, n):
+            # a sight line is symmetric: one test per pair, and only for pairs range and FoV let through
+            if not (out[i, k] or out[k, i]):
+                continue
+            bx = position[k, 0]
+            by = position[k, 1]
+            blocked = False
+            for e in range(n_edges):
+                if side[i, e] * side[k, e] >= 0.0:  # both on one side of the edge's line
+                    continue
+                m = next_vertex[e]
+                d3 = _orient(ax, ay, bx, by, vertex[e, 0], vertex[e, 1])
+                d4 = _orient(ax, ay, bx, by, vertex[m, 0], vertex[m, 1])
+                if d3 * d4 < 0.0:
+                    blocked = True
+                    break
+            if not blocked:
+                for c in range(circle_radius.shape[0]):
+                    qx, qy = closest_on_segment(circle_center[c, 0], circle_center[c, 1], ax, ay, bx, by)
+                    gap_sq = (qx - circle_center[c, 0]) ** 2 + (qy - circle_center[c, 1]) ** 2
+                    if gap_sq < circle_radius[c] * circle_radius[c] * (1.0 - 1e-9):
+                        blocked = True
+                        break
+            if blocked:
+                out[i, k] = False
+                out[k, i] = False
+
+
 def visibility_matrix(
     position: np.ndarray,
     heading: np.ndarray,
     radius: np.ndarray,
     sensor_range: np.ndarray,
     fov: np.ndarray,
+    obstacles: ObstacleMap | None = None,
 ) -> np.ndarray:
     """Who sees whom.
 
@@ -61,9 +137,11 @@ def visibility_matrix(
     :param radius: (n,) radii [m]
     :param sensor_range: (n,) sensing range of each observer, surface to surface [m]
     :param fov: (n,) field-of-view angle of each observer [rad], in (0, 2 pi]
+    :param obstacles: static obstacles that block lines of sight (None or empty: none)
     :return: (n, n) bool, ``[i, k]`` True when ``i`` sees ``k`` (diagonal True)
     """
-    return visibility_matrices(position[None], heading[None], radius[None], sensor_range, fov)[0]
+    return visibility_matrices(position[None], heading[None], radius[None], sensor_range, fov,
+                               obstacles=obstacles)[0]
 
 
 def visibility_matrices(
@@ -73,6 +151,7 @@ def visibility_matrices(
     sensor_range: np.ndarray,
     fov: np.ndarray,
     out: np.ndarray | None = None,
+    obstacles: ObstacleMap | None = None,
 ) -> np.ndarray:
     """:func:`visibility_matrix` of many copies at once.
 
@@ -82,12 +161,18 @@ def visibility_matrices(
     :param sensor_range: (n,) sensing ranges, the same in every copy [m]
     :param fov: (n,) field-of-view angles, the same in every copy [rad]
     :param out: optional (n_copies, n, n) bool array to fill (C-contiguous)
+    :param obstacles: static obstacles that block lines of sight, the same in every copy; None or an empty map
+        runs the plain kernel (no line-of-sight work)
     :return: (n_copies, n, n) bool, ``[c, i, k]`` True when ``i`` sees ``k`` in copy ``c``
     """
     n_copies, n = position.shape[:2]
     if out is None:
         out = np.empty((n_copies, n, n), dtype=np.bool_)
-    _visibility_batch(position, heading, radius, sensor_range, 0.5 * fov, out)
+    if obstacles is None or obstacles.empty:
+        _visibility_batch(position, heading, radius, sensor_range, 0.5 * fov, out)
+    else:
+        _visibility_batch_blocked(position, heading, radius, sensor_range, 0.5 * fov, *obstacles.kernel_arrays(),
+                                  out)
     return out
 
 
@@ -102,6 +187,205 @@ def _visibility_batch(
 ) -> None:
     for c in range(position.shape[0]):
         _visibility_matrix(position[c], heading[c], radius[c], sensor_range, half_fov, out[c])
+
+
+@numba.njit(cache=True)
+def _visibility_batch_blocked(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    half_fov: np.ndarray,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:func:`_visibility_batch`, then the obstacles' lines of sight (scenes with obstacles only)."""
+    side = np.empty((position.shape[1], vertex.shape[0]))
+    for c in range(position.shape[0]):
+        _visibility_matrix(position[c], heading[c], radius[c], sensor_range, half_fov, out[c])
+        _block_lines_of_sight(position[c], vertex, next_vertex, circle_center, circle_radius, side, out[c])
+
+
+# ------------------------------------------------------------------------------------------------ obstacle nodes
+class ObstacleNodes:
+    """The obstacle points each robot of a batch senses, kept from sensing to the observation.
+
+    For robot ``j`` of copy ``c``, ``points[c, j, :count[c, j]]`` are the sensed points (see the module
+    docstring), in obstacle order: polygon edges (``ObstacleMap`` edge order), then circles; the rest of the
+    rows are stale. :meth:`sense` refills the copies it is given.
+
+    :param obstacles: the scene's obstacles (not empty)
+    :param n_copies: copies of the batch
+    :param n_robots: robots per copy (entities ``0 .. n_robots - 1``)
+    """
+
+    def __init__(self, obstacles: ObstacleMap, n_copies: int, n_robots: int) -> None:
+        self.obstacles = obstacles
+        #: the most points a robot can sense: one per edge and per circle [-]
+        self.max_points = obstacles.n_vertices + obstacles.n_circles
+        #: (n_copies, n_robots, max_points, 2) sensed points, absolute [m]
+        self.points = np.zeros((n_copies, n_robots, self.max_points, 2))
+        #: (n_copies, n_robots) int64, number of sensed points of each robot
+        self.count = np.zeros((n_copies, n_robots), dtype=np.int64)
+
+    def sense(
+        self,
+        position: np.ndarray,
+        heading: np.ndarray,
+        radius: np.ndarray,
+        sensor_range: np.ndarray,
+        fov: np.ndarray,
+        copies: slice = slice(None),
+    ) -> None:
+        """Sense the obstacles from the robots of ``copies``.
+
+        :param position: (n_copies', n, 2) positions of those copies [m] (robots first)
+        :param heading: (n_copies', n) headings [rad]
+        :param radius: (n_copies', n) radii [m]
+        :param sensor_range: (n,) sensing ranges [m]; those of the robots are used
+        :param fov: (n,) field-of-view angles [rad]
+        :param copies: which copies of :attr:`points` the arrays are (a slice, so that the rows are views)
+        """
+        n_robots = self.points.shape[1]
+        _obstacle_nodes_batch(
+            position[:, :n_robots], heading[:, :n_robots], radius[:, :n_robots], sensor_range[:n_robots],
+            0.5 * fov[:n_robots], *self.obstacles.kernel_arrays(), self.points[copies], self.count[copies],
+        )
+
+
+def obstacle_nodes(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    fov: np.ndarray,
+    obstacles: ObstacleMap,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The obstacle points that observers (robots) sense, in one world.
+
+    :param position: (m, 2) positions of the observers [m]
+    :param heading: (m,) headings [rad]
+    :param radius: (m,) radii [m]
+    :param sensor_range: (m,) sensing ranges, from the observer's surface [m]
+    :param fov: (m,) field-of-view angles [rad], in (0, 2 pi]
+    :param obstacles: the scene's obstacles
+    :return: ``(points, count)``: (m, P, 2) points [m] with ``P`` one per edge and per circle, of which the first
+        ``count[j]`` are observer ``j``'s (the module docstring says which)
+    """
+    nodes = ObstacleNodes(obstacles, 1, position.shape[0])
+    nodes.sense(np.asarray(position, dtype=np.float64)[None], np.asarray(heading, dtype=np.float64)[None],
+                np.asarray(radius, dtype=np.float64)[None], np.asarray(sensor_range, dtype=np.float64),
+                np.asarray(fov, dtype=np.float64))
+    return nodes.points[0], nodes.count[0]
+
+
+@numba.njit(cache=True, inline="always")
+def _nearest_on_edge(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> tuple[float, float]:
+    """The point of the segment ``a``-``b`` nearest to ``p``, exactly ``a`` or ``b`` at the ends [m] (so that the
+    corner two edges share is the same point from both)."""
+    ex = bx - ax
+    ey = by - ay
+    length_sq = ex * ex + ey * ey
+    t = 0.0 if length_sq == 0.0 else ((px - ax) * ex + (py - ay) * ey) / length_sq
+    if t <= 0.0:
+        return ax, ay
+    if t >= 1.0:
+        return bx, by
+    return ax + t * ex, ay + t * ey
+
+
+@numba.njit(cache=True, inline="always")  # inlined: as a call it was about 6 times slower (arrays passed)
+def _add_obstacle_point(
+    px: float,
+    py: float,
+    qx: float,
+    qy: float,
+    radius: float,
+    sensor_range: float,
+    full_circle: bool,
+    cos_half: float,
+    hx: float,
+    hy: float,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
+    points: np.ndarray,
+    count: int,
+) -> int:
+    """Append ``q`` to ``points[:count]`` when the observer at ``p`` senses it and it is new; the new count."""
+    dx = qx - px
+    dy = qy - py
+    dist = math.sqrt(dx * dx + dy * dy)
+    if dist - radius > sensor_range:
+        return count
+    if not full_circle and dist > 0.0 and hx * dx + hy * dy < cos_half * dist:
+        return count
+    for m in range(count):  # a corner shared by two edges (or a point two obstacles share) is one node
+        if abs(points[m, 0] - qx) <= MERGE_DISTANCE and abs(points[m, 1] - qy) <= MERGE_DISTANCE:
+            return count
+    if dist > SIGHT_CLEARANCE:
+        # stop just short of q: the obstacle q lies on must not hide it, the ones in front of it do
+        sx = qx - dx * (SIGHT_CLEARANCE / dist)
+        sy = qy - dy * (SIGHT_CLEARANCE / dist)
+        if _blocked(px, py, sx, sy, vertex, next_vertex, polygon_start, circle_center, circle_radius):
+            return count
+    points[count, 0] = qx
+    points[count, 1] = qy
+    return count + 1
+
+
+@numba.njit(cache=True)
+def _obstacle_nodes_batch(
+    position: np.ndarray,
+    heading: np.ndarray,
+    radius: np.ndarray,
+    sensor_range: np.ndarray,
+    half_fov: np.ndarray,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
+    points: np.ndarray,
+    count: np.ndarray,
+) -> None:
+    """Fill ``points[c, j]`` and ``count[c, j]`` for the observers ``j`` (the robots) of every copy ``c``."""
+    for c in range(position.shape[0]):
+        for j in range(position.shape[1]):
+            px = position[c, j, 0]
+            py = position[c, j, 1]
+            full_circle = half_fov[j] >= math.pi - 1e-12
+            cos_half = math.cos(half_fov[j])
+            hx = math.cos(heading[c, j])
+            hy = math.sin(heading[c, j])
+            r = radius[c, j]
+            found = 0
+            for e in range(vertex.shape[0]):
+                n = next_vertex[e]
+                qx, qy = _nearest_on_edge(px, py, vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1])
+                found = _add_obstacle_point(px, py, qx, qy, r, sensor_range[j], full_circle, cos_half, hx, hy, vertex,
+                                            next_vertex, polygon_start, circle_center, circle_radius, points[c, j],
+                                            found)
+            for k in range(circle_radius.shape[0]):
+                cx = circle_center[k, 0]
+                cy = circle_center[k, 1]
+                dx = px - cx
+                dy = py - cy
+                d = math.sqrt(dx * dx + dy * dy)
+                if d == 0.0:  # the centre on the circle's: any direction is the nearest; take the heading's
+                    dx, dy, d = hx, hy, 1.0
+                qx = cx + circle_radius[k] * dx / d
+                qy = cy + circle_radius[k] * dy / d
+                found = _add_obstacle_point(px, py, qx, qy, r, sensor_range[j], full_circle, cos_half, hx, hy, vertex,
+                                            next_vertex, polygon_start, circle_center, circle_radius, points[c, j],
+                                            found)
+            count[c, j] = found
 
 
 def surface_distances(position: np.ndarray, radius: np.ndarray, rows: slice | np.ndarray) -> np.ndarray:

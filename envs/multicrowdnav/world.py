@@ -49,7 +49,8 @@ class World:
     radius: np.ndarray = field(init=False)
     #: (n,) preferred (maximum) speeds [m/s]
     v_pref: np.ndarray = field(init=False)
-    #: (n,) headings [rad]: direction of the last non-zero velocity, else towards the goal
+    #: (n,) headings [rad]: direction of the last non-zero velocity, else towards the goal; for unicycle robots,
+    #: state that their actions turn (see :mod:`multicrowdnav.kinematics`)
     heading: np.ndarray = field(init=False)
     #: (n,) int8 entity kind, :data:`ROBOT` or :data:`HUMAN`
     kind: np.ndarray = field(init=False)
@@ -186,6 +187,7 @@ def _integrate(
     active_robots: np.ndarray,
     robot_path_length: np.ndarray,
     robot_steps: np.ndarray,
+    n_steered: int,
 ) -> None:
     for i in range(position.shape[0]):
         vx = velocity[i, 0]
@@ -195,7 +197,8 @@ def _integrate(
         position[i, 0] += vx * time_step
         position[i, 1] += vy * time_step
         speed_sq = vx * vx + vy * vy
-        if speed_sq > 1e-12:  # an entity standing still keeps its heading
+        # an entity standing still keeps its heading; steered (unicycle) robots' headings are state, set already
+        if speed_sq > 1e-12 and i >= n_steered:
             heading[i] = math.atan2(vy, vx)
         if i < active_robots.shape[0] and active_robots[i]:
             robot_path_length[i] += math.sqrt(speed_sq) * time_step
@@ -223,11 +226,17 @@ class WorldBatch:
     :param n_humans: humans per world
     :param time_step: simulation step dt [s]
     :param obstacles: the static obstacles of every copy (none by default)
+    :param robot_heading_is_state: the robots' headings are state that :meth:`integrate` leaves alone (unicycle
+        robots, whose engine sets them), instead of following their velocities
     """
 
+    #: class default, for batches pickled before unicycle robots existed
+    robot_heading_is_state: bool = False
+
     def __init__(self, n_copies: int, n_robots: int, n_humans: int, time_step: float,
-                 obstacles: ObstacleMap | None = None) -> None:
+                 obstacles: ObstacleMap | None = None, robot_heading_is_state: bool = False) -> None:
         self.n_copies = n_copies
+        self.robot_heading_is_state = bool(robot_heading_is_state)
         self.n_robots = n_robots
         self.n_humans = n_humans
         self.time_step = time_step
@@ -287,11 +296,15 @@ class WorldBatch:
     def integrate(self, active_robots: np.ndarray) -> None:
         """Advance every copy one step with the current :attr:`velocity`: move, update headings and odometry.
 
+        Headings follow the velocities of moving entities, except the robots' when
+        :attr:`robot_heading_is_state` (they are then set before the step).
+
         :param active_robots: (n_copies, n_robots) bool, robots whose path length and step count advance
         """
         _integrate_batch(
             self.position, self.prev_position, self.velocity, self.heading, self.time_step,
             active_robots, self.robot_path_length, self.robot_steps,
+            self.n_robots if self.robot_heading_is_state else 0,
         )
         for world in self.worlds:
             world.step_count += 1
@@ -313,9 +326,10 @@ def _integrate_batch(
     active_robots: np.ndarray,
     robot_path_length: np.ndarray,
     robot_steps: np.ndarray,
+    n_steered: int,
 ) -> None:
     for c in range(position.shape[0]):
         _integrate(
             position[c], prev_position[c], velocity[c], heading[c], time_step, active_robots[c],
-            robot_path_length[c], robot_steps[c],
+            robot_path_length[c], robot_steps[c], n_steered,
         )

@@ -1,8 +1,9 @@
 """ORCA (optimal reciprocal collision avoidance) for a batch of disc agents, as a numba kernel.
 
-This is an independent implementation of the agent-agent part of ORCA as described by van den Berg,
-Guy, Lin and Manocha, "Reciprocal n-body collision avoidance" (ISRR 2009 / STAR 2011). It is written to
-reproduce, step for step, what the reference library RVO2 2.0.x computes for agents without obstacles:
+This is an independent implementation of ORCA as described by van den Berg, Guy, Lin and Manocha,
+"Reciprocal n-body collision avoidance" (ISRR 2009 / STAR 2011). It is written to reproduce, step for step,
+what the reference library RVO2 2.0.x computes for agents, and for agents among static polygon obstacles
+(see *Obstacles* below). Without obstacles:
 
 1. **Neighbours.** Agent ``i`` keeps up to ``max_neighbors`` agents ``k`` (``candidate[i, k]`` True,
    ``k != i``) whose centre distance squared is strictly below ``neighbor_dist**2``, sorted by distance,
@@ -26,6 +27,41 @@ in two hundred agents that need it gets a different velocity from RVO2 (then thi
 respects the speed limit and is at least as good by the fallback's own criterion, while RVO2's may even
 exceed the speed limit).
 
+**Obstacles.** RVO2's obstacles are counter-clockwise polygons; the kernel adds, before the agent lines:
+
+* *Preprocessing* (:func:`orca_obstacles`, in Python, once per :class:`~multicrowdnav.obstacles.ObstacleMap`):
+  RVO2's ``processObstacles`` builds a k-d tree of the edges, splitting along one edge's line at a time and
+  cutting every edge that crosses that line at a new convex vertex. The cuts change the edges ORCA sees
+  (an extra vertex, with its own legs), so they are reproduced exactly, tree included, with the same
+  choice of splitting edge and the same numbering of the new vertices.
+* *Obstacle neighbours*: the edges whose segment is strictly nearer than ``time_horizon_obst * max_speed +
+  radius`` and whose line has the agent strictly on its outer side, nearest first. The kernel walks the same
+  tree as RVO2 (any walk finds the same set; the walk fixes the order of edges at equal distance, such as the
+  two edges of a corner).
+* *Obstacle lines* in that order, each one the boundary of the edge's velocity obstacle truncated at
+  ``time_horizon_obst``, nearest to the current velocity, with full responsibility; RVO2's cases are kept:
+  contact with a vertex or the segment (a line through the origin), legs at convex and non-convex vertices,
+  "foreign" legs replaced by the neighbouring edge (and then no line), the cut-off circles and segment, and
+  the skip of edges already excluded by earlier lines.
+* *Linear program*: the obstacle lines take part in the 2-D LP like the others but are hard constraints of
+  the fallback: it relaxes only the agent lines (RVO2's ``numObstLines``).
+
+One deliberate difference: when the obstacle lines alone have no common point in the speed disc, RVO2
+keeps the last velocity of its failed 2-D LP, which can walk the agent into the wall at full speed; this
+kernel stops the agent instead (velocity zero), which never takes it closer to a static obstacle. In exact
+arithmetic the zero velocity satisfies almost every obstacle line (legs and contact lines pass through the
+origin, cut-off lines face it), so this happens only through rounding, when their common region has shrunk
+to about the zero velocity (an agent in a pocket that every direction leads into), or in a few near-contact
+configurations where RVO2's case analysis builds a line that excludes standing still (a projection on a
+cut-off circle behind a foreign leg). Then, and in the fallback LP's ill-conditioned cases described above,
+the two can differ; everywhere else velocities agree with RVO2 to float32 precision as without obstacles.
+
+**Circles** have no counterpart in RVO2. Each is replaced by the regular polygon circumscribing it
+(:func:`circle_polygon`: every edge tangent to the circle, corners at most :data:`CIRCLE_MAX_EXCESS` = 1 cm
+outside it for radii up to about 8 m) and goes through the same obstacle path. This keeps circles hard
+constraints of the LP like walls, which a static agent-like disc neighbour would not be (its line would be
+relaxed by the fallback LP).
+
 **Coincident agents.** If the relative velocity ``w`` that defines an overlapping pair's line is exactly
 zero (typically two agents at the same position with the same velocity) the line has no direction. RVO2
 then produces a NaN line that its comparisons happen to ignore; this kernel skips such a neighbour
@@ -35,11 +71,15 @@ explicitly, which gives the same velocity and never produces NaN.
 from __future__ import annotations
 
 import math
+import weakref
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-__all__ = ["orca_velocities"]
+from ..obstacles import ObstacleMap
+
+__all__ = ["OrcaObstacles", "circle_polygon", "orca_obstacles", "orca_velocities"]
 
 #: Threshold below which two line directions count as parallel (RVO2's ``RVO_EPSILON``).
 _EPSILON = 1e-5
@@ -164,20 +204,23 @@ def _linear_program2(
 def _linear_program3(
     lines: np.ndarray,
     n_lines: int,
+    n_hard: int,
     begin_line: int,
     radius: float,
     rx: float,
     ry: float,
     projected: np.ndarray,
 ) -> tuple[float, float]:
-    """Fallback when the 2-D LP is infeasible: minimise the largest penetration of the half-planes.
+    """Fallback when the 2-D LP is infeasible: minimise the largest penetration of the soft half-planes.
 
-    Lines ``begin_line .. n_lines - 1`` are processed in order; whenever the current result violates a
-    line by more than the current worst distance, the LP is re-solved in the space of the earlier lines
-    projected onto it (a 3-D LP reduced to 2-D), optimising perpendicular to the violated line.
+    Lines ``0 .. n_hard - 1`` (the obstacle lines) are hard constraints and are never relaxed. Lines
+    ``begin_line .. n_lines - 1`` are processed in order; whenever the current result violates a line by
+    more than the current worst distance, the LP is re-solved in the space of the hard lines plus the earlier
+    soft lines projected onto it (a 3-D LP reduced to 2-D), optimising perpendicular to the violated line.
 
     :param lines: (m, 4) lines ``(point_x, point_y, direction_x, direction_y)`` [m/s]
     :param n_lines: number of lines in use
+    :param n_hard: number of leading hard lines (RVO2's ``numObstLines``; 0 without obstacles)
     :param begin_line: index of the line at which the 2-D LP failed
     :param radius: radius of the speed disc [m/s]
     :param rx: x of the result of the failed 2-D LP [m/s]
@@ -185,6 +228,10 @@ def _linear_program3(
     :param projected: (m, 4) scratch buffer for the projected lines
     :return: the velocity ``(x, y)`` [m/s]
     """
+    # The hard lines open every projected problem unchanged: copy them once.
+    for j in range(n_hard):
+        for k in range(4):
+            projected[j, k] = lines[j, k]
     distance = 0.0
     for i in range(begin_line, n_lines):
         pix = lines[i, 0]
@@ -193,9 +240,9 @@ def _linear_program3(
         diy = lines[i, 3]
         if _det(dix, diy, pix - rx, piy - ry) <= distance:
             continue
-        # The result violates line i more than any earlier line: project lines 0 .. i-1 onto it.
-        n_proj = 0
-        for j in range(i):
+        # The result violates line i more than any earlier line: project soft lines n_hard .. i-1 onto it.
+        n_proj = n_hard
+        for j in range(n_hard, i):
             pjx = lines[j, 0]
             pjy = lines[j, 1]
             djx = lines[j, 2]
@@ -423,7 +470,621 @@ def _orca_kernel(
         speed = max_speed[i]
         fail, vx, vy = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
         if fail < n_lines:
-            vx, vy = _linear_program3(lines, n_lines, fail, speed, vx, vy, projected)
+            vx, vy = _linear_program3(lines, n_lines, 0, fail, speed, vx, vy, projected)
+        out[i, 0] = vx
+        out[i, 1] = vy
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Static obstacles
+# --------------------------------------------------------------------------------------------------
+
+#: Circles become regular polygons circumscribing them with as few sides in [8, 64] as keep the polygon's
+#: corners within this distance of the circle [m].
+CIRCLE_MAX_EXCESS = 0.01
+_CIRCLE_MIN_SIDES = 8
+_CIRCLE_MAX_SIDES = 64
+
+
+@dataclass(frozen=True, eq=False)
+class OrcaObstacles:
+    """The obstacle edges as RVO2 sees them once ``processObstacles`` has built its obstacle k-d tree.
+
+    Vertex ``e`` starts edge ``e``, which runs to ``point[next[e]]``. The first vertices are the input
+    polygons' (in :class:`~multicrowdnav.obstacles.ObstacleMap` order), then those of the circles' polygons,
+    then the vertices the tree construction inserted where a splitting line cuts an edge (RVO2 numbers them
+    the same way). Node ``k`` of the tree splits the plane along edge ``tree_edge[k]``; its children are
+    ``tree_left[k]`` (the edge's interior side) and ``tree_right[k]``, ``-1`` for none; node 0 is the root.
+
+    :param point: (m, 2) vertices [m]
+    :param next: (m,) int64 next vertex of the same polygon (counter-clockwise)
+    :param prev: (m,) int64 previous vertex
+    :param direction: (m, 2) unit direction of each edge as given (a split edge keeps its direction)
+    :param convex: (m,) bool, RVO2's ``isConvex`` (True at inserted vertices)
+    :param tree_edge: (m,) int64 edge of each tree node
+    :param tree_left: (m,) int64 left child of each node, or -1
+    :param tree_right: (m,) int64 right child of each node, or -1
+    :param n_input: number of vertices before splitting
+    """
+
+    point: np.ndarray
+    next: np.ndarray
+    prev: np.ndarray
+    direction: np.ndarray
+    convex: np.ndarray
+    tree_edge: np.ndarray
+    tree_left: np.ndarray
+    tree_right: np.ndarray
+    n_input: int
+
+    @property
+    def n_edges(self) -> int:
+        return int(self.point.shape[0])
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays the ORCA kernels take, in their order."""
+        return (self.point, self.next, self.prev, self.direction, self.convex, self.tree_edge, self.tree_left,
+                self.tree_right)
+
+
+def circle_polygon(center: np.ndarray, radius: float) -> np.ndarray:
+    """Counter-clockwise vertices of the regular polygon that circumscribes a circle (ORCA's stand-in for it).
+
+    Every edge touches the circle at its midpoint, so the polygon contains the disc and avoiding it avoids
+    the disc; the corners stick out by ``radius * (1 / cos(pi / sides) - 1)``, at most
+    :data:`CIRCLE_MAX_EXCESS` unless the 64-side cap is reached (radii above about 8 m).
+
+    :param center: (2,) centre [m]
+    :param radius: radius [m], > 0
+    :return: (sides, 2) vertices [m]
+    """
+    ratio = radius / (radius + CIRCLE_MAX_EXCESS)
+    sides = math.ceil(math.pi / math.acos(ratio)) if ratio < 1.0 else _CIRCLE_MAX_SIDES
+    sides = min(max(sides, _CIRCLE_MIN_SIDES), _CIRCLE_MAX_SIDES)
+    angle = 2.0 * math.pi * np.arange(sides) / sides
+    reach = radius / math.cos(math.pi / sides)
+    return np.asarray(center, dtype=np.float64) + reach * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def _rings(obstacles: ObstacleMap) -> list[np.ndarray]:
+    """Vertex rings (counter-clockwise) of the map's polygons, then of its circles' polygons."""
+    rings = [obstacles.vertex[obstacles.polygon_start[p] : obstacles.polygon_start[p + 1]]
+             for p in range(obstacles.n_polygons)]
+    rings += [circle_polygon(obstacles.circle_center[c], float(obstacles.circle_radius[c]))
+              for c in range(obstacles.n_circles)]
+    return rings
+
+
+def _build_orca_obstacles(obstacles: ObstacleMap) -> OrcaObstacles:
+    """Vertices, links and the obstacle k-d tree, reproducing RVO2's ``addObstacle`` + ``processObstacles``."""
+    rings = _rings(obstacles)
+    n_input = sum(len(r) for r in rings)
+    capacity = max(2 * n_input, 8)
+    point = np.zeros((capacity, 2))
+    nxt = np.zeros(capacity, dtype=np.int64)
+    prv = np.zeros(capacity, dtype=np.int64)
+    direction = np.zeros((capacity, 2))
+    convex = np.zeros(capacity, dtype=np.bool_)
+    start = 0
+    for ring in rings:
+        k = len(ring)
+        index = start + np.arange(k)
+        point[index] = ring
+        nxt[index] = start + (np.arange(k) + 1) % k
+        prv[index] = start + (np.arange(k) - 1) % k
+        edge = ring[(np.arange(k) + 1) % k] - ring
+        direction[index] = edge / np.hypot(edge[:, 0], edge[:, 1])[:, None]
+        before = ring[(np.arange(k) - 1) % k]
+        after = ring[(np.arange(k) + 1) % k]
+        # interior angle of at most 180 degrees: the next vertex is not to the right of prev -> this
+        convex[index] = (before[:, 0] - after[:, 0]) * (ring[:, 1] - before[:, 1]) - (
+            before[:, 1] - after[:, 1]) * (ring[:, 0] - before[:, 0]) >= 0.0
+        start += k
+    count = n_input
+
+    tree_edge: list[int] = []
+    tree_left: list[int] = []
+    tree_right: list[int] = []
+    # Depth-first, left subtree first, as RVO2's recursion (the order fixes the ids of inserted vertices and
+    # which links a later split sees). A task is (edges, parent node, True for the left child).
+    tasks: list[tuple[list[int], int, bool]] = [(list(range(n_input)), -1, True)]
+    while tasks:
+        items, parent, is_left = tasks.pop()
+        if not items:
+            continue
+        node = len(tree_edge)
+        if parent >= 0:
+            (tree_left if is_left else tree_right)[parent] = node
+        a = point[items]
+        b = point[nxt[items]]
+        # side[i, j, 0/1]: RVO2's leftOf(a_i, b_i, a_j / b_j) (positive: left of edge i's line)
+        ex = (b[:, 0] - a[:, 0])[:, None]
+        ey = (b[:, 1] - a[:, 1])[:, None]
+        side1 = (a[:, None, 0] - a[None, :, 0]) * ey - (a[:, None, 1] - a[None, :, 1]) * ex
+        side2 = (a[:, None, 0] - b[None, :, 0]) * ey - (a[:, None, 1] - b[None, :, 1]) * ex
+        goes_left = (side1 >= -_EPSILON) & (side2 >= -_EPSILON)
+        goes_right = ~goes_left & (side1 <= _EPSILON) & (side2 <= _EPSILON)
+        straddles = ~goes_left & ~goes_right
+        off_diagonal = ~np.eye(len(items), dtype=bool)
+        n_left = ((goes_left | straddles) & off_diagonal).sum(axis=1)
+        n_right = ((goes_right | straddles) & off_diagonal).sum(axis=1)
+        # RVO2 takes the first edge that minimises (larger side, smaller side); its early exit from the
+        # counting loop only skips edges that cannot win, so full counts pick the same edge.
+        key = np.maximum(n_left, n_right) * (len(items) + 1) + np.minimum(n_left, n_right)
+        best = int(np.argmin(key))
+        splitter = items[best]
+        tree_edge.append(splitter)
+        tree_left.append(-1)
+        tree_right.append(-1)
+        i1 = point[splitter]
+        i2 = point[nxt[splitter]]
+        left_items: list[int] = []
+        right_items: list[int] = []
+        for j, edge in enumerate(items):
+            if j == best:
+                continue
+            if goes_left[best, j]:
+                left_items.append(edge)
+            elif goes_right[best, j]:
+                right_items.append(edge)
+            else:
+                # Edge j crosses the splitting line: cut it there with a new (convex) vertex.
+                j1 = point[edge]
+                j2 = point[nxt[edge]]
+                dx, dy = i2 - i1
+                t = (dx * (j1[1] - i1[1]) - dy * (j1[0] - i1[0])) / (dx * (j1[1] - j2[1]) - dy * (j1[0] - j2[0]))
+                if count == capacity:
+                    capacity *= 2
+                    point = np.resize(point, (capacity, 2))
+                    nxt, prv = np.resize(nxt, capacity), np.resize(prv, capacity)
+                    direction, convex = np.resize(direction, (capacity, 2)), np.resize(convex, capacity)
+                new = count
+                count += 1
+                point[new] = j1 + t * (j2 - j1)
+                successor = nxt[edge]
+                prv[new] = edge
+                nxt[new] = successor
+                convex[new] = True
+                direction[new] = direction[edge]
+                nxt[edge] = new
+                prv[successor] = new
+                if side1[best, j] > 0.0:
+                    left_items.append(edge)
+                    right_items.append(new)
+                else:
+                    right_items.append(edge)
+                    left_items.append(new)
+        # LIFO: the left subtree is built completely before the right one.
+        tasks.append((right_items, node, False))
+        tasks.append((left_items, node, True))
+
+    return OrcaObstacles(
+        point=np.ascontiguousarray(point[:count]),
+        next=np.ascontiguousarray(nxt[:count]),
+        prev=np.ascontiguousarray(prv[:count]),
+        direction=np.ascontiguousarray(direction[:count]),
+        convex=np.ascontiguousarray(convex[:count]),
+        tree_edge=np.array(tree_edge, dtype=np.int64),
+        tree_left=np.array(tree_left, dtype=np.int64),
+        tree_right=np.array(tree_right, dtype=np.int64),
+        n_input=n_input,
+    )
+
+
+_ORCA_OBSTACLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def orca_obstacles(obstacles: ObstacleMap) -> OrcaObstacles:
+    """The ORCA view of an obstacle map (see :class:`OrcaObstacles`), built once per map and cached.
+
+    :param obstacles: the scene's obstacles; treated as immutable
+    :return: the edges after RVO2's splitting, and the obstacle tree
+    """
+    try:
+        cached = _ORCA_OBSTACLES.get(obstacles)
+    except TypeError:  # not weak-referenceable or unhashable: build every time
+        return _build_orca_obstacles(obstacles)
+    if cached is None:
+        cached = _build_orca_obstacles(obstacles)
+        _ORCA_OBSTACLES[obstacles] = cached
+    return cached
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _select_obstacle_neighbors(
+    px: float,
+    py: float,
+    range_sq: float,
+    point: np.ndarray,
+    nxt: np.ndarray,
+    tree_edge: np.ndarray,
+    tree_left: np.ndarray,
+    tree_right: np.ndarray,
+    stack: np.ndarray,
+    nb_edge: np.ndarray,
+    nb_dist_sq: np.ndarray,
+) -> int:
+    """Fill ``nb_edge``/``nb_dist_sq`` with the obstacle edges near ``p``, nearest first (RVO2's order).
+
+    An edge qualifies when ``p`` is strictly on its outer (right) side and its distance to the segment is
+    strictly below ``sqrt(range_sq)``. The tree is walked as RVO2 walks it (own side of a node first, then
+    the node, then the far side only if its line is in range), so edges at equal distance, e.g. the two edges
+    of a corner nearest to ``p``, come in RVO2's order.
+
+    :param px: x of the agent [m]
+    :param py: y of the agent [m]
+    :param range_sq: squared search range [m^2]
+    :param point: (m, 2) vertices [m]
+    :param nxt: (m,) next vertex
+    :param tree_edge: (m,) edge of each tree node
+    :param tree_left: (m,) left child or -1
+    :param tree_right: (m,) right child or -1
+    :param stack: (2 m + 2, 2) int64 scratch
+    :param nb_edge: (m,) int64 output, edge indices nearest first
+    :param nb_dist_sq: (m,) float64 output, squared distances to the segments [m^2]
+    :return: number of edges found
+    """
+    if tree_edge.shape[0] == 0:
+        return 0
+    count = 0
+    top = 1
+    stack[0, 0] = 0
+    stack[0, 1] = 0
+    while top > 0:
+        top -= 1
+        node = stack[top, 0]
+        visited = stack[top, 1]
+        e = tree_edge[node]
+        ax = point[e, 0]
+        ay = point[e, 1]
+        bx = point[nxt[e], 0]
+        by = point[nxt[e], 1]
+        # RVO2's leftOf(a, b, p): positive when p is on the edge's interior (left) side
+        side = (ax - px) * (by - ay) - (ay - py) * (bx - ax)
+        if visited == 0:
+            stack[top, 1] = 1
+            top += 1
+            near = tree_left[node] if side >= 0.0 else tree_right[node]
+            if near >= 0:
+                stack[top, 0] = near
+                stack[top, 1] = 0
+                top += 1
+            continue
+        ex = bx - ax
+        ey = by - ay
+        length_sq = ex * ex + ey * ey
+        if not side * side / length_sq < range_sq:
+            continue
+        if side < 0.0:
+            r = ((px - ax) * ex + (py - ay) * ey) / length_sq
+            if r < 0.0:
+                dist_sq = (px - ax) ** 2 + (py - ay) ** 2
+            elif r > 1.0:
+                dist_sq = (px - bx) ** 2 + (py - by) ** 2
+            else:
+                dist_sq = (px - ax - r * ex) ** 2 + (py - ay - r * ey) ** 2
+            if dist_sq < range_sq:
+                slot = count
+                count += 1
+                while slot > 0 and dist_sq < nb_dist_sq[slot - 1]:
+                    nb_dist_sq[slot] = nb_dist_sq[slot - 1]
+                    nb_edge[slot] = nb_edge[slot - 1]
+                    slot -= 1
+                nb_dist_sq[slot] = dist_sq
+                nb_edge[slot] = e
+        far = tree_right[node] if side >= 0.0 else tree_left[node]
+        if far >= 0:
+            stack[top, 0] = far
+            stack[top, 1] = 0
+            top += 1
+    return count
+
+
+@numba.njit(cache=True, inline="always")
+def _left_leg(rx: float, ry: float, dist_sq: float, radius: float) -> tuple[float, float]:
+    """Unit direction of the tangent from the agent to the left of the disc of ``radius`` at ``r``."""
+    leg = math.sqrt(dist_sq - radius * radius)
+    return (rx * leg - ry * radius) / dist_sq, (rx * radius + ry * leg) / dist_sq
+
+
+@numba.njit(cache=True, inline="always")
+def _right_leg(rx: float, ry: float, dist_sq: float, radius: float) -> tuple[float, float]:
+    """Unit direction of the tangent from the agent to the right of the disc of ``radius`` at ``r``."""
+    leg = math.sqrt(dist_sq - radius * radius)
+    return (rx * leg + ry * radius) / dist_sq, (-rx * radius + ry * leg) / dist_sq
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _build_obstacle_lines(
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    radius: float,
+    inv_time_horizon_obst: float,
+    nb_edge: np.ndarray,
+    count: int,
+    point: np.ndarray,
+    nxt: np.ndarray,
+    prv: np.ndarray,
+    direction: np.ndarray,
+    convex: np.ndarray,
+    lines: np.ndarray,
+) -> int:
+    """Write the ORCA half-planes of one agent for its obstacle edges, in neighbour order (RVO2's cases).
+
+    The velocity obstacle of an edge is the set of velocities that hit it within ``time_horizon_obst``:
+    bounded by two legs (tangents from the agent to the discs of ``radius`` around the end vertices, or an
+    adjacent edge's direction at a non-convex vertex, or a neighbouring edge's direction where a tangent
+    would cut into it, then called "foreign") and the cut-off segment between the discs scaled by
+    ``1 / time_horizon_obst``. The line passes through the point of that boundary nearest to the current
+    velocity (the obstacle takes no share: full responsibility). An edge is skipped when the lines built so
+    far already exclude its whole cut-off segment ("already covered"), when the nearest boundary part is a
+    foreign leg (a neighbour edge's line handles it), or at non-convex vertices RVO2 ignores. An agent that
+    already touches the edge gets a line through the origin that forbids moving further in.
+
+    :param px: x of the agent [m]
+    :param py: y of the agent [m]
+    :param vx: x of its current velocity [m/s]
+    :param vy: y of its current velocity [m/s]
+    :param radius: its ORCA radius [m]
+    :param inv_time_horizon_obst: ``1 / time_horizon_obst`` [1/s]
+    :param nb_edge: (m,) obstacle neighbours (edge indices), nearest first
+    :param count: number of them
+    :param point: (m, 2) vertices [m]
+    :param nxt: (m,) next vertex
+    :param prv: (m,) previous vertex
+    :param direction: (m, 2) unit edge directions
+    :param convex: (m,) bool convex vertices
+    :param lines: (k, 4) output buffer, k >= count
+    :return: number of lines written
+    """
+    n_lines = 0
+    radius_sq = radius * radius
+    scaled_radius = radius * inv_time_horizon_obst
+    for s_idx in range(count):
+        o1 = nb_edge[s_idx]
+        o2 = nxt[o1]
+        r1x = point[o1, 0] - px
+        r1y = point[o1, 1] - py
+        r2x = point[o2, 0] - px
+        r2y = point[o2, 1] - py
+
+        covered = False
+        for j in range(n_lines):
+            qx = lines[j, 0]
+            qy = lines[j, 1]
+            dx = lines[j, 2]
+            dy = lines[j, 3]
+            if (_det(inv_time_horizon_obst * r1x - qx, inv_time_horizon_obst * r1y - qy, dx, dy) - scaled_radius
+                    >= -_EPSILON
+                    and _det(inv_time_horizon_obst * r2x - qx, inv_time_horizon_obst * r2y - qy, dx, dy)
+                    - scaled_radius >= -_EPSILON):
+                covered = True
+                break
+        if covered:
+            continue
+
+        dist_sq1 = r1x * r1x + r1y * r1y
+        dist_sq2 = r2x * r2x + r2y * r2y
+        ox = point[o2, 0] - point[o1, 0]
+        oy = point[o2, 1] - point[o1, 1]
+        s = (-r1x * ox - r1y * oy) / (ox * ox + oy * oy)
+        dist_sq_line = (-r1x - s * ox) ** 2 + (-r1y - s * oy) ** 2
+
+        # Already touching: forbid only moving further into the vertex or the segment.
+        if s < 0.0 and dist_sq1 <= radius_sq:
+            if convex[o1] and dist_sq1 > 0.0:
+                norm = math.sqrt(dist_sq1)
+                lines[n_lines, 0] = 0.0
+                lines[n_lines, 1] = 0.0
+                lines[n_lines, 2] = -r1y / norm
+                lines[n_lines, 3] = r1x / norm
+                n_lines += 1
+            continue
+        if s > 1.0 and dist_sq2 <= radius_sq:
+            # The right vertex is left to the next edge when the agent is on that edge's outer side.
+            if convex[o2] and dist_sq2 > 0.0 and _det(r2x, r2y, direction[o2, 0], direction[o2, 1]) >= 0.0:
+                norm = math.sqrt(dist_sq2)
+                lines[n_lines, 0] = 0.0
+                lines[n_lines, 1] = 0.0
+                lines[n_lines, 2] = -r2y / norm
+                lines[n_lines, 3] = r2x / norm
+                n_lines += 1
+            continue
+        if 0.0 <= s <= 1.0 and dist_sq_line <= radius_sq:
+            lines[n_lines, 0] = 0.0
+            lines[n_lines, 1] = 0.0
+            lines[n_lines, 2] = -direction[o1, 0]
+            lines[n_lines, 3] = -direction[o1, 1]
+            n_lines += 1
+            continue
+
+        # No contact: the legs. Seen obliquely, one vertex alone bounds the velocity obstacle.
+        if s < 0.0 and dist_sq_line <= radius_sq:
+            if not convex[o1]:
+                continue
+            o2 = o1
+            left_x, left_y = _left_leg(r1x, r1y, dist_sq1, radius)
+            right_x, right_y = _right_leg(r1x, r1y, dist_sq1, radius)
+        elif s > 1.0 and dist_sq_line <= radius_sq:
+            if not convex[o2]:
+                continue
+            o1 = o2
+            left_x, left_y = _left_leg(r2x, r2y, dist_sq2, radius)
+            right_x, right_y = _right_leg(r2x, r2y, dist_sq2, radius)
+        else:
+            if convex[o1]:
+                left_x, left_y = _left_leg(r1x, r1y, dist_sq1, radius)
+            else:
+                # a non-convex vertex continues the cut-off line
+                left_x = -direction[o1, 0]
+                left_y = -direction[o1, 1]
+            if convex[o2]:
+                right_x, right_y = _right_leg(r2x, r2y, dist_sq2, radius)
+            else:
+                right_x = direction[o1, 0]
+                right_y = direction[o1, 1]
+
+        # A leg that would point into the neighbouring edge is replaced by that edge's direction (foreign).
+        before = prv[o1]
+        left_foreign = False
+        right_foreign = False
+        if convex[o1] and _det(left_x, left_y, -direction[before, 0], -direction[before, 1]) >= 0.0:
+            left_x = -direction[before, 0]
+            left_y = -direction[before, 1]
+            left_foreign = True
+        if convex[o2] and _det(right_x, right_y, direction[o2, 0], direction[o2, 1]) <= 0.0:
+            right_x = direction[o2, 0]
+            right_y = direction[o2, 1]
+            right_foreign = True
+
+        # Cut-off discs' centres (vertices seen after time_horizon_obst) and where v projects.
+        lcx = inv_time_horizon_obst * (point[o1, 0] - px)
+        lcy = inv_time_horizon_obst * (point[o1, 1] - py)
+        rcx = inv_time_horizon_obst * (point[o2, 0] - px)
+        rcy = inv_time_horizon_obst * (point[o2, 1] - py)
+        cvx = rcx - lcx
+        cvy = rcy - lcy
+        single = o1 == o2
+        t = 0.5 if single else ((vx - lcx) * cvx + (vy - lcy) * cvy) / (cvx * cvx + cvy * cvy)
+        t_left = (vx - lcx) * left_x + (vy - lcy) * left_y
+        t_right = (vx - rcx) * right_x + (vy - rcy) * right_y
+
+        if (t < 0.0 and t_left < 0.0) or (single and t_left < 0.0 and t_right < 0.0):
+            wx = vx - lcx
+            wy = vy - lcy
+            w_len = math.sqrt(wx * wx + wy * wy)
+            ux = wx / w_len
+            uy = wy / w_len
+            lines[n_lines, 0] = lcx + scaled_radius * ux
+            lines[n_lines, 1] = lcy + scaled_radius * uy
+            lines[n_lines, 2] = uy
+            lines[n_lines, 3] = -ux
+            n_lines += 1
+            continue
+        if t > 1.0 and t_right < 0.0:
+            wx = vx - rcx
+            wy = vy - rcy
+            w_len = math.sqrt(wx * wx + wy * wy)
+            ux = wx / w_len
+            uy = wy / w_len
+            lines[n_lines, 0] = rcx + scaled_radius * ux
+            lines[n_lines, 1] = rcy + scaled_radius * uy
+            lines[n_lines, 2] = uy
+            lines[n_lines, 3] = -ux
+            n_lines += 1
+            continue
+
+        # Otherwise the nearest of the cut-off segment and the two legs.
+        inf = math.inf
+        if t < 0.0 or t > 1.0 or single:
+            d_cutoff = inf
+        else:
+            d_cutoff = (vx - lcx - t * cvx) ** 2 + (vy - lcy - t * cvy) ** 2
+        d_left = inf if t_left < 0.0 else (vx - lcx - t_left * left_x) ** 2 + (vy - lcy - t_left * left_y) ** 2
+        d_right = inf if t_right < 0.0 else (vx - rcx - t_right * right_x) ** 2 + (vy - rcy - t_right * right_y) ** 2
+
+        if d_cutoff <= d_left and d_cutoff <= d_right:
+            dir_x = -direction[o1, 0]
+            dir_y = -direction[o1, 1]
+            base_x = lcx
+            base_y = lcy
+        elif d_left <= d_right:
+            if left_foreign:
+                continue
+            dir_x = left_x
+            dir_y = left_y
+            base_x = lcx
+            base_y = lcy
+        else:
+            if right_foreign:
+                continue
+            dir_x = -right_x
+            dir_y = -right_y
+            base_x = rcx
+            base_y = rcy
+        # shift the boundary outwards by the agent's radius (to the left of the line's direction)
+        lines[n_lines, 0] = base_x - scaled_radius * dir_y
+        lines[n_lines, 1] = base_y + scaled_radius * dir_x
+        lines[n_lines, 2] = dir_x
+        lines[n_lines, 3] = dir_y
+        n_lines += 1
+    return n_lines
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _orca_kernel_obstacles(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    pref_velocity: np.ndarray,
+    radius: np.ndarray,
+    max_speed: np.ndarray,
+    candidate: np.ndarray,
+    update: np.ndarray,
+    neighbor_dist: float,
+    max_neighbors: int,
+    time_horizon: float,
+    time_step: float,
+    responsibility: float,
+    time_horizon_obst: float,
+    point: np.ndarray,
+    nxt: np.ndarray,
+    prv: np.ndarray,
+    direction: np.ndarray,
+    convex: np.ndarray,
+    tree_edge: np.ndarray,
+    tree_left: np.ndarray,
+    tree_right: np.ndarray,
+) -> np.ndarray:
+    """:func:`_orca_kernel` with static obstacles (the arrays of :class:`OrcaObstacles`).
+
+    Per agent: obstacle neighbours within ``time_horizon_obst * max_speed + radius``, their lines first, then
+    the agent lines; the fallback LP keeps the obstacle lines as hard constraints.
+    """
+    n = position.shape[0]
+    out = velocity.copy()
+    m = min(max_neighbors, max(n - 1, 0))
+    n_edges = point.shape[0]
+    nb_index = np.empty(m, dtype=np.int64)
+    nb_dist_sq = np.empty(m, dtype=np.float64)
+    ob_edge = np.empty(n_edges, dtype=np.int64)
+    ob_dist_sq = np.empty(n_edges, dtype=np.float64)
+    stack = np.empty((2 * n_edges + 2, 2), dtype=np.int64)
+    lines = np.empty((m + n_edges, 4), dtype=np.float64)
+    projected = np.empty((m + n_edges, 4), dtype=np.float64)
+    inv_time_horizon = 1.0 / time_horizon
+    inv_time_step = 1.0 / time_step
+    inv_time_horizon_obst = 1.0 / time_horizon_obst
+    range_sq = neighbor_dist * neighbor_dist
+
+    for i in range(n):
+        if not update[i]:
+            continue
+        speed = max_speed[i]
+        reach = time_horizon_obst * speed + radius[i]
+        n_ob = _select_obstacle_neighbors(
+            position[i, 0], position[i, 1], reach * reach, point, nxt, tree_edge, tree_left, tree_right, stack,
+            ob_edge, ob_dist_sq,
+        )
+        n_hard = _build_obstacle_lines(
+            position[i, 0], position[i, 1], velocity[i, 0], velocity[i, 1], radius[i], inv_time_horizon_obst,
+            ob_edge, n_ob, point, nxt, prv, direction, convex, lines,
+        )
+        count = _select_neighbors(i, position, candidate, range_sq, nb_index, nb_dist_sq)
+        n_lines = n_hard + _build_orca_lines(
+            i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines[n_hard:],
+            responsibility,
+        )
+        fail, vx, vy = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
+        if fail < n_hard:
+            # The obstacle lines alone are infeasible (rounding, or a line excluding standing still): stop,
+            # which never approaches a static obstacle (RVO2 keeps its failed LP's velocity, into the wall).
+            vx = 0.0
+            vy = 0.0
+        elif fail < n_lines:
+            vx, vy = _linear_program3(lines, n_lines, n_hard, fail, speed, vx, vy, projected)
         out[i, 0] = vx
         out[i, 1] = vy
     return out
@@ -447,8 +1108,10 @@ def orca_velocities(
     time_step: float,
     *,
     responsibility: float = 0.5,
+    obstacles: ObstacleMap | None = None,
+    time_horizon_obst: float = 5.0,
 ) -> np.ndarray:
-    """New ORCA velocities of a batch of agents (RVO2 2.0.x semantics, agents only, no obstacles).
+    """New ORCA velocities of a batch of agents (RVO2 2.0.x semantics, with optional static obstacles).
 
     Every agent flagged in ``update`` picks its neighbours, builds one ORCA half-plane per neighbour from
     the *current* velocities and solves the linear program; nothing is moved (RVO2's ``doStep`` would
@@ -456,6 +1119,11 @@ def orca_velocities(
     (overlapping agents with relative velocity exactly ``(position_k - position_i) / time_step``, e.g.
     coincident agents with equal velocities) are skipped, so the output is always finite for finite
     input. Array contents are not checked for NaN/inf.
+
+    With ``obstacles`` (not empty) each agent also avoids the obstacle edges within
+    ``time_horizon_obst * max_speed + radius`` of it, RVO2's way: their lines come first and stay hard in the
+    fallback LP (see the module docstring). Without obstacles (None or an empty map) the computation is the
+    agents-only one, bit for bit.
 
     :param position: (n, 2) positions [m]
     :param velocity: (n, 2) current velocities [m/s]
@@ -472,6 +1140,10 @@ def orca_velocities(
     :param responsibility: share of each pair's avoidance an updated agent takes, in (0, 1]: 0.5 is ORCA
         (both agents react); 1 suits an agent whose neighbours do not react to it (a robot among humans
         that ignore robots)
+    :param obstacles: static obstacles the agents avoid (polygons as RVO2 obstacles, circles as the regular
+        polygons of :func:`circle_polygon`), or None
+    :param time_horizon_obst: ORCA time horizon for obstacles [s], > 0 (RVO2's ``timeHorizonObst``); only
+        used with obstacles
     :return: (n, 2) float64 new velocities [m/s]; rows with ``update`` False are copies of ``velocity``
     """
     position = np.ascontiguousarray(position, dtype=np.float64)
@@ -507,7 +1179,30 @@ def orca_velocities(
         raise ValueError(f"time_step={time_step!r} is not allowed; expected a number > 0")
     if not 0.0 < responsibility <= 1.0:
         raise ValueError(f"responsibility={responsibility!r} is not allowed; expected a number in (0, 1]")
+    if obstacles is not None and not isinstance(obstacles, ObstacleMap):
+        raise ValueError(f"obstacles={obstacles!r} is not allowed; expected an ObstacleMap or None")
+    if isinstance(time_horizon_obst, bool) or not isinstance(time_horizon_obst, (int, float, np.number)) or not (
+        0.0 < time_horizon_obst < math.inf
+    ):
+        raise ValueError(f"time_horizon_obst={time_horizon_obst!r} is not allowed; expected a finite number > 0")
 
+    if obstacles is not None and not obstacles.empty:
+        return _orca_kernel_obstacles(
+            position,
+            velocity,
+            pref_velocity,
+            radius,
+            max_speed,
+            candidate,
+            update,
+            float(neighbor_dist),
+            int(max_neighbors),
+            float(time_horizon),
+            float(time_step),
+            float(responsibility),
+            float(time_horizon_obst),
+            *orca_obstacles(obstacles).kernel_arrays(),
+        )
     return _orca_kernel(
         position,
         velocity,

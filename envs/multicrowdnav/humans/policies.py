@@ -17,7 +17,7 @@ import numpy as np
 from ..config import HumanConfig
 from ..registry import HUMAN_POLICY_CLASSES, register_human_policy
 from ..world import World, WorldBatch
-from .orca import _orca_kernel
+from .orca import _orca_kernel, _orca_kernel_obstacles, orca_obstacles
 from .social_force import _social_force
 
 #: extra radius CrowdNav adds on top of the safety space when it feeds humans to RVO2 [m]
@@ -83,6 +83,39 @@ def _orca_batch(
 
 
 @numba.njit(cache=True)
+def _orca_batch_obstacles(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    pref_velocity: np.ndarray,
+    radius: np.ndarray,
+    max_speed: np.ndarray,
+    candidate: np.ndarray,
+    update: np.ndarray,
+    neighbor_dist: float,
+    max_neighbors: int,
+    time_horizon: float,
+    time_step: float,
+    time_horizon_obst: float,
+    point: np.ndarray,
+    nxt: np.ndarray,
+    prv: np.ndarray,
+    direction: np.ndarray,
+    convex: np.ndarray,
+    tree_edge: np.ndarray,
+    tree_left: np.ndarray,
+    tree_right: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:func:`_orca_batch` among static obstacles (the arrays of :class:`~.orca.OrcaObstacles`, shared)."""
+    for c in range(position.shape[0]):
+        out[c] = _orca_kernel_obstacles(
+            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
+            neighbor_dist, max_neighbors, time_horizon, time_step, 0.5, time_horizon_obst,
+            point, nxt, prv, direction, convex, tree_edge, tree_left, tree_right,
+        )
+
+
+@numba.njit(cache=True)
 def _social_force_batch(
     position: np.ndarray,
     velocity: np.ndarray,
@@ -96,12 +129,20 @@ def _social_force_batch(
     ki: float,
     time_step: float,
     out: np.ndarray,
+    wall_a: float,
+    wall_b: float,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
 ) -> None:
-    """The social force kernel on each copy (arrays with a leading copy axis)."""
+    """The social force kernel on each copy (arrays with a leading copy axis; the obstacles are shared)."""
     for c in range(position.shape[0]):
         _social_force(
             position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
-            a, b, ki, time_step, out[c],
+            a, b, ki, time_step, out[c], wall_a, wall_b, vertex, next_vertex, polygon_start, circle_center,
+            circle_radius,
         )
 
 
@@ -135,7 +176,11 @@ class HumanPolicy(ABC):
 
 @register_human_policy("orca")
 class ORCAPolicy(HumanPolicy):
-    """Optimal Reciprocal Collision Avoidance with CrowdNav's parameters (see :class:`HumanConfig`)."""
+    """Optimal Reciprocal Collision Avoidance with CrowdNav's parameters (see :class:`HumanConfig`).
+
+    Humans avoid the batch's static obstacles as RVO2 agents do (``time_horizon_obst``; see
+    :mod:`~multicrowdnav.humans.orca`); without obstacles the agents-only kernel runs, unchanged.
+    """
 
     def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
         return self._orca(batch, candidate, batch.human_rows)[:, batch.n_robots :]
@@ -146,17 +191,27 @@ class ORCAPolicy(HumanPolicy):
         pref = np.zeros_like(batch.velocity)
         _preferred_velocity_batch(batch.position, batch.goal, batch.v_pref, batch.n_robots, pref)
         out = np.empty_like(batch.velocity)
-        _orca_batch(
+        obstacles = batch.obstacles
+        if obstacles.empty:
+            _orca_batch(
+                batch.position, batch.velocity, pref, batch.radius + ORCA_RADIUS_EPSILON + cfg.safety_space,
+                batch.v_pref, candidate, update, float(cfg.neighbor_dist), int(cfg.max_neighbors),
+                float(cfg.time_horizon), float(batch.time_step), out,
+            )
+            return out
+        _orca_batch_obstacles(
             batch.position, batch.velocity, pref, batch.radius + ORCA_RADIUS_EPSILON + cfg.safety_space,
             batch.v_pref, candidate, update, float(cfg.neighbor_dist), int(cfg.max_neighbors),
-            float(cfg.time_horizon), float(batch.time_step), out,
+            float(cfg.time_horizon), float(batch.time_step), float(cfg.time_horizon_obst),
+            *orca_obstacles(obstacles).kernel_arrays(), out,
         )
         return out
 
 
 @register_human_policy("sf")
 class SocialForcePolicy(HumanPolicy):
-    """Social force model with the CrowdNav++ constants A, B, KI (see :class:`HumanConfig`)."""
+    """Social force model with the CrowdNav++ constants A, B, KI (see :class:`HumanConfig`), plus a repulsion
+    ``sf_wall_a exp((r - d) / sf_wall_b)`` from the nearest point of each static obstacle."""
 
     def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
         return self._social_force(batch, candidate, batch.human_rows)[:, batch.n_robots :]
@@ -172,6 +227,7 @@ class SocialForcePolicy(HumanPolicy):
         _social_force_batch(
             batch.position, batch.velocity, pref, batch.radius, batch.v_pref, candidate, update,
             float(cfg.sf_a), float(cfg.sf_b), float(cfg.sf_ki), float(batch.time_step), out,
+            float(cfg.sf_wall_a), float(cfg.sf_wall_b), *batch.obstacles.kernel_arrays(),
         )
         return out
 

@@ -1,7 +1,11 @@
-"""Social force model (Helbing and Molnar, 1995) in the CrowdNav++ form.
+"""Social force model (Helbing and Molnar, 1995) in the CrowdNav++ form, with an obstacle (wall) term.
 
-``dv_i = KI (v_pref e_goal - v_i) + sum_j A exp((r_i + r_j - d_ij) / B) n_ji``, then ``v_i += dv_i dt`` and
-the speed is clipped to ``v_pref``. ``n_ji`` is the unit vector from neighbour ``j`` to ``i``.
+``dv_i = KI (v_pref e_goal - v_i) + sum_j A exp((r_i + r_j - d_ij) / B) n_ji + sum_w A_w exp((r_i - d_iw) / B_w)
+n_wi``, then ``v_i += dv_i dt`` and the speed is clipped to ``v_pref``. ``n_ji`` is the unit vector from
+neighbour ``j`` to ``i``; for each static obstacle ``w`` (a polygon or a circle), ``d_iw`` is the distance from
+the centre of ``i`` to the obstacle's nearest point and ``n_wi`` the unit vector from that point to ``i``
+(negative distance and reversed direction if the centre is inside, so the term always pushes outwards).
+Without obstacles the wall sum is empty and the result is the CrowdNav++ model, bit for bit.
 """
 
 from __future__ import annotations
@@ -10,6 +14,72 @@ import math
 
 import numba
 import numpy as np
+
+from ..obstacles import ObstacleMap, _inside_polygon, closest_on_segment
+
+#: exponents are capped here so that deep overlaps with a small B stay finite
+_MAX_EXPONENT = 50.0
+
+
+@numba.njit(cache=True)
+def _wall_force(
+    px: float,
+    py: float,
+    radius: float,
+    a: float,
+    b: float,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
+) -> tuple[float, float]:
+    """Sum over obstacles of ``a exp((radius - d) / b) n`` at ``p`` (see the module docstring) [m/s^2]."""
+    fx = 0.0
+    fy = 0.0
+    for poly in range(polygon_start.shape[0] - 1):
+        best_sq = math.inf
+        qx = 0.0
+        qy = 0.0
+        nearest = -1
+        for e in range(polygon_start[poly], polygon_start[poly + 1]):
+            n = next_vertex[e]
+            cx, cy = closest_on_segment(px, py, vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1])
+            d_sq = (px - cx) ** 2 + (py - cy) ** 2
+            if d_sq < best_sq:
+                best_sq = d_sq
+                qx = cx
+                qy = cy
+                nearest = e
+        dist = math.sqrt(best_sq)
+        if dist > 0.0:
+            nx = (px - qx) / dist
+            ny = (py - qy) / dist
+            if _inside_polygon(px, py, vertex, polygon_start[poly], polygon_start[poly + 1]):
+                dist = -dist
+                nx = -nx
+                ny = -ny
+        else:
+            # on the boundary: the outer normal of the nearest edge (the interior is on the left)
+            n = next_vertex[nearest]
+            ex = vertex[n, 0] - vertex[nearest, 0]
+            ey = vertex[n, 1] - vertex[nearest, 1]
+            length = math.sqrt(ex * ex + ey * ey)
+            nx = ey / length
+            ny = -ex / length
+        magnitude = a * math.exp(min((radius - dist) / b, _MAX_EXPONENT))
+        fx += magnitude * nx
+        fy += magnitude * ny
+    for c in range(circle_radius.shape[0]):
+        dx = px - circle_center[c, 0]
+        dy = py - circle_center[c, 1]
+        centre_dist = math.sqrt(dx * dx + dy * dy)
+        if centre_dist == 0.0:
+            continue  # at the very centre every direction is as good: no push
+        magnitude = a * math.exp(min((radius - (centre_dist - circle_radius[c])) / b, _MAX_EXPONENT))
+        fx += magnitude * dx / centre_dist
+        fy += magnitude * dy / centre_dist
+    return fx, fy
 
 
 @numba.njit(cache=True)
@@ -26,8 +96,16 @@ def _social_force(
     ki: float,
     time_step: float,
     out: np.ndarray,
+    wall_a: float,
+    wall_b: float,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
 ) -> None:
     n = position.shape[0]
+    has_walls = polygon_start.shape[0] > 1 or circle_radius.shape[0] > 0
     for i in range(n):
         if not update[i]:
             out[i, 0] = velocity[i, 0]
@@ -44,10 +122,14 @@ def _social_force(
             if dist == 0.0:
                 # coincident centres have no repulsion direction; skip rather than produce NaN
                 continue
-            # the exponent is capped so that deep overlaps with a small B stay finite
-            magnitude = a * math.exp(min((radius[i] + radius[j] - dist) / b, 50.0))
+            magnitude = a * math.exp(min((radius[i] + radius[j] - dist) / b, _MAX_EXPONENT))
             fx += magnitude * dx / dist
             fy += magnitude * dy / dist
+        if has_walls:
+            wx, wy = _wall_force(position[i, 0], position[i, 1], radius[i], wall_a, wall_b, vertex, next_vertex,
+                                 polygon_start, circle_center, circle_radius)
+            fx += wx
+            fy += wy
         vx = velocity[i, 0] + fx * time_step
         vy = velocity[i, 1] + fy * time_step
         speed = math.hypot(vx, vy)
@@ -71,6 +153,9 @@ def social_force_velocities(
     b: float,
     ki: float,
     time_step: float,
+    obstacles: ObstacleMap | None = None,
+    wall_a: float = 10.0,
+    wall_b: float = 0.2,
 ) -> np.ndarray:
     """New velocities under the social force model.
 
@@ -85,11 +170,24 @@ def social_force_velocities(
     :param b: repulsion range B [m]
     :param ki: goal attraction gain KI [1/s]
     :param time_step: integration step dt [s]
+    :param obstacles: static obstacles that repel every updated agent, or None
+    :param wall_a: obstacle repulsion strength A_w [m/s^2], >= 0
+    :param wall_b: obstacle repulsion range B_w [m], > 0
     :return: (n, 2) new velocities [m/s]
     """
+    if obstacles is not None and not isinstance(obstacles, ObstacleMap):
+        raise ValueError(f"obstacles={obstacles!r} is not allowed; expected an ObstacleMap or None")
+    if not 0.0 <= wall_a < math.inf:
+        raise ValueError(f"wall_a={wall_a!r} is not allowed; expected a finite number >= 0")
+    if not 0.0 < wall_b < math.inf:
+        raise ValueError(f"wall_b={wall_b!r} is not allowed; expected a finite number > 0")
+    walls = (obstacles if obstacles is not None else _NO_OBSTACLES).kernel_arrays()
     out = np.empty_like(velocity)
     _social_force(
         position, velocity, pref_velocity, radius, max_speed, candidate, update,
-        float(a), float(b), float(ki), float(time_step), out,
+        float(a), float(b), float(ki), float(time_step), out, float(wall_a), float(wall_b), *walls,
     )
     return out
+
+
+_NO_OBSTACLES = ObstacleMap()
