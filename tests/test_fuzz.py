@@ -2,7 +2,8 @@
 
 * every invalid value of every config field (out of range, NaN, inf, wrong types, bools for numbers or
   numbers for bools, bad choices, malformed pairs) raises ``ValueError`` naming the parameter, through
-  the dataclass constructors and through ``make_config``;
+  the dataclass constructors and through ``make_config``; so does every malformed ``obstacles`` list (not a list,
+  bad mappings, degenerate polygons, unknown keys);
 * every valid value is accepted, and random valid configurations build an env that resets and steps with
   finite outputs inside the observation space;
 * every finite action is clipped to ``v_pref`` along its own direction;
@@ -28,12 +29,14 @@ from multicrowdnav.config import (
     FINISHED_ROBOT_MOTIONS,
     MODES,
     Check,
+    GeometryConfig,
     HumanConfig,
     MultiCrowdNavConfig,
     RewardConfig,
     RobotConfig,
     config_schema,
 )
+from multicrowdnav.obstacles import Circle, Polygon, box, obstacles_from_value, wall
 
 FUZZ = settings(max_examples=60, deadline=None, database=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
@@ -45,8 +48,11 @@ NAN = math.nan
 # --------------------------------------------------------------------------------------------- field specs
 # (class, field, name in messages, kind, low, high, low_inclusive, high_inclusive), derived from the checks the
 # config classes declare (multicrowdnav.config.config_schema); kinds: real, int, bool, choice (low = the
-# choices), pair, optional_real, nested (low = the class)
-PREFIXES = {RobotConfig: "robot.", HumanConfig: "human.", RewardConfig: "reward.", MultiCrowdNavConfig: ""}
+# choices), pair, optional_real, nested (low = the class), obstacles
+PREFIXES = {RobotConfig: "robot.", HumanConfig: "human.", RewardConfig: "reward.", GeometryConfig: "geometry.",
+            MultiCrowdNavConfig: ""}
+#: the nested config classes and their field names in MultiCrowdNavConfig
+NESTED = {cls: prefix.rstrip(".") for cls, prefix in PREFIXES.items() if prefix}
 SPECS: list[tuple[type, str, str, str, Any, Any, bool, bool]] = [
     (cls, name, prefix + name, check.kind, check.low, check.high, check.low_inclusive, check.high_inclusive)
     for cls, prefix in PREFIXES.items()
@@ -64,6 +70,8 @@ def test_every_field_declares_its_check() -> None:
     assert dict(config_schema(RobotConfig))["fov_deg"] == Check("real", 0.0, 360.0, low_inclusive=False)
     assert dict(config_schema(HumanConfig))["policy"].low is HUMAN_POLICIES
     assert dict(config_schema(MultiCrowdNavConfig))["human"] == Check("nested", HumanConfig)
+    assert dict(config_schema(MultiCrowdNavConfig))["geometry"] == Check("nested", GeometryConfig)
+    assert dict(config_schema(MultiCrowdNavConfig))["obstacles"] == Check("obstacles")
 
 
 # --------------------------------------------------------------------------------------------- strategies
@@ -76,6 +84,52 @@ WRONG_TYPES = st.one_of(
     st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
     st.complex_numbers(allow_nan=False, allow_infinity=False).filter(lambda z: z.imag != 0),
     st.just(object()),
+)
+
+
+finite = st.floats(-50.0, 50.0, allow_nan=False)
+point = st.tuples(finite, finite)
+#: malformed single obstacles: each raises inside a list
+BAD_OBSTACLES = st.one_of(
+    st.integers(), st.floats(), st.text(max_size=5), st.none(), st.lists(st.integers(), max_size=3),
+    st.just({}),
+    st.just({"vertices": [[0.0, 0.0], [1.0, 1.0]]}),  # too few vertices
+    st.just({"vertices": [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]}),  # collinear: no area
+    st.just({"vertices": [[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]]}),  # a bow tie: edges cross
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]}),  # a repeated vertex
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [0.0, NAN]]}),
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [0.0, INF]]}),
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [0.0, 1e9]]}),  # out of range
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [0.0, "1"]]}),
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [True, 1.0]]}),
+    st.just({"vertices": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]}),
+    st.just({"vertices": "abc"}),
+    st.just({"center": [0.0, 0.0]}),  # no radius
+    st.just({"radius": 1.0}),  # no center
+    st.builds(lambda r: {"center": [0.0, 0.0], "radius": r},
+              st.one_of(st.floats(max_value=1e-3, exclude_max=True), st.just(NAN), st.just(INF), st.just(True),
+                        st.text(max_size=2), st.floats(min_value=1e4, exclude_min=True))),
+    st.just({"center": [0.0, NAN], "radius": 1.0}),
+    st.just({"center": 3.0, "radius": 1.0}),
+    st.just({"start": [0.0, 0.0], "end": [0.0, 0.0]}),  # a wall with no length
+    st.just({"start": [0.0, 0.0], "end": [1.0, 0.0], "thickness": 0.0}),
+    st.just({"start": [0.0, 0.0], "end": [1.0, 0.0], "thickness": -1.0}),
+    st.just({"start": [0.0, 0.0]}),
+    st.builds(lambda key: {"center": [0.0, 0.0], "radius": 1.0, key: 1},
+              st.text(min_size=1, max_size=6).filter(lambda k: k not in ("center", "radius"))),  # unknown keys
+    st.just({"vertices": [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], "color": "red"}),
+)
+#: valid single obstacles: shapes and the mappings YAML gives
+GOOD_OBSTACLES = st.one_of(
+    st.builds(lambda c, r: Circle(center=c, radius=r), point, st.floats(1e-3, 5.0)),
+    st.builds(lambda c, r: {"center": list(c), "radius": r}, point, st.floats(1e-3, 5.0)),
+    st.builds(lambda c, w, h: box(c, (w, h)), point, st.floats(0.01, 5.0), st.floats(0.01, 5.0)),
+    st.builds(lambda a, d, t: {"start": list(a), "end": [a[0] + d[0], a[1] + d[1]], "thickness": t}, point,
+              st.tuples(st.floats(0.1, 5.0), st.floats(-5.0, 5.0)), st.floats(0.01, 1.0)),
+    st.builds(lambda a, d: wall(a, (a[0], a[1] + d)), point, st.floats(0.1, 5.0)),
+    st.builds(lambda c, s, flip: {"vertices": [[c[0], c[1]], [c[0] + s, c[1]], [c[0], c[1] + s]][:: -1 if flip else 1]},
+              point, st.floats(0.01, 5.0), st.booleans()),
+    st.just(Polygon(vertices=((0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (1.0, 0.5), (0.0, 2.0)))),  # not convex
 )
 
 
@@ -130,6 +184,15 @@ def invalid_values(spec) -> st.SearchStrategy:
         wrong_class = st.builds(RewardConfig) if low is not RewardConfig else st.builds(RobotConfig)
         return st.one_of(st.integers(), st.floats(), st.text(max_size=5), st.none(),
                          st.lists(st.integers(), max_size=2), st.just({"no_such_field": 1}), wrong_class)
+    if kind == "obstacles":
+        bad_list = st.tuples(st.lists(GOOD_OBSTACLES, max_size=2), BAD_OBSTACLES, st.lists(GOOD_OBSTACLES, max_size=2))
+        return st.one_of(
+            st.integers(), st.floats(), st.text(max_size=5), st.none(), st.booleans(),
+            st.just({"center": [0.0, 0.0], "radius": 1.0}),  # one mapping, not a list of them
+            GOOD_OBSTACLES.filter(lambda v: not isinstance(v, dict)),  # one shape, not a list
+            bad_list.map(lambda parts: [*parts[0], parts[1], *parts[2]]),
+            bad_list.map(lambda parts: (*parts[0], parts[1], *parts[2])),
+        )
     raise AssertionError(kind)
 
 
@@ -158,6 +221,8 @@ def valid_values(spec) -> st.SearchStrategy:
                                                                                         max_size=2).map(sorted)
     if kind == "nested":
         return st.one_of(st.builds(low), st.just({}))
+    if kind == "obstacles":
+        return st.one_of(st.lists(GOOD_OBSTACLES, max_size=4), st.lists(GOOD_OBSTACLES, max_size=3).map(tuple))
     raise AssertionError(kind)
 
 
@@ -177,8 +242,7 @@ def _build(cls: type, name: str, value: Any, via: str) -> Any:
             return make_config(None, **{**base, name: value})
         return MultiCrowdNavConfig(**{**base, name: value})
     if via == "make_config":
-        prefix = {RobotConfig: "robot", HumanConfig: "human", RewardConfig: "reward"}[cls]
-        return make_config(None, **{prefix: {name: value}})
+        return make_config(None, **{NESTED[cls]: {name: value}})
     return cls(**{name: value})
 
 
@@ -211,13 +275,15 @@ def test_every_valid_value_is_accepted(spec, data) -> None:
     via = data.draw(st.sampled_from(["constructor", "make_config"]), label="via")
     built = _build(cls, name, value, via)
     if cls is not MultiCrowdNavConfig:
-        prefix = {RobotConfig: "robot", HumanConfig: "human", RewardConfig: "reward"}[cls]
-        built = getattr(built, prefix) if via == "make_config" else built
+        built = getattr(built, NESTED[cls]) if via == "make_config" else built
     stored = getattr(built, name)
     if spec[3] == "pair":
         assert stored == (float(value[0]), float(value[1]))
     elif spec[3] == "nested":
         assert isinstance(stored, spec[4])
+    elif spec[3] == "obstacles":
+        assert stored == obstacles_from_value(value) and type(stored) is tuple
+        assert all(isinstance(shape, (Polygon, Circle)) for shape in stored)
     else:
         assert stored == value and type(stored) is type(value)
     hash(built)  # configs stay hashable

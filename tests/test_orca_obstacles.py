@@ -25,6 +25,7 @@ import pytest
 from multicrowdnav.config import HumanConfig
 from multicrowdnav.humans import make_human_policy, orca, social_force_velocities
 from multicrowdnav.humans.orca import CIRCLE_MAX_EXCESS, circle_polygon, orca_obstacles, orca_velocities
+from multicrowdnav.humans.policies import ORCA_RADIUS_EPSILON
 from multicrowdnav.obstacles import Circle, Obstacle, ObstacleMap, Polygon, box, wall
 from multicrowdnav.world import WorldBatch
 
@@ -360,22 +361,79 @@ def _walk(policy_name: str, seed: int, steps: int, n_copies: int = 2, n_humans: 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_orca_humans_never_touch_obstacles(seed: int) -> None:
-    """ORCA's obstacle lines are hard constraints: a human's disc never overlaps an obstacle, and the crowd still
-    makes its way (most humans end nearer their goal)."""
+    """ORCA's obstacle lines are hard constraints: a human keeps its whole ORCA radius (radius + 0.01 m + the
+    safety space) from every obstacle, comes right up to that bound, and the crowd still makes its way."""
     obstacles, trajectory, goals = _walk("orca", seed, 200)
     clearance = obstacles.clearance(trajectory)
-    assert clearance.min() >= 0.3, clearance.min()  # the ORCA radius adds 0.16 m on top of 0.3
+    orca_radius = 0.3 + ORCA_RADIUS_EPSILON + HumanConfig().safety_space
+    assert clearance.min() >= orca_radius - 1e-9, clearance.min()
+    assert clearance.min() <= orca_radius + 0.01  # the constraint is active: humans do walk along the walls
     progress = np.linalg.norm(trajectory[0] - goals, axis=-1) - np.linalg.norm(trajectory[-1] - goals, axis=-1)
-    assert (progress > 0.5).mean() >= 0.5
+    assert (progress > 0.5).mean() >= 0.9
 
 
 @pytest.mark.parametrize("policy_name", ["sf", "orca+sf"])
 @pytest.mark.parametrize("seed", range(3))
 def test_social_force_humans_never_enter_obstacles(policy_name: str, seed: int) -> None:
-    """The wall term keeps social-force humans' centres out of obstacles (their discs may graze a wall)."""
-    obstacles, trajectory, _ = _walk(policy_name, seed, 200)
+    """The wall term keeps social-force humans out of obstacles: in these sparse scenes not even their discs touch."""
+    obstacles, trajectory, goals = _walk(policy_name, seed, 200)
     clearance = obstacles.clearance(trajectory)
-    assert clearance.min() > 0.1, clearance.min()
+    assert clearance.min() > 0.3, clearance.min()
+    progress = np.linalg.norm(trajectory[0] - goals, axis=-1) - np.linalg.norm(trajectory[-1] - goals, axis=-1)
+    assert (progress > 0.5).mean() >= 0.9
+
+
+@pytest.mark.parametrize("policy_name", ["orca", "orca+fov", "sf"])
+def test_policies_read_the_batch_obstacles(policy_name: str) -> None:
+    """The policies pass ``batch.obstacles`` and the config's obstacle parameters to the kernels (ORCA with
+    CrowdNav's radius margin, ``time_horizon_obst``; social force with ``sf_wall_a``, ``sf_wall_b``)."""
+    cfg = HumanConfig(policy=policy_name, time_horizon_obst=3.0, sf_wall_a=7.0, sf_wall_b=0.3)
+    obstacles = ObstacleMap(_shapes(4))
+    n_copies, n_humans = 2, 8
+    batch = WorldBatch(n_copies, 1, n_humans, DT, obstacles)
+    rng = np.random.default_rng(0)
+    for c in range(n_copies):
+        batch.position[c] = _free_points(rng, obstacles, n_humans + 1, 0.4, 0.7)
+        batch.goal[c] = _free_points(rng, obstacles, n_humans + 1, 0.4, 0.7)
+    batch.velocity[:] = rng.uniform(-0.5, 0.5, batch.velocity.shape)
+    batch.radius[:] = 0.3
+    batch.v_pref[:] = rng.uniform(0.5, 1.5, batch.v_pref.shape)
+    candidate = rng.random((n_copies, n_humans + 1, n_humans + 1)) < 0.8
+    got = make_human_policy(cfg, n_copies).velocities(batch, candidate)
+    update = np.arange(n_humans + 1) >= 1
+    for c in range(n_copies):
+        d = batch.goal[c] - batch.position[c]
+        if policy_name == "sf":
+            pref = d * (batch.v_pref[c] / np.linalg.norm(d, axis=1))[:, None]
+            want = social_force_velocities(batch.position[c], batch.velocity[c], pref, batch.radius[c], batch.v_pref[c],
+                                           candidate[c], update, a=cfg.sf_a, b=cfg.sf_b, ki=cfg.sf_ki, time_step=DT,
+                                           obstacles=obstacles, wall_a=7.0, wall_b=0.3)
+        else:
+            pref = d * (batch.v_pref[c] / np.maximum(np.linalg.norm(d, axis=1), 1.0))[:, None]
+            pref[0] = 0.0
+            want = orca_velocities(batch.position[c], batch.velocity[c], pref,
+                                   batch.radius[c] + ORCA_RADIUS_EPSILON + cfg.safety_space, batch.v_pref[c],
+                                   candidate[c], update, cfg.neighbor_dist, cfg.max_neighbors, cfg.time_horizon, DT,
+                                   obstacles=obstacles, time_horizon_obst=3.0)
+        np.testing.assert_allclose(got[c], want[1:], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("obstacle", [wall((-5.0, 0.0), (5.0, 0.0), 0.02), Circle(center=(0.0, 0.0), radius=0.5)])
+@pytest.mark.parametrize("v_pref", [1.0, 3.0])
+def test_social_force_human_driven_at_an_obstacle_stays_out(obstacle: Obstacle, v_pref: float) -> None:
+    """A social-force human whose goal lies straight behind a thin wall (or a pillar) never gets its centre in,
+    even at 3 m/s; at 1 m/s its disc does not even touch."""
+    obstacles = ObstacleMap([obstacle])
+    p, v, goal = np.array([[0.05, 3.0]]), np.zeros((1, 2)), np.array([0.05, -3.0])
+    lowest = np.inf
+    for _ in range(200):
+        d = goal - p
+        v = social_force_velocities(p, v, v_pref * d / np.linalg.norm(d), np.array([0.3]), np.array([v_pref]),
+                                    np.ones((1, 1), bool), np.ones(1, bool), a=2.0, b=1.0, ki=1.0, time_step=DT,
+                                    obstacles=obstacles)
+        p = p + v * DT
+        lowest = min(lowest, obstacles.clearance(p)[0])
+    assert lowest > (0.3 if v_pref == 1.0 else 0.0), lowest
 
 
 # --------------------------------------------------------------------------------------------------

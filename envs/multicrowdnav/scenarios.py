@@ -1193,8 +1193,8 @@ class Doorway(ZoneScenario):
         self._require("zone_depth", g.zone_depth, need, "an entity and its spawn_margin must fit in a zone")
         self._require_fit("room_length", "(room_length - wall_thickness) / 2", 0.5 * (g.room_length - g.wall_thickness),
                           "a zone must fit in each half of the room, beside the middle wall")
-        # the free-space grid has 0.1 m cells: leave two of them beside the largest entity
-        self._require("door_width", g.door_width, 2.0 * self._largest_radius + 2.0 * _FREE_CELL,
+        # more than one free-space cell (0.1 m) beside the largest entity: a row of free cells runs through the door
+        self._require("door_width", g.door_width, 2.0 * self._largest_radius + _FREE_CELL,
                       "the largest entity must fit through the door")
         if g.door_width >= g.room_width:
             raise ValueError(f"geometry.door_width={g.door_width!r} is too large for scenario 'doorway': the door "
