@@ -15,6 +15,17 @@ from multicrowdnav.controllers import goal_seeking_action
 from .classical import ORCARobotController, SocialForceRobotController
 
 
+def normalization_path(model_path: str | Path) -> Path:
+    """The VecNormalize statistics saved with a model: ``best_vecnormalize.pkl`` for ``best_model.zip``,
+    ``model_<N>_steps_vecnormalize.pkl`` for the checkpoint ``model_<N>_steps.zip`` (when the run wrote one), else
+    the ``vecnormalize.pkl`` beside it. The path may not exist (a model trained without normalisation)."""
+    path = Path(model_path)
+    if path.stem == "best_model":
+        return path.parent / "best_vecnormalize.pkl"
+    own = path.parent / f"{path.stem}_vecnormalize.pkl"
+    return own if own.is_file() else path.parent / "vecnormalize.pkl"
+
+
 class ModelController:
     """Deterministic actions of a trained SB3 model (recurrent or not), one hidden state per robot.
 
@@ -35,10 +46,10 @@ class ModelController:
     @classmethod
     def from_path(cls, path: str | Path, deterministic: bool = True, device: str = "cpu") -> ModelController:
         """Load a ``.zip`` saved by RecurrentPPO (or PPO) onto ``device`` and wrap it, with the
-        ``vecnormalize.pkl`` beside it (``best_vecnormalize.pkl`` for ``best_model.zip``) when there is one.
+        VecNormalize statistics saved with it (:func:`normalization_path`) when there are some.
         Both files run code when loaded: load only files you trust."""
         path = Path(path)
-        stats = path.parent / ("best_vecnormalize.pkl" if path.stem == "best_model" else "vecnormalize.pkl")
+        stats = normalization_path(path)
         normalizer = None
         if stats.is_file():
             import pickle

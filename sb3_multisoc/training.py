@@ -38,7 +38,7 @@ from multicrowdnav import make_config
 
 from .buffers import BatchedSequencesCallback
 from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
-from .controllers import ModelController, resolve_device
+from .controllers import ModelController, normalization_path, resolve_device
 from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
 from .parallel import ParallelUpdateCallback
@@ -112,6 +112,8 @@ class CheckpointCallback(BaseCallback):
         if self.num_timesteps >= self._next:
             self._next += self.save_freq * max(1, math.ceil((self.num_timesteps - self._next + 1) / self.save_freq))
             path = atomic_save(self.model, self.save_dir / f"model_{self.num_timesteps}_steps.zip")
+            # each checkpoint's own statistics (normalization_path finds them), and the latest as vecnormalize.pkl
+            save_normalization(self.model.get_env(), self.save_dir / f"{path.stem}_vecnormalize.pkl")
             save_normalization(self.model.get_env(), self.save_dir / "vecnormalize.pkl")
             if self.verbose:
                 print(f"checkpoint: {path}")
@@ -432,10 +434,10 @@ def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
     if not normalize:
         return venv
     norm_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
-    if start_model and (Path(start_model).parent / "vecnormalize.pkl").exists():
+    if start_model and normalization_path(start_model).exists():
         from stable_baselines3.common.vec_env import VecNormalize
 
-        return VecNormalize.load(str(Path(start_model).parent / "vecnormalize.pkl"), venv)
+        return VecNormalize.load(str(normalization_path(start_model)), venv)
     return make_vec_normalize(venv, **norm_kwargs)
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import yaml
 
 from multicrowdnav import parse_env_id
-from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory
+from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory, normalization_path
 from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.files import atomic_write, atomic_write_text
 from sb3_multisoc.paper import paper_metrics
@@ -141,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         "final": (run / f"{env_id}.zip", run / "vecnormalize.pkl"),
         "resume": (run / "resume" / "model.zip", run / "resume" / "vecnormalize.pkl"),
     }
-    model_src, norm_src = sources.get(args.checkpoint,
-                                      (run / args.checkpoint, run / "checkpoints" / "vecnormalize.pkl"))
+    checkpoint = run / args.checkpoint
+    model_src, norm_src = sources.get(args.checkpoint, (checkpoint, normalization_path(checkpoint)))
     if not model_src.is_file():
         raise SystemExit(f"{model_src} does not exist")
     folder = PRETRAINED_DIR / args.name

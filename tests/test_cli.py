@@ -288,3 +288,16 @@ def test_progress_on_a_terminal_stays_out_of_json_output(tmp_path: Path) -> None
     assert result.returncode == 0
     metrics = json.loads(result.stdout)
     assert metrics["n_episodes"] == 3
+
+
+def test_checkpoints_find_their_own_normalization(tmp_path: Path) -> None:
+    from sb3_multisoc.controllers import normalization_path
+
+    for name in ("best_model.zip", "model_512_steps.zip", "model_1024_steps.zip", "R2H0.zip"):
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "model_512_steps_vecnormalize.pkl").write_bytes(b"")
+    assert normalization_path(tmp_path / "best_model.zip") == tmp_path / "best_vecnormalize.pkl"
+    assert normalization_path(tmp_path / "model_512_steps.zip") == tmp_path / "model_512_steps_vecnormalize.pkl"
+    # runs written before checkpoints had their own statistics: the latest ones, beside them
+    assert normalization_path(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize.pkl"
+    assert normalization_path(tmp_path / "R2H0.zip") == tmp_path / "vecnormalize.pkl"
