@@ -32,8 +32,10 @@ exceed the speed limit).
 * *Preprocessing* (:func:`orca_obstacles`, in Python, once per :class:`~multicrowdnav.obstacles.ObstacleMap`):
   RVO2's ``processObstacles`` builds a k-d tree of the edges, splitting along one edge's line at a time and
   cutting every edge that crosses that line at a new convex vertex. The cuts change the edges ORCA sees
-  (an extra vertex, with its own legs), so they are reproduced exactly, tree included, with the same
-  choice of splitting edge and the same numbering of the new vertices.
+  (an extra vertex, with its own legs), so they are reproduced, tree included, with the same choice of
+  splitting edge and the same numbering of the new vertices. The new vertices are computed in float64 and
+  lie on their edge; RVO2's float32 intersection can put them up to ~3e-5 m off when the cut edge is nearly
+  parallel to the cutting line.
 * *Obstacle neighbours*: the edges whose segment is strictly nearer than ``time_horizon_obst * max_speed +
   radius`` and whose line has the agent strictly on its outer side, nearest first. The kernel walks the same
   tree as RVO2 (any walk finds the same set; the walk fixes the order of edges at equal distance, such as the
@@ -42,7 +44,8 @@ exceed the speed limit).
   ``time_horizon_obst``, nearest to the current velocity, with full responsibility; RVO2's cases are kept:
   contact with a vertex or the segment (a line through the origin), legs at convex and non-convex vertices,
   "foreign" legs replaced by the neighbouring edge (and then no line), the cut-off circles and segment, and
-  the skip of edges already excluded by earlier lines.
+  the skip of edges already excluded by earlier lines. (A contact with a vertex the agent's centre sits on
+  exactly has no direction; RVO2 would build a NaN line, this kernel builds none.)
 * *Linear program*: the obstacle lines take part in the 2-D LP like the others but are hard constraints of
   the fallback: it relaxes only the agent lines (RVO2's ``numObstLines``).
 
