@@ -324,7 +324,7 @@ def closest_on_segment(px: float, py: float, ax: float, ay: float, bx: float, by
 
 
 @numba.njit(cache=True)
-def _inside_polygon(px: float, py: float, vertex: np.ndarray, start: int, stop: int) -> bool:
+def inside_polygon(px: float, py: float, vertex: np.ndarray, start: int, stop: int) -> bool:
     """Crossing-number test of ``p`` against the polygon of vertices ``start .. stop - 1``."""
     inside = False
     k = stop - 1
@@ -356,7 +356,7 @@ def point_clearance(
             qx, qy = closest_on_segment(px, py, vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1])
             d = math.sqrt((px - qx) ** 2 + (py - qy) ** 2)
             near = min(near, d)
-        if _inside_polygon(px, py, vertex, polygon_start[p], polygon_start[p + 1]):
+        if inside_polygon(px, py, vertex, polygon_start[p], polygon_start[p + 1]):
             near = -near
         best = min(best, near)
     for c in range(circle_radius.shape[0]):

@@ -15,7 +15,7 @@ import math
 import numba
 import numpy as np
 
-from ..obstacles import ObstacleMap, _inside_polygon, closest_on_segment
+from ..obstacles import ObstacleMap, closest_on_segment, inside_polygon
 
 #: exponents are capped here so that deep overlaps with a small B stay finite
 _MAX_EXPONENT = 50.0
@@ -55,7 +55,7 @@ def _wall_force(
         if dist > 0.0:
             nx = (px - qx) / dist
             ny = (py - qy) / dist
-            if _inside_polygon(px, py, vertex, polygon_start[poly], polygon_start[poly + 1]):
+            if inside_polygon(px, py, vertex, polygon_start[poly], polygon_start[poly + 1]):
                 dist = -dist
                 nx = -nx
                 ny = -ny
