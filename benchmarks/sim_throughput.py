@@ -9,6 +9,11 @@ by one call of each kernel, the same episodes) and reports its env steps/s per w
 comparable with the single env's figure. Figures are medians over repeats.
 
     python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--copies 16] [--clock wall|cpu] [--json]
+                                        [--settings R5H20 R3H10:corridor ...]
+
+A setting is an env id, or ``<env id>:<scenario>`` for another scenario than the id's default: the rows after the
+paper's settings run the scenarios with walls and the square crossing (``docs/scenarios.md``). RVO2 has no
+counterpart there (its humans would need the walls too), so those rows report no RVO2 time.
 
 Targets (one core): R1H20 >= 5,000 env steps/s, R5H20 >= 3,000, ORCA update of 20 humans within 3x of
 RVO2's doStep.
@@ -31,10 +36,18 @@ from multicrowdnav.batched import BatchedMultiCrowdNav
 CLOCK = time.perf_counter
 
 SETTINGS = ("R1H20", "R5H20", "R10H20", "R3H0", "R20H0", "R5H50")
+#: the other scenarios, ``<env id>:<scenario>``
+SCENARIO_SETTINGS = ("R5H20:corridor", "R5H20:doorway", "R5H20:intersection", "R5H20:square_crossing")
 
 
-def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0) -> float:
-    env = multicrowdnav.parallel_env(env_id, mode="respawn")
+def parse_setting(setting: str) -> tuple[str, dict]:
+    """``"R5H20:corridor"`` -> ``("R5H20", {"scenario": "corridor"})``; a plain id has no overrides."""
+    env_id, _, scenario = setting.partition(":")
+    return env_id, ({"scenario": scenario} if scenario else {})
+
+
+def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0, **overrides) -> float:
+    env = multicrowdnav.parallel_env(env_id, mode="respawn", **overrides)
     rng = np.random.default_rng(seed)
     actions_pool = rng.uniform(-1.0, 1.0, size=(256, env.config.n_robots, 2)).astype(np.float32)
     env.reset(seed=seed)
@@ -53,9 +66,10 @@ def env_steps_per_second(env_id: str, n_steps: int, repeats: int, seed: int = 0)
     return statistics.median(rates)
 
 
-def batched_copy_steps_per_second(env_id: str, n_copies: int, n_steps: int, repeats: int, seed: int = 0) -> float:
+def batched_copy_steps_per_second(env_id: str, n_copies: int, n_steps: int, repeats: int, seed: int = 0,
+                                  **overrides) -> float:
     """Copy-steps/s of ``n_copies`` worlds stepped together (respawn mode, random actions, automatic resets)."""
-    engine = BatchedMultiCrowdNav(multicrowdnav.make_config(env_id, mode="respawn"), n_copies)
+    engine = BatchedMultiCrowdNav(multicrowdnav.make_config(env_id, mode="respawn", **overrides), n_copies)
     rng = np.random.default_rng(seed)
     actions_pool = rng.uniform(-1.0, 1.0, size=(256, engine.n_envs, 2)).astype(np.float32)
     engine.reset(seeds=list(range(seed, seed + n_copies)))
@@ -70,9 +84,10 @@ def batched_copy_steps_per_second(env_id: str, n_copies: int, n_steps: int, repe
     return statistics.median(rates)
 
 
-def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> tuple[float, float | None]:
-    """Median microseconds of one human update: ours, and RVO2's doStep for the same humans (or None)."""
-    env = multicrowdnav.parallel_env(env_id, mode="respawn")
+def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0, **overrides) -> tuple[float, float | None]:
+    """Median microseconds of one human update: ours, and RVO2's doStep for the same humans (or None; always None
+    for another scenario than the id's default)."""
+    env = multicrowdnav.parallel_env(env_id, mode="respawn", **overrides)
     env.reset(seed=seed)
     for _ in range(40):  # reach a mid-episode state where humans interact
         env.step({agent: np.zeros(2, dtype=np.float32) for agent in env.agents})
@@ -89,6 +104,8 @@ def human_update_us(env_id: str, n_calls: int, repeats: int, seed: int = 0) -> t
     try:
         import pyrvo
     except ImportError:
+        return statistics.median(ours[1:]), None
+    if overrides:
         return statistics.median(ours[1:]), None
     hc = env.config.human
     sim = pyrvo.RVOSimulator(
@@ -128,7 +145,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=3000, help="env steps per repeat")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--settings", nargs="*", default=list(SETTINGS))
+    parser.add_argument("--settings", nargs="*", default=list(SETTINGS + SCENARIO_SETTINGS),
+                        help="env ids, or <env id>:<scenario> (default: the paper's settings, then the scenarios)")
     parser.add_argument("--copies", type=int, default=16, help="worlds of the batched engine")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
@@ -137,14 +155,15 @@ def main() -> None:
     global CLOCK
     CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     rows = []
-    for env_id in args.settings:
-        rate = env_steps_per_second(env_id, args.steps, args.repeats)
-        batched = batched_copy_steps_per_second(env_id, args.copies, args.steps, args.repeats)
-        ours, rvo2 = human_update_us(env_id, max(args.steps // 3, 200), args.repeats)
+    for setting in args.settings:
+        env_id, overrides = parse_setting(setting)
+        rate = env_steps_per_second(env_id, args.steps, args.repeats, **overrides)
+        batched = batched_copy_steps_per_second(env_id, args.copies, args.steps, args.repeats, **overrides)
+        ours, rvo2 = human_update_us(env_id, max(args.steps // 3, 200), args.repeats, **overrides)
         n_robots, _ = multicrowdnav.parse_env_id(env_id)
         rows.append(
             {
-                "setting": env_id,
+                "setting": setting,
                 "env_steps_per_s": rate,
                 "agent_steps_per_s": rate * n_robots,
                 "batched_copies": args.copies,
@@ -159,13 +178,14 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     batched = f"x{args.copies} steps/s"
-    header = f"{'setting':<8} {'env steps/s':>12} {'agent steps/s':>14} {batched:>15} {'agent steps/s':>14}"
+    width = max([8, *(len(row["setting"]) for row in rows)])  # 8 as before for the plain ids
+    header = f"{'setting':<{width}} {'env steps/s':>12} {'agent steps/s':>14} {batched:>15} {'agent steps/s':>14}"
     print(f"{header} {'humans [us]':>12} {'RVO2 [us]':>10} {'ratio':>6}")
     for row in rows:
         rvo2 = "-" if row["rvo2_do_step_us"] is None else f"{row['rvo2_do_step_us']:.1f}"
         ratio = "-" if row["ratio_to_rvo2"] is None else f"{row['ratio_to_rvo2']:.2f}"
         print(
-            f"{row['setting']:<8} {row['env_steps_per_s']:>12,.0f} {row['agent_steps_per_s']:>14,.0f} "
+            f"{row['setting']:<{width}} {row['env_steps_per_s']:>12,.0f} {row['agent_steps_per_s']:>14,.0f} "
             f"{row['batched_env_steps_per_s']:>15,.0f} {row['batched_agent_steps_per_s']:>14,.0f} "
             f"{row['human_update_us']:>12.1f} {rvo2:>10} {ratio:>6}"
         )
