@@ -337,6 +337,9 @@ PRESETS = [
     ("R3H5", {"robot": UNICYCLE}),
     ("R2H4", {"robot": {**UNICYCLE, "max_rotation": 0.5}, "mode": "respawn", "max_steps": 40}),
     ("R2H6", {"robot": {**UNICYCLE, "fov_deg": 90.0}, "max_observed": 3, "finished_robot_motion": "stop"}),
+    # unicycle robots among walls: the two features together
+    ("R3H6", {"robot": UNICYCLE, "scenario": "doorway"}),
+    ("R2H4", {"robot": UNICYCLE, "scenario": "corridor", "mode": "respawn", "max_steps": 40}),
 ]
 
 
