@@ -1,9 +1,10 @@
-"""Classical robot controllers (ORCA, social force) that act from each robot's own observation only.
+"""Classical robot controllers (ORCA, social force) that act from each robot's own observation (and the map).
 
 They are drop-in replacements for a trained model wherever a :class:`~sb3_multisoc.evaluation.Controller`
 is accepted (``sb3-multisoc evaluate orca ...``, ``evaluate(ORCARobotController, "R5H20")``) and see
-exactly what a learned policy sees: the filled node slots of the observation (see
-:mod:`multicrowdnav.observation`), nothing else. Each robot plans on its own, in its own frame:
+what a learned policy sees: the filled node slots of the observation (see :mod:`multicrowdnav.observation`),
+nothing else of the other entities; in a scene with obstacles they also know its static map, as the humans do
+(below). Each robot plans on its own, in its own frame:
 
 * positions: columns ``0:2`` of the filled rows of ``nodes`` (slot 0 is the robot itself, at the origin);
 * velocities: the robot's own from ``ego[2:4]``; every other entity's from its first constant-velocity
@@ -11,10 +12,20 @@ exactly what a learned policy sees: the filled node slots of the observation (se
   predictions);
 * radii: the robot's own from ``ego[7]``; the observation carries no radius for the others, so they all get
   ``other_radius``;
-* obstacle nodes (scenes with obstacles, the ``is_obstacle`` label): static discs of radius
-  ``obstacle_radius`` (default 0: the sensed point of a wall's or pillar's surface) with zero velocity, avoided
-  like the entities. The robot senses the nearest point of every visible edge each step, so the points slide
-  along a wall as it moves and keep it away from the surface;
+* obstacles (scenes with obstacles): by default (``obstacle_map=True``) the scene's static map, as the humans
+  know it. :meth:`~_ObservationController.configure` builds it from the config with the scenario registry
+  (:func:`multicrowdnav.scenarios.make_scenario`, the scenario's walls plus ``config.obstacles``; cached per
+  config). The ORCA robot then avoids the polygons with RVO2's obstacle lines (hard constraints, the humans'
+  ``human.time_horizon_obst``), the social-force robot gets the humans' wall term (``human.sf_wall_a``,
+  ``sf_wall_b``), and the observed obstacle points are left out: the map replaces them, and they would take
+  neighbour slots from the entities. The robot's world position (``ego[0:2]``) places its scene on the map.
+  The map is prior knowledge the observation does not hold (walls out of sight included), as for the humans.
+  Without the map (``obstacle_map=False``, or before any ``configure``), the obstacle nodes (the
+  ``is_obstacle`` label) are static discs of radius ``obstacle_radius`` (default 0: the sensed point of a wall's
+  or pillar's surface) with zero velocity, avoided like the entities. The robot senses the nearest point of
+  every visible edge each step, so the points slide along a wall as it moves and keep it away from the surface.
+  In a scene without obstacles the map is empty and nothing of this runs (the actions are those of a
+  controller without the feature);
 * preferred velocity: straight to the goal (``ego[4:6]``) at ``v_pref`` (``ego[8]``), slowing down within
   the last step so as not to overshoot it (:func:`multicrowdnav.world.goal_velocity`).
 
@@ -30,19 +41,22 @@ Both classes are their own picklable factories (``evaluate(..., n_workers=4)`` p
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
+from multicrowdnav.config import HumanConfig, MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import robot_action
 from multicrowdnav.humans import orca_velocities, social_force_velocities
 from multicrowdnav.observation import ObservationLayout
+from multicrowdnav.obstacles import ObstacleMap
+from multicrowdnav.scenarios import make_scenario
 from multicrowdnav.world import goal_velocity
 
-__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "observed_scene"]
+__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "observed_scene", "scene_obstacles"]
 
 
 class ObservedScene:
@@ -83,6 +97,23 @@ class ObservedScene:
         """Number of entities in the scene, the robot included."""
         return self.position.shape[0]
 
+    def without_obstacle_points(self, origin: np.ndarray) -> ObservedScene:
+        """The scene without its obstacle rows, moved by ``origin`` (the robot's world position, to plan on the
+        world-frame obstacle map).
+
+        :param origin: (2,) added to every position [m]
+        :return: a new scene; the robot stays row 0
+        """
+        keep = ~self.is_obstacle
+        return ObservedScene(
+            position=self.position[keep] + origin,
+            velocity=self.velocity[keep],
+            is_human=self.is_human[keep],
+            goal=self.goal,
+            radius=self.radius,
+            v_pref=self.v_pref,
+        )
+
 
 def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> ObservedScene:
     """Reconstruct the robot-relative scene of one robot from its observation alone.
@@ -119,6 +150,21 @@ def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> O
     )
 
 
+@functools.lru_cache(maxsize=32)
+def scene_obstacles(config: MultiCrowdNavConfig) -> ObstacleMap | None:
+    """The static obstacles of the scenes of ``config`` (its scenario's walls, then ``config.obstacles``), as the
+    engine builds them; None in a scene without obstacles.
+
+    Cached per config (configs are frozen and hashable): building a scenario can take a fraction of a second, and
+    the same map object keeps RVO2's preprocessing of it (:func:`multicrowdnav.humans.orca.orca_obstacles`) cached.
+
+    :param config: the env's config
+    :return: the map, or None when it is empty
+    """
+    obstacles = make_scenario(config).obstacles
+    return None if obstacles.empty else obstacles
+
+
 def _check_positive(name: str, value: float) -> float:
     if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0.0 and math.isfinite(value)):
         raise ValueError(f"{name}={value!r} is not allowed; expected a finite number > 0")
@@ -136,21 +182,35 @@ class _ObservationController(ABC):
 
     :param time_step: step between observations and between current and first predicted positions [s]
     :param other_radius: radius assumed for every observed entity [m]
-    :param obstacle_radius: radius of the disc around each observed obstacle point [m]
+    :param obstacle_radius: radius of the disc around each observed obstacle point [m] (without the map)
+    :param obstacle_map: plan with the scene's static map from :meth:`configure` instead of the observed obstacle
+        points (see the module docstring)
     """
 
-    def __init__(self, time_step: float, other_radius: float, obstacle_radius: float = 0.0) -> None:
+    def __init__(
+        self, time_step: float, other_radius: float, obstacle_radius: float = 0.0, obstacle_map: bool = True
+    ) -> None:
         self.time_step = _check_positive("time_step", time_step)
         self.other_radius = _check_non_negative("other_radius", other_radius)
         self.obstacle_radius = _check_non_negative("obstacle_radius", obstacle_radius)
+        if not isinstance(obstacle_map, bool):
+            raise ValueError(f"obstacle_map={obstacle_map!r} is not allowed; expected True or False")
+        self.obstacle_map = obstacle_map
         #: the env's robot config (from :meth:`configure`); None acts with holonomic velocities
         self.robot: RobotConfig | None = None
+        #: the scene's static obstacles in the world frame (from :meth:`configure`, with ``obstacle_map``); None:
+        #: none, or plan with the observed obstacle points
+        self.obstacles: ObstacleMap | None = None
+        #: the env's human config (from :meth:`configure`): the obstacle settings the robot shares with the humans
+        self.human: HumanConfig | None = None
 
     def configure(self, config: MultiCrowdNavConfig) -> None:
-        """Take the env's time step, which spaces the observation's predictions, and the robots' kinematics
-        (called by the evaluation)."""
+        """Take the env's time step, which spaces the observation's predictions, the robots' kinematics, and the
+        scene's static obstacles with the humans' settings for them (called by the evaluation)."""
         self.time_step = _check_positive("time_step", config.time_step)
         self.robot = config.robot
+        self.human = config.human
+        self.obstacles = scene_obstacles(config) if self.obstacle_map else None
 
     def reset(self, agents: Sequence[str]) -> None:  # noqa: B027 - the Controller protocol's hook
         """Stateless: nothing to reset."""
@@ -172,6 +232,9 @@ class _ObservationController(ABC):
         :return: (2,) float32 velocity [m/s]
         """
         scene = observed_scene(observation, self.time_step)
+        if self.obstacles is not None:  # plan in the map's (world) frame, the map replacing the obstacle points
+            origin = np.asarray(observation["ego"], dtype=np.float64)[ObservationLayout.EGO_POSITION]
+            scene = scene.without_obstacle_points(origin)
         n = scene.n
         preferred = np.zeros((n, 2))
         preferred[0] = goal_velocity(scene.goal[None], np.array([scene.v_pref]), self.time_step)[0]
@@ -184,6 +247,12 @@ class _ObservationController(ABC):
 
     #: added to every radius [m] (a safety margin)
     radius_margin: float = 0.0
+
+    def _shared(self, name: str, value: float | None) -> float:
+        """An obstacle setting: ``value``, else the humans' field ``name`` (default config before ``configure``)."""
+        if value is not None:
+            return value
+        return float(getattr(HumanConfig() if self.human is None else self.human, name))
 
     @abstractmethod
     def _plan(
@@ -216,9 +285,12 @@ class ORCARobotController(_ObservationController):
     Responsibility: ORCA is reciprocal, so by default (``responsibility=0.5``, RVO2) the robot takes half of the
     avoidance of every neighbour. Humans ignore robots by default, so a robot sharing half the effort with a
     human that does not reciprocate avoids it less than it should (it re-plans every step, which recovers
-    part of it); ``responsibility=1`` (the built-in ``orca-full``) takes all of it. Obstacle points are
-    neighbours like the entities (static agents, under the same responsibility and neighbour limit), the
-    observation holding no polygon for RVO2's obstacle lines.
+    part of it); ``responsibility=1`` (the built-in ``orca-full``) takes all of it.
+
+    Obstacles: with the scene's map (``obstacle_map``, the default) the robot avoids its edges as the ORCA humans
+    do, with RVO2's obstacle lines (full responsibility, hard in the fallback LP) within ``time_horizon_obst *
+    v_pref + radius``, and ignores the observed obstacle points. Without the map the obstacle points are
+    neighbours like the entities (static agents, under the same responsibility and neighbour limit).
 
     :param time_step: step of the env and of the first prediction [s] (the env's ``time_step``)
     :param other_radius: radius assumed for every observed entity [m]
@@ -227,7 +299,11 @@ class ORCARobotController(_ObservationController):
     :param time_horizon: ORCA time horizon [s]
     :param safety_space: margin added to every radius [m]
     :param responsibility: share of the avoidance of each neighbour the robot takes, in (0, 1]
-    :param obstacle_radius: radius of the disc around each observed obstacle point [m]
+    :param obstacle_radius: radius of the disc around each observed obstacle point [m] (without the map)
+    :param obstacle_map: avoid the scene's static map (from ``configure``) with RVO2's obstacle lines instead of
+        the observed obstacle points
+    :param time_horizon_obst: ORCA time horizon for the map's obstacles [s]; None: the humans'
+        (``config.human.time_horizon_obst``, 5 s by default)
     """
 
     def __init__(
@@ -240,8 +316,13 @@ class ORCARobotController(_ObservationController):
         safety_space: float = 0.1,
         responsibility: float = 0.5,
         obstacle_radius: float = 0.0,
+        obstacle_map: bool = True,
+        time_horizon_obst: float | None = None,
     ) -> None:
-        super().__init__(time_step, other_radius, obstacle_radius)
+        super().__init__(time_step, other_radius, obstacle_radius, obstacle_map)
+        self.time_horizon_obst = None if time_horizon_obst is None else _check_positive(
+            "time_horizon_obst", time_horizon_obst
+        )
         self.neighbor_dist = _check_non_negative("neighbor_dist", neighbor_dist)
         if isinstance(max_neighbors, bool) or not isinstance(max_neighbors, int) or max_neighbors < 0:
             raise ValueError(f"max_neighbors={max_neighbors!r} is not allowed; expected an integer >= 0")
@@ -280,6 +361,8 @@ class ORCARobotController(_ObservationController):
             self.time_horizon,
             self.time_step,
             responsibility=self.responsibility,
+            obstacles=self.obstacles,
+            time_horizon_obst=self._shared("time_horizon_obst", self.time_horizon_obst),
         )
 
 
@@ -288,14 +371,20 @@ class SocialForceRobotController(_ObservationController):
 
     ``v <- clip(v + dt (KI (v_goal - v) + sum_k A exp((r + r_k - d_k) / B) n_k), v_pref)`` with the robot's
     current velocity ``v`` from ``ego``'s velocity (``multicrowdnav.humans.social_force_velocities``, the model
-    the humans use). ``v_goal`` is the preferred velocity of the module docstring.
+    the humans use). ``v_goal`` is the preferred velocity of the module docstring. With the scene's map
+    (``obstacle_map``, the default) every obstacle adds the humans' wall term ``A_w exp((r - d_w) / B_w)`` from
+    its nearest point, and the observed obstacle points are left out; without it they repel as entities do.
 
     :param time_step: integration step, the env's ``time_step`` [s]
     :param other_radius: radius assumed for every observed entity [m]
     :param a: repulsion strength A [m/s^2]
     :param b: repulsion range B [m]
     :param ki: goal attraction gain KI [1/s]
-    :param obstacle_radius: radius of the disc around each observed obstacle point [m]
+    :param obstacle_radius: radius of the disc around each observed obstacle point [m] (without the map)
+    :param obstacle_map: take the wall term of the scene's static map (from ``configure``) instead of the observed
+        obstacle points
+    :param wall_a: obstacle repulsion strength A_w [m/s^2]; None: the humans' (``config.human.sf_wall_a``)
+    :param wall_b: obstacle repulsion range B_w [m]; None: the humans' (``config.human.sf_wall_b``)
     """
 
     def __init__(
@@ -306,11 +395,16 @@ class SocialForceRobotController(_ObservationController):
         b: float = 1.0,
         ki: float = 1.0,
         obstacle_radius: float = 0.0,
+        obstacle_map: bool = True,
+        wall_a: float | None = None,
+        wall_b: float | None = None,
     ) -> None:
-        super().__init__(time_step, other_radius, obstacle_radius)
+        super().__init__(time_step, other_radius, obstacle_radius, obstacle_map)
         self.a = _check_non_negative("a", a)
         self.b = _check_positive("b", b)
         self.ki = _check_non_negative("ki", ki)
+        self.wall_a = None if wall_a is None else _check_non_negative("wall_a", wall_a)
+        self.wall_b = None if wall_b is None else _check_positive("wall_b", wall_b)
 
     def _plan(
         self,
@@ -333,4 +427,7 @@ class SocialForceRobotController(_ObservationController):
             b=self.b,
             ki=self.ki,
             time_step=self.time_step,
+            obstacles=self.obstacles,
+            wall_a=self._shared("sf_wall_a", self.wall_a),
+            wall_b=self._shared("sf_wall_b", self.wall_b),
         )

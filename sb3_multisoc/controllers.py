@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,7 @@ import numpy as np
 
 from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import goal_seeking_action
+from multicrowdnav.observation import ObservationLayout
 
 from .classical import ORCARobotController, SocialForceRobotController
 
@@ -26,8 +28,55 @@ def normalization_path(model_path: str | Path) -> Path:
     return own if own.is_file() else path.parent / "vecnormalize.pkl"
 
 
+def drop_obstacle_nodes(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A batch of observations of a scene with obstacles in the layout of a scene without: the obstacle nodes and
+    the ``is_obstacle`` column are dropped, and every robot's remaining slots are packed to the front, nearest first
+    as they were, with ``node_mask`` and ``visibility`` following them (padding zero).
+
+    Entities that the obstacle points pushed out of the slots stay out: the result holds what the robot observed,
+    without its walls. A batch without obstacle columns is returned as it is.
+
+    :param batch: observations stacked on a leading robot axis (``nodes`` (m, N, 2 (K + 1) + 3), ...)
+    :return: the same keys, ``nodes`` (m, N, 2 (K + 1) + 2)
+    """
+    nodes = np.asarray(batch["nodes"])
+    layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2])
+    if not layout.has_obstacles:
+        return dict(batch)
+    keep = (np.asarray(batch["node_mask"]) > 0.5) & (nodes[:, :, layout.label_obstacle] < 0.5)
+    order = np.argsort(~keep, axis=1, kind="stable")  # kept slots first, in their order (nearest first)
+    filled = np.arange(nodes.shape[1])[None, :] < keep.sum(axis=1)[:, None]
+    packed = np.take_along_axis(np.delete(nodes, layout.label_obstacle, axis=2), order[:, :, None], axis=1)
+    visibility = np.take_along_axis(np.asarray(batch["visibility"]), order[:, :, None], axis=1)  # rows, then columns
+    visibility = np.take_along_axis(visibility, order[:, None, :], axis=2)
+    out = dict(batch)
+    out["nodes"] = np.where(filled[:, :, None], packed, 0.0).astype(nodes.dtype)
+    out["node_mask"] = filled.astype(np.asarray(batch["node_mask"]).dtype)
+    out["visibility"] = np.where(filled[:, :, None] & filled[:, None, :], visibility, 0.0).astype(visibility.dtype)
+    return out
+
+
+def add_obstacle_label(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A batch of observations of a scene without obstacles in the layout of a scene with obstacles: an all-zero
+    ``is_obstacle`` column after the two labels (no node is an obstacle point). A batch with it is returned as it is.
+
+    :param batch: observations stacked on a leading robot axis (``nodes`` (m, N, 2 (K + 1) + 2), ...)
+    :return: the same keys, ``nodes`` (m, N, 2 (K + 1) + 3)
+    """
+    nodes = np.asarray(batch["nodes"])
+    if ObservationLayout.from_width(nodes.shape[1], nodes.shape[2]).has_obstacles:
+        return dict(batch)
+    return {**batch, "nodes": np.concatenate([nodes, np.zeros(nodes.shape[:2] + (1,), nodes.dtype)], axis=2)}
+
+
 class ModelController:
     """Deterministic actions of a trained SB3 model (recurrent or not), one hidden state per robot.
+
+    Observations are put in the layout of the model's observation space when the two differ only in the obstacle
+    label: a model trained without obstacles gets the observations of a scene with obstacles without the obstacle
+    nodes (:func:`drop_obstacle_nodes`: it runs, but is blind to the walls, and a ``UserWarning`` says so once),
+    and a model trained with obstacles gets those of a scene without them with an all-zero ``is_obstacle`` column
+    (:func:`add_obstacle_label`). A model trained with obstacles takes a scene's obstacles as they are.
 
     :param model: a loaded SB3 / sb3-contrib model
     :param deterministic: use the mean action (the paper's test protocol)
@@ -42,6 +91,12 @@ class ModelController:
         self._started: dict[str, bool] = {}
         self._index: dict[str, int] = {}
         self.recurrent = hasattr(model.policy, "lstm_hidden_state_shape")
+        space = getattr(model, "observation_space", None)
+        #: whether the model's observations have the obstacle label (None: unknown, observations go as they are)
+        self.model_obstacles: bool | None = None
+        if space is not None:
+            self.model_obstacles = ObservationLayout.from_space(space).has_obstacles
+        self._warned = False
 
     @classmethod
     def from_path(cls, path: str | Path, deterministic: bool = True, device: str = "cpu") -> ModelController:
@@ -70,6 +125,7 @@ class ModelController:
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
         agents = list(observations)
         batch = {key: np.stack([observations[a][key] for a in agents]) for key in observations[agents[0]]}
+        batch = self._adapt(batch)
         if self.normalizer is not None:
             batch = self.normalizer.normalize_obs(batch)
         rows = [self._index[a] for a in agents]
@@ -86,6 +142,26 @@ class ModelController:
         for a in agents:
             self._started[a] = False
         return {a: np.asarray(actions[i], dtype=np.float32) for i, a in enumerate(agents)}
+
+    def _adapt(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The batch in the model's layout (see the class docstring)."""
+        if self.model_obstacles is None:
+            return batch
+        nodes = batch["nodes"]
+        with_obstacles = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2]).has_obstacles
+        if with_obstacles == self.model_obstacles:
+            return batch
+        if self.model_obstacles:
+            return add_obstacle_label(batch)
+        if not self._warned:
+            self._warned = True
+            warnings.warn(
+                "the model was trained without obstacles and does not see them: its observations of this scene "
+                "with obstacles are given without the obstacle nodes (it is blind to the walls)",
+                UserWarning,
+                stacklevel=3,
+            )
+        return drop_obstacle_nodes(batch)
 
 
 class GoalSeekingController:
