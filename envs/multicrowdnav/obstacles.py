@@ -311,6 +311,25 @@ def _left_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     return (a[..., 0] - c[..., 0]) * (b[..., 1] - a[..., 1]) - (a[..., 1] - c[..., 1]) * (b[..., 0] - a[..., 0])
 
 
+#: the map of a scene without obstacles, for callers given None (shared: never modify it)
+NO_OBSTACLES = ObstacleMap()
+
+
+def check_obstacle_map(obstacles: ObstacleMap | None) -> ObstacleMap:
+    """The ``obstacles`` argument of a public function, checked: the map itself, or :data:`NO_OBSTACLES` for None
+    (the kernels take the arrays of either; an empty map's obstacle loops run zero times).
+
+    :param obstacles: static obstacles, or None
+    :return: a map, empty for None
+    :raises ValueError: when ``obstacles`` is neither an :class:`ObstacleMap` nor None
+    """
+    if obstacles is None:
+        return NO_OBSTACLES
+    if not isinstance(obstacles, ObstacleMap):
+        raise ValueError(f"obstacles={obstacles!r} is not allowed; expected an ObstacleMap or None")
+    return obstacles
+
+
 # ------------------------------------------------------------------------------------------------ kernels
 @numba.njit(cache=True, inline="always")
 def closest_on_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> tuple[float, float]:

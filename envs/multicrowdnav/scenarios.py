@@ -1101,8 +1101,29 @@ def _walls_around(length: float, width: float, thickness: float) -> tuple[Obstac
     )
 
 
+class _EndToEnd(ZoneScenario):
+    """A :class:`ZoneScenario` along x with a zone at either end, ``geometry.zone_depth`` deep: every route runs from
+    one end to the other, and a human at its goal heads back to the other end.
+
+    :param config: environment configuration
+    """
+
+    robot_routes = human_routes = (("west", "east"), ("east", "west"))
+
+    def _end_zones(self, x: float, y: float, grow: float) -> dict[str, Zone]:
+        """The end zones of the place ``[-x, x] x [-y, y]`` [m], growing inwards by up to ``grow`` [m]."""
+        d = self.config.geometry.zone_depth
+        return {
+            "west": Zone((-x, -y), (-x + d, y), (1.0, 0.0), grow),
+            "east": Zone((x - d, -y), (x, y), (-1.0, 0.0), grow),
+        }
+
+    def next_zones(self, zone: str) -> tuple[str, ...]:
+        return ("east",) if zone == "west" else ("west",)
+
+
 @register_scenario("corridor")
-class Corridor(ZoneScenario):
+class Corridor(_EndToEnd):
     """Two groups crossing in a hallway: a closed corridor along x, ``geometry.corridor_length`` by
     ``geometry.corridor_width`` inside its walls, centred on the origin.
 
@@ -1112,20 +1133,12 @@ class Corridor(ZoneScenario):
     :param config: environment configuration
     """
 
-    robot_routes = human_routes = (("west", "east"), ("east", "west"))
     place_name = "corridor"
 
     def zones(self) -> dict[str, Zone]:
         g = self.config.geometry
-        x, y, d = 0.5 * g.corridor_length, 0.5 * g.corridor_width, g.zone_depth
-        grow = g.corridor_length - d  # a crowded end may fill the whole corridor
-        return {
-            "west": Zone((-x, -y), (-x + d, y), (1.0, 0.0), grow),
-            "east": Zone((x - d, -y), (x, y), (-1.0, 0.0), grow),
-        }
-
-    def next_zones(self, zone: str) -> tuple[str, ...]:
-        return ("east",) if zone == "west" else ("west",)
+        # a crowded end may fill the whole corridor
+        return self._end_zones(0.5 * g.corridor_length, 0.5 * g.corridor_width, g.corridor_length - g.zone_depth)
 
     def build_obstacles(self) -> tuple[Obstacle, ...]:
         g = self.config.geometry
@@ -1146,7 +1159,7 @@ class Corridor(ZoneScenario):
 
 
 @register_scenario("doorway")
-class Doorway(ZoneScenario):
+class Doorway(_EndToEnd):
     """A wall with one door, traffic both ways: a closed room of ``geometry.room_length`` (along x) by
     ``geometry.room_width`` inside its walls, centred on the origin and cut in two halves by a wall across x = 0
     with a door of ``geometry.door_width`` in its middle.
@@ -1158,20 +1171,12 @@ class Doorway(ZoneScenario):
     :param config: environment configuration
     """
 
-    robot_routes = human_routes = (("west", "east"), ("east", "west"))
     place_name = "room"
 
     def zones(self) -> dict[str, Zone]:
         g = self.config.geometry
-        x, y, d = 0.5 * g.room_length, 0.5 * g.room_width, g.zone_depth
-        grow = x - 0.5 * g.wall_thickness - d  # up to the middle wall
-        return {
-            "west": Zone((-x, -y), (-x + d, y), (1.0, 0.0), grow),
-            "east": Zone((x - d, -y), (x, y), (-1.0, 0.0), grow),
-        }
-
-    def next_zones(self, zone: str) -> tuple[str, ...]:
-        return ("east",) if zone == "west" else ("west",)
+        x = 0.5 * g.room_length
+        return self._end_zones(x, 0.5 * g.room_width, x - 0.5 * g.wall_thickness - g.zone_depth)  # to the middle wall
 
     def build_obstacles(self) -> tuple[Obstacle, ...]:
         g = self.config.geometry

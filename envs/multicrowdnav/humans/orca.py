@@ -80,7 +80,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..obstacles import ObstacleMap
+from ..obstacles import ObstacleMap, check_obstacle_map
 
 __all__ = ["OrcaObstacles", "circle_polygon", "orca_obstacles", "orca_velocities"]
 
@@ -1182,14 +1182,13 @@ def orca_velocities(
         raise ValueError(f"time_step={time_step!r} is not allowed; expected a number > 0")
     if not 0.0 < responsibility <= 1.0:
         raise ValueError(f"responsibility={responsibility!r} is not allowed; expected a number in (0, 1]")
-    if obstacles is not None and not isinstance(obstacles, ObstacleMap):
-        raise ValueError(f"obstacles={obstacles!r} is not allowed; expected an ObstacleMap or None")
+    obstacles = check_obstacle_map(obstacles)
     if isinstance(time_horizon_obst, bool) or not isinstance(time_horizon_obst, (int, float, np.number)) or not (
         0.0 < time_horizon_obst < math.inf
     ):
         raise ValueError(f"time_horizon_obst={time_horizon_obst!r} is not allowed; expected a finite number > 0")
 
-    if obstacles is not None and not obstacles.empty:
+    if not obstacles.empty:
         return _orca_kernel_obstacles(
             position,
             velocity,

@@ -18,7 +18,7 @@ from ..config import HumanConfig
 from ..registry import HUMAN_POLICY_CLASSES, register_human_policy
 from ..world import World, WorldBatch
 from .orca import _orca_kernel, _orca_kernel_obstacles, orca_obstacles
-from .social_force import _social_force, _social_force_obstacles
+from .social_force import _social_force
 
 #: extra radius CrowdNav adds on top of the safety space when it feeds humans to RVO2 [m]
 ORCA_RADIUS_EPSILON = 0.01
@@ -129,29 +129,6 @@ def _social_force_batch(
     ki: float,
     time_step: float,
     out: np.ndarray,
-) -> None:
-    """The social force kernel on each copy (arrays with a leading copy axis)."""
-    for c in range(position.shape[0]):
-        _social_force(
-            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
-            a, b, ki, time_step, out[c],
-        )
-
-
-@numba.njit(cache=True)
-def _social_force_batch_obstacles(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    a: float,
-    b: float,
-    ki: float,
-    time_step: float,
-    out: np.ndarray,
     wall_a: float,
     wall_b: float,
     vertex: np.ndarray,
@@ -160,9 +137,10 @@ def _social_force_batch_obstacles(
     circle_center: np.ndarray,
     circle_radius: np.ndarray,
 ) -> None:
-    """:func:`_social_force_batch` with the obstacles' push (the obstacles are shared by the copies)."""
+    """The social force kernel on each copy (arrays with a leading copy axis), with the obstacles' push (the
+    arrays of ``ObstacleMap.kernel_arrays()``, shared; empty without obstacles)."""
     for c in range(position.shape[0]):
-        _social_force_obstacles(
+        _social_force(
             position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
             a, b, ki, time_step, out[c], wall_a, wall_b, vertex, next_vertex, polygon_start, circle_center,
             circle_radius,
@@ -247,13 +225,7 @@ class SocialForcePolicy(HumanPolicy):
         dist = np.sqrt(np.einsum("cij,cij->ci", delta, delta))
         pref = delta * (batch.v_pref / np.maximum(dist, 1e-12))[..., None]
         out = np.empty_like(batch.velocity)
-        if batch.obstacles.empty:
-            _social_force_batch(
-                batch.position, batch.velocity, pref, batch.radius, batch.v_pref, candidate, update,
-                float(cfg.sf_a), float(cfg.sf_b), float(cfg.sf_ki), float(batch.time_step), out,
-            )
-            return out
-        _social_force_batch_obstacles(
+        _social_force_batch(
             batch.position, batch.velocity, pref, batch.radius, batch.v_pref, candidate, update,
             float(cfg.sf_a), float(cfg.sf_b), float(cfg.sf_ki), float(batch.time_step), out,
             float(cfg.sf_wall_a), float(cfg.sf_wall_b), *batch.obstacles.kernel_arrays(),

@@ -15,7 +15,7 @@ import math
 import numba
 import numpy as np
 
-from ..obstacles import ObstacleMap, closest_on_segment, inside_polygon
+from ..obstacles import ObstacleMap, check_obstacle_map, closest_on_segment, inside_polygon
 
 #: exponents are capped here so that deep overlaps with a small B stay finite
 _MAX_EXPONENT = 50.0
@@ -96,9 +96,19 @@ def _social_force(
     ki: float,
     time_step: float,
     out: np.ndarray,
+    wall_a: float,
+    wall_b: float,
+    vertex: np.ndarray,
+    next_vertex: np.ndarray,
+    polygon_start: np.ndarray,
+    circle_center: np.ndarray,
+    circle_radius: np.ndarray,
 ) -> None:
-    """Social force without obstacles (see :func:`social_force_velocities`), into ``out``."""
+    """Core of :func:`social_force_velocities` (same parameters, the obstacles as the arrays of
+    ``ObstacleMap.kernel_arrays()``), into ``out``."""
     n = position.shape[0]
+    # no wall term at all without obstacles: adding a zero push could flip the sign of a zero velocity
+    has_walls = polygon_start.shape[0] > 1 or circle_radius.shape[0] > 0
     for i in range(n):
         if not update[i]:
             out[i, 0] = velocity[i, 0]
@@ -115,69 +125,16 @@ def _social_force(
             if dist == 0.0:
                 # coincident centres have no repulsion direction; skip rather than produce NaN
                 continue
-            # the exponent is capped so that deep overlaps with a small B stay finite
-            magnitude = a * math.exp(min((radius[i] + radius[j] - dist) / b, 50.0))
-            fx += magnitude * dx / dist
-            fy += magnitude * dy / dist
-        vx = velocity[i, 0] + fx * time_step
-        vy = velocity[i, 1] + fy * time_step
-        speed = math.hypot(vx, vy)
-        if speed > max_speed[i]:
-            vx *= max_speed[i] / speed
-            vy *= max_speed[i] / speed
-        out[i, 0] = vx
-        out[i, 1] = vy
-
-
-@numba.njit(cache=True)
-def _social_force_obstacles(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    a: float,
-    b: float,
-    ki: float,
-    time_step: float,
-    out: np.ndarray,
-    wall_a: float,
-    wall_b: float,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
-) -> None:
-    """:func:`_social_force` plus the obstacles' push (the arrays of ``ObstacleMap.kernel_arrays()``).
-
-    Kept apart from :func:`_social_force` so that the kernel without obstacles stays exactly as it was.
-    """
-    n = position.shape[0]
-    for i in range(n):
-        if not update[i]:
-            out[i, 0] = velocity[i, 0]
-            out[i, 1] = velocity[i, 1]
-            continue
-        fx = ki * (pref_velocity[i, 0] - velocity[i, 0])
-        fy = ki * (pref_velocity[i, 1] - velocity[i, 1])
-        for j in range(n):
-            if j == i or not candidate[i, j]:
-                continue
-            dx = position[i, 0] - position[j, 0]
-            dy = position[i, 1] - position[j, 1]
-            dist = math.sqrt(dx * dx + dy * dy)
-            if dist == 0.0:
-                continue
             magnitude = a * math.exp(min((radius[i] + radius[j] - dist) / b, _MAX_EXPONENT))
             fx += magnitude * dx / dist
             fy += magnitude * dy / dist
-        wx, wy = _wall_force(position[i, 0], position[i, 1], radius[i], wall_a, wall_b, vertex, next_vertex,
-                             polygon_start, circle_center, circle_radius)
-        vx = velocity[i, 0] + (fx + wx) * time_step
-        vy = velocity[i, 1] + (fy + wy) * time_step
+        if has_walls:
+            wx, wy = _wall_force(position[i, 0], position[i, 1], radius[i], wall_a, wall_b, vertex, next_vertex,
+                                 polygon_start, circle_center, circle_radius)
+            fx += wx
+            fy += wy
+        vx = velocity[i, 0] + fx * time_step
+        vy = velocity[i, 1] + fy * time_step
         speed = math.hypot(vx, vy)
         if speed > max_speed[i]:
             vx *= max_speed[i] / speed
@@ -221,22 +178,14 @@ def social_force_velocities(
     :param wall_b: obstacle repulsion range B_w [m], > 0
     :return: (n, 2) new velocities [m/s]
     """
-    if obstacles is not None and not isinstance(obstacles, ObstacleMap):
-        raise ValueError(f"obstacles={obstacles!r} is not allowed; expected an ObstacleMap or None")
+    obstacles = check_obstacle_map(obstacles)
     if not 0.0 <= wall_a < math.inf:
         raise ValueError(f"wall_a={wall_a!r} is not allowed; expected a finite number >= 0")
     if not 0.0 < wall_b < math.inf:
         raise ValueError(f"wall_b={wall_b!r} is not allowed; expected a finite number > 0")
     out = np.empty_like(velocity)
-    if obstacles is None or obstacles.empty:
-        _social_force(
-            position, velocity, pref_velocity, radius, max_speed, candidate, update,
-            float(a), float(b), float(ki), float(time_step), out,
-        )
-    else:
-        _social_force_obstacles(
-            position, velocity, pref_velocity, radius, max_speed, candidate, update,
-            float(a), float(b), float(ki), float(time_step), out, float(wall_a), float(wall_b),
-            *obstacles.kernel_arrays(),
-        )
+    _social_force(
+        position, velocity, pref_velocity, radius, max_speed, candidate, update, float(a), float(b), float(ki),
+        float(time_step), out, float(wall_a), float(wall_b), *obstacles.kernel_arrays(),
+    )
     return out
