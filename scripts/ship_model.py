@@ -165,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, dict[str, dict[str, float]]] = {}
     for test in tests:
         overrides = {"human": {"policy": args.human_policy}}
-        for label, seed in (("paper", args.seed), ("unseen", args.unseen_seed)):
+        # the checkpoint selection saw only training-env episodes: elsewhere seed 1000's are unseen already
+        labels = (("paper", args.seed), ("unseen", args.unseen_seed)) if test == env_id else (("paper", args.seed),)
+        for label, seed in labels:
             for controller in (args.name, "orca-full"):
                 result = evaluate(make_controller_factory(controller), test, n_episodes=args.episodes, seed=seed,
                                   n_workers=args.n_workers, **overrides)
@@ -173,10 +175,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{controller} {test} seed {seed}: success {result.metrics['success_rate']:.3f}", flush=True)
     atomic_write_text(folder / "metrics.json", json.dumps(results, indent=1) + "\n")
 
-    paper_main = paper_metrics(trained_on=env_id, test=env_id) or {}
+    paper_model = "AttnGraph" if type(model.policy).__name__ == "AttnGraphPolicy" else "MultiSoc"
+    paper_main = paper_metrics(trained_on=env_id, test=env_id, model=paper_model) or {}
     references = {"orca-full (seed 1000)": results[f"{tests[0]}/paper"]["orca-full"]["success_rate"]}
     if paper_main:
-        references["paper MultiSoc"] = paper_main["success_rate"]
+        references[f"paper {paper_model}"] = paper_main["success_rate"]
     if (folder / "evaluations.csv").is_file():
         learning_curve(folder / "evaluations.csv", folder / "learning_curve.png",
                        f"{args.name}: periodic evaluations on {env_id} (seeds 1000+)",
@@ -222,8 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Paper protocol: {args.episodes} episodes, seed {args.seed} (episode `k` uses seed `{args.seed} + k`), "
         "episode mode, deterministic actions, at most 150 steps. `orca-full` is the built-in ORCA robot taking all "
-        f"of the avoidance, on the same episodes. \"unseen\" repeats it with seed {args.unseen_seed}: the "
-        "best-checkpoint selection saw episodes 1000-1099, which the paper's seed-1000 set contains.",
+        f"of the avoidance, on the same episodes. \"unseen\" repeats it with seed {args.unseen_seed} on {env_id}: "
+        f"the best-checkpoint selection saw {env_id} episodes 1000-1099, which the paper's seed-1000 set contains.",
         "",
         "| Model | Test | " + " | ".join(title for _, title, _ in COLUMNS) + " |",
         "|---|---|" + "---|" * len(COLUMNS),
@@ -231,11 +234,11 @@ def main(argv: list[str] | None = None) -> int:
     for test in tests:
         for label in ("paper", "unseen"):
             seed = args.seed if label == "paper" else args.unseen_seed
-            for controller, metrics in results[f"{test}/{label}"].items():
+            for controller, metrics in results.get(f"{test}/{label}", {}).items():
                 lines.append(_row(f"{controller} (seed {seed})", test, metrics))
-        paper = paper_metrics(trained_on=env_id, test=test)
+        paper = paper_metrics(trained_on=env_id, test=test, model=paper_model)
         if paper is not None:
-            lines.append(_row("paper: MultiSoc", test, paper))
+            lines.append(_row(f"paper: {paper_model}", test, paper))
     lines += ["", "## Learning curve", "", "![learning curve](learning_curve.png)", ""]
     if args.notes:
         lines += [args.notes.strip(), ""]
