@@ -195,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         f"# {args.name}",
         "",
         f"{type(model.policy).__name__} ({n_params:,} parameters, `{model.policy.architecture}` sizes) trained "
-        f"with RecurrentPPO on {env_id} ({args.human_policy.upper()} humans that ignore the robots).",
+        f"with RecurrentPPO on {env_id} ("
+        + (f"{args.human_policy.upper()} humans that ignore the robots)." if n_humans else "robots only, no humans)."),
         "",
     ]
     if args.status:
