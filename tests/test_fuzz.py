@@ -27,6 +27,7 @@ from multicrowdnav import HUMAN_POLICIES, MultiCrowdNavEnv, make_config
 from multicrowdnav.config import (
     CHECK_KINDS,
     FINISHED_ROBOT_MOTIONS,
+    KINEMATICS,
     MODES,
     Check,
     GeometryConfig,
@@ -371,6 +372,9 @@ def valid_env_overrides(draw) -> dict[str, Any]:
         "sf_ki": draw(_real(0.0, 1e3, True, True)),
         "goal_tolerance": draw(st.none() | _real(0.0, 10.0, False, True)),
         "goal_noise": draw(_real(0.0, 10.0, True, True)),
+        "time_horizon_obst": draw(_real(0.0, 1e3, False, True)),
+        "sf_wall_a": draw(_real(0.0, 1e3, True, True)),
+        "sf_wall_b": draw(_real(0.01, 1e3, True, True)),
     }
     return {
         "n_robots": n_robots,
@@ -392,6 +396,8 @@ def valid_env_overrides(draw) -> dict[str, Any]:
             "v_pref": draw(_real(0.0, 10.0, False, True)),
             "fov_deg": draw(_real(0.0, 360.0, False, True)),
             "sensor_range": draw(_real(0.0, 1e3, True, True)),
+            "kinematics": draw(st.sampled_from(KINEMATICS)),
+            "max_rotation": draw(_real(0.0, math.pi, False, True)),
         },
         "human": human,
         "reward": {
