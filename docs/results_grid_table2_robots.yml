@@ -12,15 +12,16 @@ description: |
 
   * `MultiSoc (ours, R3H0)` is the shipped `multisoc_r3h0` (compact MultiSoc trained on R3H0 with the zoo entry
     `R3H0-cpu`; its card gives the command, budget and curve).
-  * The paper's second model of the block, trained on R10H0, is quoted; ours is not trained yet
-    (docs/RESULTS.md, "Still missing").
+  * `MultiSoc (ours, R10H0)` is the shipped `multisoc_r10h0` (the same recipe with 10 robots, `R10H0-cpu`).
 episodes: 1000
 seed: 1000
 max_steps: 150
 models:
   MultiSoc (ours, R3H0): multisoc_r3h0
+  MultiSoc (ours, R10H0): multisoc_r10h0
 trained_on:
   MultiSoc (ours, R3H0): R3H0
+  MultiSoc (ours, R10H0): R10H0
   "paper: MultiSoc (R3H0)": R3H0
   "paper: MultiSoc (R10H0)": R10H0
 conditions:

@@ -66,7 +66,7 @@ def test_shipped_models_resolve_by_name() -> None:
     from sb3_multisoc.controllers import make_controller_factory, shipped_models
 
     shipped = shipped_models()
-    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0"} <= set(shipped)
+    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
@@ -117,14 +117,15 @@ def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
 
 
-def test_multisoc_r3h0_navigates_among_robots() -> None:
-    """The shipped robots-only model on 50 R3H0 episodes that no checkpoint selection saw (its card has the
-    1000-episode figures: 98.0% success at R3H0, 85.2% at R10H0, 62.8% at R20H0)."""
+@pytest.mark.parametrize("name", ["multisoc_r3h0", "multisoc_r10h0"])
+def test_robot_only_models_navigate_among_robots(name: str) -> None:
+    """The shipped robots-only models on 50 R3H0 episodes that no checkpoint selection saw (their cards have the
+    1000-episode figures: multisoc_r3h0 98.0%, multisoc_r10h0 98.7% success at R3H0)."""
     from sb3_multisoc.controllers import make_controller_factory
 
-    controller = make_controller_factory("multisoc_r3h0")()
+    controller = make_controller_factory(name)()
     assert controller.normalizer is not None and isinstance(controller.model.policy, MultiSocPolicy)
-    ours = evaluate(make_controller_factory("multisoc_r3h0"), "R3H0", n_episodes=50, seed=5000).metrics
+    ours = evaluate(make_controller_factory(name), "R3H0", n_episodes=50, seed=5000).metrics
     straight = evaluate(GoalSeekingController, "R3H0", n_episodes=50, seed=5000).metrics
     assert ours["success_rate"] >= 0.9, ours
     assert ours["collision_rate"] < straight["collision_rate"], (ours, straight)
