@@ -1,0 +1,15 @@
+algo: recurrent_ppo
+config_file: null
+env: R1H20-attngraph-cpu
+env_id: R1H20
+eval_episodes: 100
+eval_freq: 250000
+n_timesteps: 20000000
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 500000
+seed: 1
+tensorboard: false
+trained_agent: null
+update_workers: 0
