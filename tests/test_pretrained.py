@@ -20,6 +20,7 @@ SHIPPED = {
     "attngraph_r3h5": (PRETRAINED / "attngraph_r3h5" / "attngraph_r3h5.zip", AttnGraphPolicy),
     "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
     "multisoc_r5h20": (PRETRAINED / "multisoc_r5h20" / "multisoc_r5h20.zip", MultiSocPolicy),
+    "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
 }
 
 
@@ -66,7 +67,8 @@ def test_shipped_models_resolve_by_name() -> None:
     from sb3_multisoc.controllers import make_controller_factory, shipped_models
 
     shipped = shipped_models()
-    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0"} <= set(shipped)
+    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0",
+            "attngraph_r1h20"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
