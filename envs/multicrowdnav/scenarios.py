@@ -922,17 +922,18 @@ class ZoneScenario(CircleCrossing):
         }
         super().__init__(config)
 
+    @abstractmethod
     def zones(self) -> dict[str, Zone]:
         """The zones, by name."""
-        raise NotImplementedError
 
+    @abstractmethod
     def next_zones(self, zone: str) -> tuple[str, ...]:
         """The zones a human arriving at a goal in ``zone`` heads to next (one drawn uniformly)."""
-        raise NotImplementedError
 
     def floor_area(self) -> float:
-        """Area inside the walls [m^2], for the check that the entities fit."""
-        raise NotImplementedError
+        """Area inside the walls [m^2], for the check that the entities fit (:meth:`_check_capacity`, which only
+        scenarios with walls call); unbounded without walls."""
+        return math.inf
 
     def check_geometry(self) -> None:
         """Raise ``ValueError`` naming the geometry parameter that leaves no room for the entities."""
