@@ -12,16 +12,25 @@ description: |
     `R1H20-cpu`; its card, `sb3_multisoc/pretrained/multisoc_r1h20/README.md`, gives the command, budget and
     curve). `ORCA robot (full responsibility)` is the built-in `orca-full` controller on the same episodes.
   * The R5H20-trained MultiSoc (`multisoc_r5h20`) at R1H20, R5H20 and R6H6 is in Table II's file
-    (docs/results_table2.md), run on the same episodes. Not yet here: our AttnGraph trained like `multisoc_r1h20`
-    (see docs/RESULTS.md, "Still missing").
+    (docs/results_table2.md), run on the same episodes.
+  * `MultiSoc (ours), robots as humans` is the same model with the other robots labelled as humans in its
+    observations (`--robots-as-humans`; at R1H20, with no other robot, it is the same row): trained with one robot,
+    it has only ever seen the robot label on its own node.
+  * `AttnGraph (ours)` is the shipped `attngraph_r1h20`: the AttnGraph-style policy trained exactly like
+    `multisoc_r1h20` (zoo entry `R1H20-attngraph-cpu`, the same settings and seed; only the policy differs), the
+    paper's equal-budget comparison.
 episodes: 1000
 seed: 1000
 max_steps: 150
 models:
   MultiSoc (ours): multisoc_r1h20
+  "MultiSoc (ours), robots as humans": {model: multisoc_r1h20, robots_as_humans: true}
+  AttnGraph (ours): attngraph_r1h20
   ORCA robot (full responsibility): orca-full
 trained_on:
   MultiSoc (ours): R1H20
+  "MultiSoc (ours), robots as humans": R1H20
+  AttnGraph (ours): R1H20
   "paper: AttnGraph": R1H20
   "paper: MultiSoc": R1H20
   "paper: MultiSoc (R5H20)": R5H20

@@ -114,14 +114,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .controllers import make_controller_factory
     from .evaluation import evaluate
 
-    factory = make_controller_factory(args.model, args.device)
+    factory = make_controller_factory(args.model, args.device, robots_as_humans=args.robots_as_humans)
     _check_n_head(args.model, args.n_head)
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
                       progress=_progress(args),
                       **_env_overrides(args))
     metrics = result.metrics
     out_dir = results_dir(args.model, args.out_dir)
-    scene = f"_{args.scenario}" if args.scenario else ""  # results of other scenarios do not overwrite each other
+    # results of other scenarios and labellings do not overwrite each other
+    scene = (f"_{args.scenario}" if args.scenario else "") + ("_robots-as-humans" if args.robots_as_humans else "")
     stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{args.human_policy.replace('+', '-')}"
             f"_seed{args.seed}")
     if not args.no_save:
@@ -160,7 +161,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from .controllers import make_controller_factory
     from .evaluation import start_episode
 
-    controller = make_controller_factory(args.model, args.device)()
+    controller = make_controller_factory(args.model, args.device, robots_as_humans=args.robots_as_humans)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
     start_episode(controller, env)
@@ -336,6 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--scenario", default=None, choices=tuple(SCENARIOS),
                        help="scene (default: circle_crossing, multi_robot without humans); see docs/scenarios.md")
         p.add_argument("--device", default="cpu", help="device of a .zip model: cpu (default), cuda[:N] or auto")
+        p.add_argument("--robots-as-humans", action="store_true",
+                       help="a model sees the other robots labelled as humans (e.g. one trained with a single robot)")
         if episodes:
             p.add_argument("--episodes", type=_positive_int, default=1000)
             p.add_argument("--n-workers", type=_positive_int, default=1, help="processes (same results)")

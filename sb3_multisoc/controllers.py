@@ -69,6 +69,26 @@ def add_obstacle_label(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]
     return {**batch, "nodes": np.concatenate([nodes, np.zeros(nodes.shape[:2] + (1,), nodes.dtype)], axis=2)}
 
 
+def robots_as_humans(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A batch of observations with every other robot labelled as a human: the nodes in slots ``1..`` that carry
+    the ``is_robot`` label get ``is_human`` instead. Slot 0 (the robot itself), humans, obstacle points and
+    padding are unchanged, and so are the positions, the mask and the visibility.
+
+    A model trained with a single robot has seen the ``is_robot`` label only on its own node; in a scene with
+    other robots, this lets it treat them as the pedestrians it was trained among (docs/RESULTS.md, Table I).
+
+    :param batch: observations stacked on a leading robot axis (``nodes`` (m, N, 2 (K + 1) + L), ...)
+    :return: the same keys, with a relabelled copy of ``nodes``
+    """
+    nodes = np.array(batch["nodes"], copy=True)
+    layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2])
+    others = nodes[:, 1:]  # a view: writing it writes nodes
+    robot = others[..., layout.label_robot] > 0.5
+    others[..., layout.label_human] = np.where(robot, 1.0, others[..., layout.label_human])
+    others[..., layout.label_robot] = np.where(robot, 0.0, others[..., layout.label_robot])
+    return {**batch, "nodes": nodes}
+
+
 class ModelController:
     """Deterministic actions of a trained SB3 model (recurrent or not), one hidden state per robot.
 
@@ -81,12 +101,18 @@ class ModelController:
     :param model: a loaded SB3 / sb3-contrib model
     :param deterministic: use the mean action (the paper's test protocol)
     :param normalizer: a ``VecNormalize`` whose observation statistics the model was trained with
+    :param robots_as_humans: label the other robots as humans in the model's observations
+        (:func:`robots_as_humans`), e.g. for a model trained with a single robot
     """
 
-    def __init__(self, model: Any, deterministic: bool = True, normalizer: Any = None) -> None:
+    def __init__(self, model: Any, deterministic: bool = True, normalizer: Any = None,
+                 robots_as_humans: bool = False) -> None:
+        if not isinstance(robots_as_humans, bool):
+            raise ValueError(f"robots_as_humans={robots_as_humans!r} must be True or False")
         self.model = model
         self.deterministic = deterministic
         self.normalizer = normalizer
+        self.robots_as_humans = robots_as_humans
         self._states: np.ndarray | tuple[np.ndarray, ...] | None = None
         self._started: dict[str, bool] = {}
         self._index: dict[str, int] = {}
@@ -99,10 +125,11 @@ class ModelController:
         self._warned = False
 
     @classmethod
-    def from_path(cls, path: str | Path, deterministic: bool = True, device: str = "cpu") -> ModelController:
+    def from_path(cls, path: str | Path, deterministic: bool = True, device: str = "cpu",
+                  robots_as_humans: bool = False) -> ModelController:
         """Load a ``.zip`` saved by RecurrentPPO (or PPO) onto ``device`` and wrap it, with the
         VecNormalize statistics saved with it (:func:`normalization_path`) when there are some.
-        Both files run code when loaded: load only files you trust."""
+        Both files run code when loaded: load only files you trust. ``robots_as_humans``: as in the class."""
         path = Path(path)
         stats = normalization_path(path)
         normalizer = None
@@ -112,7 +139,7 @@ class ModelController:
             with open(stats, "rb") as handle:
                 normalizer = pickle.load(handle)
             normalizer.training = False
-        return cls(load_model(path, device), deterministic, normalizer)
+        return cls(load_model(path, device), deterministic, normalizer, robots_as_humans=robots_as_humans)
 
     def reset(self, agents: Sequence[str]) -> None:
         self._index = {agent: i for i, agent in enumerate(agents)}
@@ -145,6 +172,8 @@ class ModelController:
 
     def _adapt(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The batch in the model's layout (see the class docstring)."""
+        if self.robots_as_humans:
+            batch = robots_as_humans(batch)
         if self.model_obstacles is None:
             return batch
         nodes = batch["nodes"]
@@ -277,17 +306,24 @@ def shipped_models() -> dict[str, Path]:
     }
 
 
-def make_controller_factory(model: str | Path, device: str = "cpu") -> Callable[[], Any]:
+def make_controller_factory(model: str | Path, device: str = "cpu",
+                            robots_as_humans: bool = False) -> Callable[[], Any]:
     """A picklable factory: the name of a built-in controller or of a shipped model, or a path to a ``.zip``
-    (loaded onto ``device``)."""
+    (loaded onto ``device``; ``robots_as_humans``: see :class:`ModelController`, models only)."""
     name = str(model)
+    if not isinstance(robots_as_humans, bool):
+        raise ValueError(f"robots_as_humans={robots_as_humans!r} must be True or False")
     if name in BUILTIN_CONTROLLERS:
+        if robots_as_humans:
+            raise ValueError(f"robots_as_humans=True applies to trained models, not to the built-in controller "
+                             f"{name!r} (it reads the world, not the labels)")
         return BUILTIN_CONTROLLERS[name]
+    options = {"device": resolve_device(device), **({"robots_as_humans": True} if robots_as_humans else {})}
     shipped = shipped_models()
     if name in shipped:
-        return functools.partial(ModelController.from_path, str(shipped[name]), device=resolve_device(device))
+        return functools.partial(ModelController.from_path, str(shipped[name]), **options)
     if name.endswith(".zip") or Path(name).exists():
-        return functools.partial(ModelController.from_path, name, device=resolve_device(device))
+        return functools.partial(ModelController.from_path, name, **options)
     raise ValueError(
         f"model={name!r} is neither a .zip file, a shipped model ({sorted(shipped)}) nor a built-in controller "
         f"({sorted(BUILTIN_CONTROLLERS)})"

@@ -197,10 +197,31 @@ def _evaluate_cell(args: dict[str, Any], trained: dict[str, Any] | None = None) 
             for name, content in trained["files"].items():
                 (Path(tmp) / name).write_bytes(content)
             model = str(Path(tmp) / Path(trained["model"]).name)
-        result = evaluate(make_controller_factory(model), args["env_id"], progress=args["progress"],
+        factory = make_controller_factory(model, robots_as_humans=args.get("robots_as_humans", False))
+        result = evaluate(factory, args["env_id"], progress=args["progress"],
                           n_episodes=args["episodes"], seed=args["seed"], n_workers=args["n_workers"],
                           **args["overrides"])
     return result.metrics
+
+
+#: the keys of a grid's model entry written as a mapping (``{model: multisoc_r1h20, robots_as_humans: true}``)
+MODEL_ENTRY_KEYS = ("model", "robots_as_humans")
+
+
+def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
+    """A grid's ``models`` entry as (model, controller options): a model name or path, or a mapping with
+    ``model`` and the options of :func:`~sb3_multisoc.controllers.make_controller_factory`."""
+    if not isinstance(entry, Mapping):
+        return str(entry), {}
+    unknown = set(entry) - set(MODEL_ENTRY_KEYS)
+    if unknown or "model" not in entry:
+        raise ValueError(f"models entry {label!r} = {dict(entry)!r}: a mapping needs the key 'model' and may have "
+                         f"{list(MODEL_ENTRY_KEYS[1:])}" + (f" (unknown: {sorted(unknown)})" if unknown else ""))
+    options = {key: value for key, value in entry.items() if key != "model"}
+    if not isinstance(options.get("robots_as_humans", False), bool):
+        raise ValueError(f"models entry {label!r}: robots_as_humans={options['robots_as_humans']!r} must be true or "
+                         f"false")
+    return str(entry["model"]), options
 
 
 def _cell_name(label: str, condition: str | None = None) -> str:
@@ -248,9 +269,10 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
 
         episodes: 1000
         seed: 1000
-        models:                      # row label -> .zip path or built-in controller
+        models:                      # row label -> .zip path, shipped model or built-in controller
           goal: goal
           MultiSoc: logs/recurrent_ppo/R5H20_1/R5H20.zip
+          MultiSoc, robots as humans: {model: multisoc_r1h20, robots_as_humans: true}
         conditions:                  # column block label -> test setting
           R1H20: {robots: 1, humans: 20, human_policy: orca}
           R5H20: {robots: 5, humans: 20}
@@ -326,17 +348,18 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     for label, train_spec in (spec.get("train") or {}).items():
         if label not in models:
             raise ValueError(f"train entry {label!r} is not one of the models {sorted(models)}")
-        if not Path(str(models[label])).exists():
+        if not Path(_model_entry(str(label), models[label])[0]).exists():
             cells.append(_train_cell_spec(str(label), dict(train_spec or {}), backend))
     trains = {cell.args["label"]: cell.name for cell in cells}
     from .controllers import make_controller_factory
 
-    for label, model in models.items():
-        if str(label) not in trains:
-            make_controller_factory(str(model))  # an unknown controller name fails here, before any cell runs
+    entries = {str(label): _model_entry(str(label), model) for label, model in models.items()}
+    for label, (model, options) in entries.items():
+        if label not in trains:  # an unknown controller name or a bad option fails here, before any cell runs
+            make_controller_factory(model, **options)
     for condition in conditions:
-        for label, model in models.items():
-            args = {"condition": condition.name, "label": str(label), "model": str(model), "env_id": condition.env_id,
+        for label, (model, options) in entries.items():
+            args = {"condition": condition.name, "label": label, "model": model, **options, "env_id": condition.env_id,
                     "episodes": episodes, "seed": int(spec.get("seed", 1000)),
                     "n_workers": n_workers, "overrides": condition.overrides,
                     # bars drawn by Ray workers would reach this terminal as garbled log lines

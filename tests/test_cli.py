@@ -184,7 +184,8 @@ def test_paper_entries_have_two_minibatches_and_20m_env_steps(entry: str, n_robo
 
 
 #: the CPU recipes: any number of copies, but 2 minibatches a rollout and the paper's budget of 20M env steps
-CPU_ENTRIES = {"R1H20-cpu": 1, "R5H20-cpu": 5, "R3H0-cpu": 3, "R10H0-cpu": 10, "R1H20-attngraph-cpu": 1}
+CPU_ENTRIES = {"R1H20-cpu": 1, "R5H20-cpu": 5, "R3H0-cpu": 3, "R10H0-cpu": 10, "R1H20-attngraph-cpu": 1, "R3H17-cpu": 3,
+               "R5H15-cpu": 5, "R5H15-nhead2-cpu": 5, "R5H15-nhead8-cpu": 5}
 
 
 @pytest.mark.parametrize(("entry", "n_robots"), CPU_ENTRIES.items())

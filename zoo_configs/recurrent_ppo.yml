@@ -222,3 +222,40 @@ R10H0-cpu:
   n_timesteps: !!float 2e8
   n_envs: 8
   batch_size: 2000
+
+# CPU recipe for R3H17 (Table II block 2, human-policy robustness; trained with ORCA humans as in the paper):
+# R1H20-cpu's settings with 32 copies of 3 robots (96 sub-envs, a rollout of 4800 agent-steps in 2 minibatches
+# of 2400) and the paper's budget of 2e7 env steps (6e7 agent-steps)
+R3H17-cpu:
+  <<: *r1h20_cpu
+  env: R3H17
+  n_timesteps: !!float 6e7
+  n_envs: 32
+  batch_size: 2400
+
+# CPU recipes for R5H15 (Table II block 4, the density factor N_head of the Edge-Selector): R5H20-cpu's settings
+# with N_head 2, 4 (the compact preset's) and 8; the three differ only in n_head
+R5H15-cpu: &r5h15_cpu
+  <<: *r1h20_cpu
+  env: R5H15
+  n_timesteps: !!float 1e8
+  n_envs: 16
+  batch_size: 2000
+
+R5H15-nhead2-cpu:
+  <<: *r5h15_cpu
+  policy_kwargs:
+    architecture: compact
+    n_head: 2
+    log_std_init: -0.5
+    gumbel_schedule:
+      start: 0.05
+
+R5H15-nhead8-cpu:
+  <<: *r5h15_cpu
+  policy_kwargs:
+    architecture: compact
+    n_head: 8
+    log_std_init: -0.5
+    gumbel_schedule:
+      start: 0.05
