@@ -37,7 +37,7 @@ def test_lookups() -> None:
         paper_metrics(trained_on="R5H20", test="R5H20", table="III")
 
 
-@pytest.mark.parametrize("grid", ["results_grid.yml", "results_grid_table2.yml"])
+@pytest.mark.parametrize("grid", sorted(path.name for path in DOCS.glob("results_grid*.yml")))
 def test_shipped_grids_quote_the_paper_through_paper_rows(grid: str) -> None:
     spec = yaml.safe_load((DOCS / grid).read_text())
     assert "paper" not in spec  # the numbers live in sb3_multisoc/paper.py only
