@@ -1,0 +1,15 @@
+algo: recurrent_ppo
+config_file: null
+env: R3H17-cpu
+env_id: R3H17
+eval_episodes: 100
+eval_freq: 500000
+n_timesteps: 60000000
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 0
+seed: 0
+tensorboard: false
+trained_agent: /work/main/sb3_multisoc/pretrained/multisoc_r1h20/multisoc_r1h20.zip
+update_workers: 0
