@@ -119,6 +119,20 @@ def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
 
 
+@pytest.mark.slow
+def test_multisoc_r1h20_needs_other_robots_as_humans() -> None:
+    """Trained with a single robot, multisoc_r1h20 has seen the robot label only on its own node: among other
+    robots it collides, unless they are labelled as humans (docs/RESULTS.md, Table I: 67.0% against 93.9% success
+    at R5H20 on 1000 episodes). Here on the same 30 R5H20 episodes (150 robot-episodes)."""
+    from sb3_multisoc.controllers import make_controller_factory
+
+    plain = evaluate(make_controller_factory("multisoc_r1h20"), "R5H20", n_episodes=30, seed=5000).metrics
+    relabelled = evaluate(make_controller_factory("multisoc_r1h20", robots_as_humans=True), "R5H20", n_episodes=30,
+                          seed=5000).metrics
+    assert relabelled["success_rate"] >= 0.85, relabelled
+    assert relabelled["success_rate"] >= plain["success_rate"] + 0.1, (plain, relabelled)
+
+
 @pytest.mark.parametrize("name", ["multisoc_r3h0", "multisoc_r10h0"])
 def test_robot_only_models_navigate_among_robots(name: str) -> None:
     """The shipped robots-only models on 50 R3H0 episodes that no checkpoint selection saw (their cards have the
