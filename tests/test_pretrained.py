@@ -20,6 +20,7 @@ SHIPPED = {
     "attngraph_r3h5": (PRETRAINED / "attngraph_r3h5" / "attngraph_r3h5.zip", AttnGraphPolicy),
     "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
     "multisoc_r5h20": (PRETRAINED / "multisoc_r5h20" / "multisoc_r5h20.zip", MultiSocPolicy),
+    "multisoc_r3h17": (PRETRAINED / "multisoc_r3h17" / "multisoc_r3h17.zip", MultiSocPolicy),
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
 }
 
@@ -68,7 +69,7 @@ def test_shipped_models_resolve_by_name() -> None:
 
     shipped = shipped_models()
     assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0",
-            "attngraph_r1h20"} <= set(shipped)
+            "attngraph_r1h20", "multisoc_r3h17"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
@@ -131,6 +132,19 @@ def test_multisoc_r1h20_needs_other_robots_as_humans() -> None:
                           seed=5000).metrics
     assert relabelled["success_rate"] >= 0.85, relabelled
     assert relabelled["success_rate"] >= plain["success_rate"] + 0.1, (plain, relabelled)
+
+
+@pytest.mark.slow
+def test_multisoc_r3h17_beats_orca_full_at_r3h17() -> None:
+    """The shipped R3H17 model against the built-in ORCA robot on the same 40 episodes (120 robot-episodes), which
+    no checkpoint selection saw (its card has the 1000-episode figures: success 93.8% / 89.7%, collisions 6.0% /
+    9.9%, intrusion 4.4% / 28.0%)."""
+    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+
+    ours = evaluate(make_controller_factory("multisoc_r3h17"), "R3H17", n_episodes=40, seed=5000).metrics
+    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R3H17", n_episodes=40, seed=5000).metrics
+    assert ours["success_rate"] >= 0.85, ours
+    assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
 
 
 @pytest.mark.parametrize("name", ["multisoc_r3h0", "multisoc_r10h0"])
