@@ -21,6 +21,7 @@ SHIPPED = {
     "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
     "multisoc_r5h20": (PRETRAINED / "multisoc_r5h20" / "multisoc_r5h20.zip", MultiSocPolicy),
     "multisoc_r3h17": (PRETRAINED / "multisoc_r3h17" / "multisoc_r3h17.zip", MultiSocPolicy),
+    "multisoc_r5h15_nhead4": (PRETRAINED / "multisoc_r5h15_nhead4" / "multisoc_r5h15_nhead4.zip", MultiSocPolicy),
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
 }
 
@@ -69,7 +70,7 @@ def test_shipped_models_resolve_by_name() -> None:
 
     shipped = shipped_models()
     assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0",
-            "attngraph_r1h20", "multisoc_r3h17"} <= set(shipped)
+            "attngraph_r1h20", "multisoc_r3h17", "multisoc_r5h15_nhead4"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
