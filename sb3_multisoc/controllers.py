@@ -316,9 +316,9 @@ def make_controller_factory(model: str | Path, device: str = "cpu",
     if name in BUILTIN_CONTROLLERS:
         if robots_as_humans:
             raise ValueError(f"robots_as_humans=True applies to trained models, not to the built-in controller "
-                             f"{name!r} (it reads the world, not the labels)")
+                             f"{name!r}")
         return BUILTIN_CONTROLLERS[name]
-    options = {"device": resolve_device(device), **({"robots_as_humans": True} if robots_as_humans else {})}
+    options = {"device": resolve_device(device), "robots_as_humans": robots_as_humans}
     shipped = shipped_models()
     if name in shipped:
         return functools.partial(ModelController.from_path, str(shipped[name]), **options)
