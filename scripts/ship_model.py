@@ -82,9 +82,10 @@ def milestones(evaluations: Path, progress: Path, threshold: float = 0.9) -> lis
         out.append(f"| first periodic evaluation >= {threshold:.0%} | not reached |")
     else:
         out.append(f"| first periodic evaluation >= {threshold:.0%} | {first[0]:,} agent-steps, "
-                   f"{hours_at(progress, first[0]):.2f} h ({first[1]:.0%}) |")
+                   f"{hours_at(progress, first[0]):.2f} h ({first[1]:.1%}) |")
     best = max(rows, key=lambda item: item[1])
-    out.append(f"| best periodic evaluation | {best[1]:.0%} at {best[0]:,} agent-steps, "
+    # one decimal: a best of 89.8% must not read as the threshold's 90%
+    out.append(f"| best periodic evaluation | {best[1]:.1%} at {best[0]:,} agent-steps, "
                f"{hours_at(progress, best[0]):.2f} h |")
     return out
 
@@ -131,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-workers", type=int, default=2)
     parser.add_argument("--status", default="", help="a line on the model's state (e.g. 'training continues')")
     parser.add_argument("--notes", default="", help="markdown appended to the card")
+    parser.add_argument("--reuse-metrics", action="store_true",
+                        help="rewrite the card from the folder's metrics.json instead of evaluating again "
+                             "(same --tests, --episodes and seeds)")
     args = parser.parse_args(argv)
 
     run = args.run
@@ -163,20 +167,30 @@ def main(argv: list[str] | None = None) -> int:
     start_steps = int(load_model(start_model).num_timesteps) if start_model and str(start_model).endswith(".zip") else 0
     tests = args.tests or [env_id]
     results: dict[str, dict[str, dict[str, float]]] = {}
-    for test in tests:
-        overrides = {"human": {"policy": args.human_policy}}
-        # the checkpoint selection saw only training-env episodes: elsewhere seed 1000's are unseen already
-        labels = (("paper", args.seed), ("unseen", args.unseen_seed)) if test == env_id else (("paper", args.seed),)
-        for label, seed in labels:
-            for controller in (args.name, "orca-full"):
-                result = evaluate(make_controller_factory(controller), test, n_episodes=args.episodes, seed=seed,
-                                  n_workers=args.n_workers, **overrides)
-                results.setdefault(f"{test}/{label}", {})[controller] = result.metrics
-                print(f"{controller} {test} seed {seed}: success {result.metrics['success_rate']:.3f}", flush=True)
-    atomic_write_text(folder / "metrics.json", json.dumps(results, indent=1) + "\n")
+    if args.reuse_metrics:
+        results = json.loads((folder / "metrics.json").read_text())
+        expected = {f"{test}/paper" for test in tests}
+        if not expected <= set(results):
+            raise SystemExit(f"{folder / 'metrics.json'} has {sorted(results)}, not {sorted(expected)}")
+    else:
+        for test in tests:
+            overrides = {"human": {"policy": args.human_policy}}
+            # the checkpoint selection saw only training-env episodes: elsewhere seed 1000's are unseen already
+            labels = ((("paper", args.seed), ("unseen", args.unseen_seed)) if test == env_id
+                      else (("paper", args.seed),))
+            for label, seed in labels:
+                for controller in (args.name, "orca-full"):
+                    result = evaluate(make_controller_factory(controller), test, n_episodes=args.episodes,
+                                      seed=seed, n_workers=args.n_workers, **overrides)
+                    results.setdefault(f"{test}/{label}", {})[controller] = result.metrics
+                    print(f"{controller} {test} seed {seed}: success {result.metrics['success_rate']:.3f}",
+                          flush=True)
+        atomic_write_text(folder / "metrics.json", json.dumps(results, indent=1) + "\n")
 
     paper_model = "AttnGraph" if type(model.policy).__name__ == "AttnGraphPolicy" else "MultiSoc"
-    paper_main = paper_metrics(trained_on=env_id, test=env_id, model=paper_model) or {}
+    # the paper's rows differ by N_head only in Table II's density block (4 elsewhere)
+    paper_keys = {"n_head": int(model.policy_kwargs.get("n_head", 4))} if paper_model == "MultiSoc" else {}
+    paper_main = paper_metrics(trained_on=env_id, test=env_id, model=paper_model, **paper_keys) or {}
     references = {"orca-full (seed 1000)": results[f"{tests[0]}/paper"]["orca-full"]["success_rate"]}
     if paper_main:
         references[f"paper {paper_model}"] = paper_main["success_rate"]
@@ -237,9 +251,10 @@ def main(argv: list[str] | None = None) -> int:
             seed = args.seed if label == "paper" else args.unseen_seed
             for controller, metrics in results.get(f"{test}/{label}", {}).items():
                 lines.append(_row(f"{controller} (seed {seed})", test, metrics))
-        paper = paper_metrics(trained_on=env_id, test=test, model=paper_model)
+        paper = paper_metrics(trained_on=env_id, test=test, model=paper_model, **paper_keys)
         if paper is not None:
-            lines.append(_row(f"paper: {paper_model}", test, paper))
+            suffix = f" (N_head {paper_keys['n_head']})" if paper_keys.get("n_head", 4) != 4 else ""
+            lines.append(_row(f"paper: {paper_model}{suffix}", test, paper))
     lines += ["", "## Learning curve", "", "![learning curve](learning_curve.png)", ""]
     if args.notes:
         lines += [args.notes.strip(), ""]

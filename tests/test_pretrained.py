@@ -21,7 +21,12 @@ SHIPPED = {
     "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
     "multisoc_r5h20": (PRETRAINED / "multisoc_r5h20" / "multisoc_r5h20.zip", MultiSocPolicy),
     "multisoc_r3h17": (PRETRAINED / "multisoc_r3h17" / "multisoc_r3h17.zip", MultiSocPolicy),
-    "multisoc_r5h15_nhead4": (PRETRAINED / "multisoc_r5h15_nhead4" / "multisoc_r5h15_nhead4.zip", MultiSocPolicy),
+    "multisoc_r5h15_nhead2": (PRETRAINED / "multisoc_r5h15_nhead2" / "multisoc_r5h15_nhead2.zip",
+                              MultiSocPolicy),
+    "multisoc_r5h15_nhead4": (PRETRAINED / "multisoc_r5h15_nhead4" / "multisoc_r5h15_nhead4.zip",
+                              MultiSocPolicy),
+    "multisoc_r5h15_nhead8": (PRETRAINED / "multisoc_r5h15_nhead8" / "multisoc_r5h15_nhead8.zip",
+                              MultiSocPolicy),
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
 }
 
@@ -70,13 +75,35 @@ def test_shipped_models_resolve_by_name() -> None:
 
     shipped = shipped_models()
     assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0",
-            "attngraph_r1h20", "multisoc_r3h17", "multisoc_r5h15_nhead4"} <= set(shipped)
+            "attngraph_r1h20", "multisoc_r3h17", "multisoc_r5h15_nhead2", "multisoc_r5h15_nhead4",
+            "multisoc_r5h15_nhead8"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
         assert make_controller_factory(name).args == (str(path),)
     with pytest.raises(ValueError, match="shipped model"):
         make_controller_factory("multisoc_nope")
+
+
+def test_density_models_differ_only_in_n_head() -> None:
+    """Table II's density block compares N_head alone: the three R5H15 models' settings and networks are the
+    same but for it."""
+    import yaml
+
+    from sb3_multisoc.controllers import load_model
+
+    configs, kwargs = {}, {}
+    for n_head in (2, 4, 8):
+        folder = PRETRAINED / f"multisoc_r5h15_nhead{n_head}"
+        config = yaml.safe_load((folder / "config.yml").read_text())
+        config.pop("run_callbacks")  # the time limit of the run's last segment
+        config["policy_kwargs"].pop("n_head", None)  # 4 is the compact preset's, left implicit
+        configs[n_head] = config
+        model_kwargs = dict(load_model(folder / f"multisoc_r5h15_nhead{n_head}.zip").policy_kwargs)
+        assert model_kwargs.pop("n_head") == n_head
+        kwargs[n_head] = model_kwargs
+    assert configs[2] == configs[4] == configs[8]
+    assert kwargs[2] == kwargs[4] == kwargs[8]
 
 
 def test_model_cards_list_the_digests_of_their_files() -> None:

@@ -20,7 +20,7 @@ policy_kwargs:
   gumbel_schedule:
     start: 0.05
   log_std_init: -0.5
-  n_head: 8
+  n_head: 2
 run_callbacks:
 - sb3_multisoc.callbacks.GumbelTemperatureCallback
 - sb3_multisoc.buffers.BatchedSequencesCallback
@@ -31,7 +31,7 @@ run_callbacks:
     seed: 1000
 - sb3_multisoc.resume.StopCallback:
     stop_at: null
-    time_limit_s: 1800.0
+    time_limit_s: 4200.0
 - sb3_multisoc.callbacks.TimeLimitBootstrapCallback
 train_env_kwargs:
   reward:
