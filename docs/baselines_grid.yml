@@ -25,7 +25,7 @@ description: |
     at R5H20 and R6H6 and collisions at R3H0 (success 65 vs 27% at R1H20, 56 vs 21% at R5H20, 84 vs 63% at
     R6H6, 95 vs 74% at R3H0).
   * Among obstacles: [baselines_obstacles.md](baselines_obstacles.md) runs the built-in controllers and the shipped
-    `multisoc_r1h20` and `multisoc_r5h20` on R3H10 in the `doorway`, `corridor`, `intersection` and
+    `multisoc_r1h20_base` and `multisoc_r5h20` on R3H10 in the `doorway`, `corridor`, `intersection` and
     `square_crossing` scenarios (200 episodes each). The classical robots plan with the scene's walls and never hit
     one, but stay far below their open-space numbers (`orca-full`: 15.3% success at the doorway, where half of the
     ORCA robots time out against the wall beside the door, 19.8% in the corridor, 61.0% at the intersection). The

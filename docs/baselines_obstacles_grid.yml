@@ -18,7 +18,7 @@ description: |
     humans do (`sb3_multisoc.classical`): RVO2's obstacle lines with the humans' `time_horizon_obst` (5 s) for
     ORCA, the humans' wall term (`sf_wall_a`, `sf_wall_b`) for the social force; the observed obstacle points are
     left out. They are local planners that head straight for the goal: none of them plans a path round a wall.
-  * `MultiSoc R1H20` and `MultiSoc R5H20` are the shipped `multisoc_r1h20` and `multisoc_r5h20` (see their model
+  * `MultiSoc R1H20` and `MultiSoc R5H20` are the shipped `multisoc_r1h20_base` and `multisoc_r5h20` (see their model
     cards), **trained without obstacles**: their observation has no obstacle label, so the controller drops the
     obstacle nodes from what the robots observe (`ModelController`, with a warning). They are **blind to the
     walls** here: this measures how far a crowd-only policy gets in a walled scene, not what MultiSoc can learn
@@ -40,7 +40,7 @@ models:
   ORCA robot: orca
   ORCA robot (full responsibility): orca-full
   social-force robot: sf
-  MultiSoc R1H20: multisoc_r1h20
+  MultiSoc R1H20: multisoc_r1h20_base
   MultiSoc R5H20: multisoc_r5h20
 trained_on:
   MultiSoc R1H20: R1H20, no obstacles

@@ -8,17 +8,18 @@ description: |
   one outcome. Rows named `paper:` quote the paper's Table I (it gives no timeout rate, no minimum distance and
   no SPL; its intrusion ratio is printed here in % like ours).
 
-  * `MultiSoc (ours)` is the shipped `multisoc_r1h20` (compact MultiSoc trained on R1H20 with the zoo entry
-    `R1H20-cpu`; its card, `sb3_multisoc/pretrained/multisoc_r1h20/README.md`, gives the command, budget and
-    curve). `ORCA robot (full responsibility)` is the built-in `orca-full` controller on the same episodes.
+  * `MultiSoc (ours)` is the shipped `multisoc_r1h20`: compact MultiSoc trained on R1H20 with the zoo entry
+    `R1H20-cpu` (`multisoc_r1h20_base`, 9.0M agent-steps), then 2M agent-steps more at a learning rate of 1e-4.
+    Its card, `sb3_multisoc/pretrained/multisoc_r1h20/README.md`, gives the commands, budget and curve.
+    `ORCA robot (full responsibility)` is the built-in `orca-full` controller on the same episodes.
   * The R5H20-trained MultiSoc (`multisoc_r5h20`) at R1H20, R5H20 and R6H6 is in Table II's file
     (docs/results_table2.md), run on the same episodes.
   * `MultiSoc (ours), robots as humans` is the same model with the other robots labelled as humans in its
     observations (`--robots-as-humans`; at R1H20, with no other robot, it is the same row): trained with one robot,
     it has only ever seen the robot label on its own node.
   * `AttnGraph (ours)` is the shipped `attngraph_r1h20`: the AttnGraph-style policy trained exactly like
-    `multisoc_r1h20` (zoo entry `R1H20-attngraph-cpu`, the same settings and seed; only the policy differs), the
-    paper's equal-budget comparison.
+    `multisoc_r1h20` (zoo entry `R1H20-attngraph-cpu`, the same settings, seeds and fine-tuning; only the policy
+    differs), the paper's equal-budget comparison.
 episodes: 1000
 seed: 1000
 max_steps: 150

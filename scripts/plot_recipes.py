@@ -36,10 +36,14 @@ def start_steps(run: Path) -> int:
         return int(json.loads(archive.read("data"))["num_timesteps"])
 
 
-def read_curve(path: Path) -> tuple[list[float], list[float]]:
-    """(agent-steps trained in the run [M], success [%]) of a run directory or an ``evaluations.csv``."""
+def read_curve(path: Path, csv_offset: int = 0) -> tuple[list[float], list[float]]:
+    """(agent-steps trained in the run [M], success [%]) of a run directory or an ``evaluations.csv``.
+
+    :param csv_offset: agent-steps of the starting model, subtracted from an ``evaluations.csv``'s counts (a run
+        directory gives its own from ``args.yml``)
+    """
     csv_path = path if path.suffix == ".csv" else path / "evaluations.csv"
-    offset = 0 if path.suffix == ".csv" else start_steps(path)
+    offset = csv_offset if path.suffix == ".csv" else start_steps(path)
     with open(csv_path) as handle:
         rows = list(csv.DictReader(handle))
     return ([(int(r["timesteps"]) - offset) / 1e6 for r in rows], [100 * float(r["success_rate"]) for r in rows])
@@ -52,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--title", default="periodic evaluations (100 episodes, seeds 1000-1099)")
     parser.add_argument("--hline", action="append", default=[], metavar="LABEL=PERCENT")
+    parser.add_argument("--csv-start-steps", type=int, default=0,
+                        help="agent-steps of the model the runs given as .csv files started from")
+    parser.add_argument("--ymin", type=float, default=0.0, help="lower end of the success axis [%%]")
     args = parser.parse_args(argv)
 
     import matplotlib
@@ -66,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         label, _, path = item.partition("=")
         if not path:
             raise SystemExit(f"--run {item!r} must look like LABEL=PATH")
-        steps, success = read_curve(Path(path))
+        steps, success = read_curve(Path(path), args.csv_start_steps)
         first = label not in colours
         colours.setdefault(label, palette[len(colours) % len(palette)])
         ax.plot(steps, success, "o-", markersize=3, color=colours[label], label=label if first else None, alpha=0.85)
@@ -76,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         ax.text(0.0, float(value) + 1, label, fontsize=8)
     ax.set_xlabel("agent-steps trained in the run [M]")
     ax.set_ylabel("success [%]")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(args.ymin, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(args.title)

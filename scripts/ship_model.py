@@ -132,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-workers", type=int, default=2)
     parser.add_argument("--status", default="", help="a line on the model's state (e.g. 'training continues')")
     parser.add_argument("--notes", default="", help="markdown appended to the card")
+    parser.add_argument("--start-model", type=Path, default=None,
+                        help="where the model the run started from (-i) is now, if it moved since the run")
     parser.add_argument("--reuse-metrics", action="store_true",
                         help="rewrite the card from the folder's metrics.json instead of evaluating again "
                              "(same --tests, --episodes and seeds)")
@@ -150,6 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     if not model_src.is_file():
         raise SystemExit(f"{model_src} does not exist")
     folder = PRETRAINED_DIR / args.name
+    start_model = args.start_model or run_args.get("trained_agent")
+    if start_model and Path(start_model).resolve() == (folder / f"{args.name}.zip").resolve():
+        raise SystemExit(f"the run started from {start_model}, which shipping as {args.name!r} would overwrite: "
+                         "move it (and its vecnormalize.pkl) first and give its new path with --start-model")
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model_src, folder / f"{args.name}.zip")
     if norm_src.is_file():
@@ -163,7 +169,6 @@ def main(argv: list[str] | None = None) -> int:
     model = load_model(folder / f"{args.name}.zip")
     n_params = sum(p.numel() for p in model.policy.parameters())
     steps = int(model.num_timesteps)
-    start_model = run_args.get("trained_agent")
     start_steps = int(load_model(start_model).num_timesteps) if start_model and str(start_model).endswith(".zip") else 0
     tests = args.tests or [env_id]
     results: dict[str, dict[str, dict[str, float]]] = {}
@@ -241,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
         f"Paper protocol: {args.episodes} episodes, seed {args.seed} (episode `k` uses seed `{args.seed} + k`), "
         "episode mode, deterministic actions, at most 150 steps. `orca-full` is the built-in ORCA robot taking all "
         f"of the avoidance, on the same episodes. \"unseen\" repeats it with seed {args.unseen_seed} on {env_id}: "
-        f"the best-checkpoint selection saw {env_id} episodes 1000-1099, which the paper's seed-1000 set contains.",
+        + (f"the best-checkpoint selection saw {env_id} episodes 1000-1099, which the paper's seed-1000 set "
+           "contains." if args.checkpoint == "best" else "episodes that no periodic evaluation used."),
         "",
         "| Model | Test | " + " | ".join(title for _, title, _ in COLUMNS) + " |",
         "|---|---|" + "---|" * len(COLUMNS),

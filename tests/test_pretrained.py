@@ -19,6 +19,7 @@ SHIPPED = {
     "demo": (PRETRAINED / "demo.zip", MultiSocPolicy),
     "attngraph_r3h5": (PRETRAINED / "attngraph_r3h5" / "attngraph_r3h5.zip", AttnGraphPolicy),
     "multisoc_r1h20": (PRETRAINED / "multisoc_r1h20" / "multisoc_r1h20.zip", MultiSocPolicy),
+    "multisoc_r1h20_base": (PRETRAINED / "multisoc_r1h20_base" / "multisoc_r1h20_base.zip", MultiSocPolicy),
     "multisoc_r5h20": (PRETRAINED / "multisoc_r5h20" / "multisoc_r5h20.zip", MultiSocPolicy),
     "multisoc_r3h17": (PRETRAINED / "multisoc_r3h17" / "multisoc_r3h17.zip", MultiSocPolicy),
     "multisoc_r5h15_nhead2": (PRETRAINED / "multisoc_r5h15_nhead2" / "multisoc_r5h15_nhead2.zip",
@@ -28,6 +29,7 @@ SHIPPED = {
     "multisoc_r5h15_nhead8": (PRETRAINED / "multisoc_r5h15_nhead8" / "multisoc_r5h15_nhead8.zip",
                               MultiSocPolicy),
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
+    "attngraph_r1h20_base": (PRETRAINED / "attngraph_r1h20_base" / "attngraph_r1h20_base.zip", AttnGraphPolicy),
 }
 
 
@@ -74,9 +76,9 @@ def test_shipped_models_resolve_by_name() -> None:
     from sb3_multisoc.controllers import make_controller_factory, shipped_models
 
     shipped = shipped_models()
-    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r5h20", "multisoc_r3h0", "multisoc_r10h0",
-            "attngraph_r1h20", "multisoc_r3h17", "multisoc_r5h15_nhead2", "multisoc_r5h15_nhead4",
-            "multisoc_r5h15_nhead8"} <= set(shipped)
+    assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r1h20_base", "multisoc_r5h20", "multisoc_r3h0",
+            "multisoc_r10h0", "attngraph_r1h20", "attngraph_r1h20_base", "multisoc_r3h17", "multisoc_r5h15_nhead2",
+            "multisoc_r5h15_nhead4", "multisoc_r5h15_nhead8"} <= set(shipped)
     for name, path in shipped.items():
         assert path == PRETRAINED / name / f"{name}.zip" and path.is_file()
         assert (path.parent / "vecnormalize.pkl").is_file(), f"{name} ships without its vecnormalize.pkl"
@@ -123,8 +125,8 @@ def test_model_cards_list_the_digests_of_their_files() -> None:
 @pytest.mark.slow
 def test_multisoc_r1h20_beats_orca_full_at_r1h20() -> None:
     """The shipped R1H20 model against the built-in ORCA robot on the same 100 episodes, which no checkpoint
-    selection saw (its card has the 1000-episode figures: success 96.1% / 85.1%, collisions 3.7% / 13.8%,
-    intrusion 3.6% / 29.8%)."""
+    selection saw (its card has the 1000-episode figures: success 97.2% / 85.1%, collisions 2.5% / 13.8%,
+    intrusion 2.8% / 29.8%)."""
     from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
 
     ours = evaluate(make_controller_factory("multisoc_r1h20"), "R1H20", n_episodes=100, seed=5000).metrics
