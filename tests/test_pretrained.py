@@ -153,7 +153,7 @@ def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
 @pytest.mark.slow
 def test_multisoc_r1h20_needs_other_robots_as_humans() -> None:
     """Trained with a single robot, multisoc_r1h20 has seen the robot label only on its own node: among other
-    robots it collides, unless they are labelled as humans (docs/RESULTS.md, Table I: 67.0% against 93.9% success
+    robots it collides, unless they are labelled as humans (docs/RESULTS.md, Table I: 65.1% against 93.8% success
     at R5H20 on 1000 episodes). Here on the same 30 R5H20 episodes (150 robot-episodes)."""
     from sb3_multisoc.controllers import make_controller_factory
 
