@@ -1,0 +1,15 @@
+algo: recurrent_ppo
+config_file: null
+env: R5H15-cpu
+env_id: R5H15
+eval_episodes: 100
+eval_freq: 500000
+n_timesteps: 5000000
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 0
+seed: 1
+tensorboard: false
+trained_agent: null
+update_workers: 0
