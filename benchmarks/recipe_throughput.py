@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import csv
 import difflib
+import inspect
 import json
 import os
 import sys
@@ -43,15 +44,16 @@ from train_throughput import machine_probe_gflops  # noqa: E402
 
 from multicrowdnav import parse_env_id  # noqa: E402
 from sb3_multisoc.training import train  # noqa: E402
-from sb3_multisoc.zoo import list_entries, load_hyperparams  # noqa: E402
+from sb3_multisoc.zoo import algo_class, list_entries, load_hyperparams  # noqa: E402
 
 #: the zoo entries of the shipped models (their cards name them)
 SHIPPED_ENTRIES = ("R1H20-cpu", "R1H20-attngraph-cpu", "R5H20-cpu", "R3H17-cpu", "R3H0-cpu", "R10H0-cpu",
                    "R5H15-nhead2-cpu", "R5H15-cpu", "R5H15-nhead8-cpu")
 
 
-def rollout_size(entry: str) -> tuple[str, int, int, int]:
-    """``(env_id, n_copies, n_sub_envs, agent-steps per rollout)`` of a zoo entry.
+def recipe(entry: str) -> dict[str, Any]:
+    """What a zoo entry trains with: its env, policy, copies, sub-envs and rollout (RecurrentPPO's defaults for
+    what the entry leaves out).
 
     :raises ValueError: when ``entry`` is not an entry of the file (``train`` would fall back on ``default``)
     """
@@ -61,10 +63,14 @@ def rollout_size(entry: str) -> tuple[str, int, int, int]:
         raise ValueError(f"entry {entry!r} is not in zoo_configs/recurrent_ppo.yml"
                          + (f"; did you mean {hint[0]!r}?" if hint else f"; it has {names}"))
     env_id, params = load_hyperparams("recurrent_ppo", entry)
-    n_robots, _ = parse_env_id(env_id)
+    signature = inspect.signature(algo_class("recurrent_ppo").__init__)
+    defaults = {name: parameter.default for name, parameter in signature.parameters.items()}
+    n_steps, batch_size, n_epochs = (int(params.get(k, defaults[k])) for k in ("n_steps", "batch_size", "n_epochs"))
     n_copies = int(params.get("n_envs", 1))
-    n_sub_envs = n_copies * n_robots
-    return env_id, n_copies, n_sub_envs, n_sub_envs * int(params.get("n_steps", 128))
+    n_sub_envs = n_copies * parse_env_id(env_id)[0]
+    return {"env_id": env_id, "policy": params.get("policy", "MultiSocPolicy"), "n_copies": n_copies,
+            "n_sub_envs": n_sub_envs, "rollout_agent_steps": n_sub_envs * n_steps,
+            "n_minibatches": n_sub_envs * n_steps // batch_size, "n_epochs": n_epochs}
 
 
 def window_throughput(progress: Path, warmup_rollouts: int) -> tuple[float, int, float]:
@@ -86,8 +92,8 @@ def window_throughput(progress: Path, warmup_rollouts: int) -> tuple[float, int,
 
 def measure(entry: str, *, rollouts: int, warmup_rollouts: int, num_threads: int, seed: int) -> dict[str, Any]:
     """Train ``entry`` for ``warmup_rollouts + rollouts`` rollouts and return its figures."""
-    env_id, n_copies, n_sub_envs, size = rollout_size(entry)
-    _, params = load_hyperparams("recurrent_ppo", entry)
+    summary = recipe(entry)
+    size = summary["rollout_agent_steps"]
     probe_before = machine_probe_gflops()
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="recipe_throughput_") as folder:
@@ -95,9 +101,7 @@ def measure(entry: str, *, rollouts: int, warmup_rollouts: int, num_threads: int
                         save_freq=0, log_folder=folder, num_threads=num_threads, verbose=0)
         rate, steps, seconds = window_throughput(run_dir / "progress.csv", warmup_rollouts)
     return {
-        "entry": entry, "env_id": env_id, "policy": params.get("policy", "MultiSocPolicy"),
-        "n_copies": n_copies, "n_sub_envs": n_sub_envs, "rollout_agent_steps": size,
-        "n_minibatches": size // int(params.get("batch_size", size)), "n_epochs": int(params.get("n_epochs", 10)),
+        "entry": entry, **summary,
         "agent_steps_per_s": rate, "timed_agent_steps": steps, "timed_s": seconds,
         "total_s": time.perf_counter() - started, "probe_gflops": [probe_before, machine_probe_gflops()],
     }
@@ -117,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= 1")
     for entry in args.entries:  # every name is checked before the first run
-        rollout_size(entry)
+        recipe(entry)
 
     load_before = os.getloadavg()
     if not args.json:

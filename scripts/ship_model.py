@@ -156,6 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     if start_model and Path(start_model).resolve() == (folder / f"{args.name}.zip").resolve():
         raise SystemExit(f"the run started from {start_model}, which shipping as {args.name!r} would overwrite: "
                          "move it (and its vecnormalize.pkl) first and give its new path with --start-model")
+    tests = args.tests or [env_id]
+    if args.reuse_metrics:  # checked before anything is copied
+        metrics_file = folder / "metrics.json"
+        saved = set(json.loads(metrics_file.read_text())) if metrics_file.is_file() else set()
+        if not {f"{test}/paper" for test in tests} <= saved:
+            raise SystemExit(f"--reuse-metrics: {metrics_file} has {sorted(saved)}, not every test of {tests}")
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model_src, folder / f"{args.name}.zip")
     if norm_src.is_file():
@@ -170,13 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     n_params = sum(p.numel() for p in model.policy.parameters())
     steps = int(model.num_timesteps)
     start_steps = int(load_model(start_model).num_timesteps) if start_model and str(start_model).endswith(".zip") else 0
-    tests = args.tests or [env_id]
     results: dict[str, dict[str, dict[str, float]]] = {}
     if args.reuse_metrics:
         results = json.loads((folder / "metrics.json").read_text())
-        expected = {f"{test}/paper" for test in tests}
-        if not expected <= set(results):
-            raise SystemExit(f"{folder / 'metrics.json'} has {sorted(results)}, not {sorted(expected)}")
     else:
         for test in tests:
             overrides = {"human": {"policy": args.human_policy}}

@@ -38,10 +38,13 @@ def test_window_throughput_reads_elapsed_time_from_cumulative_fps(benchmark, tmp
         benchmark.window_throughput(progress, warmup_rollouts=4)
 
 
-def test_rollout_size_follows_the_entry(benchmark) -> None:
-    # R5H20-cpu: 16 copies of 5 robots, 50 steps per rollout
-    assert benchmark.rollout_size("R5H20-cpu") == ("R5H20", 16, 80, 4000)
-    assert benchmark.rollout_size("R1H20-cpu") == ("R1H20", 64, 64, 3200)
+def test_recipe_follows_the_entry(benchmark) -> None:
+    # R5H20-cpu: 16 copies of 5 robots, 50 steps per rollout in 2 minibatches of 2000, 5 epochs
+    assert benchmark.recipe("R5H20-cpu") == {
+        "env_id": "R5H20", "policy": "MultiSocPolicy", "n_copies": 16, "n_sub_envs": 80, "rollout_agent_steps": 4000,
+        "n_minibatches": 2, "n_epochs": 5}
+    r1h20 = benchmark.recipe("R1H20-cpu")
+    assert (r1h20["n_sub_envs"], r1h20["rollout_agent_steps"], r1h20["n_minibatches"]) == (64, 3200, 2)
 
 
 def test_a_recipe_is_measured_end_to_end(benchmark, capsys) -> None:
