@@ -33,6 +33,7 @@ from .humans import make_human_policy
 from .humans.policies import MixedPolicy
 from .kinematics import clip_unicycle, unicycle_command, unicycle_motion
 from .observation import build_batch_observations, observation_space
+from .planning import WaypointPlanner
 from .scenarios import RewardTerms, make_scenario
 from .sensing import ObstacleNodes, sensor_parameters, visibility_matrices
 from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, WorldBatch, clip_speed, goal_velocity
@@ -130,6 +131,19 @@ class BatchedMultiCrowdNav:
         self._robot_return = np.zeros((n_copies, config.n_robots))
         self._trail: deque[np.ndarray] = deque(maxlen=20)  # copy 0's positions, for render()
         self._has_reset = False
+        #: the map planner of ``robot.waypoints`` (None: no waypoints, or a scene without obstacles)
+        self.planner: WaypointPlanner | None = None
+        if config.robot.waypoints and not self.batch.obstacles.empty:
+            self.planner = WaypointPlanner(self.batch.obstacles, config.robot.radius + config.robot.waypoint_margin)
+            shape = (n_copies, config.n_robots)
+            #: (n_copies, n_robots, n_nodes) distance from each graph node to each robot's goal [m]
+            self.node_distance = np.zeros(shape + (self.planner.n_nodes,))
+            #: (n_copies, n_robots, 2) each robot's next waypoint [m]
+            self.waypoint = np.zeros(shape + (2,))
+            #: (n_copies, n_robots) length of each robot's shortest path to its goal [m]
+            self.path_distance = np.zeros(shape)
+            #: (n_copies, n_robots) straight distance to the goal, as the planner measured it [m]
+            self.straight_distance = np.zeros(shape)
 
     def __setstate__(self, state: dict) -> None:
         # resumable training states pickled before the engine ran both modes: one human policy per copy
@@ -204,6 +218,9 @@ class BatchedMultiCrowdNav:
         velocity = self._robot_velocities(velocity, active, all_active)
         to_goal = batch.goal[:, :n_robots] - batch.position[:, :n_robots]
         prev_goal_distance = np.sqrt(np.einsum("cij,cij->ci", to_goal, to_goal))
+        planner = getattr(self, "planner", None)
+        if planner is not None:
+            prev_detour = self.path_distance - self.straight_distance  # path minus straight distance [m]
 
         # humans decide from the state at the start of the step (visibility of the previous step)
         if batch.n_humans:
@@ -219,6 +236,11 @@ class BatchedMultiCrowdNav:
         self.sense()
 
         terms = self.scenario.reward_batch(batch, prev_goal_distance, self._predictions, self._sees)
+        if planner is not None:
+            # progress along the path instead of the straight line: the detour the planner adds, as it shrinks
+            detour = prev_detour - (self.path_distance - self.straight_distance)
+            terms.reward[:] = np.where(terms.collided, terms.reward,
+                                       terms.reward + cfg.reward.potential_factor * detour)
         rewards = terms.reward if all_active else np.where(active, terms.reward, 0.0)
         self._robot_return += rewards
         status = self.scenario.new_status(terms)
@@ -260,8 +282,12 @@ class BatchedMultiCrowdNav:
         points = count = None
         if not batch.obstacles.empty:  # the obstacle nodes _sense found
             points, count = self._obstacle_nodes.points[copies], self._obstacle_nodes.count[copies]
+        goal = batch.goal[copies]
+        if getattr(self, "planner", None) is not None:  # robots observe their waypoints as their goals
+            goal = goal.copy()
+            goal[:, : self.n_robots] = self.waypoint[copies]
         return build_batch_observations(
-            batch.position[copies], batch.velocity[copies], batch.goal[copies], batch.heading[copies],
+            batch.position[copies], batch.velocity[copies], goal, batch.heading[copies],
             batch.radius[copies], batch.v_pref[copies], self._predictions[copies], batch.kind == 0,
             self._sees[copies], self.n_robots, self.config.max_observed, points, count,
         )
@@ -377,6 +403,54 @@ class BatchedMultiCrowdNav:
             self._obstacle_nodes.sense(batch.position[copies], batch.heading[copies], batch.radius[copies],
                                        self._sensor_range, self._fov, copies)
         batch.predict(self.config.n_predictions, out=self._predictions, copies=copies)
+        if getattr(self, "planner", None) is not None:
+            self._update_waypoints(copies)
+
+    def _plan_goals(self, c: int, robots: Sequence[int]) -> None:
+        """Distances from every graph node to the new goals of ``robots`` of copy ``c`` (after a reset or respawn).
+
+        :raises ValueError: when a robot's goal cannot be reached from its start, even on the free-space grid
+        """
+        assert self.planner is not None
+        for j in robots:
+            self.node_distance[c, j] = self.planner.goal_distances(self.batch.goal[c, j])
+        _, length, _ = self.planner.waypoints(self.batch.position[c, list(robots)], self.batch.goal[c, list(robots)],
+                                              self.node_distance[c, list(robots)])
+        for j, value in zip(robots, length.tolist(), strict=True):
+            if not np.isfinite(value):
+                self._check_reachable(c, j)
+
+    def _check_reachable(self, c: int, j: int) -> None:
+        """A goal the inflated map cannot reach: an error when the free-space grid cannot either, else the robot
+        heads straight for it (the margin is too wide for the passage it must take)."""
+        from .obstacles import FreeSpace
+
+        start, goal = self.batch.position[c, j], self.batch.goal[c, j]
+        x0, y0, x1, y1 = self.batch.obstacles.bounds()
+        bounds = (min(x0, start[0], goal[0]) - 1.0, min(y0, start[1], goal[1]) - 1.0,
+                  max(x1, start[0], goal[0]) + 1.0, max(y1, start[1], goal[1]) + 1.0)
+        grid = FreeSpace(self.batch.obstacles, float(self.batch.radius[c, j]), bounds, cell=0.1)
+        if not grid.connected(start, goal):
+            raise ValueError(
+                f"robot {j} of copy {c}: its goal {goal.round(3).tolist()} cannot be reached from its start "
+                f"{start.round(3).tolist()} around the scene's obstacles (robot.waypoints needs a path)"
+            )
+
+    def _update_waypoints(self, copies: slice) -> None:
+        """Each robot's waypoint and path distance from the current positions (robot.waypoints)."""
+        assert self.planner is not None
+        n = self.n_robots
+        position = self.batch.position[copies, :n]
+        shape = position.shape
+        waypoint, path, straight = self.planner.waypoints(
+            position.reshape(-1, 2), self.batch.goal[copies, :n].reshape(-1, 2),
+            self.node_distance[copies].reshape(-1, self.planner.n_nodes),
+        )
+        unplanned = ~np.isfinite(path)
+        path[unplanned] = straight[unplanned]  # a passage narrower than the margin: straight for the goal
+        self.waypoint[copies] = waypoint.reshape(shape)
+        self.path_distance[copies] = path.reshape(shape[:2])
+        self.straight_distance[copies] = straight.reshape(shape[:2])
 
     def _step_infos(self, terms: RewardTerms) -> list[dict[str, Any]]:
         """The per-robot infos of a step, rows ``c * n_robots + j``, from the robots' status after the step."""
@@ -424,6 +498,8 @@ class BatchedMultiCrowdNav:
             info["terminal_observation"] = {key: value[j] for key, value in terminal.items()}
             if not truncate:  # at the time limit every robot ends here: nothing to respawn into
                 self.scenario.respawn_robot(world, j, self._rngs[c])
+                if getattr(self, "planner", None) is not None:
+                    self._plan_goals(c, [j])
                 self._robot_return[c, j] = 0.0
                 info["status"] = STATUS_NAMES[ACTIVE]
         if not truncate:
@@ -452,6 +528,8 @@ class BatchedMultiCrowdNav:
         world = self.batch.worlds[c]
         self.scenario.reset_world(world, self._rngs[c])
         self.human_policy.reset(world, c, self._rngs[c])
+        if getattr(self, "planner", None) is not None:
+            self._plan_goals(c, range(self.n_robots))
         self._robot_return[c] = 0.0
         if c == 0 and self.render_mode is not None:
             self._trail.clear()

@@ -198,6 +198,11 @@ class RobotConfig:
     :param max_rotation: largest heading change of a unicycle robot in one step [rad per step], in (0, pi];
         CrowdNav++ clips its rotation action to +-0.1 rad (0.4 rad/s at the default ``time_step`` of 0.25 s).
         Unused by holonomic robots.
+    :param waypoints: plan on the scene's static map (:mod:`multicrowdnav.planning`): the goal in the robot's
+        observation (what the classical robots head for too) is the next waypoint of its shortest path around the
+        walls, and the reward's progress term counts progress along that path. Success is still reaching the final
+        goal. Without obstacles the path is the straight line and nothing changes.
+    :param waypoint_margin: the planner keeps the path ``radius + waypoint_margin`` from every obstacle [m]
     """
 
     radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
@@ -206,6 +211,8 @@ class RobotConfig:
     sensor_range: float = _real(5.0, 0.0, 1e3)
     kinematics: str = _choice("holonomic", KINEMATICS)
     max_rotation: float = _real(0.1, 0.0, math.pi, low_inclusive=False)
+    waypoints: bool = _bool(False)
+    waypoint_margin: float = _real(0.15, 0.0, 5.0)
 
     def __post_init__(self) -> None:
         validate_fields(self, "robot.")
@@ -314,6 +321,13 @@ class GeometryConfig:
     :param zone_depth: depth of the start and goal zones: at either end of the ``corridor``, at the end of each
         ``intersection`` arm, at the far side of either half of the ``doorway`` room [m]
     :param square_width: ``square_crossing``: side of the square [m] (CrowdNav's 10 m)
+    :param arena_size: ``random_obstacles``: inner side of the closed square room [m]
+    :param n_obstacles: ``random_obstacles``: number of random static obstacles (boxes, pillars, wall segments)
+        in the room
+    :param obstacle_size: ``random_obstacles``: (min, max) of each obstacle's size [m]: a box's sides, a pillar's
+        diameter, a wall segment's length, each drawn uniformly in it
+    :param layout_seed: ``random_obstacles``: seed of the obstacle layout; the layout is a deterministic function
+        of the config, so the engine, the classical robots' map and the renderer see the same one
     """
 
     corridor_length: float = _real(16.0, 0.0, 1e3, low_inclusive=False)
@@ -324,6 +338,10 @@ class GeometryConfig:
     wall_thickness: float = _real(0.2, 0.0, 10.0, low_inclusive=False)
     zone_depth: float = _real(3.0, 0.0, 1e3, low_inclusive=False)
     square_width: float = _real(10.0, 0.0, 1e3, low_inclusive=False)
+    arena_size: float = _real(10.0, 0.0, 1e3, low_inclusive=False)
+    n_obstacles: int = _int(8, 0, 50)
+    obstacle_size: tuple[float, float] = _pair((0.3, 1.5), 0.01, 1e3)
+    layout_seed: int = _int(0, 0)
 
     def __post_init__(self) -> None:
         validate_fields(self, "geometry.")
