@@ -38,6 +38,7 @@ from supersuit.vector.multiproc_vec import ProcConcatVec
 
 from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 from multicrowdnav.batched import BatchedMultiCrowdNav
+from multicrowdnav.distribution import SceneMixtureEngine
 
 #: seeds sent through SuperSuit are multiplied by this, so that its small per-copy offsets can be removed
 SEED_STRIDE = 2**20
@@ -131,7 +132,12 @@ class MultiRobotVecEnv(VecEnv):
         ``c * max_steps // n_copies``, so that the copies reach their time limits (and reset their crowds) at
         evenly spread steps instead of all on the same step. Without it every rollout sees the crowds in one
         phase (``n_steps`` often divides ``max_steps``). Only the first episode of each copy is shortened; the
-        offsets depend on nothing random, so seeded runs stay deterministic. Not with ``num_cpus > 1``.
+        offsets depend on nothing random, so seeded runs stay deterministic. Not with ``num_cpus > 1``. With a
+        scene distribution the groups of copies that share a scene are staggered instead.
+
+    A config with a scene distribution (``scenes=...``) is stepped by a
+    :class:`~multicrowdnav.distribution.SceneMixtureEngine` (batched backend only): its copies may have different
+    robot counts (``scenes.robots``), so ``num_envs`` is the sum of their robots.
     """
 
     def __init__(
@@ -168,16 +174,25 @@ class MultiRobotVecEnv(VecEnv):
                 f"stagger_time_limits=True sets the copies' clocks in this process; num_cpus={num_cpus} steps them "
                 "in worker processes (allowed: num_cpus 0 or 1 with stagger_time_limits)"
             )
+        if config.scenes is not None and backend != "batched":
+            raise ValueError(f"a scene distribution (scenes=...) is stepped by the batched backend; backend={backend!r}"
+                             f" (num_cpus={num_cpus}) is not allowed: use num_cpus 0 or 1")
         self.config = config
         self.n_copies = n_copies
         self.n_robots = config.n_robots
         self.backend = backend
         self.stagger_time_limits = stagger_time_limits
-        probe = MultiCrowdNavEnv(config)
-        observation_space = probe.observation_space(probe.possible_agents[0])
-        action_space = probe.action_space(probe.possible_agents[0])
         fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)] if backend == "supersuit" else []
-        if backend == "batched":
+        if config.scenes is not None:
+            self.venv = SceneMixtureEngine(config, n_copies, render_mode=render_mode)
+            observation_space, action_space = self.venv.observation_space, self.venv.action_space
+        else:
+            probe = MultiCrowdNavEnv(config)
+            observation_space = probe.observation_space(probe.possible_agents[0])
+            action_space = probe.action_space(probe.possible_agents[0])
+        if config.scenes is not None:
+            pass  # built above
+        elif backend == "batched":
             self.venv = BatchedMultiCrowdNav(config, n_copies, render_mode=render_mode)
         elif n_workers <= 1:
             self.venv = _CopiesVecEnv(fns, observation_space, action_space)
@@ -190,8 +205,8 @@ class MultiRobotVecEnv(VecEnv):
             self.venv = ProcConcatVec(workers, observation_space, action_space, n_copies * config.n_robots, metadata)
         # VecEnv.__init__ reads render_mode through get_attr, which needs num_envs
         self.render_mode = render_mode
-        self.num_envs = n_copies * config.n_robots
-        super().__init__(n_copies * config.n_robots, observation_space, action_space)
+        self.num_envs = self.venv.n_envs if config.scenes is not None else n_copies * config.n_robots
+        super().__init__(self.num_envs, observation_space, action_space)
         self._base_seed: int | None = None
         self._actions: np.ndarray | None = None
 
@@ -208,7 +223,9 @@ class MultiRobotVecEnv(VecEnv):
             observations, infos = self.venv.reset(seeds=seeds)
         else:
             observations, infos = self.venv.reset(seed=None if base_seed is None else base_seed * SEED_STRIDE)
-        if self.stagger_time_limits:
+        if self.stagger_time_limits and isinstance(self.venv, SceneMixtureEngine):
+            self.venv.stagger(self.config.max_steps)
+        elif self.stagger_time_limits:
             for world, offset in zip(self.copy_worlds(), self.clock_offsets(), strict=True):
                 world.step_count = offset
         self.reset_infos = self._fix_infos(infos)
@@ -222,6 +239,8 @@ class MultiRobotVecEnv(VecEnv):
 
     def copy_worlds(self) -> list[Any]:
         """The copies' :class:`~multicrowdnav.world.World` objects (in this process only)."""
+        if isinstance(self.venv, SceneMixtureEngine):
+            return self.venv.worlds
         if self.backend == "batched":
             return list(self.venv.batch.worlds)
         if isinstance(self.venv, _CopiesVecEnv):

@@ -84,6 +84,8 @@ class BatchedMultiCrowdNav:
     :param render_mode: None or ``"rgb_array"`` (renders copy 0)
     :param auto_reset: reset a copy at its time limit inside :meth:`step`; default True in ``respawn`` mode.
         ``episode`` mode needs False.
+    :param obstacle_layout: observations in the layout of a scene with obstacles (the ``is_obstacle`` label) even
+        when this scene has none, as every scene of a distribution has; None: only in a scene with obstacles
     """
 
     def __init__(
@@ -92,6 +94,7 @@ class BatchedMultiCrowdNav:
         n_copies: int,
         render_mode: str | None = None,
         auto_reset: bool | None = None,
+        obstacle_layout: bool | None = None,
     ) -> None:
         if isinstance(n_copies, bool) or not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies={n_copies!r} must be an integer >= 1")
@@ -121,8 +124,14 @@ class BatchedMultiCrowdNav:
         self.batch = WorldBatch(n_copies, config.n_robots, config.n_humans, config.time_step, self.scenario.obstacles,
                                 robot_heading_is_state=config.robot.kinematics == "unicycle")
         # the layout with obstacle nodes only in a scene with obstacles (after the scenario, which builds them)
+        if obstacle_layout is None:
+            obstacle_layout = not self.batch.obstacles.empty
+        elif not obstacle_layout and not self.batch.obstacles.empty:
+            raise ValueError("obstacle_layout=False is not allowed in a scene with obstacles")
+        #: the observations have the ``is_obstacle`` label (always in a scene with obstacles)
+        self.obstacle_layout = bool(obstacle_layout)
         self.observation_space = observation_space(config.max_observed, config.n_predictions,
-                                                   obstacles=not self.batch.obstacles.empty)
+                                                   obstacles=self.obstacle_layout)
         self._sensor_range, self._fov, self.human_targets = sensor_parameters(config)
         self._rngs = [np.random.default_rng() for _ in range(n_copies)]
         n = config.n_entities
@@ -282,6 +291,10 @@ class BatchedMultiCrowdNav:
         points = count = None
         if not batch.obstacles.empty:  # the obstacle nodes _sense found
             points, count = self._obstacle_nodes.points[copies], self._obstacle_nodes.count[copies]
+        elif getattr(self, "obstacle_layout", False):  # the layout with obstacles, without any obstacle node
+            n_copies = batch.position[copies].shape[0]
+            points = np.zeros((n_copies, self.n_robots, 0, 2))
+            count = np.zeros((n_copies, self.n_robots), dtype=np.int64)
         goal = batch.goal[copies]
         if getattr(self, "planner", None) is not None:  # robots observe their waypoints as their goals
             goal = goal.copy()

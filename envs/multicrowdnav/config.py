@@ -85,7 +85,8 @@ def _check_pair(name: str, value: Any, low: float, high: float | None = None) ->
         raise ValueError(f"{name}={value!r} must satisfy min <= max")
 
 
-CHECK_KINDS = ("real", "optional_real", "int", "bool", "choice", "pair", "nested", "obstacles")
+CHECK_KINDS = ("real", "optional_real", "int", "bool", "choice", "pair", "nested", "obstacles", "optional_nested",
+               "int_pair", "choices", "ranges", "specs", "ints")
 
 
 @dataclass(frozen=True)
@@ -124,11 +125,68 @@ class Check:
             return tuple(float(v) for v in value)  # lists from YAML become tuples, so configs stay hashable
         elif self.kind == "obstacles":
             return obstacles_from_value(value, name)
-        elif self.kind == "nested":
+        elif self.kind == "nested" or (self.kind == "optional_nested" and value is not None):
             if isinstance(value, Mapping):
                 return config_from_dict(self.low, value, prefix=f"{name}.")
             if not isinstance(value, self.low):
                 raise ValueError(f"{name}={value!r} must be a {self.low.__name__} or a mapping of its fields")
+        elif self.kind == "int_pair":
+            if not isinstance(value, (tuple, list)) or len(value) != 2:
+                raise ValueError(f"{name}={value!r} must be a pair of integers (min, max)")
+            _check_int(f"{name}[0]", value[0], self.low, self.high)
+            _check_int(f"{name}[1]", value[1], self.low, self.high)
+            if value[0] > value[1]:
+                raise ValueError(f"{name}={value!r} is an empty range; it must satisfy min <= max")
+            return (int(value[0]), int(value[1]))
+        elif self.kind == "choices":
+            if isinstance(value, str):
+                value = (value,)
+            if not isinstance(value, (tuple, list)) or not value:
+                raise ValueError(f"{name}={value!r} must be a non-empty list of names from {list(self.low)}")
+            for i, item in enumerate(value):
+                _check_choice(f"{name}[{i}]", item, self.low)
+            return tuple(value)
+        elif self.kind == "ints":
+            if not isinstance(value, (tuple, list)):
+                raise ValueError(f"{name}={value!r} must be a list of integers")
+            for i, item in enumerate(value):
+                _check_int(f"{name}[{i}]", item, self.low, self.high)
+            return tuple(int(v) for v in value)
+        elif self.kind == "ranges":  # {field of self.low: [min, max]}: ranges of a config's real fields
+            items = value.items() if isinstance(value, Mapping) else value
+            try:
+                items = [(str(k), v) for k, v in items]
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}={value!r} must be a mapping of {self.low.__name__} fields to "
+                                 "[min, max] ranges") from None
+            reals = {f for f, check in config_schema(self.low) if check.kind == "real"}
+            out = []
+            for key, pair in items:
+                if key not in reals:
+                    hint = difflib.get_close_matches(key, sorted(reals), n=1)
+                    extra = f" Did you mean {hint[0]!r}?" if hint else ""
+                    raise ValueError(f"{name} has no range {key!r}.{extra} Allowed: {sorted(reals)}")
+                field_check = dict(config_schema(self.low))[key]
+                _check_pair(f"{name}.{key}", pair, -math.inf if field_check.low is None else field_check.low,
+                            field_check.high)
+                for bound in pair:
+                    field_check.validate(f"{name}.{key}", float(bound))
+                out.append((key, (float(pair[0]), float(pair[1]))))
+            return tuple(out)
+        elif self.kind == "specs":  # a non-empty list of self.low configs (or mappings of their fields)
+            if not isinstance(value, (tuple, list)) or not value:
+                raise ValueError(f"{name}={value!r} must be a non-empty list of {self.low.__name__} mappings")
+            out = []
+            for i, item in enumerate(value):
+                if isinstance(item, Mapping):
+                    try:
+                        item = config_from_dict(self.low, item, prefix=f"{name}[{i}].")
+                    except ValueError as error:
+                        raise ValueError(f"{name}[{i}]: {error}") from None
+                elif not isinstance(item, self.low):
+                    raise ValueError(f"{name}[{i}]={item!r} must be a {self.low.__name__} or a mapping of its fields")
+                out.append(item)
+            return tuple(out)
         return value
 
 
@@ -162,6 +220,10 @@ def _nested(cls: type) -> Any:
 
 def _obstacles() -> Any:
     return field(default=(), metadata={"check": Check("obstacles")})
+
+
+def _field(default: Any, kind: str, low: Any = None, high: Any = None) -> Any:
+    return field(default=default, metadata={"check": Check(kind, low, high)})
 
 
 def config_schema(cls: type) -> list[tuple[str, Check]]:
@@ -348,6 +410,57 @@ class GeometryConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SceneSpec:
+    """One kind of scene of a :class:`SceneDistribution`: a scenario and the ranges its episodes are drawn from.
+
+    :param scenario: the scenario (``circle_crossing``, ``doorway``, ``random_obstacles``...)
+    :param weight: relative probability of this kind of scene (> 0)
+    :param n_humans: (min, max) number of humans, both included; ``multi_robot`` needs (0, 0)
+    :param human_policies: the humans' policies, one drawn uniformly per episode (``orca``, ``sf``, ``orca+sf``,
+        ``orca+fov``); ``orca+sf`` mixes them per human
+    :param geometry: ranges ``{field: [min, max]}`` of :class:`GeometryConfig` fields, each drawn uniformly per
+        episode (``door_width: [1.0, 2.0]``); the other fields keep the config's values. A ``random_obstacles``
+        scene also draws a new ``layout_seed`` every episode
+    """
+
+    scenario: str = _choice("circle_crossing", SCENARIOS)
+    weight: float = _real(1.0, 0.0, 1e6, low_inclusive=False)
+    n_humans: tuple[int, int] = _field((0, 20), "int_pair", 0, 5000)
+    human_policies: tuple[str, ...] = _field(("orca",), "choices", HUMAN_POLICIES)
+    geometry: tuple[tuple[str, tuple[float, float]], ...] = _field((), "ranges", GeometryConfig)
+
+    def __post_init__(self) -> None:
+        validate_fields(self, "scene.")
+        if self.scenario == "multi_robot" and self.n_humans != (0, 0):
+            raise ValueError(f"scene.n_humans={list(self.n_humans)} is not allowed with scenario='multi_robot'; "
+                             "use [0, 0]")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneDistribution:
+    """A distribution of scenes: each episode draws its scene (scenario, humans, their policy, geometry) from it,
+    deterministically from the episode's seed (:func:`multicrowdnav.distribution.draw_scene`). Everything else
+    (robots, reward, sensing, ``max_observed``...) is the config's. The observation has the layout of a scene with
+    obstacles in every draw, so one policy runs on every scene.
+
+    :param scenes: the kinds of scene, with their weights
+    :param robots: robot slots of the copies of a training vec env, cycled over the copies (``[1, 3, 5, 10]``:
+        copy 0 has 1 robot, copy 1 three...); empty: ``n_robots`` in every copy. An env of one copy (the
+        ParallelEnv, the evaluation) has ``n_robots``
+    :param copies_per_engine: copies of a training vec env that share a scene (they are stepped as one batch);
+        each group draws its next scene when its episode ends
+    """
+
+    scenes: tuple[SceneSpec, ...] = field(default_factory=lambda: (SceneSpec(),),
+                                          metadata={"check": Check("specs", SceneSpec)})
+    robots: tuple[int, ...] = _field((), "ints", 1, 1000)
+    copies_per_engine: int = _int(2, 1, 1000)
+
+    def __post_init__(self) -> None:
+        validate_fields(self, "scenes.")
+
+
+@dataclass(frozen=True, kw_only=True)
 class MultiCrowdNavConfig:
     """Complete configuration of one MultiCrowdNav environment.
 
@@ -380,6 +493,8 @@ class MultiCrowdNavConfig:
     :param reward: reward terms
     :param geometry: walls, rooms and zones of the ``corridor``, ``doorway``, ``intersection`` and
         ``square_crossing`` scenarios
+    :param scenes: None (one scene, the fields above), or a :class:`SceneDistribution` from which each episode
+        draws its scenario, humans and geometry (see ``docs/scenarios.md``)
     """
 
     n_robots: int = _int(1, 1, 1000)
@@ -401,6 +516,7 @@ class MultiCrowdNavConfig:
     human: HumanConfig = _nested(HumanConfig)
     reward: RewardConfig = _nested(RewardConfig)
     geometry: GeometryConfig = _nested(GeometryConfig)
+    scenes: SceneDistribution | None = _field(None, "optional_nested", SceneDistribution)
 
     def __post_init__(self) -> None:
         validate_fields(self)

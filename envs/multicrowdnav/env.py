@@ -10,6 +10,7 @@ from pettingzoo import ParallelEnv
 
 from .batched import RENDER_MODES, BatchedMultiCrowdNav
 from .config import MultiCrowdNavConfig, make_config
+from .distribution import check_distribution, draw_scene
 from .humans import HumanPolicy
 from .scenarios import Scenario
 from .world import World
@@ -34,6 +35,10 @@ class MultiCrowdNavEnv(ParallelEnv):
       finished episode's ``path_length``/``travel_time`` and the ``terminal_observation`` (the returned
       observation is already the new episode's). Every robot is truncated at ``max_steps``.
 
+    With a scene distribution (``scenes=...``, :mod:`multicrowdnav.distribution`), each :meth:`reset` draws the
+    episode's scene from its seed and :attr:`config` is that scene's plain config until the next reset;
+    :attr:`scene_config` keeps the distribution. The spaces are the same for every scene.
+
     The info of each robot holds ``status``, ``path_length`` [m], ``travel_time`` [s], ``intrusion``
     (this step), ``min_human_distance`` [m] (surface distance; None without humans), ``n_unobserved``
     and ``collision`` (``"human"``, ``"robot"``, ``"obstacle"`` or None).
@@ -56,10 +61,15 @@ class MultiCrowdNavEnv(ParallelEnv):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        self.config = make_config(config, **overrides)
+        #: the config as given: with a scene distribution, each reset draws :attr:`config` from it
+        self.scene_config = make_config(config, **overrides)
+        if self.scene_config.scenes is not None:
+            check_distribution(self.scene_config)
+        #: the config of the current episode's scene (the one given, without a scene distribution)
+        self.config = draw_scene(self.scene_config, seed=0)
         cfg = self.config
         #: the engine that steps this env's one world (:class:`~multicrowdnav.batched.BatchedMultiCrowdNav`)
-        self.engine = BatchedMultiCrowdNav(cfg, 1, render_mode=render_mode, auto_reset=False)
+        self.engine = self._make_engine(cfg, render_mode)
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{j}" for j in range(cfg.n_robots)]
         self.agents: list[str] = []
@@ -68,6 +78,11 @@ class MultiCrowdNavEnv(ParallelEnv):
         self._action_space = self.engine.action_space
         #: the world's state: named arrays, views of the engine's copy 0 (write through them to edit a scene)
         self.world: World = self.engine.batch.worlds[0]
+        self._scene_rng = np.random.default_rng()
+
+    def _make_engine(self, config: MultiCrowdNavConfig, render_mode: str | None) -> BatchedMultiCrowdNav:
+        layout = True if self.scene_config.scenes is not None else None
+        return BatchedMultiCrowdNav(config, 1, render_mode=render_mode, auto_reset=False, obstacle_layout=layout)
 
     @property
     def scenario(self) -> Scenario:
@@ -102,6 +117,15 @@ class MultiCrowdNavEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        if self.scene_config.scenes is not None:
+            rng = self._scene_rng if seed is None else None
+            config = draw_scene(self.scene_config, seed=seed, rng=rng)
+            if config != self.config:
+                rngs = self.engine._rngs  # an unseeded reset continues the episode stream across scenes
+                self.config = config
+                self.engine = self._make_engine(config, self.render_mode)
+                self.engine._rngs = rngs
+                self.world = self.engine.batch.worlds[0]
         obs, infos = self.engine.reset(seeds=[seed])
         self.agents = list(self.possible_agents)
         return self._split(obs, list(range(self.config.n_robots))), dict(zip(self.agents, infos, strict=True))
