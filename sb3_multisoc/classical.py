@@ -27,7 +27,9 @@ nothing else of the other entities; in a scene with obstacles they also know its
   In a scene without obstacles the map is empty and nothing of this runs (the actions are those of a
   controller without the feature);
 * preferred velocity: straight to the goal (``ego[4:6]``) at ``v_pref`` (``ego[8]``), slowing down within
-  the last step so as not to overshoot it (:func:`multicrowdnav.world.goal_velocity`).
+  the last step so as not to overshoot it (:func:`multicrowdnav.world.goal_velocity`); ``velocity(observation,
+  preferred=v)`` plans towards another one (the safety shield of :mod:`sb3_multisoc.shield` gives another
+  controller's velocity).
 
 They plan holonomic velocities. On unicycle robots (``robot.kinematics="unicycle"``, learnt from
 ``configure(config)``) each planned velocity becomes the command of
@@ -225,25 +227,39 @@ class _ObservationController(ABC):
             return {agent: self.velocity(obs) for agent, obs in observations.items()}
         return {agent: robot_action(self.velocity(obs), obs, self.robot) for agent, obs in observations.items()}
 
-    def velocity(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+    def velocity(self, observation: Mapping[str, np.ndarray], preferred: np.ndarray | None = None) -> np.ndarray:
         """The planned (holonomic) velocity of one robot, the action of a holonomic robot.
 
         :param observation: that robot's observation
+        :param preferred: (2,) the robot's preferred velocity [m/s]; None: straight to the goal (the module
+            docstring). The safety shield (:mod:`sb3_multisoc.shield`) passes another controller's velocity here
         :return: (2,) float32 velocity [m/s]
+        """
+        return self.plan_velocity(observation, preferred).astype(np.float32)
+
+    def plan_velocity(self, observation: Mapping[str, np.ndarray], preferred: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`velocity` in float64, before the rounding to the action's float32.
+
+        :param observation: that robot's observation
+        :param preferred: (2,) the robot's preferred velocity [m/s]; None: straight to the goal
+        :return: (2,) float64 velocity [m/s]
         """
         scene = observed_scene(observation, self.time_step)
         if self.obstacles is not None:  # plan in the map's (world) frame, the map replacing the obstacle points
             origin = np.asarray(observation["ego"], dtype=np.float64)[ObservationLayout.EGO_POSITION]
             scene = scene.without_obstacle_points(origin)
         n = scene.n
-        preferred = np.zeros((n, 2))
-        preferred[0] = goal_velocity(scene.goal[None], np.array([scene.v_pref]), self.time_step)[0]
+        preferences = np.zeros((n, 2))  # the others' are unused: only the robot is planned
+        if preferred is None:
+            preferences[0] = goal_velocity(scene.goal[None], np.array([scene.v_pref]), self.time_step)[0]
+        else:
+            preferences[0] = np.asarray(preferred, dtype=np.float64).reshape(2)
         radius = np.where(scene.is_obstacle, self.obstacle_radius, self.other_radius) + self.radius_margin
         radius[0] = scene.radius + self.radius_margin
         update = np.zeros(n, dtype=bool)
         update[0] = True  # only the robot is planned; the others keep their observed velocities
-        velocities = self._plan(scene, preferred, radius, np.full(n, scene.v_pref), np.ones((n, n), bool), update)
-        return velocities[0].astype(np.float32)
+        velocities = self._plan(scene, preferences, radius, np.full(n, scene.v_pref), np.ones((n, n), bool), update)
+        return np.array(velocities[0], dtype=np.float64)
 
     #: added to every radius [m] (a safety margin)
     radius_margin: float = 0.0

@@ -3,7 +3,8 @@
     sb3-multisoc train --algo recurrent_ppo --env R5H20 [-conf FILE] [-n N] [--seed S] [-params k:v ...]
                        [--env-kwargs k:v ...] [--scenario S] [-i model.zip] [--eval-freq N] [--save-freq N] [-tb]
     sb3-multisoc evaluate MODEL --robots R --humans H --human-policy orca --episodes 1000 --seed 1000 [--scenario S]
-    sb3-multisoc render MODEL --robots R --humans H --out episode.gif [--scenario S]
+                          [--shield orca [--shield-responsibility X]]
+    sb3-multisoc render MODEL --robots R --humans H --out episode.gif [--scenario S] [--shield orca]
     sb3-multisoc plot logs/recurrent_ppo/R5H20_1
     sb3-multisoc grid grid.yml [--out table.md] [--n-workers N] [--backend local|ray] [--address HOST:PORT]
     sb3-multisoc tune --env R1H20-cpu -n 2e6 --n-trials 20 [--storage study.journal|sqlite:///study.db]
@@ -12,6 +13,7 @@
 MODEL is a ``.zip`` saved by training or the name of a built-in controller (``goal``, ``orca``, ``sf``).
 ``--scenario`` picks the scene (``corridor``, ``doorway``, ``intersection``, ``square_crossing``...; see
 docs/scenarios.md), as ``--env-kwargs scenario:NAME`` or ``env_kwargs: {scenario: NAME}`` in YAML do.
+``--shield orca`` passes every action of MODEL through one ORCA step of its robot (:mod:`sb3_multisoc.shield`).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any
 
 from multicrowdnav import HUMAN_POLICIES, SCENARIOS
 
+from .shield import SHIELDS
 from .tables import TABLE_COLUMNS, format_row, table_header
 
 FORMATS = ("table", "json", "csv")
@@ -60,6 +63,36 @@ def _non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value} must be >= 0")
     return value
+
+
+def _share(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from error
+    if not 0.0 <= value <= 1.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"{value} is not allowed; expected a number in [0, 1] (0: no shield, 1: the "
+                                         "shield takes all of the avoidance)")
+    return value
+
+
+def _controller_factory(args: argparse.Namespace) -> Any:
+    """The controller factory of ``evaluate`` and ``render``: MODEL with its labelling and its shield."""
+    from .controllers import make_controller_factory
+
+    if args.shield is None and args.shield_responsibility is not None:
+        raise ValueError("--shield-responsibility needs --shield orca")
+    share = 1.0 if args.shield_responsibility is None else args.shield_responsibility
+    return make_controller_factory(args.model, args.device, robots_as_humans=args.robots_as_humans,
+                                   shield=args.shield, shield_responsibility=share)
+
+
+def _shield_suffix(args: argparse.Namespace) -> str:
+    """``_shield-orca`` (``_shield-orca-r0.5`` with a share other than 1) in result file names; empty without."""
+    if args.shield is None:
+        return ""
+    share = 1.0 if args.shield_responsibility is None else args.shield_responsibility
+    return f"_shield-{args.shield}" + ("" if share == 1.0 else f"-r{share:g}")
 
 
 def _env_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -111,10 +144,9 @@ def _progress(args: argparse.Namespace) -> bool:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .controllers import make_controller_factory
     from .evaluation import evaluate
 
-    factory = make_controller_factory(args.model, args.device, robots_as_humans=args.robots_as_humans)
+    factory = _controller_factory(args)
     _check_n_head(args.model, args.n_head)
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
                       progress=_progress(args),
@@ -122,7 +154,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     metrics = result.metrics
     out_dir = results_dir(args.model, args.out_dir)
     # results of other scenarios and labellings do not overwrite each other
-    scene = (f"_{args.scenario}" if args.scenario else "") + ("_robots-as-humans" if args.robots_as_humans else "")
+    scene = ((f"_{args.scenario}" if args.scenario else "") + ("_robots-as-humans" if args.robots_as_humans else "")
+             + _shield_suffix(args))
     stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{args.human_policy.replace('+', '-')}"
             f"_seed{args.seed}")
     if not args.no_save:
@@ -146,7 +179,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(",".join(keys))
         print(",".join(f"{metrics[k]:.6g}" for k in keys))
     else:
-        scene = f", {args.scenario}" if args.scenario else ""
+        scene = (f", {args.scenario}" if args.scenario else "") + (f", shield {args.shield}" if args.shield else "")
         print(f"{args.model} on {_env_id(args)} ({args.human_policy}{scene}), {args.episodes} episodes, "
               f"seed {args.seed}")
         print(table_header())
@@ -158,10 +191,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     from multicrowdnav import MultiCrowdNavEnv
     from multicrowdnav.rendering import write_video
 
-    from .controllers import make_controller_factory
     from .evaluation import start_episode
 
-    controller = make_controller_factory(args.model, args.device, robots_as_humans=args.robots_as_humans)()
+    controller = _controller_factory(args)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
     start_episode(controller, env)
@@ -339,6 +371,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default="cpu", help="device of a .zip model: cpu (default), cuda[:N] or auto")
         p.add_argument("--robots-as-humans", action="store_true",
                        help="a model sees the other robots labelled as humans (e.g. one trained with a single robot)")
+        p.add_argument("--shield", default=None, choices=SHIELDS,
+                       help="pass every action through one ORCA step against what the robot perceives and the walls")
+        p.add_argument("--shield-responsibility", type=_share, default=None, metavar="X",
+                       help="the shield's share of the avoidance, in [0, 1] (default 1: all of it; 0: no shield)")
         if episodes:
             p.add_argument("--episodes", type=_positive_int, default=1000)
             p.add_argument("--n-workers", type=_positive_int, default=1, help="processes (same results)")

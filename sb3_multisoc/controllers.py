@@ -15,6 +15,7 @@ from multicrowdnav.controllers import goal_seeking_action
 from multicrowdnav.observation import ObservationLayout
 
 from .classical import ORCARobotController, SocialForceRobotController
+from .shield import check_shield, shielded
 
 
 def normalization_path(model_path: str | Path) -> Path:
@@ -306,10 +307,24 @@ def shipped_models() -> dict[str, Path]:
     }
 
 
-def make_controller_factory(model: str | Path, device: str = "cpu",
-                            robots_as_humans: bool = False) -> Callable[[], Any]:
+def make_controller_factory(model: str | Path, device: str = "cpu", robots_as_humans: bool = False,
+                            shield: str | None = None, shield_responsibility: float = 1.0) -> Callable[[], Any]:
     """A picklable factory: the name of a built-in controller or of a shipped model, or a path to a ``.zip``
-    (loaded onto ``device``; ``robots_as_humans``: see :class:`ModelController`, models only)."""
+    (loaded onto ``device``; ``robots_as_humans``: see :class:`ModelController`, models only).
+
+    ``shield="orca"`` wraps every controller it makes in the ORCA safety shield
+    (:class:`~sb3_multisoc.shield.ShieldedController`), which takes the share ``shield_responsibility`` (in [0, 1],
+    default 1: all) of the avoidance; ``shield=None`` (the default) makes the controller itself.
+    """
+    shield, share = check_shield(shield, shield_responsibility)
+    inner = _inner_factory(model, device, robots_as_humans)
+    if shield is None:
+        return inner
+    return functools.partial(shielded, inner, shield=shield, responsibility=share)
+
+
+def _inner_factory(model: str | Path, device: str, robots_as_humans: bool) -> Callable[[], Any]:
+    """:func:`make_controller_factory` without the shield."""
     name = str(model)
     if not isinstance(robots_as_humans, bool):
         raise ValueError(f"robots_as_humans={robots_as_humans!r} must be True or False")

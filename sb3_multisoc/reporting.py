@@ -197,15 +197,18 @@ def _evaluate_cell(args: dict[str, Any], trained: dict[str, Any] | None = None) 
             for name, content in trained["files"].items():
                 (Path(tmp) / name).write_bytes(content)
             model = str(Path(tmp) / Path(trained["model"]).name)
-        factory = make_controller_factory(model, robots_as_humans=args.get("robots_as_humans", False))
+        factory = make_controller_factory(model, robots_as_humans=args.get("robots_as_humans", False),
+                                          shield=args.get("shield"),
+                                          shield_responsibility=args.get("shield_responsibility", 1.0))
         result = evaluate(factory, args["env_id"], progress=args["progress"],
                           n_episodes=args["episodes"], seed=args["seed"], n_workers=args["n_workers"],
                           **args["overrides"])
     return result.metrics
 
 
-#: the keys of a grid's model entry written as a mapping (``{model: multisoc_r1h20, robots_as_humans: true}``)
-MODEL_ENTRY_KEYS = ("model", "robots_as_humans")
+#: the keys of a grid's model entry written as a mapping (``{model: multisoc_r1h20, robots_as_humans: true}``,
+#: ``{model: multisoc_r5h20, shield: orca, shield_responsibility: 0.5}``)
+MODEL_ENTRY_KEYS = ("model", "robots_as_humans", "shield", "shield_responsibility")
 
 
 def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
@@ -221,6 +224,12 @@ def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
     if not isinstance(options.get("robots_as_humans", False), bool):
         raise ValueError(f"models entry {label!r}: robots_as_humans={options['robots_as_humans']!r} must be true or "
                          f"false")
+    from .shield import check_shield
+
+    try:
+        check_shield(options.get("shield"), options.get("shield_responsibility", 1.0))
+    except ValueError as error:
+        raise ValueError(f"models entry {label!r}: {error}") from error
     return str(entry["model"]), options
 
 
@@ -273,6 +282,7 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
           goal: goal
           MultiSoc: logs/recurrent_ppo/R5H20_1/R5H20.zip
           MultiSoc, robots as humans: {model: multisoc_r1h20, robots_as_humans: true}
+          MultiSoc, ORCA shield: {model: multisoc_r5h20, shield: orca}   # shield_responsibility: 0.5 for a share
         conditions:                  # column block label -> test setting
           R1H20: {robots: 1, humans: 20, human_policy: orca}
           R5H20: {robots: 5, humans: 20}
