@@ -447,9 +447,18 @@ class MultiSocPolicy(RecurrentGraphPolicy):
     :param rnn_type: ``"gru"`` (the paper) or ``"lstm"``
     :param gumbel_schedule: ``{"start", "base", "min"}`` temperatures followed by
         :class:`~sb3_multisoc.callbacks.GumbelTemperatureCallback`; saved with the model
+    :param edge_sampling: how the Edge-Selector picks edges while training: ``"gumbel"`` (the paper: a hard
+        Gumbel-softmax sample per head) or ``"argmax"`` (the argmax of its logits, as in evaluation; it still learns
+        through the straight-through soft sample). With ``"gumbel"`` the graph, and so the action's mean, is drawn
+        anew in every forward pass, which PPO's probability ratios do not account for: among nodes the selector
+        scores alike (the points of a wall), the rollout's and the update's graphs differ and the ratios with them
+        (``approx_kl`` above 30 at a learning rate of 0, in a doorway). Actions with ``deterministic=True`` take
+        argmax edges either way
     :param kwargs: sizes and other :class:`RecurrentGraphPolicy` arguments
     """
 
+    #: the accepted values of ``edge_sampling``
+    EDGE_SAMPLING = ("gumbel", "argmax")
     extractor_class = MultiSocExtractor
     architectures = ARCHITECTURES
 
@@ -461,8 +470,12 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         architecture: str = "paper",
         rnn_type: str = "gru",
         gumbel_schedule: dict[str, float] | None = None,
+        edge_sampling: str = "gumbel",
         **kwargs: Any,
     ) -> None:
+        if edge_sampling not in self.EDGE_SAMPLING:
+            raise ValueError(f"edge_sampling={edge_sampling!r} is not allowed; choose one of {list(self.EDGE_SAMPLING)}")
+        self.edge_sampling = edge_sampling
         schedule = {**DEFAULT_GUMBEL_SCHEDULE, **(gumbel_schedule or {})}
         unknown = set(schedule) - set(DEFAULT_GUMBEL_SCHEDULE)
         if unknown:
@@ -473,6 +486,7 @@ class MultiSocPolicy(RecurrentGraphPolicy):
             raise ValueError(f"gumbel_schedule={schedule} must satisfy 0 < min <= base <= start")
         self.gumbel_schedule = {k: float(v) for k, v in schedule.items()}
         super().__init__(observation_space, action_space, lr_schedule, architecture, rnn_type, **kwargs)
+        self.extractor.stochastic_edges = edge_sampling == "gumbel"
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
         return {"temperature": self.gumbel_schedule["start"]}
@@ -480,6 +494,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["gumbel_schedule"] = dict(self.gumbel_schedule)
+        if self.edge_sampling != "gumbel":  # models saved before the option load as they were
+            data["edge_sampling"] = self.edge_sampling
         return data
 
     @property

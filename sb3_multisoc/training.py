@@ -197,6 +197,10 @@ class PaperEvalCallback(BaseCallback):
         return True
 
 
+#: the default seed of the periodic evaluations: disjoint from every test set of the docs
+EVAL_SEED = 1_000_000
+
+
 def next_run_dir(log_folder: Path, algo: str, env_name: str) -> Path:
     """``logs/<algo>/<env>_<id>`` with the next free id (1, 2, ...), created."""
     base = Path(log_folder) / algo
@@ -235,6 +239,7 @@ def train(
     trained_agent: str | None = None,
     eval_freq: int = 0,
     eval_episodes: int = 20,
+    eval_seed: int = EVAL_SEED,
     save_freq: int = 0,
     log_folder: str = "logs",
     tensorboard: bool = False,
@@ -263,6 +268,9 @@ def train(
         stopped (its ``config.yml`` and ``args.yml`` give the settings)
     :param eval_freq: agent-steps between evaluations (0: none)
     :param eval_episodes: episodes per evaluation
+    :param eval_seed: seed of the periodic evaluations' first episode (episode ``k`` uses ``eval_seed + k``); the
+        default, :data:`EVAL_SEED`, is disjoint from the test sets of the docs (seeds 1000 and 100000 and the
+        1000 episodes after each), so that the best checkpoint is chosen on validation episodes only
     :param save_freq: agent-steps between checkpoints (0: none)
     :param log_folder: root of the run directories
     :param tensorboard: also log to TensorBoard in the run directory
@@ -304,6 +312,7 @@ def train(
             Path(trained_agent), config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs)
         seed, eval_freq, eval_episodes, save_freq = (saved["seed"], saved["eval_freq"], saved["eval_episodes"],
                                                      saved["save_freq"])
+        eval_seed = saved.get("eval_seed", 1000)  # runs started before --eval-seed evaluated on seed 1000
         if n_timesteps is not None:
             params["n_timesteps"] = n_timesteps
         with open(run_dir / "command.txt", "a") as handle:
@@ -324,6 +333,7 @@ def train(
         _write_run_files(run_dir, params, argv, {
             "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
             "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
+            "eval_seed": eval_seed,
             "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
             "rollout_threads": rollout_threads, "update_workers": update_workers,
         })
@@ -348,7 +358,7 @@ def train(
     callbacks, record = _run_callbacks(
         model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads, num_threads=num_threads,
         update_workers=update_workers, save_freq=save_freq, eval_freq=eval_freq, eval_episodes=eval_episodes,
-        verbose=verbose)
+        eval_seed=eval_seed, verbose=verbose)
     # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
     atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain({**params, "run_callbacks": record}),
                                                              sort_keys=True))
@@ -470,7 +480,7 @@ def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_m
 def _run_callbacks(
     model: Any, params: Mapping[str, Any], run_dir: Path, env_id: str, *, stop: StopCallback | None,
     rollout_threads: int, num_threads: int, update_workers: int, save_freq: int, eval_freq: int,
-    eval_episodes: int, verbose: int,
+    eval_episodes: int, verbose: int, eval_seed: int = 1000,
 ) -> tuple[list[BaseCallback], list[Any]]:
     """The entry's callbacks, then those that ``train`` adds, in the order they must run.
 
@@ -505,8 +515,9 @@ def _run_callbacks(
         add(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose, stop=stop), save_freq=save_freq,
             save_dir="checkpoints")
     if eval_freq > 0:
-        add(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, 1000, run_dir, verbose=verbose,
-                              stop=stop), eval_freq=eval_freq, env_id=env_id, n_episodes=eval_episodes, seed=1000)
+        add(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, eval_seed, run_dir,
+                              verbose=verbose, stop=stop),
+            eval_freq=eval_freq, env_id=env_id, n_episodes=eval_episodes, seed=eval_seed)
     if stop is not None:
         add(stop, time_limit_s=stop.time_limit, stop_at=stop.stop_at)
     # last: it hands the step's time-limit terminal observations over once their values are in the rewards

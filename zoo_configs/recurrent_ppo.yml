@@ -259,3 +259,43 @@ R5H15-nhead8-cpu:
     log_std_init: -0.5
     gumbel_schedule:
       start: 0.05
+
+# The general policy (multisoc_generalist): one MultiSoc policy over a distribution of scenes (docs/GENERALIST.md).
+# Each episode draws its scene from `scenes` (env_kwargs.scenes, docs/scenarios.md): the scenario, the number of
+# humans, their policy and the geometry; copies have 1, 3, 5 or 10 robot slots (16 copies, 76 sub-envs, a rollout of
+# 3800 agent-steps in 2 minibatches of 1900), two copies share a scene. Robots plan around the walls on the map
+# (robot.waypoints): they observe their next waypoint and are rewarded for progress along the path. The rest is
+# R1H20-cpu's recipe, with argmax edges while training (edge_sampling: Gumbel-sampled edges among the points of a
+# wall make PPO's ratios noise); started from multisoc_r5h20 with the obstacle label added
+# (scripts/add_obstacle_label.py --edge-sampling argmax) at a learning rate of 1e-4 (the fine-tuning rate of
+# multisoc_r1h20; 2e-4 is compared in docs/GENERALIST.md)
+generalist-cpu:
+  <<: *r1h20_cpu
+  env: R3H10
+  n_timesteps: !!float 3e7
+  n_envs: 16
+  batch_size: 1900
+  learning_rate: !!float 1e-4
+  policy_kwargs:
+    architecture: compact
+    log_std_init: -0.5
+    gumbel_schedule:
+      start: 0.05
+    edge_sampling: argmax
+  env_kwargs:
+    mode: respawn
+    robot: {waypoints: true}
+    scenes:
+      robots: [1, 3, 5, 10]
+      copies_per_engine: 2
+      scenes:
+        - {scenario: circle_crossing, weight: 3, n_humans: [5, 25], human_policies: [orca, sf, orca+sf, orca+fov]}
+        - {scenario: square_crossing, weight: 1, n_humans: [5, 15], human_policies: [orca, sf, orca+sf, orca+fov]}
+        - {scenario: multi_robot, weight: 1, n_humans: [0, 0]}
+        - {scenario: corridor, weight: 1, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
+           geometry: {corridor_width: [3.0, 5.0]}}
+        - {scenario: doorway, weight: 1.5, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
+           geometry: {door_width: [1.2, 2.0]}}
+        - {scenario: intersection, weight: 1.5, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
+           geometry: {corridor_width: [3.0, 5.0]}}
+        - {scenario: random_obstacles, weight: 2, n_humans: [0, 9], human_policies: [orca, sf, orca+sf]}
