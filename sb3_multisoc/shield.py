@@ -29,6 +29,14 @@ The velocity an action drives (the preferred velocity):
   one step, so for it the shield is a best effort: the step it takes is the one ORCA chose only when the robot
   already faces the shielded direction.
 
+The ORCA step is the built-in ``orca`` robot's (:class:`~sb3_multisoc.classical.ORCARobotController`, its
+defaults) but for a shorter time horizon, :data:`TIME_HORIZON` (1 s instead of 5 s): a shield should step in for
+the conflicts of the next few steps only, and leave the inner controller its own way round the others. On
+validation episodes (seed 1,000,000, 50 episodes) the shipped ``multisoc_r3h17`` among ORCA+FoV humans
+reached 59.3% success, 1.3% collisions with a 1 s horizon, 58.7% and 6.0% with 2 s, 46.7% and 6.7% with 5 s
+(50.7% and 32.0% without the shield); ``multisoc_r5h20`` at R20H0 97.2% and 0.0% with 1 s, 94.5% and 0.0% with
+5 s (93.7% and 3.6% without). The walls keep the humans' obstacle horizon (``human.time_horizon_obst``, 5 s).
+
 What the robot does not perceive (outside its field of view or sensor range, beyond ``max_observed`` slots) the
 shield does not avoid either. Without ``configure`` (a controller stepped by hand) the shield plans with a 0.25 s
 step, holonomic robots and the observed obstacle points instead of the map, as the ORCA robot does.
@@ -56,12 +64,15 @@ from multicrowdnav.controllers import robot_action
 from multicrowdnav.kinematics import clip_unicycle, unicycle_motion
 from multicrowdnav.observation import ObservationLayout
 
-from .classical import ORCARobotController
+from .classical import ORCARobotController, split_rows
 
-__all__ = ["SHIELDS", "ShieldedController", "check_shield", "shielded"]
+__all__ = ["SHIELDS", "TIME_HORIZON", "ShieldedController", "check_shield", "shielded"]
 
 #: the shields ``--shield`` and grid entries (``shield: ...``) accept
 SHIELDS = ("orca",)
+
+#: the shield's ORCA time horizon [s] for the other entities (see the module docstring)
+TIME_HORIZON = 1.0
 
 #: a shielded velocity this close to the preferred one [m/s] counts as unchanged: the inner action is kept as it is
 #: (float rounding of ORCA's projection onto the speed limit must not turn a unicycle command into another one)
@@ -108,18 +119,21 @@ class ShieldedController:
         ``configure(config)``)
     :param responsibility: the share of the avoidance of each neighbour the shield takes, in [0, 1]; 0 returns the
         inner actions unchanged
+    :param time_horizon: the ORCA time horizon for the other entities [s] (:data:`TIME_HORIZON`)
     :param orca_options: other parameters of the shield's :class:`~sb3_multisoc.classical.ORCARobotController`
-        (``time_horizon``, ``safety_space``, ``other_radius``, ``max_neighbors``, ...; its defaults otherwise)
+        (``safety_space``, ``other_radius``, ``max_neighbors``, ``time_horizon_obst``, ...; its defaults otherwise)
     """
 
-    def __init__(self, inner: Any, responsibility: float = 1.0, **orca_options: Any) -> None:
+    def __init__(self, inner: Any, responsibility: float = 1.0, time_horizon: float = TIME_HORIZON,
+                 **orca_options: Any) -> None:
         for method in ("reset", "act"):
             if not callable(getattr(inner, method, None)):
                 raise ValueError(f"inner={inner!r} is not a controller: it has no {method}() method")
         self.responsibility = check_responsibility(responsibility)
         self.inner = inner
         # the share of a switched-off shield is never used: 1.0 keeps ORCARobotController's (0, 1] check happy
-        self.orca = ORCARobotController(responsibility=self.responsibility or 1.0, **orca_options)
+        self.orca = ORCARobotController(responsibility=self.responsibility or 1.0, time_horizon=time_horizon,
+                                        **orca_options)
 
     def configure(self, config: MultiCrowdNavConfig) -> None:
         """Configure the inner controller (when it takes a config) and the shield's ORCA step: the env's time step,
@@ -145,6 +159,24 @@ class ShieldedController:
         if self.responsibility == 0.0:
             return actions
         return {agent: self.shield(observations[agent], actions[agent]) for agent in observations}
+
+    @property
+    def act_batch(self) -> Callable[[Mapping[str, np.ndarray], np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`act` for ``m`` robots of several episodes (the batched evaluation): the inner controller's
+        ``act_batch``, then :meth:`shield` row by row. Only when the inner controller has ``act_batch``: otherwise
+        reading it raises ``AttributeError`` (the evaluation then runs the per-episode path)."""
+        inner = getattr(self.inner, "act_batch", None)
+        if not callable(inner):
+            raise AttributeError(f"act_batch: the inner controller {type(self.inner).__name__} has none")
+        return self._act_batch
+
+    def _act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
+                   episode_starts: np.ndarray) -> np.ndarray:
+        actions = self.inner.act_batch(observations, rows, episode_starts)
+        if self.responsibility == 0.0:
+            return actions
+        return np.stack([self.shield(obs, action) for obs, action in zip(split_rows(observations), actions,
+                                                                           strict=True)])
 
     def shield(self, observation: Mapping[str, np.ndarray], action: np.ndarray) -> np.ndarray:
         """One robot's shielded action.

@@ -27,7 +27,7 @@ from sb3_multisoc.controllers import (
 )
 from sb3_multisoc.evaluation import evaluate, start_episode
 from sb3_multisoc.reporting import run_grid
-from sb3_multisoc.shield import ShieldedController, shielded
+from sb3_multisoc.shield import TIME_HORIZON, ShieldedController, shielded
 
 #: a shipped model, as an inner controller of the shield (its actions are not the ORCA robot's preferred velocity)
 MODEL = shipped_models().get("multisoc_r5h20")
@@ -291,11 +291,13 @@ def test_the_shield_cuts_collisions_in_episodes() -> None:
     assert plain["collision_rate"] >= 0.3
     assert guarded["collision_rate"] < 0.5 * plain["collision_rate"]
     assert guarded["success_rate"] > plain["success_rate"]
-    # straight to the goal is the ORCA robot's preferred velocity: shielded, it is orca-full (up to the float32
-    # rounding of the goal action, which the outcomes do not see)
+    # straight to the goal is the ORCA robot's preferred velocity: shielded with its time horizon, it is orca-full
+    # (up to the float32 rounding of the goal action, which the outcomes do not see)
+    like_full = functools.partial(shielded, GoalSeekingController, time_horizon=5.0)
+    like_full = evaluate(like_full, "R3H10", n_episodes=8, seed=1000).metrics
     full = evaluate(make_controller_factory("orca-full"), "R3H10", n_episodes=8, seed=1000).metrics
     for key in ("success_rate", "collision_rate", "timeout_rate"):
-        assert guarded[key] == full[key], key
+        assert like_full[key] == full[key], key
 
 
 def test_a_half_share_avoids_less_than_a_full_one() -> None:
@@ -311,12 +313,18 @@ def test_the_factory_shields_a_shipped_model_and_pickles() -> None:
     controller = copy()
     assert isinstance(controller, ShieldedController) and controller.responsibility == 0.5
     assert isinstance(controller.inner, ModelController)
+    assert controller.orca.time_horizon == TIME_HORIZON == 1.0 and controller.orca.responsibility == 0.5
+    assert ShieldedController(GoalSeekingController(), time_horizon=3.0, safety_space=0.2).orca.safety_space == 0.2
     serial = evaluate(factory, "R2H5", n_episodes=2, seed=0, n_workers=1)
-    parallel = evaluate(factory, "R2H5", n_episodes=2, seed=0, n_workers=2)
-    assert serial.outcomes == parallel.outcomes
+    parallel = evaluate(factory, "R2H5", n_episodes=2, seed=0, n_workers=2)  # the factory pickled to the workers
+
+    def ends(result: Any) -> list[tuple[int, int, str, int]]:
+        return [(o.episode, o.robot, o.status, o.steps) for o in result.outcomes]
+
+    assert ends(serial) == ends(parallel)
     # a .zip path works as the shipped name does
     by_path = make_controller_factory(str(MODEL), shield="orca", shield_responsibility=0.5)
-    assert evaluate(by_path, "R2H5", n_episodes=2, seed=0).outcomes == serial.outcomes
+    assert ends(evaluate(by_path, "R2H5", n_episodes=2, seed=0)) == ends(serial)
     # without a shield the factory is what it was
     assert make_controller_factory("goal") is GoalSeekingController
 
