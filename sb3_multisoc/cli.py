@@ -105,6 +105,8 @@ def _env_overrides(args: argparse.Namespace) -> dict[str, Any]:
     overrides["human"] = human
     if getattr(args, "scenario", None):
         overrides["scenario"] = args.scenario
+    if getattr(args, "waypoints", False):
+        overrides["robot"] = {**dict(overrides.get("robot") or {}), "waypoints": True}
     return overrides
 
 
@@ -155,7 +157,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out_dir = results_dir(args.model, args.out_dir)
     # results of other scenarios and labellings do not overwrite each other
     scene = ((f"_{args.scenario}" if args.scenario else "") + ("_robots-as-humans" if args.robots_as_humans else "")
-             + _shield_suffix(args))
+             + ("_waypoints" if args.waypoints else "") + _shield_suffix(args))
     stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{args.human_policy.replace('+', '-')}"
             f"_seed{args.seed}")
     if not args.no_save:
@@ -232,6 +234,11 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise ValueError(f"--scenario cannot change a run that -i {args.trained_agent!r} continues: its settings "
                              "are in its config.yml")
         env_kwargs["scenario"] = args.scenario
+    if args.waypoints:
+        if args.trained_agent and Path(args.trained_agent).is_dir():
+            raise ValueError(f"--waypoints cannot change a run that -i {args.trained_agent!r} continues: its settings "
+                             "are in its config.yml")
+        env_kwargs["robot"] = {**dict(env_kwargs.get("robot") or {}), "waypoints": True}
     train(
         algo=args.algo,
         env=args.env,
@@ -243,6 +250,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         trained_agent=args.trained_agent,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
         save_freq=args.save_freq,
         log_folder=args.log_folder,
         tensorboard=args.tensorboard,
@@ -371,6 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default="cpu", help="device of a .zip model: cpu (default), cuda[:N] or auto")
         p.add_argument("--robots-as-humans", action="store_true",
                        help="a model sees the other robots labelled as humans (e.g. one trained with a single robot)")
+        p.add_argument("--waypoints", action="store_true",
+                       help="robots plan around the walls on the scene's map and head for their next waypoint "
+                            "(robot.waypoints; changes nothing without walls)")
         p.add_argument("--shield", default=None, choices=SHIELDS,
                        help="pass every action through one ORCA step against what the robot perceives and the walls")
         p.add_argument("--shield-responsibility", type=_share, default=None, metavar="X",
@@ -409,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V")
     tr.add_argument("--scenario", default=None, choices=tuple(SCENARIOS),
                     help="scene of the env (over the YAML entry's env_kwargs); see docs/scenarios.md")
+    tr.add_argument("--waypoints", action="store_true",
+                    help="robots plan around the walls and observe their next waypoint (robot.waypoints)")
     tr.add_argument("-i", "--trained-agent", default=None,
                     help="a .zip to start a new run from, or a run directory to continue where it stopped")
     tr.add_argument("--time-limit", type=_duration, default=None, metavar="DURATION",
@@ -417,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="save the resumable state and exit 0 at the first rollout boundary at this agent-step")
     tr.add_argument("--eval-freq", type=_non_negative_int, default=0, help="agent-steps between evaluations")
     tr.add_argument("--eval-episodes", type=_positive_int, default=20)
+    tr.add_argument("--eval-seed", type=_non_negative_int, default=1_000_000,
+                    help="seed of the periodic evaluations' first episode (default 1,000,000: disjoint from the "
+                         "docs' test seeds, so that the best checkpoint is chosen on validation episodes)")
     tr.add_argument("--save-freq", type=_non_negative_int, default=0, help="agent-steps between checkpoints")
     tr.add_argument("-f", "--log-folder", default="logs")
     tr.add_argument("-tb", "--tensorboard", action="store_true", help="also log to TensorBoard")

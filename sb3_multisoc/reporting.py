@@ -208,7 +208,10 @@ def _evaluate_cell(args: dict[str, Any], trained: dict[str, Any] | None = None) 
 
 #: the keys of a grid's model entry written as a mapping (``{model: multisoc_r1h20, robots_as_humans: true}``,
 #: ``{model: multisoc_r5h20, shield: orca, shield_responsibility: 0.5}``)
-MODEL_ENTRY_KEYS = ("model", "robots_as_humans", "shield", "shield_responsibility")
+MODEL_ENTRY_KEYS = ("model", "robots_as_humans", "shield", "shield_responsibility", "waypoints")
+#: the keys of a model entry that set the env of its cells, not the controller (``waypoints: true``: the robots plan on
+#: the scene's map, ``robot.waypoints``)
+ENV_ENTRY_KEYS = ("waypoints",)
 
 
 def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
@@ -221,9 +224,9 @@ def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
         raise ValueError(f"models entry {label!r} = {dict(entry)!r}: a mapping needs the key 'model' and may have "
                          f"{list(MODEL_ENTRY_KEYS[1:])}" + (f" (unknown: {sorted(unknown)})" if unknown else ""))
     options = {key: value for key, value in entry.items() if key != "model"}
-    if not isinstance(options.get("robots_as_humans", False), bool):
-        raise ValueError(f"models entry {label!r}: robots_as_humans={options['robots_as_humans']!r} must be true or "
-                         f"false")
+    for key in ("robots_as_humans", "waypoints"):
+        if not isinstance(options.get(key, False), bool):
+            raise ValueError(f"models entry {label!r}: {key}={options[key]!r} must be true or false")
     from .shield import check_shield
 
     try:
@@ -283,6 +286,7 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
           MultiSoc: logs/recurrent_ppo/R5H20_1/R5H20.zip
           MultiSoc, robots as humans: {model: multisoc_r1h20, robots_as_humans: true}
           MultiSoc, ORCA shield: {model: multisoc_r5h20, shield: orca}   # shield_responsibility: 0.5 for a share
+          ORCA, waypoints: {model: orca-full, waypoints: true}   # its robots plan on the map (robot.waypoints)
         conditions:                  # column block label -> test setting
           R1H20: {robots: 1, humans: 20, human_policy: orca}
           R5H20: {robots: 5, humans: 20}
@@ -366,12 +370,17 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     entries = {str(label): _model_entry(str(label), model) for label, model in models.items()}
     for label, (model, options) in entries.items():
         if label not in trains:  # an unknown controller name or a bad option fails here, before any cell runs
-            make_controller_factory(model, **options)
+            make_controller_factory(model, **{k: v for k, v in options.items() if k not in ENV_ENTRY_KEYS})
     for condition in conditions:
         for label, (model, options) in entries.items():
-            args = {"condition": condition.name, "label": label, "model": model, **options, "env_id": condition.env_id,
-                    "episodes": episodes, "seed": int(spec.get("seed", 1000)),
-                    "n_workers": n_workers, "overrides": condition.overrides,
+            overrides = condition.overrides
+            if options.get("waypoints"):
+                robot = dict(overrides.get("robot", {}) or {})
+                overrides = {**overrides, "robot": {**robot, "waypoints": True}}
+            controller_options = {k: v for k, v in options.items() if k not in ENV_ENTRY_KEYS}
+            args = {"condition": condition.name, "label": label, "model": model, **controller_options,
+                    "env_id": condition.env_id, "episodes": episodes, "seed": int(spec.get("seed", 1000)),
+                    "n_workers": n_workers, "overrides": overrides,
                     # bars drawn by Ray workers would reach this terminal as garbled log lines
                     "progress": progress and backend == "local"}
             cells.append(Cell(_cell_name(label, condition.name), _evaluate_cell, args, num_cpus=n_workers,

@@ -312,7 +312,15 @@ class BatchedMultiCrowdNav:
         from .rendering import render_state
 
         trail = np.stack(self._trail) if self._trail else None
-        return render_state(self.batch.worlds[0], self.config, self._sees[0], self._predictions[0], trail)
+        paths = None
+        if getattr(self, "planner", None) is not None:  # each robot's planned path, from where it is
+            paths = []
+            for j in range(self.n_robots):
+                try:
+                    paths.append(self.planner.path(self.batch.position[0, j], self.batch.goal[0, j]))
+                except ValueError:  # a passage narrower than the margin: the straight line
+                    paths.append(None)
+        return render_state(self.batch.worlds[0], self.config, self._sees[0], self._predictions[0], trail, paths)
 
     def close(self) -> None:
         pass

@@ -483,6 +483,7 @@ def render_frame(
     robot_sensor_range: float,
     settings: RenderSettings = RenderSettings(),  # noqa: B008 (frozen, immutable default)
     title: str | None = None,
+    paths: Sequence[np.ndarray | None] | None = None,
 ) -> np.ndarray:
     """Render one world state as an RGB image.
 
@@ -506,6 +507,9 @@ def render_frame(
     :param robot_sensor_range: robot sensing range, surface to surface [m], >= 0
     :param settings: image size and view
     :param title: text drawn at the top left (e.g. ``"t = 12.25 s"``); None draws none
+    :param paths: per robot, the (k, 2) polyline of its planned path from its position to its goal [m]
+        (``robot.waypoints``), drawn as a thin solid line instead of the dashed straight goal line; None (or a None
+        entry) draws the straight line
     :return: (height, width, 3) uint8 RGB image
     """
     if not isinstance(settings, RenderSettings):
@@ -545,14 +549,20 @@ def render_frame(
     # --- fields of view (dashed circle or sector) and goal lines of active robots
     if len(robot_idx):
         fov_radius = (world.radius[robot_idx] + robot_sensor_range) * scale
-        paths = _fov_paths(centers[robot_idx], fov_radius, world.heading[robot_idx], robot_fov_deg)
+        fov = _fov_paths(centers[robot_idx], fov_radius, world.heading[robot_idx], robot_fov_deg)
         dash = (7.0 * stroke, 5.0 * stroke)
-        start, end, phase = _polyline_segments(paths, dash, closed=True)
+        start, end, phase = _polyline_segments(fov, dash, closed=True)
         _stroke(canvas, start, end, FOV_COLOR, stroke, phase=phase, dash=dash)
-        goal_px = _to_pixels(world.goal[robot_idx], settings)
-        _stroke(
-            canvas, centers[robot_idx], goal_px, GOAL_LINE_BLUE, stroke, dash=(5.0 * stroke, 4.0 * stroke)
-        )
+        planned = [i for i in robot_idx.tolist() if paths is not None and paths[i] is not None and len(paths[i]) > 1]
+        straight = np.array([i for i in robot_idx.tolist() if i not in planned], dtype=np.int64)
+        if len(straight):
+            goal_px = _to_pixels(world.goal[straight], settings)
+            _stroke(
+                canvas, centers[straight], goal_px, GOAL_LINE_BLUE, stroke, dash=(5.0 * stroke, 4.0 * stroke)
+            )
+        for i in planned:  # the planned path, a thin solid line round the walls
+            polyline = _to_pixels(np.asarray(paths[i], dtype=np.float64), settings)
+            _stroke(canvas, polyline[:-1], polyline[1:], GOAL_LINE_BLUE, max(1, stroke // 2))
 
     image = Image.fromarray(canvas)
     draw = ImageDraw.Draw(image)
@@ -697,6 +707,7 @@ def render_state(
     sees: np.ndarray,
     predictions: np.ndarray,
     trail: np.ndarray | None,
+    paths: Sequence[np.ndarray | None] | None = None,
 ) -> np.ndarray:
     """The frame an environment renders: :func:`render_frame` with what its robots see and its config.
 
@@ -705,6 +716,7 @@ def render_state(
     :param sees: (n, n) bool visibility; entities seen by some robot are highlighted
     :param predictions: (n, K, 2) predicted positions [m]
     :param trail: (T, n, 2) past positions [m], or None
+    :param paths: the robots' planned paths (see :func:`render_frame`), or None
     """
     settings = RenderSettings()
     obstacles = getattr(world, "obstacles", None)
@@ -722,4 +734,5 @@ def render_state(
         robot_sensor_range=config.robot.sensor_range,
         settings=settings,
         title=f"t = {world.time:.2f} s",
+        paths=paths,
     )
