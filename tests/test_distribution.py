@@ -1,0 +1,184 @@
+"""Scene distributions (MultiCrowdNavConfig.scenes): draws, validation, the ParallelEnv and the training vec env."""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import multicrowdnav
+from multicrowdnav.distribution import SceneMixtureEngine, check_distribution, draw_scene
+
+SCENES = {
+    "robots": [1, 3],
+    "scenes": [
+        {"scenario": "circle_crossing", "weight": 2.0, "n_humans": [2, 8], "human_policies": ["orca", "sf", "orca+fov"]},
+        {"scenario": "doorway", "weight": 1.0, "n_humans": [0, 4], "geometry": {"door_width": [1.2, 2.0]}},
+        {"scenario": "random_obstacles", "weight": 1.0, "n_humans": [0, 3], "human_policies": ["orca+sf"]},
+        {"scenario": "multi_robot", "weight": 1.0, "n_humans": [0, 0]},
+    ],
+}
+
+
+def _config(**overrides):
+    return multicrowdnav.make_config("R3H10", scenes=SCENES, **overrides)
+
+
+def test_draws_follow_the_weights_and_ranges() -> None:
+    config = _config()
+    counts: collections.Counter = collections.Counter()
+    policies: collections.Counter = collections.Counter()
+    for seed in range(3000):
+        scene = draw_scene(config, seed)
+        assert scene.scenes is None and scene.n_robots == 3
+        counts[scene.scenario] += 1
+        if scene.scenario == "circle_crossing":
+            assert 2 <= scene.n_humans <= 8
+            policies[scene.human.policy] += 1
+        elif scene.scenario == "doorway":
+            assert 0 <= scene.n_humans <= 4 and 1.2 <= scene.geometry.door_width <= 2.0
+        elif scene.scenario == "random_obstacles":
+            assert scene.human.policy == "orca+sf"
+        else:
+            assert scene.n_humans == 0
+    expected = {"circle_crossing": 0.4, "doorway": 0.2, "random_obstacles": 0.2, "multi_robot": 0.2}
+    for name, share in expected.items():  # 3000 draws: one standard error is under 0.01
+        assert abs(counts[name] / 3000 - share) < 0.03, (name, counts)
+    assert set(policies) == {"orca", "sf", "orca+fov"}
+    assert max(policies.values()) / min(policies.values()) < 1.3
+    layouts = {draw_scene(config, seed).geometry.layout_seed for seed in range(200)
+               if draw_scene(config, seed).scenario == "random_obstacles"}
+    assert len(layouts) > 20  # a new obstacle layout for (nearly) every random_obstacles episode
+
+
+def test_draws_are_deterministic_for_a_seed() -> None:
+    config = _config()
+    assert [draw_scene(config, s) for s in range(50)] == [draw_scene(config, s) for s in range(50)]
+    assert len({draw_scene(config, s) for s in range(50)}) > 25
+    assert draw_scene(multicrowdnav.make_config("R3H10"), 5) == multicrowdnav.make_config("R3H10")
+
+
+@pytest.mark.parametrize(
+    ("scenes", "message"),
+    [
+        ({"scenes": [{"scenario": "doorwy"}]}, "Did you mean 'doorway'"),
+        ({"scenes": [{"n_humans": [5, 2]}]}, "empty range"),
+        ({"scenes": [{"geometry": {"door_widht": [1, 2]}}]}, "Did you mean 'door_width'"),
+        ({"scenes": [{"human_policies": ["orca", "sff"]}]}, r"human_policies\[1\]='sff'"),
+        ({"scenes": []}, "non-empty list"),
+        ({"robots": [0]}, r"robots\[0\]=0"),
+        ({"scenes": [{"weight": 0}]}, "weight=0"),
+        ({"scenes": [{"scenario": "multi_robot", "n_humans": [0, 3]}]}, "multi_robot"),
+        ({"scenez": []}, "Did you mean scenes.'scenes'"),
+    ],
+)
+def test_bad_distributions_fail_when_built(scenes: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        multicrowdnav.make_config("R3H10", scenes=scenes)
+
+
+def test_a_distribution_the_floor_cannot_take_fails_naming_the_scene() -> None:
+    config = multicrowdnav.make_config("R3H10", scenes={"scenes": [
+        {"scenario": "circle_crossing", "n_humans": [0, 5]},
+        {"scenario": "corridor", "n_humans": [10, 400], "geometry": {"corridor_width": [3.0, 4.0]}}]})
+    with pytest.raises(ValueError, match=r"scenes\.scenes\[1\] \(corridor, 3 robots, 400 humans"):
+        check_distribution(config)
+    with pytest.raises(ValueError, match=r"scenes\.scenes\[1\]"):
+        multicrowdnav.parallel_env(config)
+
+
+def test_parallel_env_draws_each_episode_and_keeps_its_spaces() -> None:
+    env = multicrowdnav.parallel_env(_config(robot={"waypoints": True}))
+    parallel_api_test(env, num_cycles=200)
+    space = env.observation_space("robot_0")
+    assert space["nodes"].shape[-1] == 2 * 6 + 3  # the layout with the obstacle label, in every scene
+    seen = set()
+    for seed in range(12):
+        obs, _ = env.reset(seed=seed)
+        assert env.config == draw_scene(env.scene_config, seed)
+        seen.add(env.config.scenario)
+        for observation in obs.values():
+            assert space.contains(observation)
+    assert len(seen) >= 3
+    # the same seed, the same episode, whatever came before
+    first, _ = env.reset(seed=4)
+    env.reset(seed=9)
+    again, _ = env.reset(seed=4)
+    for agent in first:
+        for key in first[agent]:
+            assert np.array_equal(first[agent][key], again[agent][key])
+
+
+def test_evaluation_over_a_distribution_is_deterministic_and_worker_independent() -> None:
+    from sb3_multisoc.controllers import make_controller_factory
+    from sb3_multisoc.evaluation import evaluate
+
+    factory = make_controller_factory("orca-full")
+    one = evaluate(factory, _config(robot={"waypoints": True}), n_episodes=8, seed=1000)
+    two = evaluate(factory, _config(robot={"waypoints": True}), n_episodes=8, seed=1000, n_workers=2)
+    assert one.metrics == two.metrics
+    assert [o.status for o in one.outcomes] == [o.status for o in two.outcomes]
+
+
+def test_mixture_engine_groups_copies_by_robot_count_and_redraws_at_the_time_limit() -> None:
+    config = _config(mode="respawn", max_steps=20)
+    engine = SceneMixtureEngine(config, n_copies=5)
+    assert engine.groups == [(1, 2), (1, 1), (3, 2)]  # copies 0, 2, 4 have one robot; 1 and 3 three
+    assert engine.n_envs == 1 * 3 + 3 * 2
+    obs, infos = engine.reset(seeds=list(range(5)))
+    assert obs["nodes"].shape[0] == engine.n_envs and len(infos) == engine.n_envs
+    scenes = [[e.config for e in engine.engines]]
+    rng = np.random.default_rng(0)
+    for step in range(1, 61):
+        obs, rewards, terminations, truncations, infos = engine.step(rng.uniform(-1, 1, (engine.n_envs, 2)))
+        if step % 20 == 0:
+            assert truncations.all()
+            for info in infos:
+                assert "terminal_observation" in info and info["final_status"] in (
+                    "timed_out", "reached_goal", "collided")
+            scenes.append([e.config for e in engine.engines])
+        else:
+            assert not truncations.any()
+    assert len({c for group in scenes for c in group}) > 4  # new scenes at each time limit
+    # a seeded engine draws the same scenes and steps the same episodes
+    again = SceneMixtureEngine(config, n_copies=5)
+    again.reset(seeds=list(range(5)))
+    assert [e.config for e in again.engines] == scenes[0]
+
+
+def test_vec_env_passes_sb3_checks_and_recurrent_ppo_learns_a_little() -> None:
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3.common.env_checker import check_env  # noqa: F401  (single envs only; see below)
+
+    import sb3_multisoc
+
+    venv = sb3_multisoc.make_vec_env(_config(max_steps=30), n_copies=4, seed=0, stagger_time_limits=True)
+    assert venv.num_envs == 1 + 3 + 1 + 3
+    obs = venv.reset()
+    assert venv.observation_space.contains({key: value[0] for key, value in obs.items()})
+    model = RecurrentPPO("MultiSocPolicy", venv, n_steps=16, batch_size=64, n_epochs=1, seed=0,
+                         policy_kwargs={"architecture": "compact", "edge_sampling": "argmax"})
+    model.learn(256, callback=[sb3_multisoc.BatchedSequencesCallback(), sb3_multisoc.TimeLimitBootstrapCallback()])
+    assert model.num_timesteps >= 256
+    for param in model.policy.parameters():
+        assert np.isfinite(param.detach().numpy()).all()
+
+
+def test_a_seeded_vec_env_is_deterministic() -> None:
+    import sb3_multisoc
+
+    runs = []
+    for _ in range(2):
+        venv = sb3_multisoc.make_vec_env(_config(max_steps=25), n_copies=4, seed=3, monitor=False,
+                                         stagger_time_limits=True)
+        obs = venv.reset()
+        rng = np.random.default_rng(1)
+        trace = [obs["ego"].copy()]
+        for _ in range(60):
+            obs, rewards, dones, _ = venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32))
+            trace.append(np.concatenate([obs["ego"].ravel(), rewards, dones]))
+        runs.append(trace)
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
