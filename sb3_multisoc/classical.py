@@ -58,7 +58,8 @@ from multicrowdnav.obstacles import ObstacleMap
 from multicrowdnav.scenarios import make_scenario
 from multicrowdnav.world import goal_velocity
 
-__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "observed_scene", "scene_obstacles"]
+__all__ = ["ORCARobotController", "ObservedScene", "SocialForceRobotController", "observed_scene", "scene_obstacles",
+           "split_rows"]
 
 
 class ObservedScene:
@@ -152,6 +153,18 @@ def observed_scene(observation: Mapping[str, np.ndarray], time_step: float) -> O
     )
 
 
+def split_rows(batch: Mapping[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+    """One observation per row of a batch (``key -> (m, ...)`` arrays): views of the rows, as the env gives them.
+
+    :param batch: observations stacked on a leading robot axis
+    :return: ``m`` dicts ``key -> row``
+    """
+    keys = list(batch)
+    arrays = [np.asarray(batch[key]) for key in keys]
+    n = arrays[0].shape[0] if arrays else 0
+    return [dict(zip(keys, (a[i] for a in arrays), strict=True)) for i in range(n)]
+
+
 @functools.lru_cache(maxsize=32)
 def scene_obstacles(config: MultiCrowdNavConfig) -> ObstacleMap | None:
     """The static obstacles of the scenes of ``config`` (its scenario's walls, then ``config.obstacles``), as the
@@ -226,6 +239,20 @@ class _ObservationController(ABC):
         if self.robot is None or self.robot.kinematics == "holonomic":
             return {agent: self.velocity(obs) for agent, obs in observations.items()}
         return {agent: robot_action(self.velocity(obs), obs, self.robot) for agent, obs in observations.items()}
+
+    def act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
+                  episode_starts: np.ndarray) -> np.ndarray:
+        """:meth:`act` for ``m`` robots of several episodes (the batched evaluation), row by row: the same actions.
+
+        :param observations: key -> (m, ...) arrays, one row per live robot
+        :param rows: (m,) ids of the robots' slots (unused: the controller is stateless)
+        :param episode_starts: (m,) bool (unused)
+        :return: (m, 2) float32 actions
+        """
+        split = split_rows(observations)
+        if self.robot is None or self.robot.kinematics == "holonomic":
+            return np.stack([self.velocity(obs) for obs in split])
+        return np.stack([robot_action(self.velocity(obs), obs, self.robot) for obs in split])
 
     def velocity(self, observation: Mapping[str, np.ndarray], preferred: np.ndarray | None = None) -> np.ndarray:
         """The planned (holonomic) velocity of one robot, the action of a holonomic robot.

@@ -14,7 +14,7 @@ from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import goal_seeking_action
 from multicrowdnav.observation import ObservationLayout
 
-from .classical import ORCARobotController, SocialForceRobotController
+from .classical import ORCARobotController, SocialForceRobotController, split_rows
 from .shield import check_shield, shielded
 
 
@@ -124,6 +124,8 @@ class ModelController:
         if space is not None:
             self.model_obstacles = ObservationLayout.from_space(space).has_obstacles
         self._warned = False
+        #: the recurrent state of every row of :meth:`act_batch` (grown on demand)
+        self._batch_states: tuple[np.ndarray, ...] | None = None
 
     @classmethod
     def from_path(cls, path: str | Path, deterministic: bool = True, device: str = "cpu",
@@ -171,6 +173,49 @@ class ModelController:
             self._started[a] = False
         return {a: np.asarray(actions[i], dtype=np.float32) for i, a in enumerate(agents)}
 
+    def act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
+                  episode_starts: np.ndarray) -> np.ndarray:
+        """The actions of the live robots of many episodes, in one forward pass of the model (the batched
+        evaluation, :class:`~sb3_multisoc.evaluation.BatchController`).
+
+        Each row keeps its own recurrent state between calls; ``episode_starts`` resets it (to zeros, as
+        :meth:`reset` does). The observations go through :meth:`act`'s adaptation and normalisation, row by row
+        the same; the actions differ from :meth:`act`'s only by the floating-point effects of a larger batch in
+        the model's matrix products (with ``deterministic=False`` the samples also depend on the batch).
+
+        :param observations: key -> (m, ...) arrays, one row per live robot
+        :param rows: (m,) ids of the robots' slots (each keeps its recurrent state)
+        :param episode_starts: (m,) bool, True on a robot's first step of its episode
+        :return: (m, 2) float32 actions
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        batch = self._adapt(dict(observations))
+        if self.normalizer is not None:
+            batch = self.normalizer.normalize_obs(batch)
+        starts = np.asarray(episode_starts, dtype=bool)
+        if self.recurrent:
+            need = int(rows.max()) + 1 if rows.size else 0
+            if self._batch_states is None or self._batch_states[0].shape[1] < need:
+                n_layers, _, hidden = self.model.policy.lstm_hidden_state_shape
+                grown = []
+                for i in range(2):
+                    zeros = np.zeros((n_layers, max(need, 1), hidden), dtype=np.float32)
+                    if self._batch_states is not None:
+                        old = self._batch_states[i]
+                        zeros[:, : old.shape[1]] = old
+                    grown.append(zeros)
+                self._batch_states = tuple(grown)
+            for full in self._batch_states:
+                full[:, rows[starts]] = 0.0
+            state = tuple(full[:, rows] for full in self._batch_states)
+            actions, new_state = self.model.predict(batch, state=state, episode_start=starts,
+                                                    deterministic=self.deterministic)
+            for full, part in zip(self._batch_states, new_state, strict=True):
+                full[:, rows] = part
+        else:
+            actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+        return np.asarray(actions, dtype=np.float32).reshape(rows.size, -1)
+
     def _adapt(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The batch in the model's layout (see the class docstring)."""
         if self.robots_as_humans:
@@ -217,6 +262,11 @@ class GoalSeekingController:
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
         return {agent: goal_seeking_action(obs, self.time_step, self.robot) for agent, obs in observations.items()}
+
+    def act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
+                  episode_starts: np.ndarray) -> np.ndarray:
+        """:meth:`act` for ``m`` robots of several episodes, row by row (the batched evaluation): (m, 2) float32."""
+        return np.stack([goal_seeking_action(obs, self.time_step, self.robot) for obs in split_rows(observations)])
 
 
 #: built-in controllers usable wherever a model path is (``sb3-multisoc evaluate goal ...``)
