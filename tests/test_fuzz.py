@@ -185,6 +185,9 @@ def invalid_values(spec) -> st.SearchStrategy:
         wrong_class = st.builds(RewardConfig) if low is not RewardConfig else st.builds(RobotConfig)
         return st.one_of(st.integers(), st.floats(), st.text(max_size=5), st.none(),
                          st.lists(st.integers(), max_size=2), st.just({"no_such_field": 1}), wrong_class)
+    if kind == "optional_nested":  # None is valid here (no scene distribution)
+        return st.one_of(st.integers(), st.floats(), st.text(max_size=5), st.lists(st.integers(), max_size=2),
+                         st.just({"no_such_field": 1}), st.just({"scenes": []}), st.builds(RobotConfig))
     if kind == "obstacles":
         bad_list = st.tuples(st.lists(GOOD_OBSTACLES, max_size=2), BAD_OBSTACLES, st.lists(GOOD_OBSTACLES, max_size=2))
         return st.one_of(
@@ -222,6 +225,8 @@ def valid_values(spec) -> st.SearchStrategy:
                                                                                         max_size=2).map(sorted)
     if kind == "nested":
         return st.one_of(st.builds(low), st.just({}))
+    if kind == "optional_nested":
+        return st.one_of(st.none(), st.builds(low), st.just({}))
     if kind == "obstacles":
         return st.one_of(st.lists(GOOD_OBSTACLES, max_size=4), st.lists(GOOD_OBSTACLES, max_size=3).map(tuple))
     raise AssertionError(kind)
@@ -257,9 +262,6 @@ def test_every_invalid_value_raises_a_value_error_naming_the_parameter(spec, dat
     via = data.draw(st.sampled_from(["constructor", "make_config"]), label="via")
     if via == "make_config" and kind == "nested":
         assume(value is not None)  # make_config(robot=None) means "the default", by design
-    if via == "make_config" and name == "n_humans":
-        # non-numbers hit a TypeError in make_config: see test_make_config_with_a_non_numeric_n_humans_...
-        assume(isinstance(value, (int, float)))
     with pytest.raises(ValueError) as info:
         _build(cls, name, value, via)
     message = str(info.value)
@@ -280,7 +282,7 @@ def test_every_valid_value_is_accepted(spec, data) -> None:
     stored = getattr(built, name)
     if spec[3] == "pair":
         assert stored == (float(value[0]), float(value[1]))
-    elif spec[3] == "nested":
+    elif spec[3] == "nested" or (spec[3] == "optional_nested" and value is not None):
         assert isinstance(stored, spec[4])
     elif spec[3] == "obstacles":
         assert stored == obstacles_from_value(value) and type(stored) is tuple
@@ -311,8 +313,8 @@ def test_multi_robot_scenario_needs_zero_humans(n_humans) -> None:
 
 @pytest.mark.parametrize("value", ["5", None, [3], {"n": 1}, "many"])
 def test_make_config_with_a_non_numeric_n_humans_raises_a_value_error(value) -> None:
-    """BUG: ``make_config`` compares ``n_humans > 0`` before validation, so a string/None/list raises TypeError
-    (and ``sb3-multisoc evaluate --env-kwargs n_humans:abc`` prints a traceback)."""
+    """A non-numeric ``n_humans`` raises a ValueError naming it (``make_config`` once compared ``n_humans > 0``
+    before validation: a TypeError, and ``sb3-multisoc evaluate --env-kwargs n_humans:abc`` printed a traceback)."""
     with pytest.raises(ValueError, match="n_humans"):
         make_config("R2H4", n_humans=value)
 
@@ -320,7 +322,8 @@ def test_make_config_with_a_non_numeric_n_humans_raises_a_value_error(value) -> 
 @pytest.mark.parametrize(("cls", "name"), [(RobotConfig, "radius"), (RewardConfig, "collision_penalty"),
                                            (MultiCrowdNavConfig, "time_step"), (HumanConfig, "sf_b")])
 def test_huge_integers_raise_a_value_error_naming_the_parameter(cls, name) -> None:
-    """BUG: ``_check_range`` calls ``math.isfinite`` on Python ints, which raises OverflowError above 1e308."""
+    """Integers beyond any float raise a ValueError naming the parameter (``_check_range`` once called
+    ``math.isfinite`` on them, which raises OverflowError above 1e308)."""
     with pytest.raises(ValueError, match=name):
         cls(**{name: 10**400})
     with pytest.raises(ValueError, match=name):
@@ -331,8 +334,9 @@ def test_huge_integers_raise_a_value_error_naming_the_parameter(cls, name) -> No
                                                      (HumanConfig, "policy", "sf"),
                                                      (MultiCrowdNavConfig, "mode", "respawn")])
 def test_numpy_arrays_for_choice_fields_raise_a_value_error_naming_the_parameter(cls, name, choice) -> None:
-    """BUG: ``_check_choice`` uses ``value not in choices``: a 1-element array of a valid choice passes (and is
-    stored as an array), a longer one raises numpy's 'truth value is ambiguous' ValueError without the name."""
+    """Numpy arrays raise a ValueError naming the choice field (``_check_choice`` once used ``value not in
+    choices``: a 1-element array of a valid choice passed and was stored as an array, a longer one raised numpy's
+    'truth value is ambiguous' ValueError without the name)."""
     for value in (np.array([choice]), np.array([choice, choice])):
         with pytest.raises(ValueError, match=name):
             cls(**{name: value})
@@ -475,7 +479,8 @@ _ACTION_ENV = MultiCrowdNavEnv("R1H0", max_steps=10**9, robot_area=1e3)
     v_pref=_real(1e-6, 10.0, True, True),  # subnormal speeds lose the direction to rounding, legitimately
 )
 def test_every_finite_action_is_clipped_to_v_pref_along_its_direction(vx, vy, v_pref) -> None:
-    """BUG for |action| > ~1e154: the norm overflows to inf and the robot stops instead of moving at v_pref."""
+    """Any finite action, however large, moves the robot at v_pref along it (for |action| > ~1e154 the norm once
+    overflowed to inf and the robot stopped)."""
     env = _ACTION_ENV
     if not env.agents:
         env.reset(seed=0)
@@ -681,9 +686,9 @@ def test_every_entity_outside_the_field_of_view(n_robots, n_humans, fov, heading
 @pytest.mark.parametrize("sf_b", [1e-3, 1e-4, 1e-6])
 @pytest.mark.parametrize("policy", ["sf", "orca+sf"])
 def test_social_force_with_a_small_b_and_overlapping_humans_stays_finite(sf_b, policy) -> None:
-    """BUG: ``A exp((r_i + r_j - d) / B)`` overflows for a valid small ``human.sf_b`` when humans overlap: the
-    velocity becomes NaN/inf (B = 1e-4) or, when only ``vx**2 + vy**2`` overflows, the speed clipping turns
-    the strongest repulsion into a standstill (B = 1e-3). Overlapping humans should be pushed apart at v_pref."""
+    """Overlapping humans are pushed apart at v_pref for a valid small ``human.sf_b``. ``A exp((r_i + r_j - d) / B)``
+    once overflowed there: the velocity became NaN/inf (B = 1e-4) or, when only ``vx**2 + vy**2`` overflowed, the
+    speed clipping turned the strongest repulsion into a standstill (B = 1e-3)."""
     env = MultiCrowdNavEnv("R1H2", human={"policy": policy, "sf_b": sf_b, "mix_orca_probability": 0.0})
     env.reset(seed=0)
     w = env.world
