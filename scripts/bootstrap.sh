@@ -10,6 +10,6 @@ if [ ! -x .venv/bin/python ]; then
 fi
 PIP=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
 "${PIP[@]}" "torch==${TORCH_VERSION:-2.13.0}"
+# the dev extra has every test dependency, pyrvo (RVO2, the ORCA oracle) included: `pip install -e '.[dev]'` in an
+# environment of your own installs the same
 "${PIP[@]}" -e ".[dev]"
-# RVO2's C++ library, used only as a test oracle; its declared dependencies are not needed.
-"${PIP[@]}" --no-deps "pyrvo==0.4.3"

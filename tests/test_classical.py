@@ -15,7 +15,7 @@ import pytest
 from multicrowdnav import MultiCrowdNavEnv
 from sb3_multisoc.classical import ORCARobotController, SocialForceRobotController, observed_scene
 from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, GoalSeekingController, make_controller_factory
-from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.evaluation import evaluate, run_episode
 
 CLASSICAL = (ORCARobotController, SocialForceRobotController)
 
@@ -45,8 +45,16 @@ def test_builtin_controllers_run_through_evaluate(name: str) -> None:
     assert factory is BUILTIN_CONTROLLERS[name]
     result = evaluate(factory, "R2H5", n_episodes=3, seed=0)
     m = result.metrics
-    assert m["success_rate"] + m["collision_rate"] + m["timeout_rate"] == pytest.approx(1.0)
     assert len(result.outcomes) == 6
+    # the same episodes as a fresh controller run through run_episode by hand, episode k with seed k
+    env = MultiCrowdNavEnv("R2H5", mode="episode")
+    controller = factory()
+    by_hand = [o for k in range(3) for o in run_episode(controller, env, seed=k, episode=k)]
+    assert result.outcomes == by_hand
+    status = [o.status for o in result.outcomes]
+    assert m["success_rate"] == status.count("reached_goal") / 6 >= 0.5
+    assert m["collision_rate"] == status.count("collided") / 6
+    assert m["timeout_rate"] == status.count("timed_out") / 6
 
 
 @pytest.mark.parametrize("name", ["orca", "sf"])

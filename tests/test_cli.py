@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -70,8 +71,16 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
     for key in ("success_rate", "collision_rate", "timeout_rate", "intrusion_ratio", "travel_time",
                 "travel_length", "reward"):
         assert key in metrics
-    assert metrics["success_rate"] + metrics["collision_rate"] + metrics["timeout_rate"] == pytest.approx(1.0)
-    assert list(run.glob("eval_R2H0_R3H6_orca_seed1000.*"))
+    # 3 episodes of 3 robots, whose outcomes the CSV beside the model holds: the rates count them
+    assert metrics["n_episodes"] == 3 and metrics["n_robots"] == 3
+    with open(run / "eval_R2H0_R3H6_orca_seed1000.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert sorted((int(r["episode"]), int(r["robot"])) for r in rows) == [(k, j) for k in range(3) for j in range(3)]
+    for status, key in (("reached_goal", "success_rate"), ("collided", "collision_rate"),
+                        ("timed_out", "timeout_rate")):
+        assert metrics[key] == pytest.approx(sum(r["status"] == status for r in rows) / 9), key
+    assert metrics["reward"] == pytest.approx(sum(float(r["episode_return"]) for r in rows) / 9)
+    assert (run / "eval_R2H0_R3H6_orca_seed1000.json").is_file()
     out = cli("render", str(run / "R2H0.zip"), "--robots", "2", "--humans", "3", "--max-steps", "12", "--out",
               str(tmp_path / "ep.gif"), cwd=tmp_path)
     assert (tmp_path / "ep.gif").stat().st_size > 1000
@@ -278,17 +287,34 @@ def test_progress_on_a_terminal_stays_out_of_json_output(tmp_path: Path) -> None
     import pty
 
     master, slave = pty.openpty()
+    terminal = b""
     try:
-        result = subprocess.run(
+        process = subprocess.Popen(
             [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", "goal", "--robots", "1", "--humans", "3",
              "--episodes", "3", "--format", "json", "--no-save"],
-            cwd=tmp_path, stdout=subprocess.PIPE, stderr=slave, timeout=300)
+            cwd=tmp_path, stdout=subprocess.PIPE, stderr=slave, env={**os.environ, "TERM": "xterm"})
+        os.close(slave)  # the child holds the terminal now: reading ends (EIO) when it exits
+        slave = -1
+        while True:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            terminal += chunk
+        stdout, _ = process.communicate(timeout=300)
     finally:
-        os.close(slave)
+        if slave >= 0:
+            os.close(slave)
         os.close(master)
-    assert result.returncode == 0
-    metrics = json.loads(result.stdout)
+    assert process.returncode == 0, terminal.decode(errors="replace")[-2000:]
+    metrics = json.loads(stdout)
     assert metrics["n_episodes"] == 3
+    # the bar was drawn on the terminal: its label (the setting), its episode count and its success column
+    shown = terminal.decode(errors="replace")
+    assert "1 robots, 3 humans" in shown and "0/3" in shown and "episodes" in shown and "success" in shown, shown
+    assert "{" not in shown, "JSON went to the terminal"
 
 
 def test_checkpoints_find_their_own_normalization(tmp_path: Path) -> None:

@@ -243,8 +243,8 @@ def test_truncated_model_passed_to_train_i_gives_a_clear_error(tmp_path: Path) -
 
 
 def test_non_numeric_env_kwargs_give_a_clear_error(tmp_path: Path) -> None:
-    """BUG: ``--env-kwargs n_humans:abc`` reaches ``make_config``'s ``n_humans > 0`` comparison, a TypeError
-    that the CLI does not catch: the user gets a traceback instead of 'n_humans=... must be an integer'."""
+    """``--env-kwargs n_humans:abc`` gives a one-line error naming ``n_humans``, not a traceback (it once reached
+    ``make_config``'s ``n_humans > 0`` comparison, a TypeError that the CLI did not catch)."""
     result = cli("evaluate", "goal", "--episodes", "1", "--no-save", "--env-kwargs", "n_humans:abc", cwd=tmp_path)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr, result.stderr[-1500:]

@@ -26,6 +26,8 @@ from sb3_multisoc.distributed import MAX_ATTEMPTS, Cell, run_cells
 from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.reporting import FAILED, PENDING, GridFailed, run_grid
 
+from .conftest import require_dev
+
 PRETRAINED = Path(reporting.__file__).resolve().parent / "pretrained"
 
 
@@ -236,7 +238,7 @@ def ray_cluster(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     (``ray stop`` would stop every Ray process of this machine, other people's too). Ray's socket paths must
     be short, hence a temporary directory directly under /tmp.
     """
-    ray = pytest.importorskip("ray")
+    ray = require_dev("ray")
     temp_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")
     # Ray's token authentication: the nodes and this driver share a throwaway token
     monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))

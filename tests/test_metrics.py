@@ -54,8 +54,11 @@ def test_protocol_counts_and_reproducibility() -> None:
     assert first.metrics == again.metrics == parallel.metrics
     assert first.outcomes == parallel.outcomes
     assert first.metrics != other.metrics
-    total = first.metrics["success_rate"] + first.metrics["collision_rate"] + first.metrics["timeout_rate"]
-    assert total == pytest.approx(1.0)
+    status = [o.status for o in first.outcomes]
+    assert first.metrics["success_rate"] == status.count("reached_goal") / 18
+    assert first.metrics["collision_rate"] == status.count("collided") / 18
+    assert first.metrics["timeout_rate"] == status.count("timed_out") / 18
+    assert 0.0 < first.metrics["collision_rate"] < first.metrics["success_rate"]  # straight driving in a crowd
     for o in first.outcomes:
         assert o.status in ("reached_goal", "collided", "timed_out")
         assert 0 <= o.intrusion_steps <= o.steps

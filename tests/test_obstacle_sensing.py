@@ -499,7 +499,9 @@ def test_classical_controllers_avoid_obstacle_points(controller: str) -> None:
 
 
 @pytest.mark.slow
-def test_recurrent_ppo_learns_and_acts_on_an_obstacle_env() -> None:
+def test_recurrent_ppo_learns_from_and_acts_on_an_obstacle_env() -> None:
+    """Training on a scene with obstacles updates the weights of the ``is_obstacle`` node input (its gradient
+    is nonzero only through obstacle nodes of the rollouts), and the trained policy acts on obstacle observations."""
     from sb3_contrib import RecurrentPPO
 
     from sb3_multisoc.vec_env import make_vec_env
@@ -507,14 +509,23 @@ def test_recurrent_ppo_learns_and_acts_on_an_obstacle_env() -> None:
     space, batch = _obstacle_batch()
     observations = {k: v.numpy() for k, v in batch.items()}
     n = batch["ego"].shape[0]
+    layout = ObservationLayout.from_space(space)
+    # the is_obstacle column among each node MLP's inputs: MultiSoc takes every node column, AttnGraph the
+    # trajectory and then that label
+    column = {"MultiSocPolicy": layout.label_obstacle, "AttnGraphPolicy": layout.trajectory.stop}
     for policy in ("MultiSocPolicy", "AttnGraphPolicy"):
         venv = make_vec_env("R2H3", n_copies=2, obstacles=list(SCENE), max_steps=30)
         assert ObservationLayout.from_space(venv.observation_space).has_obstacles
         model = RecurrentPPO(policy, venv, n_steps=32, batch_size=32, n_epochs=1, seed=0,
                              policy_kwargs={"architecture": "compact"})
+        node_inputs = {name: p for name, p in model.policy.named_parameters() if name.endswith("node_mlp.0.weight")}
+        assert node_inputs, [name for name, _ in model.policy.named_parameters()]
+        before = {name: p[:, column[policy]].detach().clone() for name, p in node_inputs.items()}
         model.learn(256)
-        assert model.num_timesteps >= 256
+        assert model.num_timesteps == 256
         venv.close()
+        for name, p in node_inputs.items():
+            assert not th.equal(p[:, column[policy]], before[name]), f"{policy}: {name} learnt nothing from obstacles"
         # the trained recurrent policy acts on obstacle observations
         assert model.observation_space == space
         actions, _ = model.predict(observations, episode_start=np.ones(n), deterministic=True)

@@ -14,6 +14,8 @@ import pytest
 from multicrowdnav.humans import orca
 from multicrowdnav.humans.orca import orca_velocities
 
+from .conftest import require_dev
+
 #: RVO2's own run of the scenario, shipped with the tests (``tests/data/make_rvo2_reference.py`` remakes it
 #: from the pyrvo wheel, bit for bit: ``test_shipped_reference_is_rvo2s_run``)
 FIXTURE = Path(__file__).resolve().parent / "data" / "rvo2_circle20.npz"
@@ -35,7 +37,7 @@ def circle() -> dict[str, np.ndarray]:
 
 def test_shipped_reference_is_rvo2s_run(circle: dict[str, np.ndarray]) -> None:
     """The shipped reference is what RVO2 (the pyrvo wheel) computes for the scenario today, bit for bit."""
-    pytest.importorskip("pyrvo")
+    require_dev("pyrvo")
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("make_rvo2_reference", FIXTURE.with_name("make_rvo2_reference.py"))
@@ -177,7 +179,7 @@ def _rvo2(
     dt: float = DT,
 ) -> object:
     """One RVO2 ``doStep`` from the given state; returns the simulator (for velocities, lines...)."""
-    pyrvo = pytest.importorskip("pyrvo")
+    pyrvo = require_dev("pyrvo")
     sim = pyrvo.RVOSimulator(dt, neighbor_dist, max_neighbors, time_horizon, time_horizon, 0.3, 1.0)
     for i in range(len(p)):
         sim.add_agent(

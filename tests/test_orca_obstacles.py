@@ -29,6 +29,8 @@ from multicrowdnav.humans.policies import ORCA_RADIUS_EPSILON
 from multicrowdnav.obstacles import Circle, Obstacle, ObstacleMap, Polygon, box, wall
 from multicrowdnav.world import WorldBatch
 
+from .conftest import require_dev
+
 DT = 0.25
 TIME_HORIZON = 5.0
 
@@ -95,7 +97,7 @@ def _agents(
 def _rvo2(shapes: list[Obstacle], p: np.ndarray, v: np.ndarray, pv: np.ndarray, r: np.ndarray, ms: np.ndarray,
           neighbor_dist: float, max_neighbors: int, time_horizon_obst: float) -> object:
     """One RVO2 ``doStep`` among the shapes (polygons first, then circles, the order of :class:`ObstacleMap`)."""
-    pyrvo = pytest.importorskip("pyrvo")
+    pyrvo = require_dev("pyrvo")
     sim = pyrvo.RVOSimulator(DT, neighbor_dist, max_neighbors, TIME_HORIZON, time_horizon_obst, 0.3, 1.0)
     for shape in shapes:
         if isinstance(shape, Polygon):

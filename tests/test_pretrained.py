@@ -109,11 +109,14 @@ def test_density_models_differ_only_in_n_head() -> None:
 
 
 def test_model_cards_list_the_digests_of_their_files() -> None:
-    """Every model card names the SHA-256 of each shipped file (loading a pickle runs it: users can check)."""
+    """Every model card names the SHA-256 of each shipped file (loading a pickle runs it: users can check); the
+    card at the top of ``pretrained/`` covers the files there (the demo model), so every shipped file has one."""
     import hashlib
     import re
 
-    cards = sorted(PRETRAINED.glob("*/README.md"))
+    cards = [PRETRAINED / "README.md", *sorted(PRETRAINED.glob("*/README.md"))]
+    folders = {p for p in PRETRAINED.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    assert {card.parent for card in cards[1:]} == folders, "a model folder without its card"
     for card in cards:
         listed = dict(re.findall(r"^\| `([^`]+)` \| `([0-9a-f]{64})` \|$", card.read_text(), flags=re.M))
         files = {p.name for p in card.parent.iterdir() if p.is_file() and p.name != "README.md"}

@@ -41,6 +41,8 @@ ENTRY = {
         "vec_env_kwargs": {"stagger_time_limits": True},
     }
 }
+# the same without the staggered clocks, which keep the copies in this process: for simulator worker processes
+ENTRY["resume-test-cpus"] = {**ENTRY["resume-test"], "vec_env_kwargs": {}}
 COMMON = {"seed": 3, "eval_freq": 256, "eval_episodes": 2, "verbose": 0, "num_threads": 1}
 
 
@@ -49,6 +51,13 @@ def config_file(tmp_path_factory: pytest.TempPathFactory) -> str:
     path = tmp_path_factory.mktemp("conf") / "resume.yml"
     path.write_text(yaml.safe_dump(ENTRY))
     return str(path)
+
+
+@pytest.fixture(scope="module")
+def whole_run(tmp_path_factory: pytest.TempPathFactory, config_file: str) -> Path:
+    """The run that no stop interrupts (what every split run must end as)."""
+    return train(env="resume-test", config_file=config_file, log_folder=str(tmp_path_factory.mktemp("whole")),
+                 **COMMON)
 
 
 def _final(run: Path) -> tuple[dict[str, th.Tensor], VecNormalize, list[dict[str, str]]]:
@@ -63,9 +72,26 @@ def _final(run: Path) -> tuple[dict[str, th.Tensor], VecNormalize, list[dict[str
     return model.policy.state_dict(), normalize, rows
 
 
+def assert_same_end(whole: Path, split: Path) -> None:
+    """``split`` ended with the parameters, VecNormalize statistics and evaluations of ``whole``."""
+    params_a, norm_a, evals_a = _final(whole)
+    params_b, norm_b, evals_b = _final(split)
+    assert params_a.keys() == params_b.keys()
+    for key, value in params_a.items():
+        assert th.equal(value, params_b[key]), key
+    for key in ("mean", "var"):
+        np.testing.assert_array_equal(getattr(norm_a.obs_rms["ego"], key), getattr(norm_b.obs_rms["ego"], key))
+        np.testing.assert_array_equal(getattr(norm_a.ret_rms, key), getattr(norm_b.ret_rms, key))
+    assert norm_a.obs_rms["ego"].count == norm_b.obs_rms["ego"].count and norm_a.ret_rms.count == norm_b.ret_rms.count
+    assert evals_a == evals_b and [int(r["timesteps"]) for r in evals_a] == [256, 512]
+    with open(split / "progress.csv") as handle:
+        steps = [int(float(r["time/total_timesteps"])) for r in csv.DictReader(handle)]
+    assert steps == [128, 256, 384, 512, 640]
+
+
 @pytest.mark.slow
-def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path: Path, config_file: str) -> None:
-    whole = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path / "a"), **COMMON)
+def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path: Path, config_file: str,
+                                                                       whole_run: Path) -> None:
     split = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path / "b"), stop_at=300,
                   **COMMON)
     assert not (split / "R2H3.zip").exists()
@@ -75,37 +101,52 @@ def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path:
     continued = train(trained_agent=str(split), verbose=0, num_threads=1)
     assert continued == split
     assert not (split / RESUME_DIR).exists(), "a finished run keeps no resumable state"
-
-    params_a, norm_a, evals_a = _final(whole)
-    params_b, norm_b, evals_b = _final(split)
-    for key, value in params_a.items():
-        assert th.equal(value, params_b[key]), key
-    np.testing.assert_array_equal(norm_a.obs_rms["ego"].mean, norm_b.obs_rms["ego"].mean)
-    np.testing.assert_array_equal(norm_a.ret_rms.var, norm_b.ret_rms.var)
-    assert evals_a == evals_b and [int(r["timesteps"]) for r in evals_a] == [256, 512]
-    with open(split / "progress.csv") as handle:
-        steps = [int(float(r["time/total_timesteps"])) for r in csv.DictReader(handle)]
-    assert steps == [128, 256, 384, 512, 640]
+    assert_same_end(whole_run, split)
     assert len((split / "command.txt").read_text().splitlines()) == 2
 
 
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "train", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
 @pytest.mark.slow
-def test_cli_time_limit_saves_resumable_state_and_exits_0(tmp_path: Path, config_file: str) -> None:
-    command = [sys.executable, "-m", "sb3_multisoc.cli", "train", "--env", "resume-test", "-conf", config_file,
-               "--seed", "1", "--num-threads", "1", "--verbose", "0", "-n", "100000", "--time-limit", "20s"]
-    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+def test_cli_time_limit_saves_resumable_state_and_the_continued_run_ends_where_the_uninterrupted_run_ends(
+        tmp_path: Path, config_file: str, whole_run: Path) -> None:
+    """``--time-limit`` stops at a rollout boundary (which one depends on the clock), saves the state and exits 0;
+    ``-i <run>`` then ends with what the run that was not stopped ends with (``whole_run``: the same settings)."""
+    settings = ["--env", "resume-test", "-conf", config_file, "--seed", "3", "--eval-freq", "256", "--eval-episodes",
+                "2", "--num-threads", "1", "--verbose", "0"]
+    # 0.3 s: past it once the first rollouts (a fraction of a second each, the slowest times 1.5) are done
+    result = _cli(*settings, "--time-limit", "0.3s", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     run = tmp_path / "logs" / "recurrent_ppo" / "resume-test_1"
     assert "continue with: sb3-multisoc train -i" in result.stdout
     steps = RecurrentPPO.load(run / RESUME_DIR / "model.zip").num_timesteps
-    assert 0 < steps < 100000 and steps % 128 == 0
+    assert steps < 640 and steps % 128 == 0
     assert not (run / "R2H3.zip").exists()
-    # continue for one more rollout, stopping by step count
-    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "train", "-i", str(run), "--stop-at",
-                             str(steps + 1), "--num-threads", "1", "--verbose", "0"],
-                            cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    # one more rollout, stopping by step count, then to the end
+    result = _cli("-i", str(run), "--stop-at", str(steps + 1), "--num-threads", "1", "--verbose", "0", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     assert RecurrentPPO.load(run / RESUME_DIR / "model.zip").num_timesteps == steps + 128
+    result = _cli("-i", str(run), "--num-threads", "1", "--verbose", "0", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert not (run / RESUME_DIR).exists()
+    assert_same_end(whole_run, run)
+    assert len((run / "command.txt").read_text().splitlines()) == 3
+
+
+@pytest.mark.slow
+def test_time_limit_with_simulator_worker_processes_is_refused_up_front(tmp_path: Path, config_file: str) -> None:
+    """The simulators of ``--num-cpus 2`` live in worker processes, whose state the resumable state cannot hold:
+    ``--time-limit`` (and ``--stop-at``) refuse it with a one-line error before training, not at the deadline."""
+    for stop in (["--time-limit", "1h"], ["--stop-at", "128"]):
+        result = _cli("--env", "resume-test-cpus", "-conf", config_file, "--seed", "3", "--num-cpus", "2",
+                      "--num-threads", "1", "--verbose", "0", *stop, cwd=tmp_path)
+        assert result.returncode == 2, (result.stdout[-1000:], result.stderr[-2000:])
+        assert "Traceback" not in result.stderr, result.stderr[-2000:]
+        assert "num_cpus 0 or 1" in result.stderr.strip().splitlines()[-1], result.stderr[-2000:]
+    assert not list(tmp_path.glob(f"logs/recurrent_ppo/*/{RESUME_DIR}"))
 
 
 def test_continuing_a_run_rejects_new_settings_and_missing_state(tmp_path: Path) -> None:

@@ -326,12 +326,22 @@ def test_multicrowdnav_simulate_takes_a_scenario(capsys) -> None:
         main(["simulate", "--scenario", "hallway"])
 
 
-def test_sb3_multisoc_evaluate_takes_a_scenario(capsys) -> None:
+def test_sb3_multisoc_evaluate_takes_a_scenario(capsys, tmp_path) -> None:
     from sb3_multisoc.cli import build_parser, main
+    from sb3_multisoc.controllers import GoalSeekingController
+    from sb3_multisoc.evaluation import evaluate
 
-    assert main(["evaluate", "goal", "--robots", "2", "--humans", "2", "--scenario", "corridor", "--episodes", "1",
-                 "--max-steps", "10", "--no-save", "--format", "json"]) == 0
-    assert 0.0 <= json.loads(capsys.readouterr().out)["success_rate"] <= 1.0
+    assert main(["evaluate", "goal", "--robots", "2", "--humans", "2", "--scenario", "corridor", "--episodes", "2",
+                 "--max-steps", "10", "--out-dir", str(tmp_path), "--format", "json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    # the CLI ran the corridor's episodes: its metrics are those of the same evaluation in the corridor, and not
+    # those of the default circle crossing
+    corridor = evaluate(GoalSeekingController, "R2H2", n_episodes=2, seed=1000, max_steps=10, scenario="corridor")
+    circle = evaluate(GoalSeekingController, "R2H2", n_episodes=2, seed=1000, max_steps=10)
+    assert printed == pytest.approx(corridor.metrics)
+    assert printed != pytest.approx(circle.metrics)
+    saved = json.loads((tmp_path / "eval_goal_R2H2_corridor_orca_seed1000.json").read_text())
+    assert saved["config"]["scenario"] == "corridor" and saved["config"]["max_steps"] == 10
     args = build_parser().parse_args(["train", "--env", "R2H0-tiny", "--scenario", "intersection"])
     assert args.scenario == "intersection"
     with pytest.raises(SystemExit):

@@ -15,7 +15,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-optuna = pytest.importorskip("optuna")
+from .conftest import require_dev
+
+optuna = require_dev("optuna")
 
 from optuna.trial import TrialState  # noqa: E402
 

@@ -443,9 +443,24 @@ def test_controllers_turn_holonomic_velocities_into_unicycle_commands() -> None:
 
 @pytest.mark.slow
 def test_cli_evaluates_a_classical_controller_on_unicycle_robots(tmp_path: Path) -> None:
+    """``--env-kwargs robot.kinematics:unicycle`` reaches the evaluated env: the CLI's metrics are those of the
+    same evaluation of unicycle robots in this process, not those of holonomic ones."""
+    import json
+
+    from sb3_multisoc.controllers import make_controller_factory
+    from sb3_multisoc.evaluation import evaluate
+
     out = subprocess.run(
         [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", "orca", "--robots", "2", "--humans", "3",
-         "--episodes", "2", "--no-save", "--env-kwargs", "robot.kinematics:unicycle", "robot.max_rotation:0.5"],
+         "--episodes", "2", "--out-dir", str(tmp_path), "--format", "json", "--env-kwargs",
+         "robot.kinematics:unicycle", "robot.max_rotation:0.5"],
         cwd=tmp_path, capture_output=True, text=True, check=True, timeout=600,
     )
-    assert "| Success |" in out.stdout
+    printed = json.loads(out.stdout)
+    unicycle = evaluate(make_controller_factory("orca"), "R2H3", n_episodes=2, seed=1000,
+                        robot={"kinematics": "unicycle", "max_rotation": 0.5})
+    holonomic = evaluate(make_controller_factory("orca"), "R2H3", n_episodes=2, seed=1000)
+    assert printed == pytest.approx(unicycle.metrics)
+    assert printed != pytest.approx(holonomic.metrics)
+    saved = json.loads((tmp_path / "eval_orca_R2H3_orca_seed1000.json").read_text())
+    assert saved["config"]["robot"]["kinematics"] == "unicycle" and saved["config"]["robot"]["max_rotation"] == 0.5

@@ -57,11 +57,28 @@ def test_seeding_is_reproducible_and_independent_of_processes() -> None:
             v.close()
 
 
+@pytest.mark.slow
 def test_recurrent_ppo_seed_works() -> None:
-    venv = make_vec_env("R2H2", n_copies=2, max_steps=10)
-    model = RecurrentPPO("MultiInputLstmPolicy", venv, n_steps=8, batch_size=16, seed=5, n_epochs=1)
-    model.learn(32)
-    assert model.num_timesteps >= 32
+    """RecurrentPPO's ``seed`` seeds the simulators through ``VecEnv.seed`` (the venv itself gets no seed here):
+    the same seed gives the same episodes and parameters, another seed other episodes."""
+
+    def build(seed: int, learn: bool) -> tuple[RecurrentPPO, np.ndarray]:
+        # the seed also seeds torch's and numpy's global generators: each model learns before the next is built
+        venv = make_vec_env("R2H2", n_copies=2, max_steps=10)
+        model = RecurrentPPO("MultiInputLstmPolicy", venv, n_steps=8, batch_size=16, seed=seed, n_epochs=1)
+        starts = venv.reset()["ego"]  # the first reset after seed() draws from the seed
+        if learn:
+            model.learn(32)
+            assert model.num_timesteps == 32
+        venv.close()
+        return model, starts
+
+    (first, starts), (again, starts_again), (_, starts_other) = build(5, True), build(5, True), build(6, False)
+    np.testing.assert_array_equal(starts, starts_again)
+    assert not np.allclose(starts, starts_other)
+    np.testing.assert_array_equal(first.rollout_buffer.observations["ego"], again.rollout_buffer.observations["ego"])
+    params, params_again = first.policy.state_dict(), again.policy.state_dict()
+    assert all(th.equal(params[k], params_again[k]) for k in params)
 
 
 def test_time_limit_is_a_truncation_with_terminal_observation() -> None:
