@@ -182,3 +182,40 @@ def test_a_seeded_vec_env_is_deterministic() -> None:
         runs.append(trace)
     for a, b in zip(*runs, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_a_run_over_a_distribution_stopped_and_continued_ends_as_the_whole_run(tmp_path) -> None:
+    import pickle
+
+    import torch as th
+    import yaml
+    from sb3_contrib import RecurrentPPO
+
+    from sb3_multisoc.training import train
+
+    entry = {"mix": {
+        "policy": "MultiSocPolicy", "env": "R2H3", "n_timesteps": 3 * 2 * 16 * 3, "n_envs": 3, "n_steps": 16,
+        "batch_size": 48, "n_epochs": 1, "normalize": {"norm_obs_keys": ["ego"]},
+        "policy_kwargs": {"architecture": "compact", "edge_sampling": "argmax"},
+        "env_kwargs": {"mode": "respawn", "max_steps": 20, "robot": {"waypoints": True}, "scenes": {
+            "robots": [1, 2], "copies_per_engine": 1, "scenes": SCENES["scenes"]}},
+        "vec_env_kwargs": {"stagger_time_limits": True},
+    }}
+    config_file = tmp_path / "mix.yml"
+    config_file.write_text(yaml.safe_dump(entry))
+    common = {"env": "mix", "config_file": str(config_file), "seed": 5, "verbose": 0, "num_threads": 1}
+    whole = train(log_folder=str(tmp_path / "whole"), **common)
+    split = train(log_folder=str(tmp_path / "split"), stop_at=96, **common)
+    assert (split / "resume").is_dir()
+    split = train(trained_agent=str(split), verbose=0, num_threads=1)
+
+    def final(run):
+        model = RecurrentPPO.load(run / "R2H3.zip", device="cpu")
+        with open(run / "vecnormalize.pkl", "rb") as handle:
+            return model.policy.state_dict(), pickle.load(handle)
+
+    (params_a, norm_a), (params_b, norm_b) = final(whole), final(split)
+    for key, value in params_a.items():
+        assert th.equal(value, params_b[key]), key
+    assert np.array_equal(norm_a.obs_rms["ego"].mean, norm_b.obs_rms["ego"].mean)
+    assert np.array_equal(norm_a.ret_rms.var, norm_b.ret_rms.var)
