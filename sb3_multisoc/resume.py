@@ -18,6 +18,8 @@ import pickle
 import random
 import re
 import shutil
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -128,9 +130,18 @@ def save_resume_state(model: Any, run_dir: str | Path) -> Path:
             normalize.save(str(building / "vecnormalize.pkl"))
         atomic_write(building / "state.pkl", lambda tmp: tmp.write_bytes(pickle.dumps(state, protocol=4)))
         old = run_dir / f".{RESUME_DIR}.old{os.getpid()}"
-        if final.exists():
-            os.replace(final, old)
-        os.replace(building, final)
+        # no signal between the two renames, which would leave no resume/ (the old state only under its .old name)
+        blocked = {signal.SIGINT, signal.SIGTERM}
+        masked = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
+        if masked:
+            previous = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+        try:
+            if final.exists():
+                os.replace(final, old)
+            os.replace(building, final)
+        finally:
+            if masked:
+                signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         if old.exists():
             shutil.rmtree(old)
     finally:
@@ -198,10 +209,15 @@ class StopCallback(BaseCallback):
     :param time_limit: wall-clock seconds (None: no limit)
     :param stop_at: agent-steps (None: no such stop)
     :param margin: safety factor on the measured duration of one iteration
+    :param started: ``time.monotonic()`` at which ``time_limit`` starts counting (default: when training starts;
+        ``train`` passes the start of the process, as a scheduler counts)
+
+    :meth:`request` (what ``train``'s SIGTERM and Ctrl-C handler calls) stops the run at the next rollout boundary
+    the same way, whatever the limits.
     """
 
     def __init__(self, run_dir: str | Path, time_limit: float | None = None, stop_at: int | None = None,
-                 margin: float = 1.5, verbose: int = 0) -> None:
+                 margin: float = 1.5, verbose: int = 0, started: float | None = None) -> None:
         super().__init__(verbose)
         if time_limit is not None and not (np.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"time_limit={time_limit!r} must be a positive number of seconds or None")
@@ -216,15 +232,26 @@ class StopCallback(BaseCallback):
         self.stopped = False
         #: agent-steps of the saved state (None until stopped)
         self.saved_at: int | None = None
+        self._started = started
         self._start = 0.0
         self._last_start: float | None = None
         self._longest = 0.0
+        #: why a stop was requested (the signal's name), or None
+        self.requested: str | None = None
+
+    def request(self, reason: str = "requested") -> None:
+        """Stop at the next rollout boundary, saving the resumable state (safe to call from a signal handler)."""
+        self.requested = reason
+        print(f"{reason}: the run stops at the end of this rollout and update, with its resumable state "
+                  "(send it again to stop at once)", flush=True)
 
     def _init_callback(self) -> None:
         check_resumable(self.model.get_env())
-        self._start = time.monotonic()
+        self._start = time.monotonic() if self._started is None else self._started
 
     def _should_stop(self, now: float) -> bool:
+        if self.requested is not None:
+            return True
         if self.stop_at is not None and self.model.num_timesteps >= self.stop_at:
             return True
         if self.time_limit is None:

@@ -18,11 +18,13 @@ import csv
 import difflib
 import importlib.metadata
 import math
+import os
 import shlex
 import shutil
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -54,25 +56,57 @@ VERSION_PACKAGES = (
 
 
 class TrainingTerminated(KeyboardInterrupt):
-    """Raised in the training loop when the process receives SIGTERM (a scheduler's time limit, ``kill``), so
-    that it is handled like Ctrl-C: ``interrupted.zip`` is saved and ``-i`` resumes it."""
+    """Raised in the training loop when the process receives SIGTERM (a scheduler's time limit, ``kill``) and the
+    run cannot stop at a rollout boundary (no resumable state, or a second signal), so that it is handled like
+    Ctrl-C: ``interrupted.zip`` is saved and ``-i`` resumes it."""
 
 
 @contextlib.contextmanager
 def _sigterm_interrupts() -> Iterator[None]:
     """Within the block SIGTERM raises :class:`TrainingTerminated` (main thread only; restored afterwards)."""
+    with _graceful_signals(None):
+        yield
+
+
+@contextlib.contextmanager
+def _graceful_signals(stop: StopCallback | None) -> Iterator[None]:
+    """Within the block, SIGTERM and SIGINT (Ctrl-C) ask ``stop`` to stop the run at the next rollout boundary,
+    where it writes the resumable state as a time limit does; a second signal interrupts at once
+    (:class:`TrainingTerminated`, or ``KeyboardInterrupt`` for SIGINT), and the previous resumable state stays
+    whole. Without ``stop`` the first signal interrupts. Main thread only; the handlers are restored afterwards."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, frame: Any) -> None:
+        if stop is not None and not stop.requested:
+            stop.request(signal.Signals(signum).name)
+            return
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         raise TrainingTerminated(f"signal {signum}")
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _process_age() -> float:
+    """Seconds since this process started (Linux: from ``/proc``; elsewhere since this module was imported)."""
+    try:
+        with open("/proc/self/stat") as handle:
+            fields = handle.read().rsplit(")", 1)[1].split()
+        with open("/proc/uptime") as handle:
+            uptime = float(handle.read().split()[0])
+        return max(0.0, uptime - int(fields[19]) / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError, AttributeError):
+        return time.monotonic() - _IMPORTED
+
+
+_IMPORTED = time.monotonic()
 
 
 def atomic_save(model: Any, path: Path) -> Path:
@@ -354,7 +388,11 @@ def train(
     stop = None
     if time_limit_s is not None or stop_at is not None:
         check_resumable(venv)
-        stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose)
+    if _resumable(venv):
+        # also without a limit: SIGTERM and Ctrl-C then stop the run at a rollout boundary, resumable exactly;
+        # the time limit counts from the start of the process, as a scheduler's does
+        stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose,
+                            started=time.monotonic() - _process_age())
     callbacks, record = _run_callbacks(
         model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads, num_threads=num_threads,
         update_workers=update_workers, save_freq=save_freq, eval_freq=eval_freq, eval_episodes=eval_episodes,
@@ -366,9 +404,9 @@ def train(
     # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
     remaining = total - model.num_timesteps if continued else total
     try:
-        # SIGTERM is handled like Ctrl-C; outside this block a second signal acts as usual (the saves below
-        # are atomic, so even a kill during them leaves complete files)
-        with _sigterm_interrupts():
+        # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a signal
+        # acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
+        with _graceful_signals(stop):
             if remaining > 0:
                 model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
                             reset_num_timesteps=trained_agent is None)
@@ -380,7 +418,8 @@ def train(
         raise
     if stop is not None and stop.stopped:
         venv.close()
-        print(f"stopped at {stop.saved_at} of {total} agent-steps; continue with: "
+        why = f" ({stop.requested})" if stop.requested else ""
+        print(f"stopped{why} at {stop.saved_at} of {total} agent-steps; continue with: "
               f"sb3-multisoc train -i {run_dir}")
         return run_dir
     atomic_save(model, final_path)
@@ -391,6 +430,15 @@ def train(
     if verbose:
         print(f"saved {final_path}")
     return run_dir
+
+
+def _resumable(venv: Any) -> bool:
+    """Whether the resumable state of ``venv`` can be saved (see :func:`~sb3_multisoc.resume.check_resumable`)."""
+    try:
+        check_resumable(venv)
+    except ValueError:
+        return False
+    return True
 
 
 def _run_params(
@@ -518,8 +566,10 @@ def _run_callbacks(
         add(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, eval_seed, run_dir,
                               verbose=verbose, stop=stop),
             eval_freq=eval_freq, env_id=env_id, n_episodes=eval_episodes, seed=eval_seed)
-    if stop is not None:
+    if stop is not None and (stop.time_limit is not None or stop.stop_at is not None):
         add(stop, time_limit_s=stop.time_limit, stop_at=stop.stop_at)
+    elif stop is not None:  # only the signals' stop: infrastructure that does not shape the run, so not recorded
+        callbacks.append(stop)
     # last: it hands the step's time-limit terminal observations over once their values are in the rewards
     add(TimeLimitBootstrapCallback())
     return callbacks, record

@@ -43,7 +43,7 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
         "sb3_multisoc.buffers.BatchedSequencesCallback",
         {"sb3_multisoc.training.CheckpointCallback": {"save_freq": 512, "save_dir": "checkpoints"}},
         {"sb3_multisoc.training.PaperEvalCallback": {"eval_freq": 1024, "env_id": "R2H0", "n_episodes": 3,
-                                                     "seed": 1000}},
+                                                     "seed": 1_000_000}},
         "sb3_multisoc.callbacks.TimeLimitBootstrapCallback",
     ]
     # the model records its sizes, not only the preset's name: it loads the same whatever the presets become
