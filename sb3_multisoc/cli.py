@@ -342,6 +342,29 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def cmd_verify(args: argparse.Namespace) -> int:
+    from .controllers import PRETRAINED_DIR, shipped_models
+    from .integrity import verify_folder
+
+    if args.target is None:
+        folders = [path.parent for path in shipped_models().values()]
+    elif args.target in shipped_models():
+        folders = [shipped_models()[args.target].parent]
+    elif Path(args.target).is_dir():
+        folders = [Path(args.target)]
+    else:
+        raise ValueError(f"verify {args.target!r}: neither a shipped model ({sorted(shipped_models())}) nor a folder")
+    failed = 0
+    for folder in folders:
+        problems = verify_folder(folder)
+        name = folder.name if folder.parent == PRETRAINED_DIR else str(folder)
+        print(f"{name}: " + ("ok" if not problems else "FAILED"))
+        for problem in problems:
+            print(f"  {problem}")
+        failed += bool(problems)
+    return 1 if failed else 0
+
+
 def cmd_configs(args: argparse.Namespace) -> int:
     from .zoo import list_entries
 
@@ -360,6 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
+    ve = sub.add_parser("verify", help="check shipped model folders (or one folder) against their cards' SHA-256s")
+    ve.set_defaults(func=cmd_verify)
+    ve.add_argument("target", nargs="?", default=None, help="a shipped model's name or a model folder (default: all)")
     co = sub.add_parser("configs", help="list the entries of the zoo YAML file, one line each")
     co.set_defaults(func=cmd_configs)
     co.add_argument("--algo", default="recurrent_ppo")

@@ -386,6 +386,9 @@ def _inner_factory(model: str | Path, device: str, robots_as_humans: bool) -> Ca
     options = {"device": resolve_device(device), "robots_as_humans": robots_as_humans}
     shipped = shipped_models()
     if name in shipped:
+        from .integrity import check_shipped
+
+        check_shipped(shipped[name])  # loading runs code: a shipped model must match its card's digests
         return functools.partial(ModelController.from_path, str(shipped[name]), **options)
     if name.endswith(".zip") or Path(name).exists():
         return functools.partial(ModelController.from_path, name, **options)

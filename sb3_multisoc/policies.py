@@ -474,7 +474,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         **kwargs: Any,
     ) -> None:
         if edge_sampling not in self.EDGE_SAMPLING:
-            raise ValueError(f"edge_sampling={edge_sampling!r} is not allowed; choose one of {list(self.EDGE_SAMPLING)}")
+            raise ValueError(f"edge_sampling={edge_sampling!r} is not allowed; "
+                             f"choose one of {list(self.EDGE_SAMPLING)}")
         self.edge_sampling = edge_sampling
         schedule = {**DEFAULT_GUMBEL_SCHEDULE, **(gumbel_schedule or {})}
         unknown = set(schedule) - set(DEFAULT_GUMBEL_SCHEDULE)

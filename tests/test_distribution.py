@@ -14,7 +14,8 @@ from multicrowdnav.distribution import SceneMixtureEngine, check_distribution, d
 SCENES = {
     "robots": [1, 3],
     "scenes": [
-        {"scenario": "circle_crossing", "weight": 2.0, "n_humans": [2, 8], "human_policies": ["orca", "sf", "orca+fov"]},
+        {"scenario": "circle_crossing", "weight": 2.0, "n_humans": [2, 8],
+         "human_policies": ["orca", "sf", "orca+fov"]},
         {"scenario": "doorway", "weight": 1.0, "n_humans": [0, 4], "geometry": {"door_width": [1.2, 2.0]}},
         {"scenario": "random_obstacles", "weight": 1.0, "n_humans": [0, 3], "human_policies": ["orca+sf"]},
         {"scenario": "multi_robot", "weight": 1.0, "n_humans": [0, 0]},

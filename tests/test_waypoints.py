@@ -105,8 +105,9 @@ def test_path_through_a_doorway_and_out_of_a_u_trap() -> None:
 
 
 def test_unreachable_goal_has_no_path() -> None:
-    closed = ObstacleMap([Circle(center=(0.0, 0.0), radius=0.5), wall((-2.0, 2.0), (2.0, 2.0)), wall((2.0, 2.0), (2.0, -2.0)),
-                          wall((2.0, -2.0), (-2.0, -2.0)), wall((-2.0, -2.0), (-2.0, 2.0))])
+    closed = ObstacleMap([Circle(center=(0.0, 0.0), radius=0.5), wall((-2.0, 2.0), (2.0, 2.0)),
+                          wall((2.0, 2.0), (2.0, -2.0)), wall((2.0, -2.0), (-2.0, -2.0)),
+                          wall((-2.0, -2.0), (-2.0, 2.0))])
     planner = WaypointPlanner(closed, CLEARANCE)
     with pytest.raises(ValueError, match="no path"):
         planner.path(np.array([1.2, 1.2]), np.array([5.0, 5.0]))

@@ -153,7 +153,7 @@ class SceneMixtureEngine:
         """
         parts, infos = [], []
         start = 0
-        for g, (n_robots, copies) in enumerate(self.groups):
+        for g, (_, copies) in enumerate(self.groups):
             group_seeds = None if seeds is None else list(seeds[start : start + copies])
             start += copies
             if group_seeds is not None and group_seeds[0] is not None:
