@@ -76,10 +76,40 @@ def _share(text: str) -> float:
     return value
 
 
+def resolve_model(model: str, load_best: bool = False, load_checkpoint: int | None = None) -> str:
+    """MODEL as ``evaluate`` and ``render`` take it: a run directory becomes its final model (``<env_id>.zip``),
+    ``best_model.zip`` with ``load_best`` or ``checkpoints/model_<N>_steps.zip`` with ``load_checkpoint``, as
+    rl-baselines3-zoo's ``enjoy`` does; anything else is returned as it is."""
+    run = Path(model)
+    if not run.is_dir():
+        if load_best or load_checkpoint is not None:
+            raise ValueError(f"--load-best and --load-checkpoint need a run directory as MODEL; got {model!r}")
+        return model
+    if load_best:
+        path = run / "best_model.zip"
+    elif load_checkpoint is not None:
+        path = run / "checkpoints" / f"model_{load_checkpoint}_steps.zip"
+    else:
+        import yaml
+
+        args_file = run / "args.yml"
+        env_id = yaml.safe_load(args_file.read_text()).get("env_id") if args_file.is_file() else None
+        path = run / f"{env_id}.zip"
+        if env_id is None or not path.is_file():
+            finals = sorted(p.name for p in run.glob("*.zip"))
+            raise ValueError(f"run directory {model!r} has no final model ({path.name if env_id else '<env_id>.zip'});"
+                             f" it has {finals or 'no .zip'}: use --load-best, --load-checkpoint N or a .zip path")
+    if not path.is_file():
+        checkpoints = sorted(p.name for p in (run / "checkpoints").glob("model_*_steps.zip"))
+        raise ValueError(f"{path} does not exist" + (f"; checkpoints: {checkpoints}" if checkpoints else ""))
+    return str(path)
+
+
 def _controller_factory(args: argparse.Namespace) -> Any:
     """The controller factory of ``evaluate`` and ``render``: MODEL with its labelling and its shield."""
     from .controllers import make_controller_factory
 
+    args.model = resolve_model(args.model, args.load_best, args.load_checkpoint)
     if args.shield is None and args.shield_responsibility is not None:
         raise ValueError("--shield-responsibility needs --shield orca")
     share = 1.0 if args.shield_responsibility is None else args.shield_responsibility
@@ -195,6 +225,9 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     from .evaluation import start_episode
 
+    folder = Path(args.out).parent
+    if not folder.is_dir():  # before the episode is simulated, not after
+        raise ValueError(f"--out {args.out!r}: the folder {str(folder)!r} does not exist")
     controller = _controller_factory(args)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
@@ -405,6 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default="cpu", help="device of a .zip model: cpu (default), cuda[:N] or auto")
         p.add_argument("--robots-as-humans", action="store_true",
                        help="a model sees the other robots labelled as humans (e.g. one trained with a single robot)")
+        p.add_argument("--load-best", action="store_true",
+                       help="MODEL is a run directory: take its best_model.zip (default: its final model)")
+        p.add_argument("--load-checkpoint", type=_positive_int, default=None, metavar="N",
+                       help="MODEL is a run directory: take its checkpoints/model_N_steps.zip")
         p.add_argument("--waypoints", action="store_true",
                        help="robots plan around the walls on the scene's map and head for their next waypoint "
                             "(robot.waypoints; changes nothing without walls)")

@@ -96,6 +96,16 @@ def allowed_keys(algo: str) -> set[str]:
     return (set(params) - {"self", "env", "policy", "kwargs", "_init_setup_model"}) | ZOO_KEYS
 
 
+def _is_env_id(name: str) -> bool:
+    from multicrowdnav.config import parse_env_id
+
+    try:
+        parse_env_id(name)
+    except ValueError:
+        return False
+    return True
+
+
 def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = None) -> tuple[str, dict[str, Any]]:
     """Read the entry for ``entry`` (an env id or a named entry) from the algorithm's YAML file.
 
@@ -112,12 +122,13 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
         raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
     if entry in table:
         params = dict(table[entry])
-    elif "default" in table:
+    elif "default" in table and _is_env_id(entry):  # a plain R<r>H<h> id takes the default; a typo does not
         params = dict(table["default"])
     else:
         hint = difflib.get_close_matches(entry, list(table), n=1)
         extra = f" Did you mean {hint[0]!r}?" if hint else ""
-        raise ValueError(f"no entry {entry!r} (and no 'default') in {str(path)!r}.{extra}")
+        fallback = " (a plain R<robots>H<humans> id takes its 'default')" if "default" in table else ""
+        raise ValueError(f"no entry {entry!r} in {str(path)!r}{fallback}.{extra}")
     validate_keys(algo, params, where=f"{path.name}:{entry}")
     env_id = str(params.pop("env", entry))
     return env_id, params

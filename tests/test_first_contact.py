@@ -1,0 +1,50 @@
+"""What a new user meets first: one clear line for a mistyped entry, a missing folder, a run directory as MODEL."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_multisoc.cli import main, resolve_model
+
+
+def _error(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(list(argv))
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err  # one line, no traceback
+    return err
+
+
+def test_a_mistyped_entry_is_suggested_not_replaced_by_the_default(capsys: pytest.CaptureFixture[str],
+                                                                    tmp_path: Path) -> None:
+    err = _error(capsys, "train", "--env", "R5H20-compat", "-n", "10", "-f", str(tmp_path))
+    assert "no entry 'R5H20-compat'" in err and "Did you mean 'R5H20-compact'?" in err
+    assert not (tmp_path / "recurrent_ppo").exists()  # nothing half-made
+
+
+def test_render_refuses_a_missing_folder_before_simulating(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    err = _error(capsys, "render", "goal", "--robots", "1", "--humans", "1", "--out", str(tmp_path / "no" / "x.gif"))
+    assert "does not exist" in err and str(tmp_path / "no") in err
+
+
+def test_a_run_directory_resolves_to_its_models(tmp_path: Path) -> None:
+    run = tmp_path / "R3H10_1"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "args.yml").write_text(yaml.safe_dump({"env_id": "R3H10"}))
+    for name in ("R3H10.zip", "best_model.zip", "checkpoints/model_500_steps.zip"):
+        (run / name).write_bytes(b"")
+    assert resolve_model(str(run)) == str(run / "R3H10.zip")
+    assert resolve_model(str(run), load_best=True) == str(run / "best_model.zip")
+    assert resolve_model(str(run), load_checkpoint=500) == str(run / "checkpoints" / "model_500_steps.zip")
+    with pytest.raises(ValueError, match=r"model_7_steps.zip does not exist; checkpoints: \['model_500_steps.zip'\]"):
+        resolve_model(str(run), load_checkpoint=7)
+    (run / "R3H10.zip").unlink()
+    with pytest.raises(ValueError, match="has no final model"):
+        resolve_model(str(run))
+    with pytest.raises(ValueError, match="need a run directory"):
+        resolve_model("goal", load_best=True)
+    assert resolve_model("goal") == "goal"
