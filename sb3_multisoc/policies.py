@@ -95,6 +95,10 @@ class MultiSocExtractor(BaseFeaturesExtractor):
     :param ego_hidden: hidden width of the Intrinsic Coordinator
     :param embed_size: width of each half of ``v_const``
     :param temperature: initial Gumbel temperature (a callback anneals it)
+    :param ego_position: the Intrinsic Coordinator reads the robot's absolute position (``ego[0:2]``, the paper's
+        input); False zeroes it there, so that the policy depends only on relative quantities (goal, neighbours,
+        walls) and cannot learn where in a scene things happen (a circle-crossing policy learns to detour round
+        the centre, which walks it into a corridor's wall)
     """
 
     def __init__(
@@ -109,6 +113,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         ego_hidden: int = 256,
         embed_size: int = 64,
         temperature: float = DEFAULT_GUMBEL_SCHEDULE["start"],
+        ego_position: bool = True,
     ) -> None:
         _check_observation_space(observation_space)
         kernels_enabled()  # a bad SB3_MULTISOC_KERNELS value fails here, not in the middle of a rollout
@@ -121,6 +126,11 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         self.crowd_embed = nn.Sequential(nn.Linear(gat_width, embed_size), nn.ReLU())
         self.intrinsic_coordinator = mlp([ego_features, ego_hidden, embed_size])
         self.register_buffer("temperature", th.tensor(float(temperature)))
+        self.ego_position = bool(ego_position)
+        if not self.ego_position:  # not a buffer: models saved before the option keep their state dict
+            mask = th.ones(ego_features)
+            mask[ObservationLayout.EGO_POSITION] = 0.0
+            self._ego_mask = mask
         #: sample edges with Gumbel noise (training and rollouts); False: argmax edges (evaluation)
         self.stochastic_edges = True
 
@@ -165,7 +175,13 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         if missing > 0:
             attended = F.pad(attended, (0, 0, 0, missing))
             weights = F.pad(weights, (0, missing))
-        return attended, weights, observations["ego"]
+        return attended, weights, self._ego(observations["ego"])
+
+    def _ego(self, ego: th.Tensor) -> th.Tensor:
+        """The Intrinsic Coordinator's input: the ego vector, without the absolute position unless ``ego_position``."""
+        if self.ego_position:
+            return ego
+        return ego * self._ego_mask.to(ego.device, ego.dtype)
 
     def _sample_stage(self, attended: th.Tensor, weights: th.Tensor, ego: th.Tensor) -> th.Tensor:
         """The per-sample part: the GAT read at the ego row, its embedding and the Intrinsic Coordinator."""
@@ -193,7 +209,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             embedded, visibility, rows, self.temperature, self.stochastic_edges
         )
         crowd = self.crowd_embed(self.crowd_coordinator(attended, adjacency, rows))
-        ego = self.intrinsic_coordinator(observations["ego"]).unsqueeze(1).expand(-1, crowd.shape[1], -1)
+        ego = self.intrinsic_coordinator(self._ego(observations["ego"])).unsqueeze(1).expand(-1, crowd.shape[1], -1)
         return th.cat([crowd, ego], dim=-1)
 
     def selected_edges(self, observations: dict[str, th.Tensor], rows: slice = EGO_ROW) -> th.Tensor:
@@ -447,6 +463,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
     :param rnn_type: ``"gru"`` (the paper) or ``"lstm"``
     :param gumbel_schedule: ``{"start", "base", "min"}`` temperatures followed by
         :class:`~sb3_multisoc.callbacks.GumbelTemperatureCallback`; saved with the model
+    :param ego_position: the policy reads the robot's absolute position (the paper); False: only relative
+        quantities (see :class:`MultiSocExtractor`)
     :param edge_sampling: how the Edge-Selector picks edges while training: ``"gumbel"`` (the paper: a hard
         Gumbel-softmax sample per head) or ``"argmax"`` (the argmax of its logits, as in evaluation; it still learns
         through the straight-through soft sample). With ``"gumbel"`` the graph, and so the action's mean, is drawn
@@ -471,8 +489,12 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         rnn_type: str = "gru",
         gumbel_schedule: dict[str, float] | None = None,
         edge_sampling: str = "gumbel",
+        ego_position: bool = True,
         **kwargs: Any,
     ) -> None:
+        if not isinstance(ego_position, bool):
+            raise ValueError(f"ego_position={ego_position!r} must be True or False")
+        self.ego_position = ego_position
         if edge_sampling not in self.EDGE_SAMPLING:
             raise ValueError(f"edge_sampling={edge_sampling!r} is not allowed; "
                              f"choose one of {list(self.EDGE_SAMPLING)}")
@@ -490,13 +512,15 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         self.extractor.stochastic_edges = edge_sampling == "gumbel"
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
-        return {"temperature": self.gumbel_schedule["start"]}
+        return {"temperature": self.gumbel_schedule["start"], "ego_position": self.ego_position}
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["gumbel_schedule"] = dict(self.gumbel_schedule)
         if self.edge_sampling != "gumbel":  # models saved before the option load as they were
             data["edge_sampling"] = self.edge_sampling
+        if not self.ego_position:
+            data["ego_position"] = False
         return data
 
     @property

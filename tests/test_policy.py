@@ -412,3 +412,26 @@ def test_loading_with_other_sizes_than_saved_says_which_and_how(tmp_path: Path) 
         RecurrentPPO.load(tmp_path / "m.zip", custom_objects={"policy_kwargs": {"architecture": "compact"}})
     loaded = RecurrentPPO.load(tmp_path / "m.zip")  # the saved sizes load
     assert loaded.policy.sizes["node_size"] == 16
+
+
+def test_ego_position_false_makes_the_policy_translation_invariant_and_is_saved(tmp_path) -> None:
+    import numpy as np
+    from sb3_contrib import RecurrentPPO
+
+    import sb3_multisoc
+
+    venv = sb3_multisoc.make_vec_env("R2H3", n_copies=2, seed=0)
+    obs = venv.reset()
+    moved = {key: value.copy() for key, value in obs.items()}
+    moved["ego"][:, :2] += 3.0  # the robots' absolute positions, nothing relative
+    for ego_position in (True, False):
+        model = RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=32, seed=0,
+                             policy_kwargs={"architecture": "compact", "ego_position": ego_position})
+        a, _ = model.predict(obs, deterministic=True)
+        b, _ = model.predict(moved, deterministic=True)
+        assert np.array_equal(a, b) != ego_position
+        model.save(tmp_path / "m.zip")
+        loaded = RecurrentPPO.load(tmp_path / "m.zip")
+        assert loaded.policy.extractor.ego_position is ego_position
+    with pytest.raises(ValueError, match="ego_position"):
+        RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact", "ego_position": 1})
