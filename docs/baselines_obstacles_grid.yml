@@ -1,7 +1,8 @@
 # Obstacle baselines table (docs/baselines_obstacles.md), produced by:
 #   sb3-multisoc grid docs/baselines_obstacles_grid.yml --out docs/baselines_obstacles.md --n-workers 1
-# (--n-workers changes the speed only, never the numbers). 6 minutes on one CPU core (373 s, with two training
-# runs on the machine's two cores).
+# (--n-workers changes the speed only, never the numbers). About 25 minutes on one shared CPU core (batched
+# evaluation, beside two training runs). The classical robots' rows reproduce digit for digit; the models' to within
+# the float effects of batched matrix products (one digit of one rate moved).
 title: Baselines with obstacles
 description: |
   Every built-in controller and the two shipped paper-setting models among walls: 3 robots and 10 ORCA humans in
@@ -32,6 +33,15 @@ description: |
     the ORCA robots time out (`orca` 13.7% success, 51.2% timeouts; `sf` 73.7% timeouts), most of them still on
     their own side, against the wall beside the door. Among the walls the best is `orca-full`: 15.3% success at
     the doorway, 19.8% in the corridor, 61.0% at the intersection.
+  * The rows `..., waypoints` run the same classical robots on the same episodes with `robot.waypoints` (the
+    `waypoints: true` of their grid entries): each robot plans its shortest path on the scene's map, inflated by its
+    radius plus 0.15 m (`multicrowdnav.planning`), and heads for the next waypoint of it instead of its goal. In the
+    open square the path is the straight line and the rows equal the plain ones.
+    Waypoints take the robots round the walls, but the humans, who ignore them, still collide with them in the
+    narrow parts: `orca-full` goes from 15.3% to 24.5% success at the doorway (timeouts 51.5% -> 38.0%, collisions
+    33.2% -> 37.5%) and from 61.0% to 63.8% at the intersection; the corridor is unchanged (its robots see their
+    goals: the path is the straight line). Without humans the same robots reach 97.8% at the doorway with
+    waypoints, 41.1% without (30 episodes of R3H0).
 episodes: 200
 seed: 1000
 max_steps: 150
@@ -42,6 +52,9 @@ models:
   social-force robot: sf
   MultiSoc R1H20: multisoc_r1h20_base
   MultiSoc R5H20: multisoc_r5h20
+  ORCA robot, waypoints: {model: orca, waypoints: true}
+  ORCA robot (full responsibility), waypoints: {model: orca-full, waypoints: true}
+  social-force robot, waypoints: {model: sf, waypoints: true}
 trained_on:
   MultiSoc R1H20: R1H20, no obstacles
   MultiSoc R5H20: R5H20, no obstacles
