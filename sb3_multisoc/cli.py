@@ -128,16 +128,26 @@ def _shield_suffix(args: argparse.Namespace) -> str:
 def _env_overrides(args: argparse.Namespace) -> dict[str, Any]:
     from .zoo import parse_pairs
 
+    # a flag the user did not give overwrites nothing: --env-kwargs "human: {policy: sf}" stands without
+    # --human-policy, and the flag wins when both are given
     overrides: dict[str, Any] = parse_pairs(getattr(args, "env_kwargs", None), "--env-kwargs")
-    overrides["max_steps"] = args.max_steps
-    human = dict(overrides.pop("human", {}) or {})
-    human["policy"] = args.human_policy
-    overrides["human"] = human
+    if args.max_steps is not None:
+        overrides["max_steps"] = args.max_steps
+    if args.human_policy is not None:
+        overrides["human"] = {**dict(overrides.get("human") or {}), "policy": args.human_policy}
     if getattr(args, "scenario", None):
         overrides["scenario"] = args.scenario
     if getattr(args, "waypoints", False):
         overrides["robot"] = {**dict(overrides.get("robot") or {}), "waypoints": True}
     return overrides
+
+
+def _human_policy(args: argparse.Namespace) -> str:
+    """The humans' policy of ``evaluate``/``render``: the flag, else ``--env-kwargs``'s, else the default."""
+    from multicrowdnav.config import HumanConfig
+
+    human = _env_overrides(args).get("human") or {}
+    return str(human.get("policy", HumanConfig().policy)) if isinstance(human, dict) else str(human.policy)
 
 
 def _env_id(args: argparse.Namespace) -> str:
@@ -188,7 +198,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     # results of other scenarios and labellings do not overwrite each other
     scene = ((f"_{args.scenario}" if args.scenario else "") + ("_robots-as-humans" if args.robots_as_humans else "")
              + ("_waypoints" if args.waypoints else "") + _shield_suffix(args))
-    stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{args.human_policy.replace('+', '-')}"
+    stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{_human_policy(args).replace('+', '-')}"
             f"_seed{args.seed}")
     if not args.no_save:
         from .files import atomic_write, atomic_write_text
@@ -212,7 +222,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(",".join(f"{metrics[k]:.6g}" for k in keys))
     else:
         scene = (f", {args.scenario}" if args.scenario else "") + (f", shield {args.shield}" if args.shield else "")
-        print(f"{args.model} on {_env_id(args)} ({args.human_policy}{scene}), {args.episodes} episodes, "
+        print(f"{args.model} on {_env_id(args)} ({_human_policy(args)}{scene}), {args.episodes} episodes, "
               f"seed {args.seed}")
         print(table_header())
         print(format_row(metrics))
@@ -429,9 +439,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "controller (goal, orca, orca-full, sf)")
         p.add_argument("--robots", type=_positive_int, default=5)
         p.add_argument("--humans", type=_non_negative_int, default=20)
-        p.add_argument("--human-policy", default="orca", choices=HUMAN_POLICIES)
+        p.add_argument("--human-policy", default=None, choices=HUMAN_POLICIES,
+                       help="the humans' policy (default: --env-kwargs' human.policy, else orca)")
         p.add_argument("--seed", type=int, default=1000)
-        p.add_argument("--max-steps", type=_positive_int, default=150)
+        p.add_argument("--max-steps", type=_positive_int, default=None,
+                       help="time limit in steps (default: --env-kwargs' max_steps, else the paper's 150)")
         p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V", help="other env config overrides")
         p.add_argument("--scenario", default=None, choices=tuple(SCENARIOS),
                        help="scene (default: circle_crossing, multi_robot without humans); see docs/scenarios.md")

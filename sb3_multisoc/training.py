@@ -47,7 +47,7 @@ from .parallel import ParallelUpdateCallback
 from .policies import RecurrentGraphPolicy
 from .resume import RESUME_DIR, StopCallback, check_resumable, load_resume_state, parse_duration, resume_dir
 from .vec_env import make_vec_env, make_vec_normalize
-from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, validate_keys
+from .zoo import algo_class, build_callbacks, deep_merge, load_hyperparams, model_kwargs, validate_keys
 
 VERSION_PACKAGES = (
     "sb3-multisoc", "stable_baselines3", "sb3_contrib", "torch", "numpy", "numba", "gymnasium", "pettingzoo",
@@ -449,10 +449,10 @@ def _run_params(
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
-    params.update(overrides)
+    params = deep_merge(params, overrides)  # policy_kwargs.n_head:2 keeps the entry's other policy_kwargs
     if n_timesteps is not None:
         params["n_timesteps"] = n_timesteps
-    params["env_kwargs"] = {**(params.get("env_kwargs") or {}), **(env_kwargs or {})}
+    params["env_kwargs"] = deep_merge(params.get("env_kwargs") or {}, env_kwargs or {})
     params["env_kwargs"].setdefault("mode", "respawn")
     return env_id, params
 
@@ -604,8 +604,8 @@ def _logger(run_dir: Path, formats: list[str]) -> Logger:
 
 
 def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``base`` with ``extra`` merged over it, one level deep (``reward: {goal_reward: 10}`` keeps the other
-    ``reward`` overrides of ``base``).
+    """``base`` with ``extra`` merged over it (:func:`~sb3_multisoc.zoo.deep_merge`: ``reward: {goal_reward: 10}``
+    keeps the other ``reward`` overrides of ``base``).
 
     :param base: env config overrides (``env_kwargs``)
     :param extra: overrides on top (``train_env_kwargs``), or None
@@ -614,13 +614,7 @@ def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -
         return dict(base)
     if not isinstance(extra, Mapping):
         raise ValueError(f"train_env_kwargs={extra!r} must be a mapping of env config overrides")
-    merged = dict(base)
-    for key, value in extra.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = {**merged[key], **value}
-        else:
-            merged[key] = value
-    return merged
+    return deep_merge(base, extra)
 
 
 #: keywords of make_vec_env that a zoo entry may set through ``vec_env_kwargs``

@@ -163,14 +163,34 @@ def parse_value(text: str) -> Any:
 
 
 def parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
-    """``["lr:0.1", "policy_kwargs:{n_head: 2}"]`` -> dict; a dotted key sets a nested field."""
+    """``["lr:0.1", "policy_kwargs.n_head:2"]`` -> ``{"lr": 0.1, "policy_kwargs": {"n_head": 2}}``: a dotted key sets a
+    nested field; pairs are merged in order with :func:`deep_merge`."""
     out: dict[str, Any] = {}
     for pair in pairs or []:
         if ":" not in pair:
             raise ValueError(f"{what} {pair!r} must look like key:value")
         key, _, value = pair.partition(":")
-        out[key.strip()] = parse_value(value)
+        parts = [part.strip() for part in key.split(".")]
+        if not all(parts):
+            raise ValueError(f"{what} {pair!r}: the key {key!r} has an empty part")
+        nested: Any = parse_value(value)
+        for part in reversed(parts[1:]):
+            nested = {part: nested}
+        out = deep_merge(out, {parts[0]: nested})
     return out
+
+
+def deep_merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``overrides`` on top; where both hold a mapping, the mappings are merged the same way (so
+    ``policy_kwargs: {n_head: 2}`` over an entry's ``policy_kwargs`` keeps its other keys). The inputs are left
+    unchanged."""
+    merged = dict(base)
+    for key, value in overrides.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
 
 
 def build_callbacks(spec: Any) -> list[Any]:

@@ -48,3 +48,29 @@ def test_a_run_directory_resolves_to_its_models(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="need a run directory"):
         resolve_model("goal", load_best=True)
     assert resolve_model("goal") == "goal"
+
+
+def test_a_flag_the_user_did_not_give_overwrites_nothing() -> None:
+    from sb3_multisoc.cli import _env_overrides, build_parser
+
+    parser = build_parser()
+    given = parser.parse_args(["evaluate", "goal", "--env-kwargs", "human: {policy: sf}", "max_steps: 40"])
+    assert _env_overrides(given)["human"] == {"policy": "sf"} and _env_overrides(given)["max_steps"] == 40
+    both = parser.parse_args(["evaluate", "goal", "--env-kwargs", "human: {policy: sf}", "--human-policy", "orca+sf",
+                              "--max-steps", "50"])
+    assert _env_overrides(both)["human"] == {"policy": "orca+sf"} and _env_overrides(both)["max_steps"] == 50
+    assert "human" not in _env_overrides(parser.parse_args(["evaluate", "goal"]))
+
+
+def test_params_with_dotted_keys_merge_into_the_entry() -> None:
+    from sb3_multisoc.training import _run_params
+    from sb3_multisoc.zoo import parse_pairs
+
+    for pairs in (["policy_kwargs.n_head:2"], ["policy_kwargs:{n_head: 2}"]):
+        _, params = _run_params("recurrent_ppo", "R5H20-cpu", None, parse_pairs(pairs, "-params"),
+                                parse_pairs(["reward.goal_reward:5"], "--env-kwargs"), None)
+        assert params["policy_kwargs"]["n_head"] == 2
+        assert params["policy_kwargs"]["architecture"] == "compact"  # the entry's other keys stay
+        assert params["env_kwargs"] == {"mode": "respawn", "reward": {"goal_reward": 5}}
+    with pytest.raises(ValueError, match="empty part"):
+        parse_pairs(["policy_kwargs..n_head:2"], "-params")
