@@ -19,7 +19,8 @@ description: |
     it has only ever seen the robot label on its own node.
   * `AttnGraph (ours)` is the shipped `attngraph_r1h20`: the AttnGraph-style policy trained exactly like
     `multisoc_r1h20` (zoo entry `R1H20-attngraph-cpu`, the same settings, seeds and fine-tuning; only the policy
-    differs), the paper's equal-budget comparison.
+    differs): the equal-budget comparison, which the paper does not make (its AttnGraph rows are, by its
+    footnote 4, "a pre-trained version of the model provided by authors").
 episodes: 1000
 seed: 1000
 max_steps: 150

@@ -16,8 +16,9 @@ description: |
   * Block 2 (human-policy robustness, R3H17 with ORCA, ORCA+SF and ORCA+FoV humans): the paper trains a model on
     R3H17 for it; ours is the R5H20 model tested on R3H17, so its rows answer the same question with a model
     trained on another setting.
-  * Not here yet: block 1 (pure multi-agent, models trained on R3H0 and R10H0) and block 4 (the density factor
-    N_head 2/4/8, three models trained on R5H15). See docs/RESULTS.md, "Still missing". The built-in
+  * Blocks 1 (pure multi-agent, models trained on R3H0 and R10H0) and 4 (the density factor N_head 2/4/8, three
+    models trained on R5H15) have their own files: docs/results_table2_robots.md and
+    docs/results_table2_density.md; block 2's R3H17 model is in docs/results_table2_humans.md. The built-in
     `orca-full` robot's rows on R1H20 and R5H20 are in Table I.
 episodes: 1000
 seed: 1000

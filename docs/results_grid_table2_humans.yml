@@ -11,7 +11,8 @@ description: |
   intrusion ratio is printed here in % like ours).
 
   * `MultiSoc (ours, R3H17)` is the shipped `multisoc_r3h17` (compact MultiSoc, zoo entry `R3H17-cpu`, started
-    from `multisoc_r1h20`; its card gives the command, budget and curve).
+    from `multisoc_r1h20_base`, shipped as `multisoc_r1h20` when the run started; its card gives the command,
+    budget and curve).
   * `ORCA robot (full responsibility)` is the built-in `orca-full` controller on the same episodes. The R5H20
     model's rows on these conditions are in docs/results_table2.md.
 episodes: 1000

@@ -194,8 +194,9 @@ R5H20-cpu:
   n_envs: 16
   batch_size: 2000
 
-# The paper's equal-budget comparison (Table I): the AttnGraph-style baseline trained exactly like
-# multisoc_r1h20 (R1H20-cpu's settings, seed 1, compared at the same agent-steps); only the policy differs
+# Our equal-budget comparison for Table I (the paper's AttnGraph rows are its authors' pre-trained model, not one
+# trained like MultiSoc): the AttnGraph-style baseline trained exactly like multisoc_r1h20 (R1H20-cpu's settings,
+# seed 1, compared at the same agent-steps); only the policy differs
 R1H20-attngraph-cpu:
   <<: *r1h20_cpu
   policy: AttnGraphPolicy
