@@ -271,6 +271,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .training import train
     from .zoo import parse_pairs
 
+    if args.optimize:
+        raise ValueError(f"the hyperparameter search is its own command here: sb3-multisoc tune --env {args.env} "
+                         "--n-trials N -n BUDGET (docs/tuning.md)")
+    if args.eval_freq == 0 and args.trained_agent is None:
+        print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
     env_kwargs = parse_pairs(args.env_kwargs, "--env-kwargs")
     if args.scenario:
         if args.trained_agent and Path(args.trained_agent).is_dir():
@@ -510,8 +515,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "docs' test seeds, so that the best checkpoint is chosen on validation episodes)")
     tr.add_argument("--save-freq", type=_non_negative_int, default=0, help="agent-steps between checkpoints")
     tr.add_argument("-f", "--log-folder", default="logs")
-    tr.add_argument("-tb", "--tensorboard", action="store_true", help="also log to TensorBoard")
-    tr.add_argument("--progress", action="store_true", help="show a progress bar")
+    tr.add_argument("-tb", "--tensorboard", nargs="?", const=True, default=False, metavar="DIR",
+                    help="also log to TensorBoard: in the run directory, or in DIR/<run> (rl-baselines3-zoo's -tb DIR)")
+    tr.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
+    tr.add_argument("-optimize", "--optimize", "--optimize-hyperparameters", dest="optimize", action="store_true",
+                    help="rl-baselines3-zoo's hyperparameter search: here it is its own command, sb3-multisoc tune")
     tr.add_argument("--num-cpus", type=_non_negative_int, default=0, help="worker processes for the copies")
     tr.add_argument("--num-threads", type=_non_negative_int, default=0,
                     help="torch intra-op threads (0: torch's default)")

@@ -276,7 +276,7 @@ def train(
     eval_seed: int = EVAL_SEED,
     save_freq: int = 0,
     log_folder: str = "logs",
-    tensorboard: bool = False,
+    tensorboard: bool | str = False,
     progress: bool = False,
     num_cpus: int = 0,
     num_threads: int = 0,
@@ -307,7 +307,8 @@ def train(
         1000 episodes after each), so that the best checkpoint is chosen on validation episodes only
     :param save_freq: agent-steps between checkpoints (0: none)
     :param log_folder: root of the run directories
-    :param tensorboard: also log to TensorBoard in the run directory
+    :param tensorboard: also log to TensorBoard: True in the run directory, a folder (rl-baselines3-zoo's ``-tb DIR``)
+        in ``<DIR>/<run directory name>``
     :param progress: show a progress bar
     :param num_cpus: worker processes for the simulator copies
     :param num_threads: torch intra-op threads (0: leave torch's default); with ``rollout_threads``, those of
@@ -383,7 +384,8 @@ def train(
     if resume is not None:
         load_resume_state(model, resume)
     formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
-    model.set_logger(_logger(run_dir, formats if verbose else [f for f in formats if f != "stdout"]))
+    tensorboard_dir = Path(tensorboard) / run_dir.name if isinstance(tensorboard, str) else run_dir
+    model.set_logger(_logger(run_dir, formats if verbose else [f for f in formats if f != "stdout"], tensorboard_dir))
 
     stop = None
     if time_limit_s is not None or stop_at is not None:
@@ -595,9 +597,14 @@ class AppendingCSVOutputFormat(CSVOutputFormat):
         self.quotechar = '"'
 
 
-def _logger(run_dir: Path, formats: list[str]) -> Logger:
-    """SB3's logger for ``formats``, whose CSV output appends to an existing ``progress.csv``."""
-    logger = configure(str(run_dir), [f for f in formats if f != "csv"])
+def _logger(run_dir: Path, formats: list[str], tensorboard_dir: Path | None = None) -> Logger:
+    """SB3's logger for ``formats``, whose CSV output appends to an existing ``progress.csv`` (TensorBoard events in
+    ``tensorboard_dir``, default the run directory)."""
+    from stable_baselines3.common.logger import make_output_format
+
+    logger = configure(str(run_dir), [f for f in formats if f not in ("csv", "tensorboard")])
+    if "tensorboard" in formats:
+        logger.output_formats.append(make_output_format("tensorboard", str(tensorboard_dir or run_dir)))
     if "csv" in formats:
         logger.output_formats.append(AppendingCSVOutputFormat(str(run_dir / "progress.csv")))
     return logger

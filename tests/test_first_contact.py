@@ -74,3 +74,17 @@ def test_params_with_dotted_keys_merge_into_the_entry() -> None:
         assert params["env_kwargs"] == {"mode": "respawn", "reward": {"goal_reward": 5}}
     with pytest.raises(ValueError, match="empty part"):
         parse_pairs(["policy_kwargs..n_head:2"], "-params")
+
+
+def test_zoo_forms_of_the_train_flags(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    err = _error(capsys, "train", "--env", "R2H0-tiny", "-optimize")
+    assert "sb3-multisoc tune --env R2H0-tiny" in err
+    config = tmp_path / "tiny.yml"
+    config.write_text(yaml.safe_dump({"R2H0-tiny": {
+        "policy": "MultiSocPolicy", "env": "R2H0", "n_timesteps": 64, "n_envs": 2, "n_steps": 16, "batch_size": 32,
+        "n_epochs": 1, "policy_kwargs": {"architecture": "compact"}}}))
+    assert main(["train", "--env", "R2H0-tiny", "-conf", str(config), "-tb", str(tmp_path / "tb"), "-P",
+                 "-f", str(tmp_path / "logs"), "--verbose", "0", "--num-threads", "1"]) == 0
+    assert "no periodic evaluation and no best_model.zip" in capsys.readouterr().err
+    assert list((tmp_path / "tb" / "R2H0-tiny_1").glob("events.out.tfevents.*"))
+    assert not list((tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_1").glob("events.out.tfevents.*"))
