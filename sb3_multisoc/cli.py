@@ -274,8 +274,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.optimize:
         raise ValueError(f"the hyperparameter search is its own command here: sb3-multisoc tune --env {args.env} "
                          "--n-trials N -n BUDGET (docs/tuning.md)")
-    if args.eval_freq == 0 and args.trained_agent is None:
-        print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
     env_kwargs = parse_pairs(args.env_kwargs, "--env-kwargs")
     if args.scenario:
         if args.trained_agent and Path(args.trained_agent).is_dir():

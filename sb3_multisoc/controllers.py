@@ -303,15 +303,11 @@ def resolve_device(device: str = "auto") -> str:
     return str(parsed)
 
 
-def load_model(path: str | Path, device: str = "cpu") -> Any:
-    """Load an SB3 ``.zip`` onto ``device``; the algorithm is read from the file (RecurrentPPO or PPO). A model
-    trained on either device loads on either.
+def check_model_file(path: str | Path) -> str:
+    """Check that ``path`` is a readable SB3 ``.zip`` (without loading it) and return its ``data`` entry.
 
-    Loading runs code from the file (SB3 stores cloudpickled objects): load only files you trust.
-
-    :raises ValueError: when the file is missing, truncated or not an SB3 model, or for a bad device
+    :raises ValueError: when the file is missing, truncated or not an SB3 model
     """
-    device = resolve_device(device)
     import zipfile
 
     path = Path(path)
@@ -325,6 +321,20 @@ def load_model(path: str | Path, device: str = "cpu") -> Any:
         raise ValueError(f"model={str(path)!r} is not a readable SB3 .zip file ({error})") from error
     if "policy.pth" not in names or not data:
         raise ValueError(f"model={str(path)!r} is a zip file but not an SB3 model (no data/policy.pth)")
+    return data
+
+
+def load_model(path: str | Path, device: str = "cpu") -> Any:
+    """Load an SB3 ``.zip`` onto ``device``; the algorithm is read from the file (RecurrentPPO or PPO). A model
+    trained on either device loads on either.
+
+    Loading runs code from the file (SB3 stores cloudpickled objects): load only files you trust.
+
+    :raises ValueError: when the file is missing, truncated or not an SB3 model, or for a bad device
+    """
+    device = resolve_device(device)
+    path = Path(path)
+    data = check_model_file(path)
     import sb3_multisoc  # noqa: F401  (registers the policies)
 
     if "Recurrent" in data or "MultiSoc" in data or "AttnGraph" in data:

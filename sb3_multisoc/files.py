@@ -78,3 +78,24 @@ def _interrupt_behind(error: BaseException) -> BaseException | None:
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """:func:`atomic_write` of a text file."""
     return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def read_yaml(path: str | Path, what: str = "YAML file") -> Any:
+    """The content of a YAML file, with one clear error for a missing or malformed one.
+
+    :param path: the file
+    :param what: what the file is, for the error (``"grid file"``, ``"config file"``)
+    :raises ValueError: naming the file (and the line and column of a syntax error)
+    """
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} {str(path)!r} does not exist")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        raise ValueError(f"{what} {str(path)!r}{where}: {problem}") from None

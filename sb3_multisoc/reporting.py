@@ -325,7 +325,9 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     check_backend(backend, address)
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers={n_workers!r} must be an integer >= 1")
-    spec = yaml.safe_load(Path(grid_file).read_text()) or {}
+    from .files import read_yaml
+
+    spec = read_yaml(grid_file, "grid file") or {}
     if not isinstance(spec, Mapping):
         raise ValueError(f"grid file {str(grid_file)!r} must be a mapping")
     unknown = set(spec) - GRID_KEYS

@@ -40,7 +40,7 @@ from multicrowdnav import make_config
 
 from .buffers import BatchedSequencesCallback
 from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
-from .controllers import ModelController, normalization_path, resolve_device
+from .controllers import ModelController, check_model_file, normalization_path, resolve_device
 from .evaluation import METRIC_NAMES, evaluate
 from .files import atomic_write, atomic_write_text
 from .parallel import ParallelUpdateCallback
@@ -363,6 +363,11 @@ def train(
         make_config(env_id, **train_env_kwargs)
         if trained_agent is not None and not Path(trained_agent).is_file():
             raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
+        if trained_agent is not None:  # a damaged file fails here, before the run directory is made
+            try:
+                check_model_file(trained_agent)
+            except ValueError as error:
+                raise ValueError(f"-i {trained_agent!r}: {error}") from None
         run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
         resume = None
         _write_run_files(run_dir, params, argv, {
@@ -373,6 +378,8 @@ def train(
             "rollout_threads": rollout_threads, "update_workers": update_workers,
         })
 
+    if eval_freq == 0 and not continued:
+        print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
     if num_threads:
         th.set_num_threads(num_threads)
     venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), num_cpus=num_cpus, seed=seed,

@@ -116,8 +116,9 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")
-    with open(path) as handle:
-        table = yaml.safe_load(handle) or {}
+    from .files import read_yaml
+
+    table = read_yaml(path, "config file") or {}
     if not isinstance(table, Mapping):
         raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
     if entry in table:
@@ -139,7 +140,9 @@ def list_entries(algo: str, config_file: str | Path | None = None) -> list[tuple
     path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")
-    table = yaml.safe_load(path.read_text()) or {}
+    from .files import read_yaml
+
+    table = read_yaml(path, "config file") or {}
     if not isinstance(table, Mapping):
         raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
     return [(name, *load_hyperparams(algo, name, path)) for name in table]

@@ -88,3 +88,16 @@ def test_zoo_forms_of_the_train_flags(capsys: pytest.CaptureFixture[str], tmp_pa
     assert "no periodic evaluation and no best_model.zip" in capsys.readouterr().err
     assert list((tmp_path / "tb" / "R2H0-tiny_1").glob("events.out.tfevents.*"))
     assert not list((tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_1").glob("events.out.tfevents.*"))
+
+
+def test_bad_files_are_one_line_and_leave_nothing_behind(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yml"
+    bad.write_text("a: [1,\n b: 2")
+    assert "line 2, column 6" in _error(capsys, "grid", str(bad))
+    assert "config file" in _error(capsys, "train", "--env", "R2H0", "-conf", str(bad), "-f", str(tmp_path / "l1"))
+    assert "does not exist" in _error(capsys, "grid", str(tmp_path / "none.yml"))
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_text("garbage")
+    err = _error(capsys, "train", "--env", "R2H0", "-i", str(corrupt), "-f", str(tmp_path / "logs"))
+    assert "not a readable SB3 .zip file" in err and "Error: " not in err
+    assert not (tmp_path / "logs").exists()
