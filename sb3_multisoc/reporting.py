@@ -117,8 +117,20 @@ class _Condition:
 
 def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
     conditions = []
+    import dataclasses
+    import difflib
+
+    from multicrowdnav import MultiCrowdNavConfig
+
+    known = ["robots", "humans", "human_policy"] + [f.name for f in dataclasses.fields(MultiCrowdNavConfig)]
     for name, setting in dict(spec.get("conditions") or {}).items():
         setting = dict(setting or {})
+        for key in setting:
+            if key not in known:  # the grid's own keys first: 'humnas' means 'humans', not the config's 'human'
+                hint = difflib.get_close_matches(str(key), known, n=1)
+                extra = f" Did you mean {hint[0]!r}?" if hint else ""
+                raise ValueError(f"condition {name!r}: unknown key {key!r}.{extra} Allowed: robots, humans, "
+                                 "human_policy and the env config's fields")
         robots = int(setting.pop("robots", 1))
         humans = int(setting.pop("humans", 20))
         human_policy = setting.pop("human_policy", "orca")

@@ -101,3 +101,11 @@ def test_bad_files_are_one_line_and_leave_nothing_behind(capsys: pytest.CaptureF
     err = _error(capsys, "train", "--env", "R2H0", "-i", str(corrupt), "-f", str(tmp_path / "logs"))
     assert "not a readable SB3 .zip file" in err and "Error: " not in err
     assert not (tmp_path / "logs").exists()
+
+
+def test_a_grid_condition_typo_suggests_the_grid_key() -> None:
+    from sb3_multisoc.reporting import _conditions
+
+    with pytest.raises(ValueError, match=r"condition 'X': unknown key 'humnas'\. Did you mean 'humans'\?"):
+        _conditions({"conditions": {"X": {"robots": 1, "humnas": 3}}})
+    assert _conditions({"conditions": {"X": {"robots": 2, "humans": 3, "scenario": "doorway"}}})[0].env_id == "R2H3"
