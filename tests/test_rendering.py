@@ -294,6 +294,18 @@ def test_write_gif(tmp_path: Path) -> None:
     assert first.shape == (120, 160, 3)
 
 
+def test_videos_follow_the_umask_like_every_other_output(tmp_path: Path) -> None:
+    import os
+
+    previous = os.umask(0o022)
+    try:
+        out = write_video(frames_for_video(2), tmp_path / "episode.gif")
+        (tmp_path / "other.txt").write_text("x")
+    finally:
+        os.umask(previous)
+    assert out.stat().st_mode & 0o777 == (tmp_path / "other.txt").stat().st_mode & 0o777 == 0o644
+
+
 def test_write_gif_overwrites_atomically(tmp_path: Path) -> None:
     path = tmp_path / "a.gif"
     write_video(frames_for_video(2), path)

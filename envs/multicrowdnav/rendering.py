@@ -694,6 +694,10 @@ def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: floa
                     f"cannot write {str(path)!r}: imageio's ffmpeg plugin failed to load ({error}); "
                     "install `imageio-ffmpeg` or write a .gif instead"
                 ) from error
+        # mkstemp makes the file private (0600): give the video the mode any other new file gets (the umask's)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_name, 0o666 & ~umask)
         os.replace(tmp_name, path)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
