@@ -241,6 +241,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     controller = _controller_factory(args)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
+    env.engine.legend = not args.no_legend  # after the reset, which may build a scene's engine
     start_episode(controller, env)
     frames = [env.render()]
     final: dict[str, str] = {}
@@ -484,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     scene(rd, episodes=False)
     rd.add_argument("--out", default="episode.gif")
     rd.add_argument("--fps", type=float, default=8.0)
+    rd.add_argument("--no-legend", action="store_true", help="no legend in the frames")
     rd.add_argument("--no-progress", action="store_true", help="no progress bar (off anyway off a terminal)")
 
     tr = sub.add_parser("train", help="train with a zoo-style YAML config")

@@ -337,3 +337,17 @@ def test_write_video_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"frames\[1\]"):
         write_video([np.zeros((8, 8, 3), np.uint8), np.zeros((8, 9, 3), np.uint8)], tmp_path / "x.gif")
     assert not any(tmp_path.iterdir())
+
+
+def test_env_frames_have_a_legend_unless_turned_off() -> None:
+    import multicrowdnav
+
+    env = multicrowdnav.parallel_env("R2H3", render_mode="rgb_array")
+    env.reset(seed=0)
+    with_legend = env.render()
+    env.engine.legend = False
+    without = env.render()
+    corner = (slice(with_legend.shape[0] - 200, None), slice(0, 260))
+    assert not np.array_equal(with_legend[corner], without[corner])
+    outside = (slice(0, with_legend.shape[0] - 220), slice(None))
+    assert np.array_equal(with_legend[outside], without[outside])  # the legend draws only in its corner

@@ -140,6 +140,8 @@ class BatchedMultiCrowdNav:
         self._robot_return = np.zeros((n_copies, config.n_robots))
         self._trail: deque[np.ndarray] = deque(maxlen=20)  # copy 0's positions, for render()
         self._has_reset = False
+        #: :meth:`render` draws a legend (robots, fields of view, goals, humans seen and unseen, finished robots)
+        self.legend = True
         #: the map planner of ``robot.waypoints`` (None: no waypoints, or a scene without obstacles)
         self.planner: WaypointPlanner | None = None
         if config.robot.waypoints and not self.batch.obstacles.empty:
@@ -320,7 +322,8 @@ class BatchedMultiCrowdNav:
                     paths.append(self.planner.path(self.batch.position[0, j], self.batch.goal[0, j]))
                 except ValueError:  # a passage narrower than the margin: the straight line
                     paths.append(None)
-        return render_state(self.batch.worlds[0], self.config, self._sees[0], self._predictions[0], trail, paths)
+        return render_state(self.batch.worlds[0], self.config, self._sees[0], self._predictions[0], trail, paths,
+                            legend=getattr(self, "legend", True))
 
     def close(self) -> None:
         pass

@@ -484,6 +484,7 @@ def render_frame(
     settings: RenderSettings = RenderSettings(),  # noqa: B008 (frozen, immutable default)
     title: str | None = None,
     paths: Sequence[np.ndarray | None] | None = None,
+    legend: bool = False,
 ) -> np.ndarray:
     """Render one world state as an RGB image.
 
@@ -510,6 +511,8 @@ def render_frame(
     :param paths: per robot, the (k, 2) polyline of its planned path from its position to its goal [m]
         (``robot.waypoints``), drawn as a thin solid line instead of the dashed straight goal line; None (or a None
         entry) draws the straight line
+    :param legend: draw a legend in the bottom left corner (robot, its field of view, goal and path, humans seen
+        and unseen, finished robots, walls)
     :return: (height, width, 3) uint8 RGB image
     """
     if not isinstance(settings, RenderSettings):
@@ -629,8 +632,51 @@ def render_frame(
     if title:
         title_size = max(10, round(min(width, height) / 36))
         draw.text((8, 6), title, fill=TEXT_COLOR, font=_font(title_size))
+    if legend:
+        _draw_legend(draw, width, height, walls=obstacles is not None and not obstacles.empty)
 
     return np.asarray(image)
+
+
+#: the legend's entries: (kind of mark, fill, outline, text)
+_LEGEND = (
+    ("disc", ROBOT_GREEN, ROBOT_OUTLINE, "robot (index)"),
+    ("dash", FOV_COLOR, None, "its field of view"),
+    ("star", GOAL_RED, GOAL_OUTLINE, "its goal"),
+    ("line", GOAL_LINE_BLUE, None, "way to the goal (planned path)"),
+    ("disc", HUMAN_SEEN, None, "human seen by a robot"),
+    ("disc", HUMAN_UNSEEN, None, "human no robot sees"),
+    ("disc", ROBOT_FINISHED_FILL, REACHED_OUTLINE, "robot at its goal"),
+    ("disc", ROBOT_FINISHED_FILL, COLLIDED_RED, "robot that collided"),
+    ("box", OBSTACLE_FILL, OBSTACLE_OUTLINE, "wall, obstacle"),
+)
+
+
+def _draw_legend(draw: ImageDraw.ImageDraw, width: int, height: int, walls: bool) -> None:
+    """The legend of :func:`render_frame`, in a white box at the bottom left (the wall entry only with ``walls``)."""
+    entries = [entry for entry in _LEGEND if walls or entry[0] != "box"]
+    size = max(8, round(min(width, height) / 56))
+    font = _font(size)
+    row = round(size * 1.5)
+    text_width = max(draw.textlength(text, font=font) for *_, text in entries)
+    box_w, box_h = int(2.6 * size + text_width + 8), row * len(entries) + 8
+    x0, y0 = 6, height - box_h - 6
+    draw.rectangle([x0, y0, x0 + box_w, y0 + box_h], fill=WHITE, outline=BORDER_COLOR)
+    for k, (kind, fill, outline, text) in enumerate(entries):
+        cx, cy = x0 + 4 + size, y0 + 4 + k * row + row / 2
+        r = size / 2
+        if kind == "disc":
+            draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=fill, outline=outline, width=2 if outline else 0)
+        elif kind == "star":
+            draw.polygon((np.array([cx, cy]) + r * 1.2 * _UNIT_STAR).ravel().tolist(), fill=fill, outline=outline)
+        elif kind == "box":
+            draw.rectangle([cx - r, cy - r, cx + r, cy + r], fill=fill, outline=outline)
+        elif kind == "dash":
+            for start in (cx - 1.3 * r, cx + 0.3 * r):
+                draw.line([start, cy, start + r, cy], fill=fill, width=2)
+        else:
+            draw.line([cx - 1.3 * r, cy, cx + 1.3 * r, cy], fill=fill, width=2)
+        draw.text((x0 + 2.6 * size + 4, cy - size / 2 - 1), text, fill=TEXT_COLOR, font=font)
 
 
 def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = 4.0) -> Path:
@@ -712,6 +758,7 @@ def render_state(
     predictions: np.ndarray,
     trail: np.ndarray | None,
     paths: Sequence[np.ndarray | None] | None = None,
+    legend: bool = True,
 ) -> np.ndarray:
     """The frame an environment renders: :func:`render_frame` with what its robots see and its config.
 
@@ -721,6 +768,7 @@ def render_state(
     :param predictions: (n, K, 2) predicted positions [m]
     :param trail: (T, n, 2) past positions [m], or None
     :param paths: the robots' planned paths (see :func:`render_frame`), or None
+    :param legend: draw the legend (``--no-legend`` turns it off)
     """
     settings = RenderSettings()
     obstacles = getattr(world, "obstacles", None)
@@ -739,4 +787,5 @@ def render_state(
         settings=settings,
         title=f"t = {world.time:.2f} s",
         paths=paths,
+        legend=legend,
     )
