@@ -242,8 +242,13 @@ class StopCallback(BaseCallback):
     def request(self, reason: str = "requested") -> None:
         """Stop at the next rollout boundary, saving the resumable state (safe to call from a signal handler)."""
         self.requested = reason
-        print(f"{reason}: the run stops at the end of this rollout and update, with its resumable state "
-                  "(send it again to stop at once)", flush=True)
+        # a raw write: print() from a signal handler can land inside another write to the same stream
+        message = (f"{reason}: the run stops at the end of this rollout and update, with its resumable state "
+                   "(send it again to stop at once)\n")
+        try:
+            os.write(2, message.encode())
+        except OSError:
+            pass
 
     def _init_callback(self) -> None:
         check_resumable(self.model.get_env())

@@ -109,6 +109,11 @@ def test_signal_during_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
         partial = tmp_path / marker.read_text()  # relative to the run's working directory
         assert partial.exists() and partial.stat().st_size > 0  # half a zip is on disk right now
         process.send_signal(sig)
+        if sig == signal.SIGINT:
+            # the first Ctrl-C asks for a stop at the next rollout boundary; the second (this write hangs) stops
+            # at once
+            time.sleep(1.0)
+            process.send_signal(sig)
         out, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
