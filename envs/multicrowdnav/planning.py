@@ -27,7 +27,7 @@ import math
 import numba
 import numpy as np
 
-from .obstacles import Circle, ObstacleMap, Polygon, inside_polygon
+from .obstacles import Circle, ObstacleMap, Polygon, _orient, inside_polygon
 
 #: sides of the octagon that stands for an inflated circle, and the widest arc piece of an inflated corner [rad]
 _CIRCLE_SIDES = 8
@@ -90,11 +90,6 @@ def _inside_mask(px: float, py: float, vertex: np.ndarray, polygon_start: np.nda
     """``out[k]``: whether ``p`` lies inside inflated polygon ``k``."""
     for k in range(polygon_start.shape[0] - 1):
         out[k] = inside_polygon(px, py, vertex, polygon_start[k], polygon_start[k + 1])
-
-
-@numba.njit(cache=True)
-def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
-    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
 @numba.njit(cache=True)
