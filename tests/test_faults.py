@@ -151,16 +151,21 @@ def test_signal_during_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_saves_interrupted_zip_and_i_resumes_it(tmp_path: Path, sig: int) -> None:
-    """Ctrl-C, or SIGTERM (a scheduler's time limit), saves interrupted.zip and -i resumes it."""
+    """A second Ctrl-C, or SIGTERM (a scheduler's time limit), stops at once: interrupted.zip is saved and -i resumes
+    it. (One signal stops at the next rollout boundary with the resumable state: tests/test_preemption.py.)"""
     process = subprocess.Popen(
-        [sys.executable, "-m", "sb3_multisoc.cli", "train", *TINY, "-n", "1000000", "--save-freq", "256"],
+        # rollouts of 512 steps (about a second), so that both signals land in the same one
+        [sys.executable, "-m", "sb3_multisoc.cli", "train", *TINY, "-n", "1000000", "--save-freq", "256",
+         "-params", "n_steps:512", "batch_size:1024"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
     )
     run = tmp_path / "logs" / "recurrent_ppo" / "R2H0-tiny_1"
     try:
         _wait_for(lambda: (run / "checkpoints" / "model_256_steps.zip").exists(), process)
-        time.sleep(0.5)  # somewhere in the rollout or the update after the first checkpoint
-        process.send_signal(sig)
+        time.sleep(0.2)  # in the first rollout, after the first checkpoint
+        process.send_signal(sig)  # a stop at the next boundary...
+        time.sleep(0.1)
+        process.send_signal(sig)  # ...and, the second time, at once
         out, err = process.communicate(timeout=120)
     finally:
         if process.poll() is None:
