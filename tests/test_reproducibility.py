@@ -114,6 +114,14 @@ def test_trained_model_evaluation_is_bit_identical(trained: dict[str, Path], tmp
     runs = {
         "first": _evaluate_json(model, tmp_path, "--no-save"),
         "second": _evaluate_json(model, tmp_path, "--no-save"),
-        "two workers": _evaluate_json(model, tmp_path, "--n-workers", "2", "--no-save"),
     }
     _assert_bit_identical(runs)
+    # two workers batch other episodes together: the same episodes, up to the float effects of batched matrix
+    # products on the policy's forward pass (docs/guide.md, "Evaluation"; the built-in controllers' stay bit for bit)
+    first = json.loads(runs["first"])
+    workers = json.loads(_evaluate_json(model, tmp_path, "--n-workers", "2", "--no-save"))
+    for key in ("success_rate", "collision_rate", "timeout_rate", "n_episodes", "n_robots"):
+        assert workers[key] == first[key], key
+    for key, value in first.items():
+        if isinstance(value, float) and value == value:  # not NaN
+            assert abs(workers[key] - value) <= 1e-6 * max(1.0, abs(value)), key
