@@ -183,15 +183,15 @@ class MultiRobotVecEnv(VecEnv):
         self.backend = backend
         self.stagger_time_limits = stagger_time_limits
         fns = [_copy_fn(config, c, render_mode) for c in range(n_copies)] if backend == "supersuit" else []
-        if config.scenes is not None:
-            self.venv = SceneMixtureEngine(config, n_copies, render_mode=render_mode)
-            observation_space, action_space = self.venv.observation_space, self.venv.action_space
+        if config.scenes is not None:  # its engines give the spaces: no probe env of one drawn scene
+            mixture = SceneMixtureEngine(config, n_copies, render_mode=render_mode)
+            observation_space, action_space = mixture.observation_space, mixture.action_space
         else:
             probe = MultiCrowdNavEnv(config)
             observation_space = probe.observation_space(probe.possible_agents[0])
             action_space = probe.action_space(probe.possible_agents[0])
         if config.scenes is not None:
-            pass  # built above
+            self.venv = mixture
         elif backend == "batched":
             self.venv = BatchedMultiCrowdNav(config, n_copies, render_mode=render_mode)
         elif n_workers <= 1:
