@@ -7,12 +7,19 @@ VecMonitor's unfinished episodes. :func:`save_resume_state` writes all of it to 
 a PPO update and the next rollout, and :func:`load_resume_state` puts it back, so that a run split in two
 ends with the same parameters as a run that was not interrupted (``tests/test_resume.py``).
 
+Besides SB3's ``model.zip``, the state is data (:mod:`sb3_multisoc.snapshot`): ``state.json`` (the format
+version, step counters, RNG states, the simulators' fields) and ``state.npz`` (their arrays: positions,
+velocities, goals, VecNormalize's statistics, the recurrent states, ...). Version 1 was a pickle
+(``state.pkl`` and ``vecnormalize.pkl``); :func:`migrate_resume_state` converts one, and loading one migrates it
+first.
+
 :class:`StopCallback` decides when to stop: at a wall-clock deadline (``--time-limit``) or at an agent-step
 count (``--stop-at``). It checks at the start of each rollout, saves the state and ends ``learn``.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import random
@@ -29,14 +36,24 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from .files import atomic_write
+from .snapshot import read_snapshot, write_snapshot
 from .vec_env import MultiRobotVecEnv
 
 #: the folder of a run directory that holds its resumable state
 RESUME_DIR = "resume"
 
-#: version of ``state.pkl``'s layout
-STATE_VERSION = 1
+#: version of the resumable state's layout (1: ``state.pkl`` and ``vecnormalize.pkl``; 2: ``state.json`` and
+#: ``state.npz``)
+STATE_VERSION = 2
+
+#: the ``format`` field of ``state.json``
+STATE_FORMAT = "sb3-multisoc resumable state"
+
+#: VecNormalize's attributes that the state keeps (statistics and settings; the wrapped env is the run's own)
+NORMALIZE_KEYS = (
+    "obs_rms", "ret_rms", "returns", "clip_obs", "clip_reward", "gamma", "epsilon", "training", "norm_obs",
+    "norm_reward", "norm_obs_keys",
+)
 
 #: attributes of the algorithm that the next rollout starts from (``model.save`` drops or resets some)
 MODEL_STATE_KEYS = (
@@ -81,8 +98,9 @@ def _simulator(venv: VecEnv) -> MultiRobotVecEnv:
     sim = _unwrap(venv, MultiRobotVecEnv)
     if sim is None:
         raise ValueError(f"resumable state needs a MultiRobotVecEnv (sb3_multisoc.make_vec_env); got {venv!r}")
-    if sim.backend != "batched" and not hasattr(sim.venv, "vec_envs"):
-        raise ValueError("resumable state needs the copies in this process (num_cpus 0 or 1)")
+    if sim.backend != "batched":
+        raise ValueError(f"resumable state needs the batched backend (the default with num_cpus 0 or 1, whose state "
+                         f"is data); this vec env has backend={sim.backend!r}")
     return sim
 
 
@@ -91,8 +109,32 @@ def check_resumable(venv: VecEnv) -> None:
     _simulator(venv)
 
 
+def _state(model: Any) -> dict[str, Any]:
+    """Everything the next rollout of ``model`` starts from, besides ``model.zip``."""
+    venv = model.get_env()
+    sim = _simulator(venv)
+    monitor = _unwrap(venv, VecMonitor)
+    normalize = _unwrap(venv, VecNormalize)
+    return {
+        "num_timesteps": int(model.num_timesteps),
+        "model": {key: getattr(model, key, None) for key in MODEL_STATE_KEYS},
+        "simulator": sim.venv,
+        "monitor": None if monitor is None else {
+            "episode_returns": monitor.episode_returns, "episode_lengths": monitor.episode_lengths,
+            "episode_count": monitor.episode_count,
+        },
+        "normalize": None if normalize is None else {key: getattr(normalize, key) for key in NORMALIZE_KEYS},
+        # SB3 shuffles the minibatches with numpy's global generator
+        "rng": {"torch": th.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},  # noqa: NPY002
+    }
+
+
+def _write_state(state: dict[str, Any], folder: Path) -> None:
+    write_snapshot(state, folder, "state", {"format": STATE_FORMAT, "version": STATE_VERSION})
+
+
 def save_resume_state(model: Any, run_dir: str | Path) -> Path:
-    """Write ``<run_dir>/resume/`` (``model.zip``, ``state.pkl`` and, with VecNormalize, ``vecnormalize.pkl``).
+    """Write ``<run_dir>/resume/`` (``model.zip``, ``state.json`` and ``state.npz``).
 
     Call it between a PPO update and the next rollout. The folder is built beside the old one and swapped in,
     so a crash leaves either the previous state or the new one.
@@ -107,56 +149,101 @@ def save_resume_state(model: Any, run_dir: str | Path) -> Path:
     if building.exists():
         shutil.rmtree(building)
     building.mkdir(parents=True)
-    venv = model.get_env()
-    sim = _simulator(venv)
-    monitor = _unwrap(venv, VecMonitor)
-    normalize = _unwrap(venv, VecNormalize)
-    state = {
-        "version": STATE_VERSION,
-        "num_timesteps": int(model.num_timesteps),
-        "model": {key: getattr(model, key, None) for key in MODEL_STATE_KEYS},
-        "simulator": sim.venv,
-        "monitor": None if monitor is None else {
-            "episode_returns": monitor.episode_returns, "episode_lengths": monitor.episode_lengths,
-            "episode_count": monitor.episode_count,
-        },
-        "normalize_returns": None if normalize is None else normalize.returns,
-        # SB3 shuffles the minibatches with numpy's global generator
-        "rng": {"torch": th.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},  # noqa: NPY002
-    }
+    state = _state(model)
     try:
         model.save(str(building / "model.zip"))
-        if normalize is not None:
-            normalize.save(str(building / "vecnormalize.pkl"))
-        atomic_write(building / "state.pkl", lambda tmp: tmp.write_bytes(pickle.dumps(state, protocol=4)))
-        old = run_dir / f".{RESUME_DIR}.old{os.getpid()}"
-        # no signal between the two renames, which would leave no resume/ (the old state only under its .old name)
-        blocked = {signal.SIGINT, signal.SIGTERM}
-        masked = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
-        if masked:
-            previous = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
-        try:
-            if final.exists():
-                os.replace(final, old)
-            os.replace(building, final)
-        finally:
-            if masked:
-                signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-        if old.exists():
-            shutil.rmtree(old)
+        _write_state(state, building)
+        _swap_in(building, final)
     finally:
         if building.exists():
             shutil.rmtree(building)
     return final
 
 
+def _swap_in(building: Path, final: Path) -> None:
+    """Replace the folder ``final`` by ``building`` (two renames; no signal between them)."""
+    old = final.parent / f".{final.name}.old{os.getpid()}"
+    # no signal between the two renames, which would leave no resume/ (the old state only under its .old name)
+    blocked = {signal.SIGINT, signal.SIGTERM}
+    masked = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
+    if masked:
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        if final.exists():
+            os.replace(final, old)
+        os.replace(building, final)
+    finally:
+        if masked:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def migrate_resume_state(folder: str | Path) -> bool:
+    """Convert a version-1 resumable state (``state.pkl``, ``vecnormalize.pkl``) in ``folder`` to data, in place.
+
+    Unpickling runs code: migrate only states you trust (those of ``training_state/`` were written by this
+    project). The new files are written beside the old ones, then the pickles are removed.
+
+    :param folder: a ``resume`` folder (or its run directory)
+    :return: whether anything was converted (False for a state that is already data)
+    """
+    folder = Path(folder)
+    if not (folder / "state.pkl").is_file() and (folder / RESUME_DIR / "state.pkl").is_file():
+        folder = folder / RESUME_DIR
+    if (folder / "state.json").is_file() or not (folder / "state.pkl").is_file():
+        return False
+    with open(folder / "state.pkl", "rb") as handle:
+        old = pickle.load(handle)
+    if old.get("version") != 1:
+        raise ValueError(f"{folder / 'state.pkl'} has layout version {old.get('version')!r}; expected 1")
+    normalize = None
+    if (folder / "vecnormalize.pkl").is_file():
+        with open(folder / "vecnormalize.pkl", "rb") as handle:
+            saved = pickle.load(handle)  # VecNormalize.save pickles the wrapper without its env
+        normalize = {key: getattr(saved, key) for key in NORMALIZE_KEYS if key != "returns"}
+        normalize["returns"] = old["normalize_returns"]
+    state = {key: old[key] for key in ("num_timesteps", "model", "simulator", "monitor", "rng")}
+    state["normalize"] = normalize
+    building = folder.parent / f".{folder.name}.migrating{os.getpid()}"
+    if building.exists():
+        shutil.rmtree(building)
+    shutil.copytree(folder, building)
+    try:
+        _write_state(state, building)
+        for name in ("state.pkl", "vecnormalize.pkl"):
+            (building / name).unlink(missing_ok=True)
+        _swap_in(building, folder)
+    finally:
+        if building.exists():
+            shutil.rmtree(building)
+    return True
+
+
 def resume_dir(path: str | Path) -> Path | None:
     """The ``resume`` folder that ``path`` names (a run directory or the folder itself), or None."""
     path = Path(path)
     for candidate in (path, path / RESUME_DIR):
-        if (candidate / "state.pkl").is_file() and (candidate / "model.zip").is_file():
+        has_state = (candidate / "state.json").is_file() or (candidate / "state.pkl").is_file()
+        if has_state and (candidate / "model.zip").is_file():
             return candidate
     return None
+
+
+def read_resume_state(folder: str | Path) -> dict[str, Any]:
+    """The state of :func:`save_resume_state` in ``folder``, as objects (a version-1 pickle is migrated first)."""
+    folder = Path(folder)
+    if not (folder / "state.json").is_file():
+        migrate_resume_state(folder)
+    try:
+        metadata, state = read_snapshot(folder, "state")
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+        raise ValueError(f"{folder / 'state.json'}: not a readable resumable state ({error})") from error
+    if metadata.get("format") != STATE_FORMAT or metadata.get("version") != STATE_VERSION:
+        raise ValueError(f"{folder / 'state.json'} has format {metadata.get('format')!r} version "
+                         f"{metadata.get('version')!r}; this version of sb3-multisoc reads {STATE_FORMAT!r} "
+                         f"version {STATE_VERSION}")
+    return state
 
 
 def load_resume_state(model: Any, folder: str | Path) -> int:
@@ -166,13 +253,9 @@ def load_resume_state(model: Any, folder: str | Path) -> int:
     :return: the agent-step count of the state
     """
     folder = Path(folder)
-    with open(folder / "state.pkl", "rb") as handle:
-        state = pickle.load(handle)
-    if state.get("version") != STATE_VERSION:
-        raise ValueError(f"{folder / 'state.pkl'} has layout version {state.get('version')!r}; this version of "
-                         f"sb3-multisoc reads version {STATE_VERSION}")
+    state = read_resume_state(folder)
     if int(state["num_timesteps"]) != int(model.num_timesteps):
-        raise ValueError(f"{folder}: state.pkl is at {state['num_timesteps']} agent-steps but model.zip at "
+        raise ValueError(f"{folder}: the state is at {state['num_timesteps']} agent-steps but model.zip at "
                          f"{model.num_timesteps}")
     venv = model.get_env()
     sim = _simulator(venv)
@@ -187,8 +270,12 @@ def load_resume_state(model: Any, folder: str | Path) -> int:
         for key, value in state["monitor"].items():
             setattr(monitor, key, value)
     normalize = _unwrap(venv, VecNormalize)
-    if normalize is not None and state["normalize_returns"] is not None:
-        normalize.returns = state["normalize_returns"]
+    if (normalize is None) != (state["normalize"] is None):
+        raise ValueError(f"{folder}: the state was saved {'with' if state['normalize'] else 'without'} "
+                         f"VecNormalize, but this run is {'with' if normalize else 'without'} it")
+    if normalize is not None:
+        for key, value in state["normalize"].items():
+            setattr(normalize, key, value)
     for key, value in state["model"].items():
         if value is not None:
             setattr(model, key, value)

@@ -481,7 +481,7 @@ def _continued_run(
     """What ``-i <run directory>`` continues: ``(run_dir, resume folder, env id, params, saved args)``."""
     resume = resume_dir(path)
     if resume is None:
-        raise ValueError(f"-i {str(path)!r}: no resumable state in it (resume/model.zip and resume/state.pkl, "
+        raise ValueError(f"-i {str(path)!r}: no resumable state in it (resume/model.zip and resume/state.json, "
                          "written by --time-limit or --stop-at); -i also takes a model .zip")
     run_dir = resume.parent
     for name, value in (("-conf", config_file), ("-params", hyperparams), ("--env-kwargs", env_kwargs)):

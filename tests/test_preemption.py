@@ -104,7 +104,7 @@ def test_a_second_signal_stops_at_once_and_the_last_state_stays_loadable(tmp_pat
     # a first run leaves a resumable state at 256 agent-steps
     first = train(env="preempt-test", config_file=str(config), seed=4, verbose=0, num_threads=1, stop_at=256,
                   log_folder=str(logs))
-    saved = (first / "resume" / "state.pkl").read_bytes()
+    saved = (first / "resume" / "state.json").read_bytes()
     process = subprocess.Popen([SB3_MULTISOC, "train", "-i", str(first), "--num-threads", "1"],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 300
@@ -115,10 +115,10 @@ def test_a_second_signal_stops_at_once_and_the_last_state_stays_loadable(tmp_pat
     output, _ = process.communicate(timeout=300)
     # either the second signal interrupted at once (interrupted.zip) or the stop had already saved a new state;
     # in both cases a complete resumable state is there and continues to the end
-    assert (first / "resume" / "state.pkl").is_file(), output
+    assert (first / "resume" / "state.json").is_file(), output
     assert process.returncode in (0, 128 + signal.SIGTERM), output
     if process.returncode != 0:
-        assert (first / "resume" / "state.pkl").read_bytes() == saved or "stopped" in output
+        assert (first / "resume" / "state.json").read_bytes() == saved or "stopped" in output
     final = train(trained_agent=str(first), verbose=0, num_threads=1)
     assert RecurrentPPO.load(final / "R2H3.zip", device="cpu").num_timesteps == ENTRY["preempt-test"]["n_timesteps"]
 

@@ -7,6 +7,8 @@ evaluations of the run that was not split (same seed), and keep one run director
 from __future__ import annotations
 
 import csv
+import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,7 +20,15 @@ import yaml
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_multisoc.resume import RESUME_DIR, StopCallback, parse_duration, resume_dir
+from sb3_multisoc.resume import (
+    RESUME_DIR,
+    STATE_VERSION,
+    StopCallback,
+    migrate_resume_state,
+    parse_duration,
+    read_resume_state,
+    resume_dir,
+)
 from sb3_multisoc.training import AppendingCSVOutputFormat, merge_env_kwargs, train
 
 # 2 robots among 3 humans, 4 copies x 16 steps = 128 agent-steps a rollout; every part of the state that a
@@ -105,6 +115,78 @@ def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path:
     assert len((split / "command.txt").read_text().splitlines()) == 2
 
 
+#: a run of ENTRY["resume-test"] (COMMON's settings) stopped at 384 agent-steps by the code of version 1 of the
+#: state (a pickle: ``state.pkl`` and ``vecnormalize.pkl``), as the states in ``training_state/`` were written
+VERSION_1_RUN = Path(__file__).parent / "data" / "resume_v1_run"
+TRAINING_STATES = sorted((Path(__file__).parents[1] / "training_state").glob(f"*/{RESUME_DIR}"))
+
+
+def test_the_state_is_data_not_a_pickle(tmp_path: Path, config_file: str) -> None:
+    run = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path), stop_at=1,
+                **{**COMMON, "eval_freq": 0})
+    folder = run / RESUME_DIR
+    assert sorted(p.name for p in folder.iterdir()) == ["model.zip", "state.json", "state.npz"]
+    document = json.loads((folder / "state.json").read_text())
+    assert document["version"] == STATE_VERSION == 2 and document["format"] == "sb3-multisoc resumable state"
+    with np.load(folder / "state.npz", allow_pickle=False) as arrays:
+        assert len(arrays.files) > 20
+    state = read_resume_state(folder)
+    assert state["num_timesteps"] == 128
+    assert state["normalize"]["norm_obs_keys"] == ["ego"] and state["normalize"]["obs_rms"]["ego"].count > 1
+    assert len(state["simulator"].batch.worlds) == 4
+    # a state of another format or version is refused, naming both
+    document["version"] = 99
+    (folder / "state.json").write_text(json.dumps(document))
+    with pytest.raises(ValueError, match="version 99.*reads 'sb3-multisoc resumable state' version 2"):
+        read_resume_state(folder)
+
+
+@pytest.mark.slow
+def test_a_version_1_state_is_migrated_and_continues_where_the_uninterrupted_run_ends(tmp_path: Path,
+                                                                                       whole_run: Path) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(VERSION_1_RUN, run)
+    assert (run / RESUME_DIR / "state.pkl").is_file()
+    assert train(trained_agent=str(run), verbose=0, num_threads=1) == run
+    assert_same_end(whole_run, run)
+
+
+def test_migrating_a_version_1_state_writes_data_and_keeps_every_field(tmp_path: Path) -> None:
+    folder = tmp_path / RESUME_DIR
+    shutil.copytree(VERSION_1_RUN / RESUME_DIR, folder)
+    with open(folder / "state.pkl", "rb") as handle:
+        import pickle
+
+        old = pickle.load(handle)
+    assert migrate_resume_state(tmp_path) is True
+    assert sorted(p.name for p in folder.iterdir()) == ["model.zip", "state.json", "state.npz"]
+    assert migrate_resume_state(folder) is False  # already data
+    new = read_resume_state(folder)
+    assert new["num_timesteps"] == old["num_timesteps"] == 384
+    np.testing.assert_array_equal(new["normalize"]["returns"], old["normalize_returns"])
+    for key in ("_last_obs", "_last_original_obs"):
+        for name, value in old["model"][key].items():
+            np.testing.assert_array_equal(new["model"][key][name], value)
+    assert list(new["model"]["ep_info_buffer"]) == list(old["model"]["ep_info_buffer"])
+    old_sim, new_sim = old["simulator"], new["simulator"]
+    for a, b in zip(old_sim.batch.worlds, new_sim.batch.worlds, strict=True):
+        np.testing.assert_array_equal(a.position, b.position)
+        assert a.step_count == b.step_count
+    # the worlds' arrays are views of the batch's again, as after unpickling
+    assert np.shares_memory(new_sim.batch.worlds[1].position, new_sim.batch.position)
+    assert [r.bit_generator.state for r in old_sim._rngs] == [r.bit_generator.state for r in new_sim._rngs]
+    assert th.equal(new["rng"]["torch"], old["rng"]["torch"]) and new["rng"]["python"] == old["rng"]["python"]
+
+
+@pytest.mark.skipif(not TRAINING_STATES, reason="no training_state/ in this checkout")
+@pytest.mark.parametrize("folder", TRAINING_STATES, ids=lambda p: p.parent.name)
+def test_committed_training_states_are_data(folder: Path) -> None:
+    """Every state in ``training_state/`` is version 2 (migrated): it loads without unpickling anything."""
+    assert not (folder / "state.pkl").exists() and not (folder / "vecnormalize.pkl").exists()
+    state = read_resume_state(folder)
+    assert state["num_timesteps"] > 0 and state["simulator"].n_envs > 0
+
+
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "train", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=300)
@@ -153,7 +235,7 @@ def test_continuing_a_run_rejects_new_settings_and_missing_state(tmp_path: Path)
     with pytest.raises(ValueError, match="no resumable state"):
         train(trained_agent=str(tmp_path))
     (tmp_path / RESUME_DIR).mkdir()
-    (tmp_path / RESUME_DIR / "state.pkl").write_bytes(b"")
+    (tmp_path / RESUME_DIR / "state.json").write_bytes(b"")
     (tmp_path / RESUME_DIR / "model.zip").write_bytes(b"")
     with pytest.raises(ValueError, match="-params cannot change a run"):
         train(trained_agent=str(tmp_path), hyperparams={"learning_rate": 1e-3})

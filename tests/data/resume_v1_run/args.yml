@@ -1,0 +1,16 @@
+algo: recurrent_ppo
+config_file: resume.yml
+env: resume-test
+env_id: R2H3
+eval_episodes: 2
+eval_freq: 256
+eval_seed: 1000000
+n_timesteps: 640
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 0
+seed: 3
+tensorboard: false
+trained_agent: null
+update_workers: 0
