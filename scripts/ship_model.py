@@ -20,6 +20,7 @@ import json
 import platform
 import shutil
 import sys
+import zipfile
 from pathlib import Path
 
 import yaml
@@ -48,6 +49,33 @@ def sha256(path: Path) -> str:
     import hashlib
 
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+#: the packages of a card's "packages" row, as ``versions.yml`` names them
+CARD_PACKAGES = ("torch", "stable_baselines3", "sb3_contrib", "numpy", "numba", "gymnasium", "pettingzoo", "SuperSuit")
+#: SB3's system_info.txt names -> versions.yml names
+_SYSTEM_INFO = {"Python": "python", "Stable-Baselines3": "stable_baselines3", "PyTorch": "torch", "Numpy": "numpy",
+                "Gymnasium": "gymnasium"}
+
+
+def packages_row(run: Path | None, model_zip: Path) -> str:
+    """The card's row of package versions: the run's ``versions.yml`` (written by ``train``), else what SB3 recorded
+    in the model's ``system_info.txt`` (which lacks sb3-contrib and numba)."""
+    if run is not None and (run / "versions.yml").is_file():
+        versions = yaml.safe_load((run / "versions.yml").read_text())
+        source = "the run's `versions.yml`"
+    else:
+        with zipfile.ZipFile(model_zip) as archive:
+            text = archive.read("system_info.txt").decode()
+        versions = {}
+        for line in text.splitlines():
+            name, _, value = line.lstrip("- ").partition(":")
+            if name.strip() in _SYSTEM_INFO:
+                versions[_SYSTEM_INFO[name.strip()]] = value.strip()
+        source = "the model's `system_info.txt`, which records no sb3-contrib or numba version"
+    parts = [f"Python {versions['python']}"] if "python" in versions else []
+    parts += [f"{name} {versions[name]}" for name in CARD_PACKAGES if name in versions]
+    return f"| packages | {', '.join(parts)} (from {source}) |"
 
 
 def hours_at(progress: Path, steps: float = float("inf")) -> float:
@@ -232,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         f"| wall-clock | {hours:.2f} h of training in this run"
         + (" (plus the starting model's own)" if start_steps else "") + " |",
         f"| machine | {platform.machine()}, {platform.system()}, CPU only, Python {platform.python_version()} |",
+        packages_row(run, folder / f"{args.name}.zip"),
         *milestones(folder / "evaluations.csv", run / "progress.csv"),
         f"| checkpoint | `{args.checkpoint}`: "
         + ("the best of the periodic evaluations (100 episodes, seeds 1000-1099)" if args.checkpoint == "best"

@@ -123,6 +123,10 @@ def test_model_cards_list_the_digests_of_their_files() -> None:
         assert set(listed) == files, f"{card}: lists {sorted(listed)}, folder has {sorted(files)}"
         for name, digest in listed.items():
             assert hashlib.sha256((card.parent / name).read_bytes()).hexdigest() == digest, f"{card.parent / name}"
+        # and the package versions the model was trained (or at least saved) with
+        packages = re.search(r"^\| packages \| Python 3[^|]* torch [^|]*stable_baselines3 [^|]*numpy [^|]*\|$",
+                             card.read_text(), flags=re.M)
+        assert packages, f"{card}: no packages row"
 
 
 @pytest.mark.slow
