@@ -187,6 +187,25 @@ def import_ray() -> Any:
     return ray
 
 
+def connect_ray(address: str | None = None) -> bool:
+    """Join the Ray cluster at ``address`` (or start one here, see :func:`run_cells`) unless connected already.
+
+    :return: whether this call connected (the caller then calls ``ray.shutdown()`` when done)
+    :raises ValueError: when Ray cannot connect (no cluster at the address, a missing authentication token, ...),
+        in one line with Ray's own explanation
+    """
+    ray = import_ray()
+    if ray.is_initialized():
+        return False
+    try:
+        ray.init(address=address)
+    except Exception as error:  # noqa: BLE001 - ConnectionError, AuthenticationError, RuntimeError, ...
+        where = f"the Ray cluster at address={address!r}" if address else "Ray (no --address: $RAY_ADDRESS or here)"
+        message = " ".join(str(error).split()) or type(error).__name__
+        raise ValueError(f"could not connect to {where}: {type(error).__name__}: {message}") from None
+    return True
+
+
 def _largest_node_cpus(ray: Any) -> float:
     return max((float(node["Resources"].get("CPU", 0)) for node in ray.nodes() if node.get("Alive")), default=0.0)
 
@@ -194,9 +213,7 @@ def _largest_node_cpus(ray: Any) -> float:
 def _run_ray(cells: Sequence[Cell], address: str | None, on_result: Callable[[CellOutcome], None] | None,
              report: Callable[[str], None]) -> dict[str, CellOutcome]:
     ray = import_ray()
-    started_here = not ray.is_initialized()
-    if started_here:
-        ray.init(address=address)
+    started_here = connect_ray(address)
     pending: dict[Any, tuple[Cell, int]] = {}  # ObjectRef -> (cell, attempt)
     try:
         largest = _largest_node_cpus(ray)

@@ -15,7 +15,7 @@ import yaml
 
 from multicrowdnav import make_config
 
-from .distributed import Cell, CellOutcome, check_backend, run_cells
+from .distributed import Cell, CellOutcome, check_backend, connect_ray, import_ray, run_cells
 from .evaluation import evaluate, start_episode
 from .files import atomic_write, atomic_write_text
 from .tables import TABLE_COLUMNS, format_row, table_header
@@ -416,8 +416,14 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
             print(f"[{len(outcomes)}/{len(cells)}] {outcome.cell.name}: {state}", file=sys.stderr, flush=True)
         write()  # after every cell: a long grid that is stopped keeps what it did
 
-    write()
-    run_cells(cells, backend=backend, address=address, on_result=on_result, report=report)
+    # join the cluster before the first (placeholder) table is written: a failed connection leaves no table
+    connected = connect_ray(address) if backend == "ray" else False
+    try:
+        write()
+        run_cells(cells, backend=backend, address=address, on_result=on_result, report=report)
+    finally:
+        if connected:
+            import_ray().shutdown()
     table = write()
     failures = {name: str(outcome.error) for name, outcome in outcomes.items() if not outcome.ok}
     if failures:

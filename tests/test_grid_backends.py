@@ -320,3 +320,22 @@ def test_ray_cluster_gives_the_local_table(ray_cluster: str, tmp_path: Path,
     assert table["R2H2 (sf)", "broken"][0] == FAILED
     # both trainings ran in this directory: the Ray task got the path resolved here, not its worker's directory
     assert len(list((tmp_path / "logs" / "recurrent_ppo").glob("R2H0-tiny_*/R2H0.zip"))) == 2
+
+
+@pytest.mark.slow
+def test_ray_without_its_token_is_one_line_and_no_table(ray_cluster: str, tmp_path: Path) -> None:
+    """A driver without the cluster's authentication token: one line naming the address and Ray's reason (exit
+    status 2), and no placeholder table left behind."""
+    grid = write_grid(tmp_path, {"goal": "goal"})
+    out = tmp_path / "table.md"
+    env = {k: v for k, v in os.environ.items() if k not in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "RAY_ADDRESS")}
+    env.update(HOME=str(tmp_path), RAY_AUTH_MODE="token", RAY_USAGE_STATS_ENABLED="0")
+    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "grid", str(grid), "--out", str(out),
+                             "--backend", "ray", "--address", ray_cluster], env=env, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2, (result.stdout[-1000:], result.stderr[-2000:])
+    assert "Traceback" not in result.stderr, result.stderr[-3000:]
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("sb3-multisoc grid: error: could not connect to the Ray cluster at address="), last
+    assert ray_cluster in last and "AuthenticationError" in last and "token" in last, last
+    assert not out.exists()
