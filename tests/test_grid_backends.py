@@ -29,6 +29,7 @@ from sb3_multisoc.reporting import FAILED, PENDING, GridFailed, run_grid
 from .conftest import require_dev
 
 PRETRAINED = Path(reporting.__file__).resolve().parent / "pretrained"
+RAY_TOKEN = secrets.token_hex(32)
 
 
 def write_grid(tmp_path: Path, models: dict[str, str], train: dict | None = None) -> Path:
@@ -240,8 +241,9 @@ def ray_cluster(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """
     ray = require_dev("ray")
     temp_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")
-    # Ray's token authentication: the nodes and this driver share a throwaway token
-    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    # Ray's token authentication: the nodes and this driver share a throwaway token (one per test process: the
+    # driver keeps the first token it loads)
+    monkeypatch.setenv("RAY_AUTH_TOKEN", RAY_TOKEN)
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     ray_cli = str(Path(sys.executable).with_name("ray"))
     port = _free_port()
