@@ -286,6 +286,15 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise ValueError(f"--waypoints cannot change a run that -i {args.trained_agent!r} continues: its settings "
                              "are in its config.yml")
         env_kwargs["robot"] = {**dict(env_kwargs.get("robot") or {}), "waypoints": True}
+    track = None
+    wandb_options = {"project": args.wandb_project_name, "entity": args.wandb_entity, "tags": args.wandb_tags}
+    if args.track:
+        track = {key: value for key, value in wandb_options.items() if value is not None}
+    else:
+        flags = {"project": "--wandb-project-name", "entity": "--wandb-entity", "tags": "-tags"}
+        given = [flags[key] for key, value in wandb_options.items() if value is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} only apply with --track (log to Weights & Biases)")
     train(
         algo=args.algo,
         env=args.env,
@@ -308,6 +317,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         update_workers=args.update_workers,
         time_limit=args.time_limit,
         stop_at=args.stop_at,
+        track=track,
         device=args.device,
         verbose=args.verbose,
         argv=list(args.argv),
@@ -518,6 +528,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("-tb", "--tensorboard", nargs="?", const=True, default=False, metavar="DIR",
                     help="also log to TensorBoard: in the run directory, or in DIR/<run> (rl-baselines3-zoo's -tb DIR)")
     tr.add_argument("-P", "--progress", action="store_true", help="show a progress bar")
+    tr.add_argument("--track", action="store_true",
+                    help="log to Weights & Biases (pip install 'sb3-multisoc[track]'; WANDB_MODE=offline: local)")
+    tr.add_argument("--wandb-project-name", default=None, metavar="NAME", help="W&B project (default sb3-multisoc)")
+    tr.add_argument("--wandb-entity", default=None, metavar="NAME", help="W&B user or team (default: W&B's)")
+    tr.add_argument("-tags", "--wandb-tags", nargs="*", default=None, metavar="TAG", help="W&B tags of the run")
     tr.add_argument("-optimize", "--optimize", "--optimize-hyperparameters", dest="optimize", action="store_true",
                     help="rl-baselines3-zoo's hyperparameter search: here it is its own command, sb3-multisoc tune")
     tr.add_argument("--num-cpus", type=_non_negative_int, default=0, help="worker processes for the copies")

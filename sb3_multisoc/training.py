@@ -46,6 +46,7 @@ from .files import atomic_write, atomic_write_text
 from .parallel import ParallelUpdateCallback
 from .policies import RecurrentGraphPolicy
 from .resume import RESUME_DIR, StopCallback, check_resumable, load_resume_state, parse_duration, resume_dir
+from .tracking import WandbOutputFormat, check_track, start_run
 from .vec_env import make_vec_env, make_vec_normalize
 from .zoo import algo_class, build_callbacks, deep_merge, load_hyperparams, model_kwargs, validate_keys
 
@@ -286,6 +287,7 @@ def train(
     stop_at: int | None = None,
     device: str = "auto",
     verbose: int = 1,
+    track: Mapping[str, Any] | None = None,
     argv: list[str] | None = None,
 ) -> Path:
     """Train as ``sb3-multisoc train`` does and return the run directory.
@@ -328,6 +330,8 @@ def train(
         its PyTorch formulation (the numba kernels are CPU-only); update workers need the CPU. A resumed run
         is bit-exact on the CPU (CUDA's generators are not saved)
     :param verbose: verbosity
+    :param track: log to Weights & Biases (rl-baselines3-zoo's ``--track``): ``{"project": ..., "entity": ...,
+        "tags": [...]}`` (each optional; :mod:`sb3_multisoc.tracking`), or None
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
     for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads),
@@ -335,6 +339,7 @@ def train(
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
     time_limit_s = None if time_limit is None else parse_duration(time_limit)
+    track = check_track(track)
     device = resolve_device(device)
     if update_workers and device != "cpu":
         raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; device={device!r} "
@@ -393,52 +398,59 @@ def train(
     formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
     tensorboard_dir = Path(tensorboard) / run_dir.name if isinstance(tensorboard, str) else run_dir
     model.set_logger(_logger(run_dir, formats if verbose else [f for f in formats if f != "stdout"], tensorboard_dir))
-
-    stop = None
-    if time_limit_s is not None or stop_at is not None:
-        check_resumable(venv)
-    if _resumable(venv):
-        # also without a limit: SIGTERM and Ctrl-C then stop the run at a rollout boundary, resumable exactly;
-        # the time limit counts from the start of the process, as a scheduler's does
-        stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose,
-                            started=time.monotonic() - _process_age())
-    callbacks, record = _run_callbacks(
-        model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads, num_threads=num_threads,
-        update_workers=update_workers, save_freq=save_freq, eval_freq=eval_freq, eval_episodes=eval_episodes,
-        eval_seed=eval_seed, verbose=verbose)
-    # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
-    atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain({**params, "run_callbacks": record}),
-                                                             sort_keys=True))
-    final_path = run_dir / f"{env_id}.zip"
-    # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
-    remaining = total - model.num_timesteps if continued else total
+    tracked = None
+    if track is not None:
+        tracked = start_run(run_dir, track, {**params, "env_id": env_id, "seed": seed, "n_timesteps": total})
+        model.logger.output_formats.append(WandbOutputFormat(tracked))
     try:
-        # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a signal
-        # acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
-        with _graceful_signals(stop):
-            if remaining > 0:
-                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
-                            reset_num_timesteps=trained_agent is None)
-    except KeyboardInterrupt:
-        path = atomic_save(model, run_dir / "interrupted.zip")
+        stop = None
+        if time_limit_s is not None or stop_at is not None:
+            check_resumable(venv)
+        if _resumable(venv):
+            # also without a limit: SIGTERM and Ctrl-C then stop the run at a rollout boundary, resumable exactly;
+            # the time limit counts from the start of the process, as a scheduler's does
+            stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose,
+                                started=time.monotonic() - _process_age())
+        callbacks, record = _run_callbacks(
+            model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads, num_threads=num_threads,
+            update_workers=update_workers, save_freq=save_freq, eval_freq=eval_freq, eval_episodes=eval_episodes,
+            eval_seed=eval_seed, verbose=verbose)
+        # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
+        atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain({**params, "run_callbacks": record}),
+                                                                 sort_keys=True))
+        final_path = run_dir / f"{env_id}.zip"
+        # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
+        remaining = total - model.num_timesteps if continued else total
+        try:
+            # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a
+            # signal acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
+            with _graceful_signals(stop):
+                if remaining > 0:
+                    model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
+                                reset_num_timesteps=trained_agent is None)
+        except KeyboardInterrupt:
+            path = atomic_save(model, run_dir / "interrupted.zip")
+            save_normalization(venv, run_dir / "vecnormalize.pkl")
+            print(f"interrupted at {model.num_timesteps} agent-steps; saved {path} (resume with -i {path})")
+            venv.close()
+            raise
+        if stop is not None and stop.stopped:
+            venv.close()
+            why = f" ({stop.requested})" if stop.requested else ""
+            print(f"stopped{why} at {stop.saved_at} of {total} agent-steps; continue with: "
+                  f"sb3-multisoc train -i {run_dir}")
+            return run_dir
+        atomic_save(model, final_path)
         save_normalization(venv, run_dir / "vecnormalize.pkl")
-        print(f"interrupted at {model.num_timesteps} agent-steps; saved {path} (resume with -i {path})")
+        if (run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
+            shutil.rmtree(run_dir / RESUME_DIR)
         venv.close()
-        raise
-    if stop is not None and stop.stopped:
-        venv.close()
-        why = f" ({stop.requested})" if stop.requested else ""
-        print(f"stopped{why} at {stop.saved_at} of {total} agent-steps; continue with: "
-              f"sb3-multisoc train -i {run_dir}")
+        if verbose:
+            print(f"saved {final_path}")
         return run_dir
-    atomic_save(model, final_path)
-    save_normalization(venv, run_dir / "vecnormalize.pkl")
-    if (run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
-        shutil.rmtree(run_dir / RESUME_DIR)
-    venv.close()
-    if verbose:
-        print(f"saved {final_path}")
-    return run_dir
+    finally:
+        if tracked is not None:
+            tracked.finish()
 
 
 def _resumable(venv: Any) -> bool:

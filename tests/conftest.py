@@ -14,7 +14,7 @@ from types import ModuleType
 import pytest
 
 #: the dev extra's optional packages (setup.cfg) whose tests would otherwise be skipped without them
-DEV_DEPENDENCIES = ("pyrvo", "optuna", "ray", "hypothesis")
+DEV_DEPENDENCIES = ("pyrvo", "optuna", "ray", "hypothesis", "wandb")
 
 
 def in_ci() -> bool:
