@@ -17,7 +17,11 @@ also tracks the worst overlap between two humans of plain ``"orca"`` crowds (sur
 over pairs), the resident set size (RSS) and the throughput, and counts the env objects that are still
 alive after they were dropped (a leak makes memory grow with the number of environments built).
 
-    python benchmarks/soak.py [--steps 1000000] [--seed 0] [--json]
+With ``--walled-share`` (default 0.3 on the command line) a share of the configurations is drawn by
+:func:`draw_walled_overrides` instead: corridors, doorways, intersections, squares and random obstacle layouts with
+random geometry, map waypoints, and scene distributions (``scenes``) whose every episode draws its own scene.
+
+    python benchmarks/soak.py [--steps 1000000] [--seed 0] [--walled-share 0.3] [--json]
 
 Exit status 1 when any check failed. :func:`soak` is the same run as a function (the tests call it).
 """
@@ -134,6 +138,62 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         overrides["spawn_noise"] = float(rng.uniform(0.0, 2.0))
     if rng.random() < 0.1:
         overrides["spawn_margin"] = float(rng.uniform(0.0, 0.6))
+    return overrides
+
+
+#: the walled scenarios (issue: one policy for every scene) and ranges of their geometry in which every draw of
+#: :func:`draw_walled_overrides` fits its robots and humans
+WALLED_GEOMETRY: dict[str, dict[str, tuple[float, float]]] = {
+    "corridor": {"corridor_width": (2.5, 6.0), "corridor_length": (12.0, 20.0)},
+    "doorway": {"door_width": (0.9, 2.5), "room_length": (10.0, 14.0), "room_width": (7.0, 10.0)},
+    "intersection": {"corridor_width": (2.5, 6.0)},
+    "square_crossing": {"square_width": (8.0, 12.0)},
+    "random_obstacles": {"arena_size": (9.0, 14.0)},
+}
+
+
+def draw_walled_overrides(rng: np.random.Generator) -> dict[str, Any]:
+    """Overrides of a random valid scene with walls or obstacles, or of a random scene distribution.
+
+    Half the draws are one scenario of :data:`WALLED_GEOMETRY` with random geometry (random obstacle layouts with
+    a random ``layout_seed``); the other half a distribution (``scenes``) over 1-4 random scenarios, each episode
+    drawing its own. Robots follow map waypoints in half of them.
+    """
+    n_robots = int(rng.choice([1, 2, 3, 5]))
+    policies = ["orca", "sf", "orca+sf", "orca+fov"]
+    overrides: dict[str, Any] = {
+        "n_robots": n_robots,
+        "mode": str(rng.choice(list(MODES))),
+        "max_steps": int(rng.integers(40, 201)),
+        "robot": {"waypoints": bool(rng.random() < 0.5), "fov_deg": float(rng.uniform(90.0, 360.0))},
+        "finished_robot_motion": str(rng.choice(list(FINISHED_ROBOT_MOTIONS))),
+    }
+    if rng.random() < 0.5:
+        scenario = str(rng.choice(list(WALLED_GEOMETRY)))
+        geometry = {key: float(rng.uniform(*bounds)) for key, bounds in WALLED_GEOMETRY[scenario].items()}
+        if scenario == "random_obstacles":
+            geometry.update(n_obstacles=int(rng.integers(0, 13)), layout_seed=int(rng.integers(2**31)))
+        overrides.update(scenario=scenario, geometry=geometry, n_humans=int(rng.integers(0, 11)),
+                         human={"policy": str(rng.choice(policies))})
+        return overrides
+    names = list(rng.choice(["circle_crossing", "multi_robot", *WALLED_GEOMETRY], size=int(rng.integers(1, 5)),
+                            replace=False))
+    scenes = []
+    for name in names:
+        spec: dict[str, Any] = {"scenario": str(name), "weight": float(rng.uniform(0.5, 3.0))}
+        if name == "multi_robot":
+            spec["n_humans"] = [0, 0]
+        else:
+            low = int(rng.integers(0, 6))
+            spec["n_humans"] = [low, low + int(rng.integers(0, 6))]
+            spec["human_policies"] = [str(p) for p in rng.choice(policies, size=int(rng.integers(1, 5)),
+                                                                   replace=False)]
+        if name in WALLED_GEOMETRY:
+            key, bounds = next(iter(WALLED_GEOMETRY[name].items()))
+            low = float(rng.uniform(bounds[0], bounds[1]))
+            spec["geometry"] = {key: [low, float(rng.uniform(low, bounds[1]))]}
+        scenes.append(spec)
+    overrides.update(n_humans=max(s["n_humans"][1] for s in scenes), scenes={"scenes": scenes})
     return overrides
 
 
@@ -327,6 +387,10 @@ class SoakResult:
     action_kind_steps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(ACTION_KINDS, 0))
     mode_steps: dict[str, int] = field(default_factory=lambda: {"episode": 0, "respawn": 0})
     policy_steps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(HUMAN_POLICIES, 0))
+    #: env steps by the scenario of the episode (a distribution's draw counts as the scenario it drew)
+    scenario_steps: dict[str, int] = field(default_factory=dict)
+    #: configurations with a scene distribution
+    distributions: int = 0
     max_robots: int = 0
     max_humans: int = 0
     min_fov_deg: float = 360.0
@@ -363,6 +427,8 @@ class SoakResult:
             "steps by action kind:         " + ", ".join(f"{k} {v:,}" for k, v in self.action_kind_steps.items()),
             "steps by mode:                " + ", ".join(f"{k} {v:,}" for k, v in self.mode_steps.items()),
             "steps by human policy:        " + ", ".join(f"{k} {v:,}" for k, v in self.policy_steps.items()),
+            "steps by scenario:            " + ", ".join(f"{k} {v:,}" for k, v in sorted(self.scenario_steps.items()))
+            + f" ({self.distributions:,} configurations were scene distributions)",
             f"worst ORCA human overlap [m]: {self.orca_worst_overlap:.4f} over {self.orca_steps:,} ORCA-crowd steps "
             f"({self.orca_steps_overlap_over_1cm:,} steps with an overlap > 1 cm){self.orca_worst_where}",
             f"RSS start/end [MB]:           {self.rss_start_mb:.1f} / {self.rss_end_mb:.1f} "
@@ -396,12 +462,15 @@ def soak(
     max_config_steps: int = 600,
     progress_every: float = 0.0,
     verbose: bool = False,
+    walled_share: float = 0.0,
 ) -> SoakResult:
     """Run the soak for at least ``steps`` env steps and return its figures.
 
     :param steps: env steps (``env.step`` calls) to run
     :param seed: seed of the configuration draw, the env seeds and the actions
     :param max_config_steps: at most this many steps per drawn configuration (a few episodes)
+    :param walled_share: share of the configurations drawn by :func:`draw_walled_overrides` (walls, random
+        obstacles, waypoints, scene distributions) instead of :func:`draw_overrides` (open scenes)
     :param progress_every: print a progress line every this many seconds (0: never)
     :param verbose: print every failure as it happens
     """
@@ -425,8 +494,10 @@ def soak(
             result.failure_details.append({"message": message, "config": result.configs, "episode": episode,
                                            "step": step, "overrides": overrides})
 
+    if not 0.0 <= walled_share <= 1.0:
+        raise ValueError(f"walled_share={walled_share!r} must be in [0, 1]")
     while result.steps < steps:
-        overrides = draw_overrides(rng)
+        overrides = draw_walled_overrides(rng) if walled_share and rng.random() < walled_share else draw_overrides(rng)
         result.configs += 1
         try:
             config = make_config(None, **overrides)
@@ -441,7 +512,10 @@ def soak(
         result.max_fov_deg = max(result.max_fov_deg, config.robot.fov_deg)
         space = env.observation_space(env.possible_agents[0])
         v_pref = float(config.robot.v_pref)
-        is_orca = config.human.policy == "orca" and config.n_humans >= 2
+        # the overlap figure is that of open ORCA crowds (walls push humans into each other)
+        is_orca = (config.human.policy == "orca" and config.n_humans >= 2 and config.scenes is None
+                   and config.scenario == "circle_crossing")
+        result.distributions += config.scenes is not None
         # spawning 50+ humans is slow (rejection sampling): fewer, longer episodes there
         n_episodes = 1 if config.n_humans > 50 else int(rng.integers(1, 4))
         budget = min(max_config_steps, steps - result.steps)
@@ -473,7 +547,9 @@ def soak(
                     result.agent_steps += len(agents)
                     result.action_kind_steps[kind] += 1
                     result.mode_steps[config.mode] += 1
-                    result.policy_steps[config.human.policy] += 1
+                    drawn = env.config  # the episode's scene (a distribution's draw)
+                    result.policy_steps[drawn.human.policy] = result.policy_steps.get(drawn.human.policy, 0) + 1
+                    result.scenario_steps[drawn.scenario] = result.scenario_steps.get(drawn.scenario, 0) + 1
                     problem = check_observations(observations, space, agents)
                     if problem is None:
                         reward_values = np.fromiter(rewards.values(), dtype=np.float64, count=len(rewards))
@@ -558,9 +634,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-config-steps", type=int, default=600, help="steps per drawn configuration at most")
     parser.add_argument("--progress", type=float, default=30.0, help="seconds between progress lines (0: none)")
+    parser.add_argument("--walled-share", type=float, default=0.3,
+                        help="share of configurations with walls, random obstacles, waypoints or a scene "
+                             "distribution (default 0.3; 1: only those)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
-    result = soak(args.steps, args.seed, args.max_config_steps, progress_every=args.progress, verbose=True)
+    result = soak(args.steps, args.seed, args.max_config_steps, progress_every=args.progress, verbose=True,
+                  walled_share=args.walled_share)
     if args.json:
         print(json.dumps({**asdict(result), "steps_per_second": result.steps_per_second}, indent=2, default=str))
     else:

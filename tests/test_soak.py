@@ -48,6 +48,31 @@ def test_short_soak_has_no_failures() -> None:
     assert "failures:" in result.summary()
 
 
+@pytest.mark.slow
+def test_soak_over_walls_obstacles_and_scene_distributions_has_no_failures() -> None:
+    result = soak_module.soak(steps=3000, seed=11, max_config_steps=150, walled_share=1.0)
+    assert result.failures == 0, result.summary()
+    assert result.distributions > 0 and result.configs > result.distributions
+    walled = {"corridor", "doorway", "intersection", "square_crossing", "random_obstacles"}
+    assert walled <= {name for name, n in result.scenario_steps.items() if n > 0}, result.scenario_steps
+    assert result.envs_alive_after_release == 0
+    assert "steps by scenario" in result.summary()
+
+
+def test_walled_draws_build_and_reset() -> None:
+    """Every draw of the walled soak is a valid config whose scenes fit their robots and humans."""
+    from multicrowdnav import make_config
+
+    rng = np.random.default_rng(1)
+    kinds = set()
+    for _ in range(60):
+        overrides = soak_module.draw_walled_overrides(rng)
+        env = MultiCrowdNavEnv(make_config(None, **overrides))
+        env.reset(seed=int(rng.integers(2**31)))
+        kinds.add("distribution" if env.scene_config.scenes is not None else env.config.scenario)
+    assert {"distribution", "corridor", "doorway", "random_obstacles"} <= kinds, kinds
+
+
 def test_soak_draws_are_valid_and_cover_the_ranges() -> None:
     rng = np.random.default_rng(0)
     draws = [soak_module.draw_overrides(rng) for _ in range(400)]
