@@ -104,7 +104,8 @@ def main() -> None:
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     parser.add_argument("--episodes", type=int, default=None, help="episodes of every case (default: the case's)")
     parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
-    parser.add_argument("--json", default=None, help="also write the rows to this file")
+    parser.add_argument("--json", default=None, help="also write the rows to this file ('-': print them last, on "
+                                                     "stdout, as benchmarks/compare.py reads them)")
     args = parser.parse_args()
     print(f"load average before: {os.getloadavg()}")
     rows = []
@@ -125,7 +126,9 @@ def main() -> None:
             print(f"  {key:16s} {old_value:12.5f} {new_value:12.5f} {new_value - old_value:12.2e} "
                   f"{row['standard_errors'][key]:12.2e}")
     print(f"\nload average after: {os.getloadavg()}")
-    if args.json:
+    if args.json == "-":
+        print(json.dumps(rows, indent=2))
+    elif args.json:
         with open(args.json, "w") as handle:
             json.dump(rows, handle, indent=2)
 
