@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_multisoc.controllers import make_controller_factory
 from sb3_multisoc.evaluation import DEFAULT_BATCH_SIZE, evaluate
+from sb3_multisoc.evaluation.controllers import make_controller_factory
 
 #: name -> (controller, env id, config overrides, default episodes)
 CASES: dict[str, tuple[str, str, dict[str, Any], int]] = {

@@ -26,7 +26,7 @@ import torch as th
 from sb3_contrib import RecurrentPPO
 
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
-from sb3_multisoc.buffers import BatchedSequencesCallback
+from sb3_multisoc.policies.buffers import BatchedSequencesCallback
 from sb3_multisoc.vec_env import make_vec_env
 
 PPO = {"n_steps": 50, "batch_size": 2000, "n_epochs": 5, "learning_rate": 4e-5, "max_grad_norm": 0.5}

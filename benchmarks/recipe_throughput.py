@@ -2,7 +2,7 @@
 
 ``benchmarks/train_throughput.py`` compares policies and thread settings on one fixed PPO configuration. This
 script answers the other question: how fast does each recipe train as it is written in
-``zoo_configs/recurrent_ppo.yml``? For each entry it runs :func:`sb3_multisoc.training.train` (what
+``zoo_configs/recurrent_ppo.yml``? For each entry it runs :func:`sb3_multisoc.run.training.train` (what
 ``sb3-multisoc train --env ENTRY --seed 0`` runs: the entry's copies, rollout, minibatches, epochs,
 normalisation, training rewards, vec-env options and callbacks), without evaluations or checkpoints, for
 ``--warmup-rollouts + --rollouts`` rollouts in a temporary folder, and reports the agent-steps/s of the timed
@@ -43,8 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_throughput import machine_probe_gflops  # noqa: E402
 
 from multicrowdnav import parse_env_id  # noqa: E402
-from sb3_multisoc.training import train  # noqa: E402
-from sb3_multisoc.zoo import algo_class, list_entries, load_hyperparams  # noqa: E402
+from sb3_multisoc.run.training import train  # noqa: E402
+from sb3_multisoc.run.zoo import algo_class, list_entries, load_hyperparams  # noqa: E402
 
 #: the zoo entries of the shipped models (their cards name them)
 SHIPPED_ENTRIES = ("R1H20-cpu", "R1H20-attngraph-cpu", "R5H20-cpu", "R3H17-cpu", "R3H0-cpu", "R10H0-cpu",

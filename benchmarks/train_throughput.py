@@ -31,7 +31,7 @@ array; the same samples) and :class:`~sb3_multisoc.TimeLimitBootstrapCallback` (
 80 sub-envs from one value call instead of 80). The stock LSTM runs plain sb3-contrib. The simulator copies are
 stepped by the vec env's default backend (``--backend``: ``batched``, one call of each kernel for all copies,
 or ``supersuit``, SuperSuit's per-copy vector envs; the same episodes). The MultiSoc extractor uses the numba
-kernels of :mod:`sb3_multisoc.kernels` unless ``SB3_MULTISOC_KERNELS=0``.
+kernels of :mod:`sb3_multisoc.policies.kernels` unless ``SB3_MULTISOC_KERNELS=0``.
 
 Every policy is measured at each torch intra-op thread setting of ``--threads`` (default ``1 2 1/2``). ``N``
 runs everything with N threads (SB3 itself leaves torch's default in place, ``sb3-multisoc train --num-threads``

@@ -16,7 +16,7 @@ description: |
 
   * `straight-to-goal` (`goal`) ignores everyone and every wall: the no-avoidance reference.
   * `ORCA robot` (`orca`, `orca-full`) and `social-force robot` (`sf`) plan with the scene's static map, as the
-    humans do (`sb3_multisoc.classical`): RVO2's obstacle lines with the humans' `time_horizon_obst` (5 s) for
+    humans do (`sb3_multisoc.baselines.classical`): RVO2's obstacle lines with the humans' `time_horizon_obst` (5 s) for
     ORCA, the humans' wall term (`sf_wall_a`, `sf_wall_b`) for the social force; the observed obstacle points are
     left out. They are local planners that head straight for the goal: none of them plans a path round a wall.
   * `MultiSoc R1H20` and `MultiSoc R5H20` are the shipped `multisoc_r1h20_base` and `multisoc_r5h20` (see their model

@@ -40,7 +40,7 @@ conditions:
   R1H20: {robots: 1, humans: 20}
   R5H20: {robots: 5, humans: 20}
   R6H6: {robots: 6, humans: 6}
-paper_rows:  # the paper's rows (sb3_multisoc/paper.py) on each condition it reports
+paper_rows:  # the paper's rows (sb3_multisoc/evaluation/paper.py) on each condition it reports
   "paper: AttnGraph": {model: AttnGraph, table: I}
   "paper: MultiSoc": {table: I}
   "paper: MultiSoc (R5H20)": {table: I}

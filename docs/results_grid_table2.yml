@@ -37,6 +37,6 @@ conditions:
   R3H17: {robots: 3, humans: 17, human_policy: orca}
   R3H17 mixed: {robots: 3, humans: 17, human_policy: orca+sf}
   R3H17 fov: {robots: 3, humans: 17, human_policy: orca+fov}
-paper_rows:  # the paper's rows (sb3_multisoc/paper.py) on each condition it reports; R6H6 is Table I's
+paper_rows:  # the paper's rows (sb3_multisoc/evaluation/paper.py) on each condition it reports; R6H6 is Table I's
   "paper: MultiSoc (R5H20)": {}
   "paper: MultiSoc (R3H17)": {}

@@ -30,7 +30,7 @@ trained_on:
   "paper: MultiSoc N_head=8": R5H15
 conditions:
   R5H15: {robots: 5, humans: 15}
-paper_rows:  # the paper's rows (sb3_multisoc/paper.py)
+paper_rows:  # the paper's rows (sb3_multisoc/evaluation/paper.py)
   "paper: MultiSoc N_head=2": {n_head: 2}
   "paper: MultiSoc N_head=4": {n_head: 4}
   "paper: MultiSoc N_head=8": {n_head: 8}

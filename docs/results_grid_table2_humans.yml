@@ -28,5 +28,5 @@ conditions:
   R3H17: {robots: 3, humans: 17, human_policy: orca}
   R3H17 mixed: {robots: 3, humans: 17, human_policy: orca+sf}
   R3H17 fov: {robots: 3, humans: 17, human_policy: orca+fov}
-paper_rows:  # the paper's rows (sb3_multisoc/paper.py)
+paper_rows:  # the paper's rows (sb3_multisoc/evaluation/paper.py)
   "paper: MultiSoc (R3H17)": {}

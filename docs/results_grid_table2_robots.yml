@@ -28,6 +28,6 @@ conditions:
   R3H0: {robots: 3, humans: 0}
   R10H0: {robots: 10, humans: 0}
   R20H0: {robots: 20, humans: 0}
-paper_rows:  # the paper's rows (sb3_multisoc/paper.py)
+paper_rows:  # the paper's rows (sb3_multisoc/evaluation/paper.py)
   "paper: MultiSoc (R3H0)": {}
   "paper: MultiSoc (R10H0)": {}

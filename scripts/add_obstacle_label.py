@@ -33,7 +33,7 @@ def widen(model_path: Path, out_dir: Path, edge_sampling: str | None = None) -> 
     """
     import sb3_multisoc
     from multicrowdnav.observation import ObservationLayout, observation_space
-    from sb3_multisoc.controllers import load_model, normalization_path
+    from sb3_multisoc.evaluation.controllers import load_model, normalization_path
 
     model = load_model(model_path)
     old = ObservationLayout.from_space(model.observation_space)

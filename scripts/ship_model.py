@@ -26,10 +26,10 @@ from pathlib import Path
 import yaml
 
 from multicrowdnav import parse_env_id
-from sb3_multisoc.controllers import PRETRAINED_DIR, make_controller_factory, normalization_path
 from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.evaluation.controllers import PRETRAINED_DIR, make_controller_factory, normalization_path
+from sb3_multisoc.evaluation.paper import paper_metrics
 from sb3_multisoc.files import atomic_write, atomic_write_text
-from sb3_multisoc.paper import paper_metrics
 
 COLUMNS = (("success_rate", "Success", "{:.1%}"), ("collision_rate", "Collision", "{:.1%}"),
            ("timeout_rate", "Timeout", "{:.1%}"), ("intrusion_ratio", "Intrusion", "{:.1%}"),
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         if (run / name).is_file():
             shutil.copyfile(run / name, folder / name)
 
-    from sb3_multisoc.controllers import load_model
+    from sb3_multisoc.evaluation.controllers import load_model
 
     model = load_model(folder / f"{args.name}.zip")
     n_params = sum(p.numel() for p in model.policy.parameters())

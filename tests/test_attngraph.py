@@ -14,8 +14,8 @@ from sb3_contrib import RecurrentPPO
 
 import sb3_multisoc  # noqa: F401
 from multicrowdnav import MultiCrowdNavEnv
-from sb3_multisoc.attngraph import AttnGraphExtractor, AttnGraphPolicy
 from sb3_multisoc.policies import count_parameters
+from sb3_multisoc.policies.attngraph import AttnGraphExtractor, AttnGraphPolicy
 from sb3_multisoc.vec_env import make_vec_env
 
 from .test_policy import collect_observations

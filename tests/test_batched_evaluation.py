@@ -18,10 +18,10 @@ import pytest
 from multicrowdnav import make_config
 from multicrowdnav.config import SceneDistribution, SceneSpec
 from multicrowdnav.distribution import draw_scene
-from sb3_multisoc.classical import ORCARobotController
-from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, GoalSeekingController, make_controller_factory
+from sb3_multisoc.baselines.classical import ORCARobotController
 from sb3_multisoc.evaluation import RobotOutcome, evaluate, run_batched, supports_batch
-from sb3_multisoc.shield import ShieldedController, shielded
+from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, GoalSeekingController, make_controller_factory
+from sb3_multisoc.evaluation.shield import ShieldedController, shielded
 
 DOORWAY = {"scenario": "doorway"}
 WAYPOINTS = {"scenario": "doorway", "robot": {"waypoints": True}}

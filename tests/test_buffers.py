@@ -10,7 +10,7 @@ from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer
 from stable_baselines3 import PPO
 
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
-from sb3_multisoc.buffers import BatchedRecurrentDictRolloutBuffer, BatchedSequencesCallback
+from sb3_multisoc.policies.buffers import BatchedRecurrentDictRolloutBuffer, BatchedSequencesCallback
 from sb3_multisoc.vec_env import make_vec_env
 
 TINY = {"architecture": "compact", "node_size": 16, "node_hidden": 16, "gat_width": 16, "gat_hidden": 16,

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from multicrowdnav import MultiCrowdNavEnv
-from sb3_multisoc.classical import ORCARobotController, SocialForceRobotController, observed_scene
-from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, GoalSeekingController, make_controller_factory
+from sb3_multisoc.baselines.classical import ORCARobotController, SocialForceRobotController, observed_scene
 from sb3_multisoc.evaluation import evaluate, run_episode
+from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, GoalSeekingController, make_controller_factory
 
 CLASSICAL = (ORCARobotController, SocialForceRobotController)
 
@@ -60,7 +60,7 @@ def test_builtin_controllers_run_through_evaluate(name: str) -> None:
 @pytest.mark.parametrize("name", ["orca", "sf"])
 def test_cli_evaluate_classical(name: str, tmp_path: Path) -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", name, "--robots", "2", "--humans", "4",
+        [sys.executable, "-m", "sb3_multisoc", "evaluate", name, "--robots", "2", "--humans", "4",
          "--episodes", "2", "--no-save"],
         cwd=tmp_path, capture_output=True, text=True, check=True, timeout=600,
     )
@@ -198,8 +198,8 @@ def test_bad_parameters(controller: Callable[..., Any], kwargs: dict[str, Any], 
 def test_builtin_controllers_take_the_envs_time_step() -> None:
     """The predictions of an observation are one env step apart: a controller reads them with the env's dt."""
     from multicrowdnav import MultiCrowdNavEnv
-    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS
     from sb3_multisoc.evaluation import run_episode, start_episode
+    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS
 
     env = MultiCrowdNavEnv("R2H3", time_step=0.1, max_steps=20)
     for name, make in BUILTIN_CONTROLLERS.items():

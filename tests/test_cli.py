@@ -14,14 +14,14 @@ import yaml
 
 from multicrowdnav import make_config
 from sb3_multisoc.policies import MultiSocPolicy
+from sb3_multisoc.run.zoo import ALGOS, CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
 from sb3_multisoc.vec_env import make_vec_env
-from sb3_multisoc.zoo import ALGOS, CONFIG_DIR, algo_class, load_hyperparams, model_kwargs, parse_schedule
 
 TINY = ["--env", "R2H0-tiny", "--seed", "0", "--verbose", "0"]
 
 
 def cli(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", *args], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "sb3_multisoc", *args], cwd=cwd, capture_output=True,
                           text=True, check=check, timeout=600)
 
 
@@ -39,12 +39,12 @@ def test_train_checkpoint_resume_evaluate_render_plot(tmp_path: Path) -> None:
     assert config["n_timesteps"] == 1024
     # the whole run: the callbacks train added, in the order they ran (the bootstrap one last)
     assert config["run_callbacks"] == [
-        "sb3_multisoc.callbacks.GumbelTemperatureCallback",
-        "sb3_multisoc.buffers.BatchedSequencesCallback",
-        {"sb3_multisoc.training.CheckpointCallback": {"save_freq": 512, "save_dir": "checkpoints"}},
-        {"sb3_multisoc.training.PaperEvalCallback": {"eval_freq": 1024, "env_id": "R2H0", "n_episodes": 3,
+        "sb3_multisoc.run.callbacks.GumbelTemperatureCallback",
+        "sb3_multisoc.policies.buffers.BatchedSequencesCallback",
+        {"sb3_multisoc.run.training.CheckpointCallback": {"save_freq": 512, "save_dir": "checkpoints"}},
+        {"sb3_multisoc.run.training.PaperEvalCallback": {"eval_freq": 1024, "env_id": "R2H0", "n_episodes": 3,
                                                      "seed": 1_000_000}},
-        "sb3_multisoc.callbacks.TimeLimitBootstrapCallback",
+        "sb3_multisoc.run.callbacks.TimeLimitBootstrapCallback",
     ]
     # the model records its sizes, not only the preset's name: it loads the same whatever the presets become
     with zipfile.ZipFile(run / "R2H0.zip") as archive:
@@ -258,7 +258,7 @@ def test_evaluate_never_writes_into_the_package(tmp_path: Path) -> None:
 def test_devices() -> None:
     import torch as th
 
-    from sb3_multisoc.controllers import load_model, resolve_device
+    from sb3_multisoc.evaluation.controllers import load_model, resolve_device
 
     assert resolve_device("cpu") == "cpu"
     assert resolve_device("auto") == ("cuda" if th.cuda.is_available() else "cpu")
@@ -290,7 +290,7 @@ def test_progress_on_a_terminal_stays_out_of_json_output(tmp_path: Path) -> None
     terminal = b""
     try:
         process = subprocess.Popen(
-            [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", "goal", "--robots", "1", "--humans", "3",
+            [sys.executable, "-m", "sb3_multisoc", "evaluate", "goal", "--robots", "1", "--humans", "3",
              "--episodes", "3", "--format", "json", "--no-save"],
             cwd=tmp_path, stdout=subprocess.PIPE, stderr=slave, env={**os.environ, "TERM": "xterm"})
         os.close(slave)  # the child holds the terminal now: reading ends (EIO) when it exits
@@ -318,7 +318,7 @@ def test_progress_on_a_terminal_stays_out_of_json_output(tmp_path: Path) -> None
 
 
 def test_checkpoints_find_their_own_normalization(tmp_path: Path) -> None:
-    from sb3_multisoc.controllers import normalization_path
+    from sb3_multisoc.evaluation.controllers import normalization_path
 
     for name in ("best_model.zip", "model_512_steps.zip", "model_1024_steps.zip", "R2H0.zip"):
         (tmp_path / name).write_bytes(b"")

@@ -113,8 +113,8 @@ def test_parallel_env_draws_each_episode_and_keeps_its_spaces() -> None:
 
 
 def test_evaluation_over_a_distribution_is_deterministic_and_worker_independent() -> None:
-    from sb3_multisoc.controllers import make_controller_factory
     from sb3_multisoc.evaluation import evaluate
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
 
     factory = make_controller_factory("orca-full")
     one = evaluate(factory, _config(robot={"waypoints": True}), n_episodes=8, seed=1000)
@@ -192,7 +192,7 @@ def test_a_run_over_a_distribution_stopped_and_continued_ends_as_the_whole_run(t
     import yaml
     from sb3_contrib import RecurrentPPO
 
-    from sb3_multisoc.training import train
+    from sb3_multisoc.run.training import train
 
     entry = {"mix": {
         "policy": "MultiSocPolicy", "env": "R2H3", "n_timesteps": 3 * 2 * 16 * 3, "n_envs": 3, "n_steps": 16,

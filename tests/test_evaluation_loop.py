@@ -25,7 +25,7 @@ import pytest
 from multicrowdnav import MultiCrowdNavEnv, make_config
 from multicrowdnav.humans.policies import HumanPolicy
 from multicrowdnav.world import ACTIVE
-from sb3_multisoc import evaluation
+from sb3_multisoc.evaluation import protocol as evaluation
 from sb3_multisoc.evaluation import RobotOutcome, evaluate, run_episode
 
 RADIUS = 0.3

@@ -56,7 +56,7 @@ DRIVER = textwrap.dedent(
 
 
     RecurrentPPO.save = slow_save
-    from sb3_multisoc.cli import main
+    from sb3_multisoc.run.cli import main
 
     sys.exit(main(sys.argv[2:]))
     """
@@ -70,7 +70,7 @@ def _default_sigint() -> None:
 
 
 def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", *args], cwd=cwd, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "sb3_multisoc", *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -155,7 +155,7 @@ def test_interrupt_saves_interrupted_zip_and_i_resumes_it(tmp_path: Path, sig: i
     it. (One signal stops at the next rollout boundary with the resumable state: tests/test_preemption.py.)"""
     process = subprocess.Popen(
         # rollouts of 512 steps (about a second), so that both signals land in the same one
-        [sys.executable, "-m", "sb3_multisoc.cli", "train", *TINY, "-n", "1000000", "--save-freq", "256",
+        [sys.executable, "-m", "sb3_multisoc", "train", *TINY, "-n", "1000000", "--save-freq", "256",
          "-params", "n_steps:512", "batch_size:1024"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
     )
@@ -262,7 +262,7 @@ def test_non_numeric_env_kwargs_give_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_an_exception_during_a_save_leaves_neither_a_partial_file_nor_a_temporary(tmp_path: Path) -> None:
-    from sb3_multisoc.training import atomic_save
+    from sb3_multisoc.run.training import atomic_save
 
     class DiskFull(OSError):
         pass
@@ -284,7 +284,7 @@ def test_an_interrupt_inside_a_writer_whose_cleanup_fails_still_reaches_the_call
                                                                                    interrupt) -> None:
     """As ``th.save`` does: Ctrl-C inside its zip writer, whose ``__exit__`` then raises a RuntimeError."""
     from sb3_multisoc import training
-    from sb3_multisoc.training import atomic_save
+    from sb3_multisoc.run.training import atomic_save
 
     interrupt = getattr(training, interrupt) if isinstance(interrupt, str) else interrupt
 
@@ -314,7 +314,7 @@ def test_runs_started_together_get_distinct_directories(tmp_path: Path) -> None:
     """Several trainings launched at once (e.g. one per seed) race for the next run id; none may fail."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from sb3_multisoc.training import next_run_dir
+    from sb3_multisoc.run.training import next_run_dir
 
     with ThreadPoolExecutor(8) as pool:
         dirs = list(pool.map(lambda _: next_run_dir(tmp_path, "recurrent_ppo", "R1H20"), range(16)))

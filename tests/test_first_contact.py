@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_multisoc.cli import main, resolve_model
+from sb3_multisoc.run.cli import main, resolve_model
 
 
 def _error(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
@@ -51,7 +51,7 @@ def test_a_run_directory_resolves_to_its_models(tmp_path: Path) -> None:
 
 
 def test_a_flag_the_user_did_not_give_overwrites_nothing() -> None:
-    from sb3_multisoc.cli import _env_overrides, build_parser
+    from sb3_multisoc.run.cli import _env_overrides, build_parser
 
     parser = build_parser()
     given = parser.parse_args(["evaluate", "goal", "--env-kwargs", "human: {policy: sf}", "max_steps: 40"])
@@ -63,8 +63,8 @@ def test_a_flag_the_user_did_not_give_overwrites_nothing() -> None:
 
 
 def test_params_with_dotted_keys_merge_into_the_entry() -> None:
-    from sb3_multisoc.training import _run_params
-    from sb3_multisoc.zoo import parse_pairs
+    from sb3_multisoc.run.training import _run_params
+    from sb3_multisoc.run.zoo import parse_pairs
 
     for pairs in (["policy_kwargs.n_head:2"], ["policy_kwargs:{n_head: 2}"]):
         _, params = _run_params("recurrent_ppo", "R5H20-cpu", None, parse_pairs(pairs, "-params"),
@@ -104,7 +104,7 @@ def test_bad_files_are_one_line_and_leave_nothing_behind(capsys: pytest.CaptureF
 
 
 def test_a_grid_condition_typo_suggests_the_grid_key() -> None:
-    from sb3_multisoc.reporting import _conditions
+    from sb3_multisoc.evaluation.reporting import _conditions
 
     with pytest.raises(ValueError, match=r"condition 'X': unknown key 'humnas'\. Did you mean 'humans'\?"):
         _conditions({"conditions": {"X": {"robots": 1, "humnas": 3}}})

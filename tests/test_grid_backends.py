@@ -1,4 +1,4 @@
-"""``sb3-multisoc grid`` on its two backends (sb3_multisoc.distributed): the same table from ``local`` and from a
+"""``sb3-multisoc grid`` on its two backends (sb3_multisoc.run.distributed): the same table from ``local`` and from a
 real two-node Ray cluster started here on 127.0.0.1; partial tables while cells are pending, after a stop and
 after failures; every failing cell reported and retried exactly once; clear errors for bad backend choices."""
 
@@ -21,14 +21,14 @@ import pytest
 import yaml
 
 from sb3_multisoc import reporting
-from sb3_multisoc.controllers import make_controller_factory
-from sb3_multisoc.distributed import MAX_ATTEMPTS, Cell, run_cells
 from sb3_multisoc.evaluation import evaluate
-from sb3_multisoc.reporting import FAILED, PENDING, GridFailed, run_grid
+from sb3_multisoc.evaluation.controllers import make_controller_factory
+from sb3_multisoc.evaluation.reporting import FAILED, PENDING, GridFailed, run_grid
+from sb3_multisoc.run.distributed import MAX_ATTEMPTS, Cell, run_cells
 
 from .conftest import require_dev
 
-PRETRAINED = Path(reporting.__file__).resolve().parent / "pretrained"
+PRETRAINED = Path(reporting.__file__).resolve().parents[1] / "pretrained"
 RAY_TOKEN = secrets.token_hex(32)
 
 
@@ -332,7 +332,7 @@ def test_ray_without_its_token_is_one_line_and_no_table(ray_cluster: str, tmp_pa
     out = tmp_path / "table.md"
     env = {k: v for k, v in os.environ.items() if k not in ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "RAY_ADDRESS")}
     env.update(HOME=str(tmp_path), RAY_AUTH_MODE="token", RAY_USAGE_STATS_ENABLED="0")
-    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "grid", str(grid), "--out", str(out),
+    result = subprocess.run([sys.executable, "-m", "sb3_multisoc", "grid", str(grid), "--out", str(out),
                              "--backend", "ray", "--address", ray_cluster], env=env, capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 2, (result.stdout[-1000:], result.stderr[-2000:])

@@ -69,3 +69,30 @@ def test_no_import_cycles(package: str) -> None:
 def test_find_cycle_sees_a_cycle() -> None:
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_modules_of_the_flat_layout_still_import_as_the_modules_they_moved_to() -> None:
+    """SB3 ``.zip`` files pickle class paths of the flat layout (``sb3_multisoc.attngraph.AttnGraphPolicy``) and user
+    code imports them: each old name is the new module itself, whose own spec is kept."""
+    import importlib
+
+    import sb3_multisoc
+
+    assert len(sb3_multisoc.MOVED_MODULES) == 22
+    for old, new in sb3_multisoc.MOVED_MODULES.items():
+        assert not (ROOT / (old.replace(".", "/") + ".py")).exists(), f"{old} is still a file"
+        module = importlib.import_module(old)
+        assert module is importlib.import_module(new)
+        assert module.__name__ == new and module.__spec__.name == new
+    from sb3_multisoc.attngraph import AttnGraphPolicy
+    from sb3_multisoc.policies import MultiSocPolicy
+
+    assert AttnGraphPolicy is sb3_multisoc.AttnGraphPolicy and MultiSocPolicy is sb3_multisoc.MultiSocPolicy
+
+
+def test_the_package_shows_its_architecture() -> None:
+    """The top level holds the public API, the VecEnv bridge and the file helpers; the rest is in subpackages."""
+    top = sorted(p.name for p in (ROOT / "sb3_multisoc").glob("*.py"))
+    assert top == ["__init__.py", "__main__.py", "files.py", "vec_env.py"]
+    subpackages = sorted(p.parent.name for p in (ROOT / "sb3_multisoc").glob("*/__init__.py"))
+    assert subpackages == ["baselines", "evaluation", "policies", "run"]

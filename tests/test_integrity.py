@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from sb3_multisoc import controllers
-from sb3_multisoc.integrity import card_digests, check_shipped, verify_folder
+from sb3_multisoc.run.integrity import card_digests, check_shipped, verify_folder
 
 SB3_MULTISOC = str(Path(sys.executable).parent / "sb3-multisoc")
 

@@ -12,7 +12,7 @@ import pytest
 import torch as th
 
 from sb3_multisoc import kernels
-from sb3_multisoc.kernels import (
+from sb3_multisoc.policies.kernels import (
     attention_pool,
     attention_pool_reference,
     neighbour_attention,
@@ -122,7 +122,7 @@ def test_a_cached_build_computes_what_the_compiling_process_computed(tmp_path) -
         import sys, numpy as np, torch as th
         from torch import nn
         from sb3_multisoc import kernels
-        from sb3_multisoc.rnn import gru_sequence
+        from sb3_multisoc.policies.rnn import gru_sequence
         g = th.Generator().manual_seed(0)
         q = th.randn(12, 4, 16, generator=g, requires_grad=True)
         kv = th.randn(12, 4, 2, 4, 16, generator=g, requires_grad=True)

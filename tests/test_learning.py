@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from sb3_contrib import RecurrentPPO
 
-from sb3_multisoc.callbacks import GumbelTemperatureCallback
-from sb3_multisoc.controllers import ModelController
 from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.evaluation.controllers import ModelController
+from sb3_multisoc.run.callbacks import GumbelTemperatureCallback
 from sb3_multisoc.vec_env import make_vec_env
 
 #: one robot, no humans, start and goal 3-11 m apart in an 8 x 8 m square, 10 s to get there

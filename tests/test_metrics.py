@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sb3_multisoc.controllers import GoalSeekingController
 from sb3_multisoc.evaluation import RobotOutcome, compute_metrics, evaluate
+from sb3_multisoc.evaluation.controllers import GoalSeekingController
 
 
 def outcome(episode, robot, status, steps, length, straight, intrusions=0, min_human=1.0, ret=0.0):
@@ -82,8 +82,8 @@ def test_bad_arguments() -> None:
 
 def test_progress_bar_changes_nothing_and_counts_every_episode(capsys) -> None:
     """The progress bar (stderr) sees every episode, in one process or two, and the results stay the same."""
-    from sb3_multisoc.controllers import GoalSeekingController
     from sb3_multisoc.evaluation import EvaluationProgress, evaluate
+    from sb3_multisoc.evaluation.controllers import GoalSeekingController
 
     seen: list[EvaluationProgress] = []
     original = EvaluationProgress.__exit__

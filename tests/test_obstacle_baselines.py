@@ -13,9 +13,14 @@ import pytest
 from multicrowdnav import MultiCrowdNavEnv, make_config
 from multicrowdnav.observation import ObservationLayout, observation_space
 from multicrowdnav.scenarios import make_scenario
-from sb3_multisoc.classical import ORCARobotController, SocialForceRobotController, scene_obstacles
-from sb3_multisoc.controllers import ModelController, add_obstacle_label, drop_obstacle_nodes, make_controller_factory
+from sb3_multisoc.baselines.classical import ORCARobotController, SocialForceRobotController, scene_obstacles
 from sb3_multisoc.evaluation import evaluate, start_episode
+from sb3_multisoc.evaluation.controllers import (
+    ModelController,
+    add_obstacle_label,
+    drop_obstacle_nodes,
+    make_controller_factory,
+)
 
 # ---------------------------------------------------------------------------------------- classical robots
 

@@ -437,8 +437,8 @@ def _obstacle_batch(env_id: str = "R3H6", n_steps: int = 8) -> tuple[spaces.Dict
 
 
 def test_multisoc_and_attngraph_run_forward_and_backward_on_obstacle_observations() -> None:
-    from sb3_multisoc.attngraph import AttnGraphExtractor
     from sb3_multisoc.policies import MultiSocExtractor
+    from sb3_multisoc.policies.attngraph import AttnGraphExtractor
 
     space, batch = _obstacle_batch()
     layout = ObservationLayout.from_space(space)
@@ -463,7 +463,7 @@ def test_multisoc_and_attngraph_run_forward_and_backward_on_obstacle_observation
 
 
 def test_attngraph_tells_obstacle_points_from_humans() -> None:
-    from sb3_multisoc.attngraph import AttnGraphExtractor
+    from sb3_multisoc.policies.attngraph import AttnGraphExtractor
 
     space, batch = _obstacle_batch()
     layout = ObservationLayout.from_space(space)
@@ -479,7 +479,7 @@ def test_attngraph_tells_obstacle_points_from_humans() -> None:
 
 @pytest.mark.parametrize("controller", ["orca", "sf"])
 def test_classical_controllers_avoid_obstacle_points(controller: str) -> None:
-    from sb3_multisoc.classical import ORCARobotController, SocialForceRobotController, observed_scene
+    from sb3_multisoc.baselines.classical import ORCARobotController, SocialForceRobotController, observed_scene
 
     env = _env("R1H1", obstacles=[{"start": [-3.0, 1.0], "end": [3.0, 1.0]}], robot={"sensor_range": 10.0})
     # robot at the origin, its goal straight through the wall; the human far to the side

@@ -1,4 +1,5 @@
-"""The paper's results (sb3_multisoc.paper): lookups, and the grids that quote them through ``paper_rows``."""
+"""The paper's results (sb3_multisoc.evaluation.paper): lookups, and the grids that quote them through
+``paper_rows``."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_multisoc.paper import PAPER_METRICS, PAPER_ROWS, paper_metrics
-from sb3_multisoc.reporting import _conditions, _paper_rows, run_grid
+from sb3_multisoc.evaluation.paper import PAPER_METRICS, PAPER_ROWS, paper_metrics
+from sb3_multisoc.evaluation.reporting import _conditions, _paper_rows, run_grid
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
@@ -40,7 +41,7 @@ def test_lookups() -> None:
 @pytest.mark.parametrize("grid", sorted(path.name for path in DOCS.glob("results_grid*.yml")))
 def test_shipped_grids_quote_the_paper_through_paper_rows(grid: str) -> None:
     spec = yaml.safe_load((DOCS / grid).read_text())
-    assert "paper" not in spec  # the numbers live in sb3_multisoc/paper.py only
+    assert "paper" not in spec  # the numbers live in sb3_multisoc/evaluation/paper.py only
     rows = _paper_rows(spec["paper_rows"], _conditions(spec), {str(k): str(v) for k, v in spec["trained_on"].items()})
     assert {label for quoted in rows.values() for label in quoted} == set(spec["paper_rows"])
 

@@ -12,8 +12,8 @@ import torch as th
 from sb3_contrib import RecurrentPPO
 
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
-from sb3_multisoc.buffers import BatchedSequencesCallback
-from sb3_multisoc.parallel import (
+from sb3_multisoc.policies.buffers import BatchedSequencesCallback
+from sb3_multisoc.policies.parallel import (
     SEQUENCE_STEP_COST,
     ParallelUpdateCallback,
     UpdateWorkers,

@@ -15,9 +15,9 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 
 import sb3_multisoc
 from multicrowdnav import MultiCrowdNavEnv
-from sb3_multisoc.callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
-from sb3_multisoc.layers import forward_in_size_buckets
 from sb3_multisoc.policies import MultiSocExtractor, MultiSocPolicy, count_parameters
+from sb3_multisoc.policies.layers import forward_in_size_buckets
+from sb3_multisoc.run.callbacks import GumbelTemperatureCallback, TorchThreadsCallback, gumbel_temperature
 from sb3_multisoc.vec_env import make_vec_env
 
 

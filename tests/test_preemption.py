@@ -21,7 +21,7 @@ import torch as th
 import yaml
 from sb3_contrib import RecurrentPPO
 
-from sb3_multisoc.training import train
+from sb3_multisoc.run.training import train
 
 ENTRY = {
     "preempt-test": {
@@ -124,10 +124,10 @@ def test_a_second_signal_stops_at_once_and_the_last_state_stays_loadable(tmp_pat
 
 
 def test_time_limit_counts_from_the_start_of_the_process() -> None:
-    from sb3_multisoc.training import _process_age
+    from sb3_multisoc.run.training import _process_age
 
     age = _process_age()
     assert 0.0 < age < 24 * 3600
-    script = "import time; time.sleep(1.5); from sb3_multisoc.training import _process_age; print(_process_age())"
+    script = "import time; time.sleep(1.5); from sb3_multisoc.run.training import _process_age; print(_process_age())"
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
     assert float(out) >= 1.5  # the second and a half before the import counts

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 import sb3_multisoc
-from sb3_multisoc.attngraph import AttnGraphPolicy
-from sb3_multisoc.controllers import GoalSeekingController, ModelController
 from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.evaluation.controllers import GoalSeekingController, ModelController
 from sb3_multisoc.policies import MultiSocPolicy
+from sb3_multisoc.policies.attngraph import AttnGraphPolicy
 
 PRETRAINED = Path(sb3_multisoc.__file__).parent / "pretrained"
 SHIPPED = {
@@ -73,7 +73,7 @@ def test_package_data_ships_every_model_file() -> None:
 
 
 def test_shipped_models_resolve_by_name() -> None:
-    from sb3_multisoc.controllers import make_controller_factory, shipped_models
+    from sb3_multisoc.evaluation.controllers import make_controller_factory, shipped_models
 
     shipped = shipped_models()
     assert {"attngraph_r3h5", "multisoc_r1h20", "multisoc_r1h20_base", "multisoc_r5h20", "multisoc_r3h0",
@@ -92,7 +92,7 @@ def test_density_models_differ_only_in_n_head() -> None:
     same but for it."""
     import yaml
 
-    from sb3_multisoc.controllers import load_model
+    from sb3_multisoc.evaluation.controllers import load_model
 
     configs, kwargs = {}, {}
     for n_head in (2, 4, 8):
@@ -134,7 +134,7 @@ def test_multisoc_r1h20_beats_orca_full_at_r1h20() -> None:
     """The shipped R1H20 model against the built-in ORCA robot on the same 100 episodes, which no checkpoint
     selection saw (its card has the 1000-episode figures: success 97.2% / 85.1%, collisions 2.5% / 13.8%,
     intrusion 2.8% / 29.8%)."""
-    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
 
     ours = evaluate(make_controller_factory("multisoc_r1h20"), "R1H20", n_episodes=100, seed=5000).metrics
     orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R1H20", n_episodes=100, seed=5000).metrics
@@ -148,7 +148,7 @@ def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
     """The shipped R5H20 model against the built-in ORCA robot on the same 40 episodes (200 robot-episodes), which
     no checkpoint selection saw (its card has the 1000-episode figures: success 96.2% / 83.5%, collisions 3.4% /
     15.5%, intrusion 2.8% / 32.9%)."""
-    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
 
     ours = evaluate(make_controller_factory("multisoc_r5h20"), "R5H20", n_episodes=40, seed=5000).metrics
     orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R5H20", n_episodes=40, seed=5000).metrics
@@ -162,7 +162,7 @@ def test_multisoc_r1h20_needs_other_robots_as_humans() -> None:
     """Trained with a single robot, multisoc_r1h20 has seen the robot label only on its own node: among other
     robots it collides, unless they are labelled as humans (docs/RESULTS.md, Table I: 65.1% against 93.8% success
     at R5H20 on 1000 episodes). Here on the same 30 R5H20 episodes (150 robot-episodes)."""
-    from sb3_multisoc.controllers import make_controller_factory
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
 
     plain = evaluate(make_controller_factory("multisoc_r1h20"), "R5H20", n_episodes=30, seed=5000).metrics
     relabelled = evaluate(make_controller_factory("multisoc_r1h20", robots_as_humans=True), "R5H20", n_episodes=30,
@@ -176,7 +176,7 @@ def test_multisoc_r3h17_beats_orca_full_at_r3h17() -> None:
     """The shipped R3H17 model against the built-in ORCA robot on the same 40 episodes (120 robot-episodes), which
     no checkpoint selection saw (its card has the 1000-episode figures: success 93.8% / 89.7%, collisions 6.0% /
     9.9%, intrusion 4.4% / 28.0%)."""
-    from sb3_multisoc.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
 
     ours = evaluate(make_controller_factory("multisoc_r3h17"), "R3H17", n_episodes=40, seed=5000).metrics
     orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R3H17", n_episodes=40, seed=5000).metrics
@@ -188,7 +188,7 @@ def test_multisoc_r3h17_beats_orca_full_at_r3h17() -> None:
 def test_robot_only_models_navigate_among_robots(name: str) -> None:
     """The shipped robots-only models on 50 R3H0 episodes that no checkpoint selection saw (their cards have the
     1000-episode figures: multisoc_r3h0 98.0%, multisoc_r10h0 98.7% success at R3H0)."""
-    from sb3_multisoc.controllers import make_controller_factory
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
 
     controller = make_controller_factory(name)()
     assert controller.normalizer is not None and isinstance(controller.model.policy, MultiSocPolicy)

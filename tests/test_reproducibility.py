@@ -19,7 +19,7 @@ TINY = ["--env", "R2H0-tiny", "--seed", "0", "--verbose", "0", "-n", "256"]
 
 
 def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", *args], cwd=cwd, capture_output=True,
+    result = subprocess.run([sys.executable, "-m", "sb3_multisoc", *args], cwd=cwd, capture_output=True,
                             text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     return result

@@ -20,7 +20,7 @@ import yaml
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_multisoc.resume import (
+from sb3_multisoc.run.resume import (
     RESUME_DIR,
     STATE_VERSION,
     StopCallback,
@@ -29,7 +29,7 @@ from sb3_multisoc.resume import (
     read_resume_state,
     resume_dir,
 )
-from sb3_multisoc.training import AppendingCSVOutputFormat, merge_env_kwargs, train
+from sb3_multisoc.run.training import AppendingCSVOutputFormat, merge_env_kwargs, train
 
 # 2 robots among 3 humans, 4 copies x 16 steps = 128 agent-steps a rollout; every part of the state that a
 # rollout starts from is in play: VecNormalize (obs and reward), staggered clocks, a training-only reward,
@@ -188,7 +188,7 @@ def test_committed_training_states_are_data(folder: Path) -> None:
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "train", *args], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "sb3_multisoc", "train", *args], cwd=cwd, capture_output=True,
                           text=True, timeout=300)
 
 

@@ -7,7 +7,7 @@ import torch as th
 from torch import nn
 
 from sb3_multisoc import rnn as rnn_module
-from sb3_multisoc.rnn import gru_sequence, gru_sequence_applies
+from sb3_multisoc.policies.rnn import gru_sequence, gru_sequence_applies
 
 
 @pytest.mark.parametrize("dtype,tol", [(th.float64, 1e-12), (th.float32, 2e-5)])
@@ -72,7 +72,7 @@ def test_policy_updates_use_it_and_rollouts_do_not(monkeypatch: pytest.MonkeyPat
         calls.append((x.shape[0], th.is_grad_enabled()))
         return original(gru, x, h0)
 
-    monkeypatch.setattr("sb3_multisoc.policies.gru_sequence", spy)
+    monkeypatch.setattr("sb3_multisoc.policies.multisoc.gru_sequence", spy)
     env = make_vec_env("R2H0", n_copies=1, seed=0)
     model = RecurrentPPO("MultiSocPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0,
                          policy_kwargs={"architecture": "compact"})

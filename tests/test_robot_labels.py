@@ -12,9 +12,9 @@ import yaml
 
 from multicrowdnav import MultiCrowdNavEnv
 from multicrowdnav.observation import ObservationLayout
-from sb3_multisoc.controllers import ModelController, make_controller_factory, robots_as_humans
 from sb3_multisoc.evaluation import evaluate
-from sb3_multisoc.reporting import run_grid
+from sb3_multisoc.evaluation.controllers import ModelController, make_controller_factory, robots_as_humans
+from sb3_multisoc.evaluation.reporting import run_grid
 
 DEMO = Path(__file__).parents[1] / "sb3_multisoc" / "pretrained" / "demo.zip"
 
@@ -91,7 +91,7 @@ def test_grid_entries_take_the_option(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_cli_flag_writes_its_own_files(tmp_path: Path) -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", str(DEMO), "--robots", "2", "--humans", "3",
+        [sys.executable, "-m", "sb3_multisoc", "evaluate", str(DEMO), "--robots", "2", "--humans", "3",
          "--episodes", "2", "--robots-as-humans", "--out-dir", str(tmp_path)],
         capture_output=True, text=True, cwd=tmp_path, check=True)
     assert "Success" in result.stdout

@@ -126,7 +126,7 @@ def test_the_free_floor_is_one_piece_with_enough_room(seed: int) -> None:
 
 
 def test_the_layout_is_a_function_of_the_config() -> None:
-    from sb3_multisoc.classical import scene_obstacles
+    from sb3_multisoc.baselines.classical import scene_obstacles
 
     first = _scenario(layout_seed=5)
     again = _scenario(layout_seed=5)

@@ -327,9 +327,9 @@ def test_multicrowdnav_simulate_takes_a_scenario(capsys) -> None:
 
 
 def test_sb3_multisoc_evaluate_takes_a_scenario(capsys, tmp_path) -> None:
-    from sb3_multisoc.cli import build_parser, main
-    from sb3_multisoc.controllers import GoalSeekingController
     from sb3_multisoc.evaluation import evaluate
+    from sb3_multisoc.evaluation.controllers import GoalSeekingController
+    from sb3_multisoc.run.cli import build_parser, main
 
     assert main(["evaluate", "goal", "--robots", "2", "--humans", "2", "--scenario", "corridor", "--episodes", "2",
                  "--max-steps", "10", "--out-dir", str(tmp_path), "--format", "json"]) == 0
@@ -366,7 +366,7 @@ def test_env_kwargs_from_yaml_pick_the_scenario() -> None:
 def test_sb3_multisoc_train_takes_a_scenario(tmp_path, monkeypatch) -> None:
     import yaml
 
-    from sb3_multisoc.cli import main
+    from sb3_multisoc.run.cli import main
 
     monkeypatch.chdir(tmp_path)
     assert main(["train", "--env", "R2H0-tiny", "--scenario", "corridor", "-n", "128", "--seed", "0", "--verbose",

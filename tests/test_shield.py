@@ -1,5 +1,5 @@
-"""The ORCA safety shield (sb3_multisoc.shield): one-step safety in constructed scenes, identity at share 0 and with
-nothing near, fewer collisions in episodes, and its wiring (factory, command line, grid entries)."""
+"""The ORCA safety shield (sb3_multisoc.evaluation.shield): one-step safety in constructed scenes, identity at
+share 0 and with nothing near, fewer collisions in episodes, and its wiring (factory, command line, grid entries)."""
 
 from __future__ import annotations
 
@@ -17,17 +17,17 @@ import pytest
 import yaml
 
 from multicrowdnav import MultiCrowdNavEnv
-from sb3_multisoc.classical import ORCARobotController
-from sb3_multisoc.cli import main
-from sb3_multisoc.controllers import (
+from sb3_multisoc.baselines.classical import ORCARobotController
+from sb3_multisoc.evaluation import evaluate, start_episode
+from sb3_multisoc.evaluation.controllers import (
     GoalSeekingController,
     ModelController,
     make_controller_factory,
     shipped_models,
 )
-from sb3_multisoc.evaluation import evaluate, start_episode
-from sb3_multisoc.reporting import run_grid
-from sb3_multisoc.shield import TIME_HORIZON, ShieldedController, shielded
+from sb3_multisoc.evaluation.reporting import run_grid
+from sb3_multisoc.evaluation.shield import TIME_HORIZON, ShieldedController, shielded
+from sb3_multisoc.run.cli import main
 
 #: a shipped model, as an inner controller of the shield (its actions are not the ORCA robot's preferred velocity)
 MODEL = shipped_models().get("multisoc_r5h20")
@@ -334,7 +334,7 @@ def test_the_factory_shields_a_shipped_model_and_pickles() -> None:
 
 def test_cli_evaluate_with_the_shield(tmp_path: Path) -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", "goal", "--shield", "orca", "--robots", "2",
+        [sys.executable, "-m", "sb3_multisoc", "evaluate", "goal", "--shield", "orca", "--robots", "2",
          "--humans", "4", "--episodes", "2", "--out-dir", str(tmp_path), "--format", "json"],
         cwd=tmp_path, capture_output=True, text=True, check=True, timeout=600,
     )

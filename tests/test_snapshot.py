@@ -1,4 +1,4 @@
-"""Object graphs as data (sb3_multisoc.snapshot): what goes in comes out, shared objects stay shared, and nothing
+"""Object graphs as data (sb3_multisoc.run.snapshot): what goes in comes out, shared objects stay shared, and nothing
 outside the allowed modules is written or rebuilt."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import torch as th
 
 from multicrowdnav.config import MultiCrowdNavConfig
 from sb3_multisoc import snapshot
-from sb3_multisoc.snapshot import from_data, read_snapshot, to_data, write_snapshot
+from sb3_multisoc.run.snapshot import from_data, read_snapshot, to_data, write_snapshot
 
 
 def roundtrip(obj: object) -> object:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from sb3_multisoc.tracking import check_track
+from sb3_multisoc.run.tracking import check_track
 
 from .conftest import require_dev
 
@@ -18,7 +18,7 @@ def _train(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     # W&B's own settings and caches go to a HOME of the test, not the user's
     env = {**os.environ, "WANDB_MODE": "offline", "HOME": str(cwd.parent / "home"), "WANDB_SILENT": "true"}
     env.pop("WANDB_DIR", None)
-    return subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "train", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "sb3_multisoc", "train", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=300)
 
 

@@ -21,7 +21,7 @@ optuna = require_dev("optuna")
 
 from optuna.trial import TrialState  # noqa: E402
 
-from sb3_multisoc.tune import (  # noqa: E402
+from sb3_multisoc.run.tune import (  # noqa: E402
     apply_params,
     default_search_file,
     load_search_space,
@@ -29,7 +29,7 @@ from sb3_multisoc.tune import (  # noqa: E402
     parse_search_space,
     tune,
 )
-from sb3_multisoc.zoo import load_hyperparams  # noqa: E402
+from sb3_multisoc.run.zoo import load_hyperparams  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 # batch_size stays the entry's 128 (half a rollout of 4 copies x 2 robots x 32 steps); "1e-4" without a dot is
@@ -63,7 +63,7 @@ def space(tmp_path: Path) -> Path:
 
 
 def tune_command(space: Path, storage: str, study: str, log_folder: Path, *args: str) -> list[str]:
-    return [sys.executable, "-m", "sb3_multisoc.cli", "tune", "--env", "R2H0-tiny", "--search-space", str(space),
+    return [sys.executable, "-m", "sb3_multisoc", "tune", "--env", "R2H0-tiny", "--search-space", str(space),
             "--storage", storage, "--study-name", study, "-f", str(log_folder), "--sampler", "random",
             "--device", "cpu", "--num-threads", "1", *args]
 
@@ -326,7 +326,7 @@ def test_a_shared_study_must_keep_its_settings(tmp_path: Path, space: Path) -> N
 def test_cli_reports_bad_input(tmp_path: Path, space: Path) -> None:
     bad = tmp_path / "bad.yml"
     bad.write_text("R2H0-tiny:\n  learning_rate: {type: float, low: 1.0e-3, high: 1.0e-5}\n")
-    result = subprocess.run([sys.executable, "-m", "sb3_multisoc.cli", "tune", "--env", "R2H0-tiny",
+    result = subprocess.run([sys.executable, "-m", "sb3_multisoc", "tune", "--env", "R2H0-tiny",
                              "--search-space", str(bad), "-n", "256"], env=run_env(), cwd=tmp_path,
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 2

@@ -386,8 +386,8 @@ def test_recurrent_ppo_learns_on_unicycle_robots_and_its_actions_go_straight_thr
     from sb3_contrib import RecurrentPPO
 
     import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
-    from sb3_multisoc.controllers import ModelController
     from sb3_multisoc.evaluation import evaluate
+    from sb3_multisoc.evaluation.controllers import ModelController
     from sb3_multisoc.vec_env import make_vec_env
 
     kwargs = {"robot_area": 3.0, "robot_min_travel": 1.0, "max_steps": 12, "robot": UNICYCLE}
@@ -415,8 +415,8 @@ def test_recurrent_ppo_learns_on_unicycle_robots_and_its_actions_go_straight_thr
 # --------------------------------------------------------------------------------------------- controllers
 @pytest.mark.parametrize("name", ["goal", "orca", "orca-full", "sf"])
 def test_classical_controllers_reach_their_goals_in_an_empty_scene(name: str) -> None:
-    from sb3_multisoc.controllers import make_controller_factory
     from sb3_multisoc.evaluation import evaluate
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
 
     result = evaluate(make_controller_factory(name), "R1H0", n_episodes=4, seed=0, robot=UNICYCLE)
     assert result.metrics["success_rate"] == 1.0
@@ -424,8 +424,8 @@ def test_classical_controllers_reach_their_goals_in_an_empty_scene(name: str) ->
 
 
 def test_controllers_turn_holonomic_velocities_into_unicycle_commands() -> None:
-    from sb3_multisoc.controllers import GoalSeekingController
     from sb3_multisoc.evaluation import start_episode
+    from sb3_multisoc.evaluation.controllers import GoalSeekingController
 
     env = MultiCrowdNavEnv("R1H0", robot={**UNICYCLE, "max_rotation": 0.2})
     obs, _ = env.reset(seed=0)
@@ -447,11 +447,11 @@ def test_cli_evaluates_a_classical_controller_on_unicycle_robots(tmp_path: Path)
     same evaluation of unicycle robots in this process, not those of holonomic ones."""
     import json
 
-    from sb3_multisoc.controllers import make_controller_factory
     from sb3_multisoc.evaluation import evaluate
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
 
     out = subprocess.run(
-        [sys.executable, "-m", "sb3_multisoc.cli", "evaluate", "orca", "--robots", "2", "--humans", "3",
+        [sys.executable, "-m", "sb3_multisoc", "evaluate", "orca", "--robots", "2", "--humans", "3",
          "--episodes", "2", "--out-dir", str(tmp_path), "--format", "json", "--env-kwargs",
          "robot.kinematics:unicycle", "robot.max_rotation:0.5"],
         cwd=tmp_path, capture_output=True, text=True, check=True, timeout=600,

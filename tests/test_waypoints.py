@@ -178,8 +178,8 @@ def test_observed_goal_is_the_waypoint_and_reward_counts_path_progress() -> None
 
 
 def test_orca_full_with_waypoints_goes_through_the_door() -> None:
-    from sb3_multisoc.controllers import make_controller_factory
     from sb3_multisoc.evaluation import evaluate
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
 
     factory = make_controller_factory("orca-full")
     plain = evaluate(factory, "R3H0", n_episodes=6, seed=1000, scenario="doorway")

@@ -27,7 +27,7 @@ default: &paper
   env_kwargs:
     mode: respawn
   callback:
-    - sb3_multisoc.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
 
 R1H20:
   <<: *paper

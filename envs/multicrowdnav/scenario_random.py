@@ -4,8 +4,8 @@ As in CrowdNav_HEIGHT's random scenes (8-12 static obstacles among 5-9 humans, b
 room of inner side ``geometry.arena_size`` inside four walls, with ``geometry.n_obstacles`` boxes, round pillars and
 wall segments in it. The layout is drawn from ``np.random.default_rng(geometry.layout_seed)`` when the scenario is
 built, so it is a function of the config only: the engine, the classical robots' map
-(``sb3_multisoc.classical.scene_obstacles``, which builds the scenario from the config) and the renderer see the same
-map. A scene distribution draws a new ``layout_seed`` per episode.
+(``sb3_multisoc.baselines.classical.scene_obstacles``, which builds the scenario from the config) and the
+renderer see the same map. A scene distribution draws a new ``layout_seed`` per episode.
 
 Every layout keeps the room usable: an obstacle that overlaps another, cuts the free floor (the points that keep
 a robot's ``radius + spawn_margin`` from every obstacle) into pieces, or leaves less than

@@ -5,11 +5,11 @@ controller, one of your own). Every step, for every live robot:
 
 1. the inner controller acts;
 2. its action becomes the velocity the robot would drive (below), the **preferred velocity** of one ORCA step
-   of that robot (:meth:`ORCARobotController.velocity <sb3_multisoc.classical.ORCARobotController.velocity>`
+   of that robot (:meth:`ORCARobotController.velocity <sb3_multisoc.baselines.classical.ORCARobotController.velocity>`
    with ``preferred=``), planned against what the robot perceives, exactly as the built-in ``orca`` robot
    plans: the filled nodes of its own observation, the other entities' velocities estimated from their first
-   predictions (:func:`~sb3_multisoc.classical.observed_scene`), and the walls of the scene's static map
-   (:func:`~sb3_multisoc.classical.scene_obstacles`, learnt from ``configure(config)``);
+   predictions (:func:`~sb3_multisoc.baselines.classical.observed_scene`), and the walls of the scene's static map
+   (:func:`~sb3_multisoc.baselines.classical.scene_obstacles`, learnt from ``configure(config)``);
 3. the robot executes the shielded velocity. Where ORCA leaves the preferred velocity as it is (nothing near
    enough to matter), the inner action goes to the env unchanged, bit for bit.
 
@@ -29,7 +29,7 @@ The velocity an action drives (the preferred velocity):
   one step, so for it the shield is a best effort: the step it takes is the one ORCA chose only when the robot
   already faces the shielded direction.
 
-The ORCA step is the built-in ``orca`` robot's (:class:`~sb3_multisoc.classical.ORCARobotController`, its
+The ORCA step is the built-in ``orca`` robot's (:class:`~sb3_multisoc.baselines.classical.ORCARobotController`, its
 defaults) but for a shorter time horizon, :data:`TIME_HORIZON` (1 s instead of 5 s): a shield should step in for
 the conflicts of the next few steps only, and leave the inner controller its own way round the others. On
 validation episodes (seed 1,000,000, 50 episodes) the shipped ``multisoc_r3h17`` among ORCA+FoV humans
@@ -43,7 +43,7 @@ step, holonomic robots and the observed obstacle points instead of the map, as t
 
 Use it from Python::
 
-    from sb3_multisoc.controllers import make_controller_factory
+    from sb3_multisoc.evaluation.controllers import make_controller_factory
     factory = make_controller_factory("multisoc_r5h20", shield="orca")    # picklable, for evaluate(...)
     shielded = ShieldedController(GoalSeekingController(), responsibility=0.5)
 
@@ -64,7 +64,7 @@ from multicrowdnav.controllers import robot_action
 from multicrowdnav.kinematics import clip_unicycle, unicycle_motion
 from multicrowdnav.observation import ObservationLayout
 
-from .classical import ORCARobotController, split_rows
+from ..baselines.classical import ORCARobotController, split_rows
 
 __all__ = ["SHIELDS", "TIME_HORIZON", "ShieldedController", "check_shield", "shielded"]
 
@@ -96,7 +96,7 @@ def check_responsibility(value: Any, name: str = "responsibility") -> float:
 
 
 def check_shield(shield: Any, responsibility: Any = 1.0) -> tuple[str | None, float]:
-    """Validate the shield options of :func:`~sb3_multisoc.controllers.make_controller_factory` (and of the
+    """Validate the shield options of :func:`~sb3_multisoc.evaluation.controllers.make_controller_factory` (and of the
     command line and grid entries).
 
     :param shield: None (no shield) or one of :data:`SHIELDS`
@@ -120,7 +120,7 @@ class ShieldedController:
     :param responsibility: the share of the avoidance of each neighbour the shield takes, in [0, 1]; 0 returns the
         inner actions unchanged
     :param time_horizon: the ORCA time horizon for the other entities [s] (:data:`TIME_HORIZON`)
-    :param orca_options: other parameters of the shield's :class:`~sb3_multisoc.classical.ORCARobotController`
+    :param orca_options: other parameters of the shield's :class:`~sb3_multisoc.baselines.classical.ORCARobotController`
         (``safety_space``, ``other_radius``, ``max_neighbors``, ``time_horizon_obst``, ...; its defaults otherwise)
     """
 
@@ -219,7 +219,7 @@ class ShieldedController:
 def shielded(make_inner: Callable[[], Any], shield: str = "orca", responsibility: float = 1.0,
              **orca_options: Any) -> ShieldedController:
     """A fresh shielded controller around a fresh inner controller: wrap it in :func:`functools.partial` for a
-    picklable factory (as :func:`~sb3_multisoc.controllers.make_controller_factory` does).
+    picklable factory (as :func:`~sb3_multisoc.evaluation.controllers.make_controller_factory` does).
 
     :param make_inner: factory of the inner controller
     :param shield: one of :data:`SHIELDS`

@@ -13,7 +13,8 @@
 MODEL is a ``.zip`` saved by training or the name of a built-in controller (``goal``, ``orca``, ``sf``).
 ``--scenario`` picks the scene (``corridor``, ``doorway``, ``intersection``, ``square_crossing``...; see
 docs/scenarios.md), as ``--env-kwargs scenario:NAME`` or ``env_kwargs: {scenario: NAME}`` in YAML do.
-``--shield orca`` passes every action of MODEL through one ORCA step of its robot (:mod:`sb3_multisoc.shield`).
+``--shield orca`` passes every action of MODEL through one ORCA step of its robot
+(:mod:`sb3_multisoc.evaluation.shield`).
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ from typing import Any
 
 from multicrowdnav import HUMAN_POLICIES, SCENARIOS
 
-from .shield import SHIELDS
-from .tables import TABLE_COLUMNS, format_row, table_header
+from ..evaluation.shield import SHIELDS
+from ..evaluation.tables import TABLE_COLUMNS, format_row, table_header
 
 FORMATS = ("table", "json", "csv")
 
@@ -107,7 +108,7 @@ def resolve_model(model: str, load_best: bool = False, load_checkpoint: int | No
 
 def _controller_factory(args: argparse.Namespace) -> Any:
     """The controller factory of ``evaluate`` and ``render``: MODEL with its labelling and its shield."""
-    from .controllers import make_controller_factory
+    from ..evaluation.controllers import make_controller_factory
 
     args.model = resolve_model(args.model, args.load_best, args.load_checkpoint)
     if args.shield is None and args.shield_responsibility is not None:
@@ -157,7 +158,7 @@ def _env_id(args: argparse.Namespace) -> str:
 def _check_n_head(model: str, n_head: int | None) -> None:
     if n_head is None or not model.endswith(".zip"):
         return
-    from .controllers import load_model
+    from ..evaluation.controllers import load_model
 
     policy = load_model(model).policy
     trained = getattr(policy, "sizes", {}).get("n_head")
@@ -173,7 +174,7 @@ def results_dir(model: str, out_dir: str | None) -> Path:
         return Path(out_dir)
     if model.endswith(".zip"):
         parent = Path(model).resolve().parent
-        package = Path(__file__).resolve().parent
+        package = Path(__file__).resolve().parents[1]  # sb3_multisoc/
         installed = {"site-packages", "dist-packages"} & set(parent.parts)
         if not installed and parent != package and package not in parent.parents:
             return parent
@@ -186,7 +187,7 @@ def _progress(args: argparse.Namespace) -> bool:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .evaluation import evaluate
+    from ..evaluation.protocol import evaluate
 
     factory = _controller_factory(args)
     _check_n_head(args.model, args.n_head)
@@ -201,7 +202,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{_human_policy(args).replace('+', '-')}"
             f"_seed{args.seed}")
     if not args.no_save:
-        from .files import atomic_write, atomic_write_text
+        from ..files import atomic_write, atomic_write_text
 
         atomic_write_text(out_dir / f"{stem}.json", result.to_json() + "\n")
         rows = result.outcome_rows()
@@ -233,7 +234,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from multicrowdnav import MultiCrowdNavEnv
     from multicrowdnav.rendering import write_video
 
-    from .evaluation import start_episode
+    from ..evaluation.protocol import start_episode
 
     folder = Path(args.out).parent
     if not folder.is_dir():  # before the episode is simulated, not after
@@ -362,7 +363,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .reporting import plot_run
+    from ..evaluation.reporting import plot_run
 
     path = plot_run(Path(args.run), Path(args.out) if args.out else None)
     print(f"wrote {path}")
@@ -370,7 +371,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_grid(args: argparse.Namespace) -> int:
-    from .reporting import GridFailed, run_grid
+    from ..evaluation.reporting import GridFailed, run_grid
 
     try:
         table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers,
@@ -384,7 +385,7 @@ def cmd_grid(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .reporting import demo
+    from ..evaluation.reporting import demo
 
     demo(out=Path(args.out), seed=args.seed, episodes=args.episodes, progress=_progress(args))
     return 0
@@ -400,7 +401,7 @@ def _version() -> str:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    from .controllers import PRETRAINED_DIR, shipped_models
+    from ..evaluation.controllers import PRETRAINED_DIR, shipped_models
     from .integrity import verify_folder
 
     if args.target is None:

@@ -310,7 +310,7 @@ class CrowdCoordinator(nn.Module):
         """The ego row's output from the ego's and its candidate neighbours' features only.
 
         With one query and at most ``n_heads`` keys per sample, the attention is one fused kernel
-        (:func:`~sb3_multisoc.kernels.neighbour_attention`), not tiny batched matrix products.
+        (:func:`~sb3_multisoc.policies.kernels.neighbour_attention`), not tiny batched matrix products.
 
         :param features: (B, 1 + K, in_size) features of the ego then of K candidate neighbours
         :param weights: (B, K) straight-through edge weights of the candidates (0: not a neighbour)

@@ -1,6 +1,6 @@
 """Hyperparameter search with Optuna: ``sb3-multisoc tune`` (docs/tuning.md).
 
-Every trial is one :func:`~sb3_multisoc.training.train` run into ``<log-folder>/tune/<study>/trial_<n>/``, with
+Every trial is one :func:`~sb3_multisoc.run.training.train` run into ``<log-folder>/tune/<study>/trial_<n>/``, with
 the trial's sampled hyperparameters as overrides of a zoo entry. The objective is the success rate of the
 run's last periodic evaluation (the paper's protocol, ``evaluations.csv``); every evaluation is reported to
 Optuna as an intermediate value, and the pruner may stop the run after it (:class:`TrialEvalCallback`).
@@ -39,8 +39,8 @@ from typing import Any
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .controllers import resolve_device
-from .files import atomic_write, atomic_write_text
+from ..evaluation.controllers import resolve_device
+from ..files import atomic_write, atomic_write_text
 from .training import _sigterm_interrupts, train
 from .zoo import CONFIG_DIR, load_hyperparams, validate_keys
 
@@ -289,10 +289,10 @@ _LIVE_LOCK = threading.Lock()
 
 class TrialEvalCallback(BaseCallback):
     """Reports each new row of the run's ``evaluations.csv`` (written by
-    :class:`~sb3_multisoc.training.PaperEvalCallback`) to the Optuna trial and stops training when the pruner
+    :class:`~sb3_multisoc.run.training.PaperEvalCallback`) to the Optuna trial and stops training when the pruner
     says so. Evaluation ``k`` (counted from 0) is reported as step ``k``.
 
-    ``tune`` adds it to the entry's callbacks as ``{"sb3_multisoc.tune.TrialEvalCallback": {study_name,
+    ``tune`` adds it to the entry's callbacks as ``{"sb3_multisoc.run.tune.TrialEvalCallback": {study_name,
     trial_number}}``; outside a running ``tune`` trial it does nothing.
 
     :param study_name: the study of the trial

@@ -212,7 +212,7 @@ def attention_pool(nodes: th.Tensor, queries: th.Tensor, visible: th.Tensor) -> 
 
     ``pooled[h, r, b] = sum_j alpha_j nodes[b, j]`` with ``alpha = softmax_j(queries[h, r, b] . nodes[b, j])``
     over the nodes that row ``r`` of sample ``b`` sees. A row that sees nothing gets zeros and costs nothing
-    (:meth:`~sb3_multisoc.layers.EdgeSelector.forward_ego` blanks the rows whose output is not used).
+    (:meth:`~sb3_multisoc.policies.layers.EdgeSelector.forward_ego` blanks the rows whose output is not used).
     Differentiable in ``nodes`` and ``queries``.
 
     :param nodes: (B, N, C) node embeddings

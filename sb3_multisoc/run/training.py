@@ -38,16 +38,16 @@ from stable_baselines3.common.logger import CSVOutputFormat, Logger, configure
 
 from multicrowdnav import make_config
 
-from .buffers import BatchedSequencesCallback
+from ..evaluation.controllers import ModelController, check_model_file, normalization_path, resolve_device
+from ..evaluation.protocol import METRIC_NAMES, evaluate
+from ..files import atomic_write, atomic_write_text
+from ..policies.buffers import BatchedSequencesCallback
+from ..policies.multisoc import RecurrentGraphPolicy
+from ..policies.parallel import ParallelUpdateCallback
+from ..vec_env import make_vec_env, make_vec_normalize
 from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
-from .controllers import ModelController, check_model_file, normalization_path, resolve_device
-from .evaluation import METRIC_NAMES, evaluate
-from .files import atomic_write, atomic_write_text
-from .parallel import ParallelUpdateCallback
-from .policies import RecurrentGraphPolicy
 from .resume import RESUME_DIR, StopCallback, check_resumable, load_resume_state, parse_duration, resume_dir
 from .tracking import WandbOutputFormat, check_track, start_run
-from .vec_env import make_vec_env, make_vec_normalize
 from .zoo import algo_class, build_callbacks, deep_merge, load_hyperparams, model_kwargs, validate_keys
 
 VERSION_PACKAGES = (
@@ -164,7 +164,7 @@ class PaperEvalCallback(BaseCallback):
     :param n_episodes: episodes per evaluation
     :param seed: seed of the evaluation episodes
     :param run_dir: where ``evaluations.csv`` and ``best_model.zip`` go
-    :param stop: the run's :class:`~sb3_multisoc.resume.StopCallback`, if any: no evaluation once it stopped
+    :param stop: the run's :class:`~sb3_multisoc.run.resume.StopCallback`, if any: no evaluation once it stopped
         (the resumed run makes it)
     """
 
@@ -316,22 +316,22 @@ def train(
     :param num_threads: torch intra-op threads (0: leave torch's default); with ``rollout_threads``, those of
         the PPO updates only (``benchmarks/train_throughput.py`` compares settings)
     :param rollout_threads: torch intra-op threads while collecting rollouts, ``num_threads`` (or torch's
-        default) during the PPO updates (:class:`~sb3_multisoc.callbacks.TorchThreadsCallback`); 0: one count
+        default) during the PPO updates (:class:`~sb3_multisoc.run.callbacks.TorchThreadsCallback`); 0: one count
         for both. Without update workers the compact preset trains fastest on 2 cores with
         ``num_threads=2, rollout_threads=1``
     :param update_workers: worker processes that evaluate a share of every PPO minibatch
-        (:class:`~sb3_multisoc.parallel.ParallelUpdateCallback`; graph policies only); 0: none. On 2 cores
+        (:class:`~sb3_multisoc.policies.parallel.ParallelUpdateCallback`; graph policies only); 0: none. On 2 cores
         ``update_workers=1, num_threads=1`` is the fastest setting for the compact preset
     :param time_limit: wall-clock limit of this process (seconds, or a duration such as ``"2h30m"``): before it,
         at a rollout boundary, the run saves its resumable state to ``<run>/resume/`` and returns
-        (:class:`~sb3_multisoc.resume.StopCallback`); ``-i <run>`` continues it
+        (:class:`~sb3_multisoc.run.resume.StopCallback`); ``-i <run>`` continues it
     :param stop_at: stop the same way at the first rollout boundary at or after this many agent-steps
     :param device: ``auto`` (``cuda`` when available), ``cpu``, ``cuda`` or ``cuda:N``. On a GPU the policy runs
         its PyTorch formulation (the numba kernels are CPU-only); update workers need the CPU. A resumed run
         is bit-exact on the CPU (CUDA's generators are not saved)
     :param verbose: verbosity
     :param track: log to Weights & Biases (rl-baselines3-zoo's ``--track``): ``{"project": ..., "entity": ...,
-        "tags": [...]}`` (each optional; :mod:`sb3_multisoc.tracking`), or None
+        "tags": [...]}`` (each optional; :mod:`sb3_multisoc.run.tracking`), or None
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
     for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads),
@@ -454,7 +454,7 @@ def train(
 
 
 def _resumable(venv: Any) -> bool:
-    """Whether the resumable state of ``venv`` can be saved (see :func:`~sb3_multisoc.resume.check_resumable`)."""
+    """Whether the resumable state of ``venv`` can be saved (see :func:`~sb3_multisoc.run.resume.check_resumable`)."""
     try:
         check_resumable(venv)
     except ValueError:
@@ -630,7 +630,7 @@ def _logger(run_dir: Path, formats: list[str], tensorboard_dir: Path | None = No
 
 
 def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``base`` with ``extra`` merged over it (:func:`~sb3_multisoc.zoo.deep_merge`: ``reward: {goal_reward: 10}``
+    """``base`` with ``extra`` merged over it (:func:`~sb3_multisoc.run.zoo.deep_merge`: ``reward: {goal_reward: 10}``
     keeps the other ``reward`` overrides of ``base``).
 
     :param base: env config overrides (``env_kwargs``)

@@ -15,13 +15,13 @@ import yaml
 
 from multicrowdnav import make_config
 
-from .distributed import Cell, CellOutcome, check_backend, connect_ray, import_ray, run_cells
-from .evaluation import evaluate, start_episode
-from .files import atomic_write, atomic_write_text
+from ..files import atomic_write, atomic_write_text
+from ..run.distributed import Cell, CellOutcome, check_backend, connect_ray, import_ray, run_cells
+from .protocol import evaluate, start_episode
 from .tables import TABLE_COLUMNS, format_row, table_header
 
 #: the shipped demo model (trained by ``benchmarks/train_demo_model.py``), if present
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -141,7 +141,7 @@ def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
 
 
 def _paper_rows(spec: Any, conditions: list[_Condition], trained_on: Mapping[str, str]) -> dict[str, dict[str, Any]]:
-    """The ``paper`` rows that a grid's ``paper_rows`` looks up in :mod:`sb3_multisoc.paper`.
+    """The ``paper`` rows that a grid's ``paper_rows`` looks up in :mod:`sb3_multisoc.evaluation.paper`.
 
     ``paper_rows`` maps a row label to the keys of the paper's row (``model``, ``table``, ``n_head``; the training
     setting is the label's ``trained_on`` entry unless given); each condition gets the rows the paper has for its
@@ -172,12 +172,12 @@ def _paper_rows(spec: Any, conditions: list[_Condition], trained_on: Mapping[str
 
 
 def _train_cell(args: dict[str, Any]) -> dict[str, Any]:
-    """A grid's train cell (run by :func:`~sb3_multisoc.distributed.run_cells`): train, and return the saved
+    """A grid's train cell (run by :func:`~sb3_multisoc.run.distributed.run_cells`): train, and return the saved
     model's path and the bytes of its files, so that evaluate cells on other machines can load it.
 
     :param args: ``{"train": keyword arguments of train()}``
     """
-    from .training import train
+    from ..run.training import train
 
     run_dir = train(**{"verbose": 0, **args["train"]})
     saved = sorted(run_dir.glob("R*H*.zip"))
@@ -228,7 +228,7 @@ ENV_ENTRY_KEYS = ("waypoints",)
 
 def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
     """A grid's ``models`` entry as (model, controller options): a model name or path, or a mapping with
-    ``model`` and the options of :func:`~sb3_multisoc.controllers.make_controller_factory`."""
+    ``model`` and the options of :func:`~sb3_multisoc.evaluation.controllers.make_controller_factory`."""
     if not isinstance(entry, Mapping):
         return str(entry), {}
     unknown = set(entry) - set(MODEL_ENTRY_KEYS)
@@ -304,20 +304,20 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
           R5H20: {robots: 5, humans: 20}
 
     ``train`` (optional) maps a model label to ``{env, n_timesteps, seed, ...}`` arguments of
-    :func:`~sb3_multisoc.training.train`; such a model is trained first when its path does not exist (``cpus``,
+    :func:`~sb3_multisoc.run.training.train`; such a model is trained first when its path does not exist (``cpus``,
     which is not passed on, sets the CPU cores its Ray task reserves; default the most that ``num_cpus``,
     ``num_threads`` and ``update_workers + 1`` use, at least 1).
     ``trained_on`` (optional) maps a model label to its training condition, shown in a "Trained on" column
     (as in the paper's Table I). ``paper`` (optional) maps a condition to ``{row label: metrics}`` rows
     quoted from a paper (rates and the intrusion ratio as fractions; missing metrics print as ``-``), shown
     after that condition's evaluated rows. ``paper_rows`` (optional) maps a row label to a lookup in the MultiSoc
-    paper's results (:func:`sb3_multisoc.paper.paper_metrics` keys ``model``, ``table``, ``n_head``, and
+    paper's results (:func:`sb3_multisoc.evaluation.paper.paper_metrics` keys ``model``, ``table``, ``n_head``, and
     ``trained_on``, by default the label's ``trained_on`` entry): every condition the paper has gets that row.
     ``title`` and ``description`` (markdown) go above the table in ``out``,
     followed by the command that produced it.
 
     Every training and every evaluation of one model on one condition is a *cell*
-    (:mod:`sb3_multisoc.distributed`). ``out`` is rewritten (atomically) each time a cell is done, with ``…``
+    (:mod:`sb3_multisoc.run.distributed`). ``out`` is rewritten (atomically) each time a cell is done, with ``…``
     for the cells still to come, so a stopped grid leaves a partial table. A failing cell is reported and
     retried once; a cell that fails twice shows as ``failed``, the other cells go on, and :class:`GridFailed`
     is raised at the end. The numbers do not depend on the backend, nor on ``n_workers``.
@@ -337,7 +337,7 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     check_backend(backend, address)
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers={n_workers!r} must be an integer >= 1")
-    from .files import read_yaml
+    from ..files import read_yaml
 
     spec = read_yaml(grid_file, "grid file") or {}
     if not isinstance(spec, Mapping):
@@ -490,7 +490,7 @@ def demo(out: Path = Path("demo_episode.gif"), seed: int = 1000, episodes: int =
         print(f"evaluating the shipped model {model_path.name} ({spec.get('description', 'MultiSoc')})")
         factory = lambda: ModelController.from_path(model_path)  # noqa: E731
     else:
-        from .training import train
+        from ..run.training import train
 
         print("no shipped model: training a small MultiSoc on R1H0 (30k agent-steps, under a minute)")
         run_dir = train(env="R1H0-quick", seed=0, verbose=0, log_folder="logs/demo")

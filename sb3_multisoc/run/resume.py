@@ -7,7 +7,7 @@ VecMonitor's unfinished episodes. :func:`save_resume_state` writes all of it to 
 a PPO update and the next rollout, and :func:`load_resume_state` puts it back, so that a run split in two
 ends with the same parameters as a run that was not interrupted (``tests/test_resume.py``).
 
-Besides SB3's ``model.zip``, the state is data (:mod:`sb3_multisoc.snapshot`): ``state.json`` (the format
+Besides SB3's ``model.zip``, the state is data (:mod:`sb3_multisoc.run.snapshot`): ``state.json`` (the format
 version, step counters, RNG states, the simulators' fields) and ``state.npz`` (their arrays: positions,
 velocities, goals, VecNormalize's statistics, the recurrent states, ...). Version 1 was a pickle
 (``state.pkl`` and ``vecnormalize.pkl``); :func:`migrate_resume_state` converts one, and loading one migrates it
@@ -36,8 +36,8 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
+from ..vec_env import MultiRobotVecEnv
 from .snapshot import read_snapshot, write_snapshot
-from .vec_env import MultiRobotVecEnv
 
 #: the folder of a run directory that holds its resumable state
 RESUME_DIR = "resume"

@@ -17,7 +17,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from .layers import MASKED_LOGIT, forward_in_size_buckets, mlp
-from .policies import RecurrentGraphPolicy, _check_observation_space
+from .multisoc import RecurrentGraphPolicy, _check_observation_space
 
 #: size presets; ``paper`` follows CrowdNav++'s AttnGraph (embeddings 64, attention 64, GRU 128, heads 256)
 ATTNGRAPH_ARCHITECTURES: dict[str, dict[str, int]] = {

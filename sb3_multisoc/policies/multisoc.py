@@ -79,7 +79,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
 
     Only the ego row of the graph is computed past the shared node attention (a one-layer GAT read at the
     ego node depends only on the ego's neighbourhood), and samples are processed in groups cut to the node
-    slots they fill (:func:`~sb3_multisoc.layers.forward_in_size_buckets`); both shortcuts are exact (see
+    slots they fill (:func:`~sb3_multisoc.policies.layers.forward_in_size_buckets`); both shortcuts are exact (see
     the tests).
 
     Obstacle nodes (the layout of a scene with obstacles) are nodes like the entities: their ``is_obstacle``
@@ -153,7 +153,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
 
         Equals ``forward_rows(observations, EGO_ROW, trim=False)[:, 0]`` in value and gradient (tested): past
         the node MLP and the selector's keys and values, only the ego and the nodes it selects are computed
-        (:meth:`~sb3_multisoc.layers.EdgeSelector.forward_ego`).
+        (:meth:`~sb3_multisoc.policies.layers.EdgeSelector.forward_ego`).
         """
         return self._sample_stage(*self._graph_stage(observations))
 
@@ -224,7 +224,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
 class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
     """Graph features extractor -> RNN shared by actor and critic -> Gaussian actor and value heads.
 
-    The base of :class:`MultiSocPolicy` and :class:`~sb3_multisoc.attngraph.AttnGraphPolicy`. Subclasses set
+    The base of :class:`MultiSocPolicy` and :class:`~sb3_multisoc.policies.attngraph.AttnGraphPolicy`. Subclasses set
     :attr:`extractor_class`, the size presets :attr:`architectures` (the keys passed to the extractor, plus
     ``rnn_hidden`` and ``head_width``), and may add extractor arguments in :meth:`_extra_extractor_kwargs`.
     The RNN is trained by both the actor and the critic losses (one optimizer, as in the paper).
@@ -292,7 +292,7 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         # the parent built the optimizer before the swap: rebuild it so the new RNN is trained
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
         #: worker processes that share the gradient-enabled evaluate_actions of PPO minibatches
-        #: (:class:`~sb3_multisoc.parallel.UpdateWorkers`, set by ParallelUpdateCallback during learn), or None
+        #: (:class:`~sb3_multisoc.policies.parallel.UpdateWorkers`, set by ParallelUpdateCallback during learn), or None
         self.update_workers: Any = None
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
@@ -462,7 +462,7 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         also be given as its own keyword (``node_size``, ``n_head``, ``gat_width``, ``rnn_hidden``, ...)
     :param rnn_type: ``"gru"`` (the paper) or ``"lstm"``
     :param gumbel_schedule: ``{"start", "base", "min"}`` temperatures followed by
-        :class:`~sb3_multisoc.callbacks.GumbelTemperatureCallback`; saved with the model
+        :class:`~sb3_multisoc.run.callbacks.GumbelTemperatureCallback`; saved with the model
     :param ego_position: the policy reads the robot's absolute position (the paper); False: only relative
         quantities (see :class:`MultiSocExtractor`)
     :param edge_sampling: how the Edge-Selector picks edges while training: ``"gumbel"`` (the paper: a hard

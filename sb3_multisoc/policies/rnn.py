@@ -118,7 +118,7 @@ class _GRUSequence(th.autograd.Function):
 
 def gru_sequence_applies(x: th.Tensor) -> bool:
     """Whether :func:`gru_sequence` runs on ``x``: CPU float32/float64 tensors, kernels enabled
-    (``SB3_MULTISOC_KERNELS``, see :func:`~sb3_multisoc.kernels.kernels_enabled`)."""
+    (``SB3_MULTISOC_KERNELS``, see :func:`~sb3_multisoc.policies.kernels.kernels_enabled`)."""
     return x.device.type == "cpu" and x.dtype in (th.float32, th.float64) and kernels_enabled()
 
 

@@ -28,7 +28,7 @@ nothing else of the other entities; in a scene with obstacles they also know its
   controller without the feature);
 * preferred velocity: straight to the goal (``ego[4:6]``) at ``v_pref`` (``ego[8]``), slowing down within
   the last step so as not to overshoot it (:func:`multicrowdnav.world.goal_velocity`); ``velocity(observation,
-  preferred=v)`` plans towards another one (the safety shield of :mod:`sb3_multisoc.shield` gives another
+  preferred=v)`` plans towards another one (the safety shield of :mod:`sb3_multisoc.evaluation.shield` gives another
   controller's velocity).
 
 They plan holonomic velocities. On unicycle robots (``robot.kinematics="unicycle"``, learnt from
@@ -259,7 +259,8 @@ class _ObservationController(ABC):
 
         :param observation: that robot's observation
         :param preferred: (2,) the robot's preferred velocity [m/s]; None: straight to the goal (the module
-            docstring). The safety shield (:mod:`sb3_multisoc.shield`) passes another controller's velocity here
+            docstring). The safety shield (:mod:`sb3_multisoc.evaluation.shield`) passes another controller's
+            velocity here
         :return: (2,) float32 velocity [m/s]
         """
         return self.plan_velocity(observation, preferred).astype(np.float32)

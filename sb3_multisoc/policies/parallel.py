@@ -269,7 +269,7 @@ class UpdateWorkers:
     """
 
     def __init__(self, policy: th.nn.Module, n_workers: int = 1) -> None:
-        from .policies import RecurrentGraphPolicy
+        from .multisoc import RecurrentGraphPolicy
 
         if not isinstance(policy, RecurrentGraphPolicy):
             raise ValueError(

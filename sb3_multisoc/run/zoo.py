@@ -38,10 +38,10 @@ ZOO_KEYS = {
 
 #: the directory of the YAML files shipped with the project: inside the installed package, or at the top of a
 #: source checkout (setup.cfg installs ``zoo_configs/`` as ``sb3_multisoc/zoo_configs/``)
+_PACKAGE = Path(__file__).resolve().parents[1]  # sb3_multisoc/
 CONFIG_DIR = next(
-    (path for path in (Path(__file__).resolve().parent / "zoo_configs",
-                       Path(__file__).resolve().parent.parent / "zoo_configs") if path.is_dir()),
-    Path(__file__).resolve().parent / "zoo_configs",
+    (path for path in (_PACKAGE / "zoo_configs", _PACKAGE.parent / "zoo_configs") if path.is_dir()),
+    _PACKAGE / "zoo_configs",
 )
 
 
@@ -51,7 +51,8 @@ def resolve(path: str) -> Any:
     :raises ValueError: if the module or attribute does not exist
     """
     if not isinstance(path, str) or "." not in path:
-        raise ValueError(f"{path!r} is not a dotted path such as 'sb3_multisoc.callbacks.GumbelTemperatureCallback'")
+        raise ValueError(f"{path!r} is not a dotted path such as "
+                         "'sb3_multisoc.run.callbacks.GumbelTemperatureCallback'")
     module_name, _, attribute = path.rpartition(".")
     try:
         module = importlib.import_module(module_name)
@@ -116,7 +117,7 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")
-    from .files import read_yaml
+    from ..files import read_yaml
 
     table = read_yaml(path, "config file") or {}
     if not isinstance(table, Mapping):
@@ -140,7 +141,7 @@ def list_entries(algo: str, config_file: str | Path | None = None) -> list[tuple
     path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")
-    from .files import read_yaml
+    from ..files import read_yaml
 
     table = read_yaml(path, "config file") or {}
     if not isinstance(table, Mapping):

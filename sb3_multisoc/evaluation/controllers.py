@@ -14,7 +14,7 @@ from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import goal_seeking_action
 from multicrowdnav.observation import ObservationLayout
 
-from .classical import ORCARobotController, SocialForceRobotController, split_rows
+from ..baselines.classical import ORCARobotController, SocialForceRobotController, split_rows
 from .shield import check_shield, shielded
 
 
@@ -353,7 +353,7 @@ def load_model(path: str | Path, device: str = "cpu") -> Any:
 
 #: the models shipped with the package, one folder each: ``pretrained/<name>/<name>.zip`` beside its
 #: ``vecnormalize.pkl`` and model card (``README.md``)
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 
 
 def shipped_models() -> dict[str, Path]:
@@ -373,8 +373,8 @@ def make_controller_factory(model: str | Path, device: str = "cpu", robots_as_hu
     (loaded onto ``device``; ``robots_as_humans``: see :class:`ModelController`, models only).
 
     ``shield="orca"`` wraps every controller it makes in the ORCA safety shield
-    (:class:`~sb3_multisoc.shield.ShieldedController`), which takes the share ``shield_responsibility`` (in [0, 1],
-    default 1: all) of the avoidance; ``shield=None`` (the default) makes the controller itself.
+    (:class:`~sb3_multisoc.evaluation.shield.ShieldedController`), which takes the share ``shield_responsibility``
+    (in [0, 1], default 1: all) of the avoidance; ``shield=None`` (the default) makes the controller itself.
     """
     shield, share = check_shield(shield, shield_responsibility)
     inner = _inner_factory(model, device, robots_as_humans)
@@ -396,7 +396,7 @@ def _inner_factory(model: str | Path, device: str, robots_as_humans: bool) -> Ca
     options = {"device": resolve_device(device), "robots_as_humans": robots_as_humans}
     shipped = shipped_models()
     if name in shipped:
-        from .integrity import check_shipped
+        from ..run.integrity import check_shipped
 
         check_shipped(shipped[name])  # loading runs code: a shipped model must match its card's digests
         return functools.partial(ModelController.from_path, str(shipped[name]), **options)

@@ -1,7 +1,7 @@
 """The MultiSoc paper's reported results (its Tables I and II): the one copy that the tools quote.
 
 Model cards (``scripts/ship_model.py``) and result grids (``paper_rows`` in a grid YAML, see
-:func:`sb3_multisoc.reporting.run_grid`) look rows up here with :func:`paper_metrics`, so each number of the
+:func:`sb3_multisoc.evaluation.reporting.run_grid`) look rows up here with :func:`paper_metrics`, so each number of the
 paper is written once. Rates and the intrusion ratio are fractions (the paper prints the intrusion ratio in %),
 travel time in s and length in m, over 1000 test episodes (400 for the density-factor block) with seed 1000.
 """

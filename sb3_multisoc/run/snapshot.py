@@ -1,7 +1,7 @@
 """Object graphs as plain data: a JSON tree plus named arrays, for the resumable training state.
 
 A pickle stores live objects by their import path and runs code when it is loaded. The resumable state of a run
-(:mod:`sb3_multisoc.resume`) is instead written as data that a person or another tool can read:
+(:mod:`sb3_multisoc.run.resume`) is instead written as data that a person or another tool can read:
 
 * ``state.json``: a tree of JSON values. Containers and objects are tagged dicts (``{"$": "tuple", ...}``), so
   tuples, deques, numpy scalars, random generators and float dict keys come back as they were.
@@ -63,7 +63,7 @@ def _resolve(name: str) -> type:
         target = getattr(target, part, None)
         if target is None:
             raise ValueError(f"the snapshot names class {name!r}, which this version does not have; add it to "
-                             "sb3_multisoc.snapshot.CLASS_ALIASES if it moved")
+                             "sb3_multisoc.run.snapshot.CLASS_ALIASES if it moved")
     if not isinstance(target, type):
         raise ValueError(f"the snapshot names {name!r}, which is not a class")
     return target
