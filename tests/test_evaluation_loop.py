@@ -25,8 +25,8 @@ import pytest
 from multicrowdnav import MultiCrowdNavEnv, make_config
 from multicrowdnav.humans.policies import HumanPolicy
 from multicrowdnav.world import ACTIVE
-from sb3_multisoc.evaluation import protocol as evaluation
 from sb3_multisoc.evaluation import RobotOutcome, evaluate, run_episode
+from sb3_multisoc.evaluation import protocol as evaluation
 
 RADIUS = 0.3
 Velocity = Callable[[int], Sequence[float]]
