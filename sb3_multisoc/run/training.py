@@ -26,6 +26,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -292,6 +293,10 @@ def train(
 ) -> Path:
     """Train as ``sb3-multisoc train`` does and return the run directory.
 
+    The steps, each a function of this module: read the run's spec (:func:`_read_spec`: a new run from the zoo
+    entry and the overrides, or a continued run from its directory), make the env (:func:`_make_env`), the model
+    (:func:`_make_model`) and the callbacks (:func:`_make_callbacks`), learn (:func:`_learn`), save (:func:`_save`).
+
     :param algo: zoo algorithm name (``recurrent_ppo``)
     :param env: env id or entry name of the YAML file
     :param config_file: YAML file (default ``zoo_configs/<algo>.yml``)
@@ -334,123 +339,218 @@ def train(
         "tags": [...]}`` (each optional; :mod:`sb3_multisoc.run.tracking`), or None
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
-    for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads),
-                        ("update_workers", update_workers)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
+    _check_options(num_threads=num_threads, rollout_threads=rollout_threads, update_workers=update_workers,
+                   stop_at=stop_at)
     time_limit_s = None if time_limit is None else parse_duration(time_limit)
     track = check_track(track)
     device = resolve_device(device)
     if update_workers and device != "cpu":
         raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; device={device!r} "
                          "needs update_workers=0")
+    spec = _read_spec(algo, env, config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs,
+                      n_timesteps=n_timesteps, trained_agent=trained_agent, argv=argv, log_folder=log_folder,
+                      settings={"seed": seed, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
+                                "eval_seed": eval_seed, "save_freq": save_freq, "tensorboard": tensorboard,
+                                "num_cpus": num_cpus, "num_threads": num_threads, "rollout_threads": rollout_threads,
+                                "update_workers": update_workers})
+    if num_threads:
+        th.set_num_threads(num_threads)
+    venv = _make_env(spec, num_cpus)
+    model = _make_model(spec, venv, device=device, verbose=verbose, tensorboard=tensorboard)
+    stop, callbacks = _make_callbacks(spec, model, venv, time_limit_s=time_limit_s, stop_at=stop_at,
+                                      rollout_threads=rollout_threads, num_threads=num_threads,
+                                      update_workers=update_workers, verbose=verbose)
+    with _tracking(spec, track, model):
+        if not _learn(spec, model, venv, callbacks, stop, progress=progress):
+            return spec.run_dir  # stopped at a rollout boundary, with its resumable state
+        _save(spec, model, venv, verbose=verbose)
+    return spec.run_dir
+
+
+@dataclass
+class _RunSpec:
+    """What a run is, once read: a new run from the zoo entry and the overrides, or a continued run from its
+    directory (whose ``config.yml`` and ``args.yml`` give the settings)."""
+
+    run_dir: Path
+    env_id: str
+    #: the entry's hyperparameters, overrides applied (``config.yml`` without ``run_callbacks``)
+    params: dict[str, Any]
+    #: seed, eval_freq, eval_episodes, eval_seed, save_freq (those of ``args.yml`` for a continued run)
+    settings: dict[str, Any]
+    #: the run's total budget [agent-steps]
+    total: int
+    #: ``-i``: the model a new run starts from (None: a new model), or None for a continued run
+    trained_agent: str | None
+    #: the ``resume`` folder of a continued run, else None
+    resume: Path | None = None
+
+    @property
+    def continued(self) -> bool:
+        return self.resume is not None
+
+    @property
+    def train_env_kwargs(self) -> dict[str, Any]:
+        return merge_env_kwargs(self.params["env_kwargs"], self.params.get("train_env_kwargs"))
+
+
+def _check_options(*, num_threads: int, rollout_threads: int, update_workers: int, stop_at: int | None) -> None:
+    for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads),
+                        ("update_workers", update_workers)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
     if stop_at is not None and (isinstance(stop_at, bool) or not isinstance(stop_at, int) or stop_at < 0):
         raise ValueError(f"stop_at={stop_at!r} must be an agent-step count >= 0")
-    continued = trained_agent is not None and Path(trained_agent).is_dir()
-    if continued:
+
+
+def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Mapping[str, Any] | None,
+               env_kwargs: Mapping[str, Any] | None, n_timesteps: int | None, trained_agent: str | None,
+               argv: list[str] | None, log_folder: str, settings: dict[str, Any]) -> _RunSpec:
+    """Step 1: the run's settings, checked; a new run's directory and its files (nothing is written before every
+    check passed)."""
+    if trained_agent is not None and Path(trained_agent).is_dir():
         run_dir, resume, env_id, params, saved = _continued_run(
             Path(trained_agent), config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs)
-        seed, eval_freq, eval_episodes, save_freq = (saved["seed"], saved["eval_freq"], saved["eval_episodes"],
-                                                     saved["save_freq"])
-        eval_seed = saved.get("eval_seed", 1000)  # runs started before --eval-seed evaluated on seed 1000
+        kept = {key: saved[key] for key in ("seed", "eval_freq", "eval_episodes", "save_freq")}
+        kept["eval_seed"] = saved.get("eval_seed", 1000)  # runs started before --eval-seed evaluated on seed 1000
         if n_timesteps is not None:
             params["n_timesteps"] = n_timesteps
         with open(run_dir / "command.txt", "a") as handle:
             handle.write(shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
-    else:
-        env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
+        spec = _RunSpec(run_dir, env_id, params, kept, int(float(params.get("n_timesteps", 1e6))), None, resume)
+        check_vec_env_kwargs(params.get("vec_env_kwargs"))
+        return spec
+    env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
     total = int(float(params.get("n_timesteps", 1e6)))
-    train_env_kwargs = merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs"))
-    vec_env_kwargs = check_vec_env_kwargs(params.get("vec_env_kwargs"))
-    if not continued:
-        # fail on bad env kwargs before anything is written
-        make_config(env_id, **params["env_kwargs"])
-        make_config(env_id, **train_env_kwargs)
-        if trained_agent is not None and not Path(trained_agent).is_file():
-            raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
-        if trained_agent is not None:  # a damaged file fails here, before the run directory is made
-            try:
-                check_model_file(trained_agent)
-            except ValueError as error:
-                raise ValueError(f"-i {trained_agent!r}: {error}") from None
-        run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
-        resume = None
-        _write_run_files(run_dir, params, argv, {
-            "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
-            "seed": seed, "trained_agent": trained_agent, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
-            "eval_seed": eval_seed,
-            "save_freq": save_freq, "tensorboard": tensorboard, "num_cpus": num_cpus, "num_threads": num_threads,
-            "rollout_threads": rollout_threads, "update_workers": update_workers,
-        })
-
-    if eval_freq == 0 and not continued:
-        print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
-    if num_threads:
-        th.set_num_threads(num_threads)
-    venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), num_cpus=num_cpus, seed=seed,
-                        **vec_env_kwargs, **train_env_kwargs)
-    start_model = str(resume / "model.zip") if resume is not None else trained_agent
-    venv = _normalized(venv, params.get("normalize", False), start_model)
-    model = _build_model(algo, None if continued else params, venv, start_model, seed=None if continued else seed,
-                         verbose=verbose, tensorboard_log=str(run_dir) if tensorboard else None, device=device)
-    if resume is not None:
-        load_resume_state(model, resume)
-    formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
-    tensorboard_dir = Path(tensorboard) / run_dir.name if isinstance(tensorboard, str) else run_dir
-    model.set_logger(_logger(run_dir, formats if verbose else [f for f in formats if f != "stdout"], tensorboard_dir))
-    tracked = None
-    if track is not None:
-        tracked = start_run(run_dir, track, {**params, "env_id": env_id, "seed": seed, "n_timesteps": total})
-        model.logger.output_formats.append(WandbOutputFormat(tracked))
-    try:
-        stop = None
-        if time_limit_s is not None or stop_at is not None:
-            check_resumable(venv)
-        if _resumable(venv):
-            # also without a limit: SIGTERM and Ctrl-C then stop the run at a rollout boundary, resumable exactly;
-            # the time limit counts from the start of the process, as a scheduler's does
-            stop = StopCallback(run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose,
-                                started=time.monotonic() - _process_age())
-        callbacks, record = _run_callbacks(
-            model, params, run_dir, env_id, stop=stop, rollout_threads=rollout_threads, num_threads=num_threads,
-            update_workers=update_workers, save_freq=save_freq, eval_freq=eval_freq, eval_episodes=eval_episodes,
-            eval_seed=eval_seed, verbose=verbose)
-        # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
-        atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain({**params, "run_callbacks": record}),
-                                                                 sort_keys=True))
-        final_path = run_dir / f"{env_id}.zip"
-        # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
-        remaining = total - model.num_timesteps if continued else total
+    check_vec_env_kwargs(params.get("vec_env_kwargs"))
+    # fail on bad env kwargs before anything is written
+    make_config(env_id, **params["env_kwargs"])
+    make_config(env_id, **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
+    if trained_agent is not None and not Path(trained_agent).is_file():
+        raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
+    if trained_agent is not None:  # a damaged file fails here, before the run directory is made
         try:
-            # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a
-            # signal acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
-            with _graceful_signals(stop):
-                if remaining > 0:
-                    model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
-                                reset_num_timesteps=trained_agent is None)
-        except KeyboardInterrupt:
-            path = atomic_save(model, run_dir / "interrupted.zip")
-            save_normalization(venv, run_dir / "vecnormalize.pkl")
-            print(f"interrupted at {model.num_timesteps} agent-steps; saved {path} (resume with -i {path})")
-            venv.close()
-            raise
-        if stop is not None and stop.stopped:
-            venv.close()
-            why = f" ({stop.requested})" if stop.requested else ""
-            print(f"stopped{why} at {stop.saved_at} of {total} agent-steps; continue with: "
-                  f"sb3-multisoc train -i {run_dir}")
-            return run_dir
-        atomic_save(model, final_path)
-        save_normalization(venv, run_dir / "vecnormalize.pkl")
-        if (run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
-            shutil.rmtree(run_dir / RESUME_DIR)
-        venv.close()
-        if verbose:
-            print(f"saved {final_path}")
-        return run_dir
+            check_model_file(trained_agent)
+        except ValueError as error:
+            raise ValueError(f"-i {trained_agent!r}: {error}") from None
+    run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
+    _write_run_files(run_dir, params, argv, {
+        "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
+        "seed": settings["seed"], "trained_agent": trained_agent, "eval_freq": settings["eval_freq"],
+        "eval_episodes": settings["eval_episodes"], "eval_seed": settings["eval_seed"],
+        "save_freq": settings["save_freq"], "tensorboard": settings["tensorboard"], "num_cpus": settings["num_cpus"],
+        "num_threads": settings["num_threads"], "rollout_threads": settings["rollout_threads"],
+        "update_workers": settings["update_workers"],
+    })
+    if settings["eval_freq"] == 0:
+        print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
+    kept = {key: settings[key] for key in ("seed", "eval_freq", "eval_episodes", "eval_seed", "save_freq")}
+    return _RunSpec(run_dir, env_id, params, kept, total, trained_agent)
+
+
+def _make_env(spec: _RunSpec, num_cpus: int) -> Any:
+    """Step 2: the training vec env (the copies, VecNormalize with the statistics the run starts from)."""
+    venv = make_vec_env(spec.env_id, n_copies=int(spec.params.get("n_envs", 1)), num_cpus=num_cpus,
+                        seed=spec.settings["seed"], **check_vec_env_kwargs(spec.params.get("vec_env_kwargs")),
+                        **spec.train_env_kwargs)
+    return _normalized(venv, spec.params.get("normalize", False), _start_model(spec))
+
+
+def _start_model(spec: _RunSpec) -> str | None:
+    return str(spec.resume / "model.zip") if spec.resume is not None else spec.trained_agent
+
+
+def _make_model(spec: _RunSpec, venv: Any, *, device: str, verbose: int, tensorboard: bool | str) -> Any:
+    """Step 3: the model (new, loaded from ``-i``, or continued with its resumable state) and its logger."""
+    algo = yaml.safe_load((spec.run_dir / "args.yml").read_text())["algo"]
+    model = _build_model(algo, None if spec.continued else spec.params, venv, _start_model(spec),
+                         seed=None if spec.continued else spec.settings["seed"], verbose=verbose,
+                         tensorboard_log=str(spec.run_dir) if tensorboard else None, device=device)
+    if spec.resume is not None:
+        load_resume_state(model, spec.resume)
+    formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
+    tensorboard_dir = Path(tensorboard) / spec.run_dir.name if isinstance(tensorboard, str) else spec.run_dir
+    model.set_logger(_logger(spec.run_dir, formats if verbose else [f for f in formats if f != "stdout"],
+                             tensorboard_dir))
+    return model
+
+
+def _make_callbacks(spec: _RunSpec, model: Any, venv: Any, *, time_limit_s: float | None, stop_at: int | None,
+                    rollout_threads: int, num_threads: int, update_workers: int,
+                    verbose: int) -> tuple[StopCallback | None, list[BaseCallback]]:
+    """Step 4: the run's callbacks (the entry's and train's infrastructure), recorded in ``config.yml``."""
+    stop = None
+    if time_limit_s is not None or stop_at is not None:
+        check_resumable(venv)
+    if _resumable(venv):
+        # also without a limit: SIGTERM and Ctrl-C then stop the run at a rollout boundary, resumable exactly;
+        # the time limit counts from the start of the process, as a scheduler's does
+        stop = StopCallback(spec.run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose,
+                            started=time.monotonic() - _process_age())
+    settings = spec.settings
+    callbacks, record = _run_callbacks(
+        model, spec.params, spec.run_dir, spec.env_id, stop=stop, rollout_threads=rollout_threads,
+        num_threads=num_threads, update_workers=update_workers, save_freq=settings["save_freq"],
+        eval_freq=settings["eval_freq"], eval_episodes=settings["eval_episodes"], eval_seed=settings["eval_seed"],
+        verbose=verbose)
+    # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
+    atomic_write_text(spec.run_dir / "config.yml",
+                      yaml.safe_dump(_plain({**spec.params, "run_callbacks": record}), sort_keys=True))
+    return stop, callbacks
+
+
+@contextlib.contextmanager
+def _tracking(spec: _RunSpec, track: Mapping[str, Any] | None, model: Any) -> Iterator[None]:
+    """Around steps 5 and 6: the run's Weights & Biases run, fed by the model's logger (``--track``)."""
+    if track is None:
+        yield
+        return
+    tracked = start_run(spec.run_dir, track, {**spec.params, "env_id": spec.env_id, "seed": spec.settings["seed"],
+                                              "n_timesteps": spec.total})
+    model.logger.output_formats.append(WandbOutputFormat(tracked))
+    try:
+        yield
     finally:
-        if tracked is not None:
-            tracked.finish()
+        tracked.finish()
+
+
+def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback], stop: StopCallback | None, *,
+           progress: bool) -> bool:
+    """Step 5: learn to the budget; False when the run stopped at a rollout boundary with its resumable state."""
+    # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
+    remaining = spec.total - model.num_timesteps if spec.continued else spec.total
+    try:
+        # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a
+        # signal acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
+        with _graceful_signals(stop):
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
+                            reset_num_timesteps=spec.trained_agent is None and not spec.continued)
+    except KeyboardInterrupt:
+        path = atomic_save(model, spec.run_dir / "interrupted.zip")
+        save_normalization(venv, spec.run_dir / "vecnormalize.pkl")
+        print(f"interrupted at {model.num_timesteps} agent-steps; saved {path} (resume with -i {path})")
+        venv.close()
+        raise
+    if stop is not None and stop.stopped:
+        venv.close()
+        why = f" ({stop.requested})" if stop.requested else ""
+        print(f"stopped{why} at {stop.saved_at} of {spec.total} agent-steps; continue with: "
+              f"sb3-multisoc train -i {spec.run_dir}")
+        return False
+    return True
+
+
+def _save(spec: _RunSpec, model: Any, venv: Any, *, verbose: int) -> None:
+    """Step 6: the final model and its statistics; a finished run keeps no resumable state."""
+    final_path = spec.run_dir / f"{spec.env_id}.zip"
+    atomic_save(model, final_path)
+    save_normalization(venv, spec.run_dir / "vecnormalize.pkl")
+    if (spec.run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
+        shutil.rmtree(spec.run_dir / RESUME_DIR)
+    venv.close()
+    if verbose:
+        print(f"saved {final_path}")
 
 
 def _resumable(venv: Any) -> bool:
