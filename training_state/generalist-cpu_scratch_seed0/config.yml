@@ -115,7 +115,7 @@ run_callbacks:
     seed: 1000000
 - sb3_multisoc.resume.StopCallback:
     stop_at: null
-    time_limit_s: 2760.0
+    time_limit_s: 8400.0
 - sb3_multisoc.callbacks.TimeLimitBootstrapCallback
 train_env_kwargs:
   reward:
