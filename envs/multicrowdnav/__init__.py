@@ -21,7 +21,7 @@ from .config import (
 )
 from .env import MultiCrowdNavEnv, parallel_env
 from .observation import ObservationLayout
-from .scenario_random import RandomObstacles  # registers the "random_obstacles" scenario
+from .scenarios import RandomObstacles
 from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, World, WorldBatch
 
 __version__ = "0.1.0"
