@@ -26,6 +26,7 @@ from sb3_multisoc.run.training import train
 ENTRY = {
     "preempt-test": {
         "policy": "MultiSocPolicy",
+        "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback"],
         "env": "R2H3",
         "n_timesteps": 128 * 24,
         "n_envs": 4,

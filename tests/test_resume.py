@@ -37,6 +37,7 @@ from sb3_multisoc.run.training import AppendingCSVOutputFormat, merge_env_kwargs
 ENTRY = {
     "resume-test": {
         "policy": "MultiSocPolicy",
+        "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback"],
         "env": "R2H3",
         "n_timesteps": 640,
         "n_envs": 4,

@@ -59,6 +59,8 @@ R5H20-compact:
 # a tiny budget for smoke tests and the demo
 R2H0-tiny:
   policy: MultiSocPolicy
+  callback:  # the Edge-Selector's temperature schedule (policy_kwargs.gumbel_schedule)
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
   env: R2H0
   n_timesteps: 2048
   n_envs: 4
@@ -77,6 +79,8 @@ R2H0-tiny:
 # the shipped demo model (sb3_multisoc/pretrained/demo.zip): compact MultiSoc, 3 robots among 5 ORCA humans
 R3H5-demo: &demo_recipe
   policy: MultiSocPolicy
+  callback:  # the Edge-Selector's temperature schedule (policy_kwargs.gumbel_schedule)
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
   env: R3H5
   n_timesteps: !!float 3e6
   n_envs: 16
@@ -123,6 +127,8 @@ R5H20-attngraph:
 # the demo's fallback when no model is shipped: learns to reach goals in about 30 s on 2 cores
 R1H0-quick:
   policy: MultiSocPolicy
+  callback:  # the Edge-Selector's temperature schedule (policy_kwargs.gumbel_schedule)
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
   env: R1H0
   n_timesteps: 30000
   n_envs: 16
@@ -144,6 +150,7 @@ R1H0-quick:
 R3H5-attngraph:
   <<: *demo_recipe
   policy: AttnGraphPolicy
+  callback: null  # no Edge-Selector, so no temperature schedule
   n_timesteps: !!float 1e6
   policy_kwargs:
     architecture: compact
@@ -157,6 +164,8 @@ R3H5-attngraph:
 # than half as fast on 2 seeds
 R1H20-cpu: &r1h20_cpu
   policy: MultiSocPolicy
+  callback:  # the Edge-Selector's temperature schedule (policy_kwargs.gumbel_schedule)
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
   env: R1H20
   n_timesteps: !!float 2e7
   n_envs: 64
@@ -200,6 +209,7 @@ R5H20-cpu:
 R1H20-attngraph-cpu:
   <<: *r1h20_cpu
   policy: AttnGraphPolicy
+  callback: null  # no Edge-Selector, so no temperature schedule
   policy_kwargs:
     architecture: compact
     log_std_init: -0.5

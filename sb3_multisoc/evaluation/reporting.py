@@ -17,6 +17,7 @@ from multicrowdnav import make_config
 
 from ..files import atomic_write, atomic_write_text
 from ..run.distributed import Cell, CellOutcome, check_backend, connect_ray, import_ray, run_cells
+from ..run.spec import apply_overrides
 from .protocol import evaluate, start_episode
 from .tables import TABLE_COLUMNS, format_row, table_header
 
@@ -121,21 +122,26 @@ def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
     import difflib
 
     from multicrowdnav import MultiCrowdNavConfig
+    from multicrowdnav.config import HumanConfig
 
     known = ["robots", "humans", "human_policy"] + [f.name for f in dataclasses.fields(MultiCrowdNavConfig)]
     for name, setting in dict(spec.get("conditions") or {}).items():
         setting = dict(setting or {})
         for key in setting:
-            if key not in known:  # the grid's own keys first: 'humnas' means 'humans', not the config's 'human'
+            # the grid's own keys first: 'humnas' means 'humans', not the config's 'human'
+            if str(key).split(".")[0] not in known:
                 hint = difflib.get_close_matches(str(key), known, n=1)
                 extra = f" Did you mean {hint[0]!r}?" if hint else ""
                 raise ValueError(f"condition {name!r}: unknown key {key!r}.{extra} Allowed: robots, humans, "
                                  "human_policy and the env config's fields")
         robots = int(setting.pop("robots", 1))
         humans = int(setting.pop("humans", 20))
-        human_policy = setting.pop("human_policy", "orca")
-        overrides: dict[str, Any] = {"max_steps": int(spec.get("max_steps", 150)), **setting}
-        overrides["human"] = {**dict(overrides.get("human", {}) or {}), "policy": human_policy}
+        human_policy = setting.pop("human_policy", None)
+        overrides = apply_overrides({"max_steps": int(spec.get("max_steps", 150))}, setting,
+                                    where=f"condition {name!r}")
+        if human_policy is not None:  # the grid's shorthand wins over human.policy, as --human-policy does
+            overrides = apply_overrides(overrides, {"human.policy": human_policy})
+        human_policy = (overrides.get("human") or {}).get("policy", HumanConfig().policy)
         conditions.append(_Condition(str(name), f"R{robots}H{humans}", str(human_policy), overrides))
     return conditions
 
@@ -389,8 +395,7 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
         for label, (model, options) in entries.items():
             overrides = condition.overrides
             if options.get("waypoints"):
-                robot = dict(overrides.get("robot", {}) or {})
-                overrides = {**overrides, "robot": {**robot, "waypoints": True}}
+                overrides = apply_overrides(overrides, {"robot.waypoints": True})
             controller_options = {k: v for k, v in options.items() if k not in ENV_ENTRY_KEYS}
             args = {"condition": condition.name, "label": label, "model": model, **controller_options,
                     "env_id": condition.env_id, "episodes": episodes, "seed": int(spec.get("seed", 1000)),

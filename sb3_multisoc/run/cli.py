@@ -127,20 +127,22 @@ def _shield_suffix(args: argparse.Namespace) -> str:
 
 
 def _env_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """``--env-kwargs`` and the env flags the user gave, applied in that order (the flag wins), nested."""
+    from .spec import apply_overrides
     from .zoo import parse_pairs
 
     # a flag the user did not give overwrites nothing: --env-kwargs "human: {policy: sf}" stands without
-    # --human-policy, and the flag wins when both are given
+    # --human-policy
     overrides: dict[str, Any] = parse_pairs(getattr(args, "env_kwargs", None), "--env-kwargs")
     if args.max_steps is not None:
         overrides["max_steps"] = args.max_steps
     if args.human_policy is not None:
-        overrides["human"] = {**dict(overrides.get("human") or {}), "policy": args.human_policy}
+        overrides["human.policy"] = args.human_policy
     if getattr(args, "scenario", None):
         overrides["scenario"] = args.scenario
     if getattr(args, "waypoints", False):
-        overrides["robot"] = {**dict(overrides.get("robot") or {}), "waypoints": True}
-    return overrides
+        overrides["robot.waypoints"] = True
+    return apply_overrides({}, overrides, where="--env-kwargs")
 
 
 def _human_policy(args: argparse.Namespace) -> str:
@@ -286,7 +288,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.trained_agent and Path(args.trained_agent).is_dir():
             raise ValueError(f"--waypoints cannot change a run that -i {args.trained_agent!r} continues: its settings "
                              "are in its config.yml")
-        env_kwargs["robot"] = {**dict(env_kwargs.get("robot") or {}), "waypoints": True}
+        env_kwargs["robot.waypoints"] = True
     track = None
     wandb_options = {"project": args.wandb_project_name, "entity": args.wandb_entity, "tags": args.wandb_tags}
     if args.track:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import difflib
+import dataclasses
 import importlib.metadata
 import math
 import os
@@ -43,13 +43,14 @@ from ..evaluation.controllers import ModelController, check_model_file, normaliz
 from ..evaluation.protocol import METRIC_NAMES, evaluate
 from ..files import atomic_write, atomic_write_text
 from ..policies.buffers import BatchedSequencesCallback
-from ..policies.multisoc import RecurrentGraphPolicy
+from ..policies.multisoc import MultiSocPolicy, RecurrentGraphPolicy
 from ..policies.parallel import ParallelUpdateCallback
 from ..vec_env import make_vec_env, make_vec_normalize
 from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
 from .resume import RESUME_DIR, StopCallback, check_resumable, load_resume_state, parse_duration, resume_dir
+from .spec import RunSettings, apply_overrides, check_policy_kwargs, check_vec_env_kwargs
 from .tracking import WandbOutputFormat, check_track, start_run
-from .zoo import algo_class, build_callbacks, deep_merge, load_hyperparams, model_kwargs, validate_keys
+from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, resolve, validate_keys
 
 VERSION_PACKAGES = (
     "sb3-multisoc", "stable_baselines3", "sb3_contrib", "torch", "numpy", "numba", "gymnasium", "pettingzoo",
@@ -339,20 +340,19 @@ def train(
         "tags": [...]}`` (each optional; :mod:`sb3_multisoc.run.tracking`), or None
     :param argv: the command line, for ``args.yml``/``command.txt``
     """
-    _check_options(num_threads=num_threads, rollout_threads=rollout_threads, update_workers=update_workers,
-                   stop_at=stop_at)
+    options = RunSettings(seed=seed, eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
+                          save_freq=save_freq, num_cpus=num_cpus, num_threads=num_threads,
+                          rollout_threads=rollout_threads, update_workers=update_workers, stop_at=stop_at)
     time_limit_s = None if time_limit is None else parse_duration(time_limit)
     track = check_track(track)
     device = resolve_device(device)
     if update_workers and device != "cpu":
         raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; device={device!r} "
                          "needs update_workers=0")
+    settings = {key: value for key, value in dataclasses.asdict(options).items() if key != "stop_at"}
     spec = _read_spec(algo, env, config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs,
                       n_timesteps=n_timesteps, trained_agent=trained_agent, argv=argv, log_folder=log_folder,
-                      settings={"seed": seed, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
-                                "eval_seed": eval_seed, "save_freq": save_freq, "tensorboard": tensorboard,
-                                "num_cpus": num_cpus, "num_threads": num_threads, "rollout_threads": rollout_threads,
-                                "update_workers": update_workers})
+                      settings={**settings, "tensorboard": tensorboard})
     if num_threads:
         th.set_num_threads(num_threads)
     venv = _make_env(spec, num_cpus)
@@ -394,15 +394,6 @@ class _RunSpec:
         return merge_env_kwargs(self.params["env_kwargs"], self.params.get("train_env_kwargs"))
 
 
-def _check_options(*, num_threads: int, rollout_threads: int, update_workers: int, stop_at: int | None) -> None:
-    for name, value in (("num_threads", num_threads), ("rollout_threads", rollout_threads),
-                        ("update_workers", update_workers)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name}={value!r} must be an integer >= 0 (0: torch's default / none)")
-    if stop_at is not None and (isinstance(stop_at, bool) or not isinstance(stop_at, int) or stop_at < 0):
-        raise ValueError(f"stop_at={stop_at!r} must be an agent-step count >= 0")
-
-
 def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Mapping[str, Any] | None,
                env_kwargs: Mapping[str, Any] | None, n_timesteps: int | None, trained_agent: str | None,
                argv: list[str] | None, log_folder: str, settings: dict[str, Any]) -> _RunSpec:
@@ -417,12 +408,10 @@ def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Map
             params["n_timesteps"] = n_timesteps
         with open(run_dir / "command.txt", "a") as handle:
             handle.write(shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
-        spec = _RunSpec(run_dir, env_id, params, kept, int(float(params.get("n_timesteps", 1e6))), None, resume)
-        check_vec_env_kwargs(params.get("vec_env_kwargs"))
-        return spec
+        return _RunSpec(run_dir, env_id, params, kept, int(float(params.get("n_timesteps", 1e6))), None, resume)
     env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
     total = int(float(params.get("n_timesteps", 1e6)))
-    check_vec_env_kwargs(params.get("vec_env_kwargs"))
+    _check_schedule_callback(algo, params)
     # fail on bad env kwargs before anything is written
     make_config(env_id, **params["env_kwargs"])
     make_config(env_id, **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
@@ -570,11 +559,13 @@ def _run_params(
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
-    params = deep_merge(params, overrides)  # policy_kwargs.n_head:2 keeps the entry's other policy_kwargs
+    params = apply_overrides(params, overrides, where="-params")  # policy_kwargs.n_head:2 keeps the others
     if n_timesteps is not None:
         params["n_timesteps"] = n_timesteps
-    params["env_kwargs"] = deep_merge(params.get("env_kwargs") or {}, env_kwargs or {})
-    params["env_kwargs"].setdefault("mode", "respawn")
+    params["env_kwargs"] = apply_overrides(params.get("env_kwargs") or {}, env_kwargs or {}, where="--env-kwargs")
+    checked = validate_keys(algo, params, where="the run's hyperparameters")
+    check_policy_kwargs(algo, checked.policy or "MultiSocPolicy", checked.policy_kwargs,
+                        where="the run's policy_kwargs")
     return env_id, params
 
 
@@ -605,7 +596,43 @@ def _continued_run(
             raise ValueError(f"-i {str(path)!r}: {run_dir / name} is missing")
     params = yaml.safe_load((run_dir / "config.yml").read_text())
     saved = yaml.safe_load((run_dir / "args.yml").read_text())
-    return run_dir, resume, str(saved["env_id"]), params, saved
+    return run_dir, resume, str(saved["env_id"]), _with_schedule_callback(saved["algo"], params), saved
+
+
+def _needs_schedule_callback(algo: str, params: Mapping[str, Any]) -> bool:
+    """Whether the entry's policy anneals a Gumbel temperature and its callbacks do not apply it."""
+    policy = params.get("policy", "MultiSocPolicy")
+    policy_class = algo_class(algo).policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+    if not (isinstance(policy_class, type) and issubclass(policy_class, MultiSocPolicy)):
+        return False
+    return not any(isinstance(c, type) and issubclass(c, GumbelTemperatureCallback)
+                   for c in _callback_classes(params.get("callback")))
+
+
+def _callback_classes(entry: Any) -> list[Any]:
+    items = entry if isinstance(entry, list) else [] if entry is None else [entry]
+    return [resolve(item if isinstance(item, str) else next(iter(item))) for item in items]
+
+
+def _check_schedule_callback(algo: str, params: Mapping[str, Any]) -> None:
+    """A MultiSoc policy's temperature schedule runs only with its callback, which the entry must list (train
+    adds no callback that shapes learning)."""
+    if _needs_schedule_callback(algo, params):
+        path = f"{GumbelTemperatureCallback.__module__}.{GumbelTemperatureCallback.__qualname__}"
+        raise ValueError(f"policy={params.get('policy', 'MultiSocPolicy')!r} anneals its Edge-Selector's temperature "
+                         f"(policy_kwargs.gumbel_schedule), which needs the callback {path}; the entry's callback "
+                         f"is {params.get('callback')!r}: add {path!r} to its callback list")
+
+
+def _with_schedule_callback(algo: str, params: dict[str, Any]) -> dict[str, Any]:
+    """A run written before entries listed the temperature schedule's callback (train added it, after the
+    entry's callbacks) continues with it in the same place."""
+    if not _needs_schedule_callback(algo, params):
+        return params
+    entry = params.get("callback")
+    items = entry if isinstance(entry, list) else [] if entry is None else [entry]
+    path = f"{GumbelTemperatureCallback.__module__}.{GumbelTemperatureCallback.__qualname__}"
+    return {**params, "callback": [*items, path]}
 
 
 def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
@@ -651,7 +678,9 @@ def _run_callbacks(
     rollout_threads: int, num_threads: int, update_workers: int, save_freq: int, eval_freq: int,
     eval_episodes: int, verbose: int, eval_seed: int = 1000,
 ) -> tuple[list[BaseCallback], list[Any]]:
-    """The entry's callbacks, then those that ``train`` adds, in the order they must run.
+    """The entry's callbacks, then the infrastructure that ``train`` adds, in the order they must run: faster
+    equivalents of SB3's own steps (batched minibatch sequences, batched time-limit bootstraps), threads, update
+    workers, checkpoints, evaluations and the stop. Everything that shapes learning is the entry's.
 
     :return: ``(callbacks, record)``: the callbacks, and each one in the zoo's ``callback`` syntax
         (``"module.Class"`` or ``{"module.Class": kwargs}``) for the run's ``config.yml``
@@ -665,10 +694,6 @@ def _run_callbacks(
         name = f"{type(callback).__module__}.{type(callback).__qualname__}"
         record.append({name: kwargs} if kwargs else name)
 
-    if hasattr(model.policy, "gumbel_schedule") and not any(
-        isinstance(c, GumbelTemperatureCallback) for c in callbacks
-    ):
-        add(GumbelTemperatureCallback())
     if isinstance(model.rollout_buffer, RecurrentDictRolloutBuffer):
         add(BatchedSequencesCallback())  # the same minibatches, built faster
     if rollout_threads:
@@ -730,8 +755,8 @@ def _logger(run_dir: Path, formats: list[str], tensorboard_dir: Path | None = No
 
 
 def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``base`` with ``extra`` merged over it (:func:`~sb3_multisoc.run.zoo.deep_merge`: ``reward: {goal_reward: 10}``
-    keeps the other ``reward`` overrides of ``base``).
+    """``base`` with ``extra`` merged over it (:func:`~sb3_multisoc.run.spec.apply_overrides`: ``reward:
+    {goal_reward: 10}`` keeps the other ``reward`` overrides of ``base``).
 
     :param base: env config overrides (``env_kwargs``)
     :param extra: overrides on top (``train_env_kwargs``), or None
@@ -740,25 +765,7 @@ def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -
         return dict(base)
     if not isinstance(extra, Mapping):
         raise ValueError(f"train_env_kwargs={extra!r} must be a mapping of env config overrides")
-    return deep_merge(base, extra)
-
-
-#: keywords of make_vec_env that a zoo entry may set through ``vec_env_kwargs``
-VEC_ENV_KEYS = ("stagger_time_limits", "backend")
-
-
-def check_vec_env_kwargs(value: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Validate a zoo entry's ``vec_env_kwargs`` (keywords of :func:`~sb3_multisoc.vec_env.make_vec_env`)."""
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ValueError(f"vec_env_kwargs={value!r} must be a mapping; allowed keys: {list(VEC_ENV_KEYS)}")
-    for key in value:
-        if key not in VEC_ENV_KEYS:
-            hint = difflib.get_close_matches(str(key), VEC_ENV_KEYS, n=1)
-            extra = f" Did you mean {hint[0]!r}?" if hint else ""
-            raise ValueError(f"unknown vec_env_kwargs key {key!r}; allowed: {list(VEC_ENV_KEYS)}.{extra}")
-    return dict(value)
+    return apply_overrides(base, extra, where="train_env_kwargs")
 
 
 def _plain(value: Any) -> Any:

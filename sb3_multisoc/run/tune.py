@@ -21,7 +21,6 @@ and ``history.png``.
 
 from __future__ import annotations
 
-import copy
 import csv
 import difflib
 import json
@@ -41,6 +40,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from ..evaluation.controllers import resolve_device
 from ..files import atomic_write, atomic_write_text
+from .spec import apply_overrides
 from .training import _sigterm_interrupts, train
 from .zoo import CONFIG_DIR, load_hyperparams, validate_keys
 
@@ -247,26 +247,12 @@ def _distribution(name: str, spec: Any, where: str) -> Distribution:
 
 
 def apply_params(base: Mapping[str, Any], values: Mapping[str, Any], where: str = "search space") -> dict[str, Any]:
-    """A deep copy of the entry ``base`` with ``values`` set; a dotted name sets a nested field
-    (``policy_kwargs.log_std_init``) and keeps the mapping's other fields.
+    """A copy of the entry ``base`` with a trial's ``values`` set, through the one override function
+    (:func:`~sb3_multisoc.run.spec.apply_overrides`: a dotted name sets a nested field and keeps the others).
 
     :raises ValueError: if a dotted name goes through a value of the entry that is not a mapping
     """
-    params = copy.deepcopy(dict(base))
-    for name, value in values.items():
-        *parents, leaf = name.split(".")
-        node = params
-        for depth, part in enumerate(parents):
-            child = node.get(part)
-            if child is None:
-                child = node[part] = {}
-            elif not isinstance(child, dict):
-                path = ".".join(parents[:depth + 1])
-                raise ValueError(f"{where}: {name!r} sets a field of {path!r}, but the entry's {path} is "
-                                 f"{child!r}, not a mapping")
-            node = child
-        node[leaf] = value
-    return params
+    return apply_overrides(base, values, where=where)
 
 
 # --- the trial callback -----------------------------------------------------------------------------------------

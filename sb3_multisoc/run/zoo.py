@@ -15,26 +15,21 @@ constructor. Classes are given as dotted paths and resolved by import, never ``e
 from __future__ import annotations
 
 import difflib
-import importlib
-import inspect
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-#: algorithms the launcher knows, by zoo name
-ALGOS = {
-    "recurrent_ppo": "sb3_contrib.RecurrentPPO",
-    "ppo": "stable_baselines3.PPO",
-}
+from . import spec
+from .spec import ALGOS, algo_class, parse_schedule, resolve
 
-#: keys of a zoo entry that are not constructor arguments of the algorithm
-ZOO_KEYS = {
-    "n_timesteps", "policy", "n_envs", "env_kwargs", "train_env_kwargs", "vec_env_kwargs", "normalize", "callback",
-    "env", "frame_stack",
-    "run_callbacks",  # written by train into a run's config.yml: the callbacks it ran (a record, not read back)
-}
+__all__ = ["ALGOS", "CONFIG_DIR", "ZOO_KEYS", "algo_class", "allowed_keys", "build_callbacks", "deep_merge",
+           "list_entries", "load_hyperparams", "model_kwargs", "parse_pairs", "parse_schedule", "resolve",
+           "validate_keys"]
+
+#: keys of a zoo entry that are not constructor arguments of the algorithm (declared by the run spec)
+ZOO_KEYS = spec.ZOO_KEYS
 
 #: the directory of the YAML files shipped with the project: inside the installed package, or at the top of a
 #: source checkout (setup.cfg installs ``zoo_configs/`` as ``sb3_multisoc/zoo_configs/``)
@@ -45,56 +40,9 @@ CONFIG_DIR = next(
 )
 
 
-def resolve(path: str) -> Any:
-    """Import ``"package.module.Name"`` and return ``Name`` (no ``eval``).
-
-    :raises ValueError: if the module or attribute does not exist
-    """
-    if not isinstance(path, str) or "." not in path:
-        raise ValueError(f"{path!r} is not a dotted path such as "
-                         "'sb3_multisoc.run.callbacks.GumbelTemperatureCallback'")
-    module_name, _, attribute = path.rpartition(".")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as error:
-        raise ValueError(f"cannot import {module_name!r} for {path!r}: {error}") from error
-    if not hasattr(module, attribute):
-        hint = difflib.get_close_matches(attribute, dir(module), n=1)
-        extra = f" Did you mean {module_name}.{hint[0]}?" if hint else ""
-        raise ValueError(f"{module_name!r} has no attribute {attribute!r}.{extra}")
-    return getattr(module, attribute)
-
-
-def parse_schedule(value: Any) -> Any:
-    """``lin_3e-4`` -> linear schedule from 3e-4 to 0 (as in the zoo); numbers pass through."""
-    if isinstance(value, str) and value.startswith("lin_"):
-        try:
-            initial = float(value[4:])
-        except ValueError as error:
-            raise ValueError(f"schedule {value!r} must look like 'lin_3e-4'") from error
-
-        def schedule(progress_remaining: float) -> float:
-            return progress_remaining * initial
-
-        schedule.__name__ = value
-        return schedule
-    return value
-
-
-def algo_class(algo: str) -> type:
-    if algo not in ALGOS:
-        hint = difflib.get_close_matches(algo, list(ALGOS), n=1)
-        extra = f" Did you mean {hint[0]!r}?" if hint else ""
-        raise ValueError(f"--algo={algo!r} is not supported; choose one of {sorted(ALGOS)}.{extra}")
-    import sb3_multisoc  # noqa: F401  (registers the policy aliases)
-
-    return resolve(ALGOS[algo])
-
-
 def allowed_keys(algo: str) -> set[str]:
     """Constructor keywords of the algorithm plus the zoo's own keys."""
-    params = inspect.signature(algo_class(algo).__init__).parameters
-    return (set(params) - {"self", "env", "policy", "kwargs", "_init_setup_model"}) | ZOO_KEYS
+    return spec.entry_keys(algo)
 
 
 def _is_env_id(name: str) -> bool:
@@ -114,14 +62,7 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     :raises ValueError: for a missing file/entry or unknown keys (with a suggestion)
     """
     algo_class(algo)  # an unknown algorithm is reported as such, not as a missing file
-    path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
-    if not path.is_file():
-        raise ValueError(f"config file {str(path)!r} does not exist")
-    from ..files import read_yaml
-
-    table = read_yaml(path, "config file") or {}
-    if not isinstance(table, Mapping):
-        raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
+    path, table = _read_table(algo, config_file)
     if entry in table:
         params = dict(table[entry])
     elif "default" in table and _is_env_id(entry):  # a plain R<r>H<h> id takes the default; a typo does not
@@ -131,31 +72,36 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
         extra = f" Did you mean {hint[0]!r}?" if hint else ""
         fallback = " (a plain R<robots>H<humans> id takes its 'default')" if "default" in table else ""
         raise ValueError(f"no entry {entry!r} in {str(path)!r}{fallback}.{extra}")
-    validate_keys(algo, params, where=f"{path.name}:{entry}")
+    where = f"{path.name}:{entry}"
+    checked = validate_keys(algo, params, where=where)
+    spec.check_policy_kwargs(algo, checked.policy or "MultiSocPolicy", checked.policy_kwargs,
+                             where=f"{where}: policy_kwargs")
     env_id = str(params.pop("env", entry))
     return env_id, params
 
 
 def list_entries(algo: str, config_file: str | Path | None = None) -> list[tuple[str, str, dict[str, Any]]]:
     """Every entry of the algorithm's YAML file as ``(name, env_id, hyperparams)``, in file order."""
-    path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
-    if not path.is_file():
-        raise ValueError(f"config file {str(path)!r} does not exist")
-    from ..files import read_yaml
-
-    table = read_yaml(path, "config file") or {}
-    if not isinstance(table, Mapping):
-        raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
+    path, table = _read_table(algo, config_file)
     return [(name, *load_hyperparams(algo, name, path)) for name in table]
 
 
-def validate_keys(algo: str, params: Mapping[str, Any], where: str = "hyperparams") -> None:
-    allowed = allowed_keys(algo)
-    for key in params:
-        if key not in allowed:
-            hint = difflib.get_close_matches(key, sorted(allowed), n=1)
-            extra = f" Did you mean {hint[0]!r}?" if hint else ""
-            raise ValueError(f"unknown hyperparameter {key!r} in {where}.{extra}")
+def _read_table(algo: str, config_file: str | Path | None) -> tuple[Path, Mapping[str, Any]]:
+    """The algorithm's YAML file (``config_file``, default the shipped one) and its table of entries."""
+    from ..files import read_yaml
+
+    path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
+    if not path.is_file():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    table = read_yaml(path, "config file") or {}
+    if not isinstance(table, Mapping):
+        raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
+    return path, table
+
+
+def validate_keys(algo: str, params: Mapping[str, Any], where: str = "hyperparams") -> spec.EntrySpec:
+    """Check an entry (or overrides of one) against the run spec (:func:`~sb3_multisoc.run.spec.check_entry`)."""
+    return spec.check_entry(algo, params, where)
 
 
 def parse_value(text: str) -> Any:
@@ -167,8 +113,8 @@ def parse_value(text: str) -> Any:
 
 
 def parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
-    """``["lr:0.1", "policy_kwargs.n_head:2"]`` -> ``{"lr": 0.1, "policy_kwargs": {"n_head": 2}}``: a dotted key sets a
-    nested field; pairs are merged in order with :func:`deep_merge`."""
+    """``["lr:0.1", "policy_kwargs.n_head:2"]`` -> ``{"lr": 0.1, "policy_kwargs.n_head": 2}``: overrides for
+    :func:`~sb3_multisoc.run.spec.apply_overrides`, in the order given (a dotted key sets one nested field)."""
     out: dict[str, Any] = {}
     for pair in pairs or []:
         if ":" not in pair:
@@ -177,24 +123,14 @@ def parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
         parts = [part.strip() for part in key.split(".")]
         if not all(parts):
             raise ValueError(f"{what} {pair!r}: the key {key!r} has an empty part")
-        nested: Any = parse_value(value)
-        for part in reversed(parts[1:]):
-            nested = {part: nested}
-        out = deep_merge(out, {parts[0]: nested})
+        out.pop(".".join(parts), None)  # a key given twice: the later one, in its place in the order
+        out[".".join(parts)] = parse_value(value)
     return out
 
 
 def deep_merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` with ``overrides`` on top; where both hold a mapping, the mappings are merged the same way (so
-    ``policy_kwargs: {n_head: 2}`` over an entry's ``policy_kwargs`` keeps its other keys). The inputs are left
-    unchanged."""
-    merged = dict(base)
-    for key, value in overrides.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = deep_merge(merged[key], value)
-        else:
-            merged[key] = value
-    return merged
+    """``base`` with ``overrides`` on top (:func:`~sb3_multisoc.run.spec.apply_overrides`)."""
+    return spec.apply_overrides(base, overrides)
 
 
 def build_callbacks(spec: Any) -> list[Any]:
