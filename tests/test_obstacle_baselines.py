@@ -127,7 +127,7 @@ def test_obstacle_free_episodes_are_unchanged(name: str) -> None:
 
 def _hand_batch() -> dict[str, np.ndarray]:
     """One robot, K = 1, five slots: robot, wall point, human, wall point, robot (nearest first)."""
-    layout = ObservationLayout(n_nodes=5, n_predictions=1, n_labels=3)
+    layout = ObservationLayout.for_scene(n_nodes=5, n_predictions=1, obstacles=True)
     nodes = np.zeros((1, 5, layout.node_size), dtype=np.float32)
     kinds = [layout.label_robot, layout.label_obstacle, layout.label_human, layout.label_obstacle, layout.label_robot]
     for s, label in enumerate(kinds):

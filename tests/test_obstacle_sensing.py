@@ -12,7 +12,12 @@ from gymnasium import spaces
 from multicrowdnav import MultiCrowdNavEnv, ObservationLayout
 from multicrowdnav.batched import BatchedMultiCrowdNav
 from multicrowdnav.config import make_config
-from multicrowdnav.observation import build_batch_observations, node_feature_size, observation_space
+from multicrowdnav.observation import (
+    LABELS_WITH_OBSTACLES,
+    build_batch_observations,
+    node_feature_size,
+    observation_space,
+)
 from multicrowdnav.obstacles import Circle, ObstacleMap, Polygon, box, wall
 from multicrowdnav.sensing import obstacle_nodes, visibility_matrix
 
@@ -130,7 +135,8 @@ def test_layout_with_obstacles_decodes_and_names_the_obstacle_label() -> None:
         _ = plain.label_obstacle
     space = observation_space(6, 3, obstacles=True)
     layout = ObservationLayout.from_space(space)
-    assert layout == ObservationLayout(n_nodes=7, n_predictions=3, n_labels=3) and layout.has_obstacles
+    assert layout == ObservationLayout(n_nodes=7, n_predictions=3, label_names=LABELS_WITH_OBSTACLES)
+    assert layout.has_obstacles and layout.n_labels == 3
     assert space["nodes"].shape == (7, 2 * 4 + 3) == (7, node_feature_size(3, obstacles=True))
     assert (layout.label_robot, layout.label_human, layout.label_obstacle) == (8, 9, 10)
     assert layout.labels == slice(8, 11) and plain.labels == slice(8, 10)
@@ -139,9 +145,9 @@ def test_layout_with_obstacles_decodes_and_names_the_obstacle_label() -> None:
     for k in (0, 1, 5):  # every K, both label counts
         for obstacles in (False, True):
             s = observation_space(2, k, obstacles=obstacles)
-            assert ObservationLayout.from_space(s) == ObservationLayout(3, k, 3 if obstacles else 2)
-    with pytest.raises(ValueError, match="n_labels"):
-        ObservationLayout(3, 1, n_labels=4)
+            assert ObservationLayout.from_space(s) == ObservationLayout.for_scene(3, k, obstacles)
+    with pytest.raises(ValueError, match="label_names"):
+        ObservationLayout(3, 1, label_names=("is_robot", "is_human", "is_obstacle", "is_door"))
     bad = spaces.Dict({**observation_space(2, 0).spaces, "nodes": spaces.Box(-1, 1, shape=(3, 3))})
     with pytest.raises(ValueError, match="MultiCrowdNav observation"):
         ObservationLayout.from_space(bad)

@@ -32,7 +32,7 @@ from .config import MultiCrowdNavConfig
 from .humans import make_human_policy
 from .humans.policies import MixedPolicy
 from .kinematics import clip_unicycle, unicycle_command, unicycle_motion
-from .observation import build_batch_observations, observation_space
+from .observation import ObservationLayout, build_batch_observations
 from .planning import WaypointPlanner
 from .scenarios import RewardTerms, make_scenario
 from .sensing import ObstacleNodes, sensor_parameters, visibility_matrices
@@ -130,8 +130,7 @@ class BatchedMultiCrowdNav:
             raise ValueError("obstacle_layout=False is not allowed in a scene with obstacles")
         #: the observations have the ``is_obstacle`` label (always in a scene with obstacles)
         self.obstacle_layout = bool(obstacle_layout)
-        self.observation_space = observation_space(config.max_observed, config.n_predictions,
-                                                   obstacles=self.obstacle_layout)
+        self.observation_space = self.layout.space()
         self._sensor_range, self._fov, self.human_targets = sensor_parameters(config)
         self._rngs = [np.random.default_rng() for _ in range(n_copies)]
         n = config.n_entities
@@ -169,6 +168,14 @@ class BatchedMultiCrowdNav:
         self.__dict__.update(state)
         if not hasattr(self.scenario, "obstacles"):  # pickled before obstacles existed
             self.scenario.obstacles = self.batch.obstacles
+
+    @property
+    def layout(self) -> ObservationLayout:
+        """The layout of the observations, declared by the config and :attr:`obstacle_layout` (the obstacle label
+        in a scene with obstacles, or when asked for)."""
+        # a state pickled before obstacle_layout existed has the obstacle label exactly when it has obstacles
+        obstacles = getattr(self, "obstacle_layout", False) or not self.batch.obstacles.empty
+        return ObservationLayout.for_scene(1 + self.config.max_observed, self.config.n_predictions, obstacles)
 
     # ------------------------------------------------------------------ API
     def reset(self, seeds: Sequence[int | None] | None = None) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:

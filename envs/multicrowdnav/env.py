@@ -12,6 +12,7 @@ from .batched import RENDER_MODES, BatchedMultiCrowdNav
 from .config import MultiCrowdNavConfig, make_config
 from .distribution import check_distribution, draw_scene
 from .humans import HumanPolicy
+from .observation import ObservationLayout
 from .scenarios import Scenario
 from .world import World
 
@@ -93,6 +94,12 @@ class MultiCrowdNavEnv(ParallelEnv):
     def human_policy(self) -> HumanPolicy:
         """The humans' policy (the engine's, over a batch of one)."""
         return self.engine.human_policy
+
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """The layout of every agent's observation (:class:`~multicrowdnav.observation.ObservationLayout`), as
+        the config declares it: the obstacle label in a scene with obstacles or with a scene distribution."""
+        return self.engine.layout
 
     # ------------------------------------------------------------------ spaces
     # the same space objects every call (no functools.lru_cache: on a method it would keep every env alive)

@@ -38,16 +38,54 @@ edge and of each circle that it can see, :class:`~multicrowdnav.sensing.Obstacle
 
 Without obstacles the observation is exactly that of a simulator without the feature (same space, same
 arrays, same kernel).
+
+:class:`ObservationLayout` is the one statement of this contract: it declares the label columns
+(:data:`LABELS_WITHOUT_OBSTACLES` or :data:`LABELS_WITH_OBSTACLES`), the kernels that write the node rows take their
+columns from it (:attr:`ObservationLayout.columns`), and the adapters that put observations in another layout
+(:mod:`multicrowdnav.adapters`) read it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numba
 import numpy as np
 from gymnasium import spaces
+
+#: the label columns of a scene without obstacles, in the order of a ``nodes`` row
+LABELS_WITHOUT_OBSTACLES: tuple[str, ...] = ("is_robot", "is_human")
+#: the label columns of a scene with obstacles (and of a scene distribution, which may draw one)
+LABELS_WITH_OBSTACLES: tuple[str, ...] = ("is_robot", "is_human", "is_obstacle")
+
+
+class NodeColumns(NamedTuple):
+    """The ``nodes`` columns of a layout as plain integers: what the numba kernels take (they take no dataclass).
+
+    The relative position at ``t + m`` (``m = 0`` now, ``m = 1..K`` predicted) [m] is in columns
+    ``trajectory_start + 2 m`` (x) and ``trajectory_start + 2 m + 1`` (y); the one-hot label is in
+    ``[label_start, label_stop)``.
+    """
+
+    #: the x column of the current position
+    trajectory_start: int
+    #: one past the y column of the last prediction
+    trajectory_stop: int
+    #: the first label column
+    label_start: int
+    #: one past the last label column: the width of a node row
+    label_stop: int
+    #: the ``is_robot`` column
+    is_robot: int
+    #: the ``is_human`` column
+    is_human: int
+    #: the ``is_obstacle`` column; -1 in a layout without it
+    is_obstacle: int
+
+
+def _is_integer(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -55,18 +93,24 @@ class ObservationLayout:
     """Where each quantity sits in a robot's observation (the module docstring describes it in words).
 
     Code that reads observations (policies, the classical controllers, the tools) takes its indices from here,
-    never as bare numbers. The class attributes are the same for every config; the rest follows from the
-    number of node slots, of predictions and of labels.
+    never as bare numbers, and the numba kernels that write or read node columns take :attr:`columns`. The class
+    attributes are the same for every config; the rest follows from the number of node slots, of predictions and
+    the declared label columns.
+
+    Build it from what declares it: :meth:`for_scene` from a config's numbers and whether the scene has the
+    obstacle label. :meth:`from_width` (and :meth:`from_space`, :meth:`from_observation`) is the checked
+    constructor for arrays and spaces that declare nothing, such as the observation space of a saved model.
 
     :param n_nodes: node slots ``N = 1 + max_observed`` (slot 0 is the robot itself)
-    :param n_predictions: predicted positions per node ``K``
-    :param n_labels: label columns ``L``: 2 (``is_robot``, ``is_human``) in a scene without obstacles, 3 (then
-        ``is_obstacle``) in a scene with obstacles
+    :param n_predictions: predicted positions per node ``K`` (>= 0)
+    :param label_names: the label columns, in order: :data:`LABELS_WITHOUT_OBSTACLES` (``is_robot``,
+        ``is_human``) in a scene without obstacles, :data:`LABELS_WITH_OBSTACLES` (then ``is_obstacle``) in a scene
+        with obstacles
     """
 
     n_nodes: int
     n_predictions: int
-    n_labels: int = 2
+    label_names: tuple[str, ...] = LABELS_WITHOUT_OBSTACLES
 
     #: the observation's keys
     KEYS: ClassVar[tuple[str, ...]] = ("ego", "nodes", "node_mask", "visibility")
@@ -83,43 +127,89 @@ class ObservationLayout:
     EGO_RADIUS: ClassVar[int] = 7
     EGO_V_PREF: ClassVar[int] = 8
     EGO_SIZE: ClassVar[int] = 9
+    #: the label sets the simulator writes: without obstacles, with obstacles
+    LABEL_SETS: ClassVar[tuple[tuple[str, ...], ...]] = (LABELS_WITHOUT_OBSTACLES, LABELS_WITH_OBSTACLES)
     #: the accepted numbers of label columns: without obstacles, with obstacles
     LABEL_COUNTS: ClassVar[tuple[int, ...]] = (2, 3)
 
     def __post_init__(self) -> None:
-        if self.n_labels not in self.LABEL_COUNTS:
-            raise ValueError(f"n_labels={self.n_labels!r} is not allowed; allowed: {list(self.LABEL_COUNTS)}")
+        if not _is_integer(self.n_nodes) or self.n_nodes < 1:
+            raise ValueError(f"n_nodes={self.n_nodes!r} is not allowed; allowed: integers >= 1 (slot 0 is the robot)")
+        if not _is_integer(self.n_predictions) or self.n_predictions < 0:
+            raise ValueError(f"n_predictions={self.n_predictions!r} is not allowed; allowed: integers >= 0")
+        names = tuple(self.label_names) if isinstance(self.label_names, (tuple, list)) else self.label_names
+        if names not in self.LABEL_SETS:
+            raise ValueError(
+                f"label_names={self.label_names!r} is not allowed; allowed: {[list(s) for s in self.LABEL_SETS]}"
+            )
+        object.__setattr__(self, "label_names", names)  # a list given is kept as the tuple (hashable, comparable)
+
+    @classmethod
+    def for_scene(cls, n_nodes: int, n_predictions: int, obstacles: bool = False) -> ObservationLayout:
+        """The layout of a scene's observations.
+
+        :param n_nodes: node slots ``N = 1 + max_observed``
+        :param n_predictions: predicted positions per node ``K``
+        :param obstacles: the layout of a scene with obstacles (obstacle nodes and the ``is_obstacle`` label)
+        """
+        return cls(n_nodes, n_predictions, LABELS_WITH_OBSTACLES if obstacles else LABELS_WITHOUT_OBSTACLES)
+
+    @property
+    def n_labels(self) -> int:
+        """Label columns ``L``: 2 in a scene without obstacles, 3 in a scene with obstacles."""
+        return len(self.label_names)
 
     @property
     def has_obstacles(self) -> bool:
         """The layout of a scene with obstacles: obstacle nodes, with the ``is_obstacle`` label."""
-        return self.n_labels == 3
+        return "is_obstacle" in self.label_names
 
     @property
     def node_size(self) -> int:
         """Width of a node row: current plus predicted relative positions, then the ``L``-way label."""
         return 2 * (self.n_predictions + 1) + self.n_labels
 
+    @property
+    def columns(self) -> NodeColumns:
+        """The ``nodes`` columns as integers (see :class:`NodeColumns`), for the numba kernels."""
+        stop = 2 * (self.n_predictions + 1)
+        label = {name: stop + i for i, name in enumerate(self.label_names)}
+        return NodeColumns(
+            trajectory_start=0, trajectory_stop=stop, label_start=stop, label_stop=stop + self.n_labels,
+            is_robot=label["is_robot"], is_human=label["is_human"], is_obstacle=label.get("is_obstacle", -1),
+        )
+
+    def label_column(self, name: str) -> int:
+        """The ``nodes`` column of the label ``name`` (one of :attr:`label_names`).
+
+        :raises ValueError: for a label this layout does not have
+        """
+        if name not in self.label_names:
+            why = " (a scene without obstacles)" if name == "is_obstacle" else ""
+            raise ValueError(f"this layout has no {name} column{why}; its labels: {list(self.label_names)}")
+        return self.columns.label_start + self.label_names.index(name)
+
     def node_position(self, step: int = 0) -> slice:
         """``nodes`` columns of the position at ``t + step`` relative to the robot [m] (``step`` 0 is now)."""
         if not 0 <= step <= self.n_predictions:
             raise ValueError(f"step={step!r} is out of range; allowed: integers in [0, {self.n_predictions}]")
-        return slice(2 * step, 2 * step + 2)
+        x = self.columns.trajectory_start + 2 * step
+        return slice(x, x + 2)
 
     @property
     def trajectory(self) -> slice:
         """``nodes`` columns of the current and predicted positions (everything but the labels)."""
-        return slice(0, 2 * (self.n_predictions + 1))
+        return slice(self.columns.trajectory_start, self.columns.trajectory_stop)
 
     @property
     def label_robot(self) -> int:
         """``nodes`` column of the ``is_robot`` label."""
-        return 2 * (self.n_predictions + 1)
+        return self.label_column("is_robot")
 
     @property
     def label_human(self) -> int:
         """``nodes`` column of the ``is_human`` label."""
-        return 2 * (self.n_predictions + 1) + 1
+        return self.label_column("is_human")
 
     @property
     def label_obstacle(self) -> int:
@@ -127,14 +217,12 @@ class ObservationLayout:
 
         :raises ValueError: for the layout of a scene without obstacles, which has no such column
         """
-        if not self.has_obstacles:
-            raise ValueError("this layout has no is_obstacle column (a scene without obstacles, n_labels=2)")
-        return 2 * (self.n_predictions + 1) + 2
+        return self.label_column("is_obstacle")
 
     @property
     def labels(self) -> slice:
         """``nodes`` columns of the one-hot label (``L`` of them)."""
-        return slice(2 * (self.n_predictions + 1), self.node_size)
+        return slice(self.columns.label_start, self.columns.label_stop)
 
     def space(self) -> spaces.Dict:
         """The Dict space of one robot's observation."""
@@ -148,36 +236,85 @@ class ObservationLayout:
             }
         )
 
-    @classmethod
-    def from_width(cls, n_nodes: int, width: int) -> ObservationLayout:
-        """The layout of ``nodes`` rows of ``width = 2 (K + 1) + L`` columns: an even width has 2 labels, an odd
-        one 3 (obstacles)."""
-        n_labels = 2 + int(width) % 2
-        return cls(n_nodes=int(n_nodes), n_predictions=(int(width) - n_labels) // 2 - 1, n_labels=n_labels)
+    def check_nodes(self, nodes: np.ndarray) -> None:
+        """Check that a batch's ``nodes`` array has this layout.
+
+        :param nodes: (..., N, 2 (K + 1) + L) node rows
+        :raises ValueError: when its last two dimensions are not ``(n_nodes, node_size)``
+        """
+        shape = np.shape(nodes)
+        if tuple(shape[-2:]) != (self.n_nodes, self.node_size):
+            raise ValueError(
+                f"nodes of shape {tuple(shape)} do not have the layout {self}: the last two dimensions must be "
+                f"({self.n_nodes}, {self.node_size})"
+            )
 
     @classmethod
-    def from_observation(cls, observation: dict[str, np.ndarray]) -> ObservationLayout:
-        """The layout of one robot's observation (its ``nodes`` array of shape (N, 2 (K + 1) + L))."""
+    def from_width(cls, n_nodes: int, width: int, n_predictions: int | None = None) -> ObservationLayout:
+        """The layout of node rows ``width`` columns wide, checked: for arrays and spaces that declare no labels
+        (the observation space of a saved model, a batch of arrays).
+
+        With ``n_predictions`` given, the labels are the ``width - 2 (K + 1)`` columns left, which must be 2 or 3.
+        Without it, the width's parity tells the two label sets apart: ``2 (K + 1) + 2`` is even, ``2 (K + 1) + 3``
+        odd (a parity that a third label set would make ambiguous).
+
+        :param n_nodes: node slots ``N``
+        :param width: columns of a node row
+        :param n_predictions: the predictions per node ``K`` when the caller knows them (a config, a model's
+            layout); None: read from the width
+        :raises ValueError: for a width that no layout has, naming it and the widths allowed
+        """
+        if not _is_integer(width):
+            raise ValueError(f"width={width!r} is not a node width; allowed: integers (the columns of a node row)")
+        width = int(width)
+        if n_predictions is not None:
+            n_labels = width - 2 * (int(n_predictions) + 1)
+            if n_labels not in cls.LABEL_COUNTS:
+                k = int(n_predictions)
+                raise ValueError(
+                    f"width={width} is not a node width with n_predictions={k}; allowed: {2 * (k + 1) + 2} "
+                    f"(labels {list(LABELS_WITHOUT_OBSTACLES)}) or {2 * (k + 1) + 3} "
+                    f"(labels {list(LABELS_WITH_OBSTACLES)})"
+                )
+        else:
+            n_labels = 2 + width % 2
+            if width < 2 + n_labels:  # at least the current position (K = 0)
+                raise ValueError(
+                    f"width={width} is not a node width; allowed: 2 (K + 1) + 2, an even width >= 4 (labels "
+                    f"{list(LABELS_WITHOUT_OBSTACLES)}), or 2 (K + 1) + 3, an odd width >= 5 (labels "
+                    f"{list(LABELS_WITH_OBSTACLES)}), for K >= 0 predictions"
+                )
+        labels = LABELS_WITH_OBSTACLES if n_labels == 3 else LABELS_WITHOUT_OBSTACLES
+        return cls(n_nodes=int(n_nodes), n_predictions=(width - n_labels) // 2 - 1, label_names=labels)
+
+    @classmethod
+    def from_observation(cls, observation: dict[str, np.ndarray],
+                         n_predictions: int | None = None) -> ObservationLayout:
+        """The layout of one robot's observation (its ``nodes`` array of shape (N, 2 (K + 1) + L)), checked as
+        :meth:`from_width` checks it."""
         n_nodes, width = np.shape(observation["nodes"])
-        return cls.from_width(n_nodes, width)
+        return cls.from_width(n_nodes, width, n_predictions)
 
     @classmethod
-    def from_space(cls, space: spaces.Space) -> ObservationLayout:
-        """The layout of an observation space, checked.
+    def from_space(cls, space: spaces.Space, n_predictions: int | None = None) -> ObservationLayout:
+        """The layout of an observation space, checked (the node width as :meth:`from_width` checks it).
 
+        :param space: a MultiCrowdNav observation space, such as a saved model's
+        :param n_predictions: the predictions per node ``K`` when the caller knows them; None: read from the width
         :raises ValueError: when ``space`` is not a MultiCrowdNav observation space
         """
         problem = None
         if not isinstance(space, spaces.Dict) or not set(cls.KEYS) <= set(space.spaces):
             problem = f"it needs a Dict with keys {list(cls.KEYS)}"
+        elif space["ego"].shape != (cls.EGO_SIZE,) or len(space["nodes"].shape) != 2:
+            problem = (f"it needs ego of shape ({cls.EGO_SIZE},) and nodes of shape (N, 2 (K + 1) + 2), or "
+                       "(N, 2 (K + 1) + 3) with obstacles")
         else:
-            n_nodes, width = (space["nodes"].shape + (0, 0))[:2]
-            if space["ego"].shape != (cls.EGO_SIZE,) or len(space["nodes"].shape) != 2 or width < 4 + width % 2:
-                problem = (f"it needs ego of shape ({cls.EGO_SIZE},) and nodes of shape (N, 2 (K + 1) + 2), or "
-                           "(N, 2 (K + 1) + 3) with obstacles")
-        if problem is not None:
-            raise ValueError(f"observation_space={space} is not a MultiCrowdNav observation: {problem}")
-        return cls.from_width(n_nodes, width)
+            try:
+                return cls.from_width(*space["nodes"].shape, n_predictions=n_predictions)
+            except ValueError as error:
+                problem = f"its nodes: {error}"
+        raise ValueError(f"observation_space={space} is not a MultiCrowdNav observation: {problem}")
 
 
 EGO_SIZE = ObservationLayout.EGO_SIZE
@@ -185,7 +322,7 @@ EGO_SIZE = ObservationLayout.EGO_SIZE
 
 def node_feature_size(n_predictions: int, obstacles: bool = False) -> int:
     """Width of a node row: current plus predicted relative positions, then the label (3-way with obstacles)."""
-    return ObservationLayout(1, n_predictions, 3 if obstacles else 2).node_size
+    return ObservationLayout.for_scene(1, n_predictions, obstacles).node_size
 
 
 def observation_space(max_observed: int, n_predictions: int, obstacles: bool = False) -> spaces.Dict:
@@ -195,7 +332,7 @@ def observation_space(max_observed: int, n_predictions: int, obstacles: bool = F
     :param n_predictions: predicted positions per node ``K``
     :param obstacles: the layout of a scene with obstacles (obstacle nodes and the ``is_obstacle`` label)
     """
-    return ObservationLayout(1 + max_observed, n_predictions, 3 if obstacles else 2).space()
+    return ObservationLayout.for_scene(1 + max_observed, n_predictions, obstacles).space()
 
 
 @numba.njit(cache=True)
@@ -210,10 +347,14 @@ def _build(
     visibility: np.ndarray,
     slot_entity: np.ndarray,
     n_unobserved: np.ndarray,
+    columns: NodeColumns,
 ) -> None:
+    """Fill the observations of ``robots`` (outputs zeroed by the caller), writing the node columns ``columns``
+    says (:attr:`ObservationLayout.columns` of the layout without obstacles)."""
     n = position.shape[0]
     n_slots = nodes.shape[1]
     n_pred = predictions.shape[1]
+    x0 = columns.trajectory_start  # step m's (x, y) is in columns x0 + 2 m, x0 + 2 m + 1
     dist_sq = np.empty(n)
     for r in range(robots.shape[0]):
         j = robots[r]
@@ -238,15 +379,15 @@ def _build(
         py = position[j, 1]
         for s in range(n_fit + 1):
             e = slot_entity[r, s]
-            nodes[r, s, 0] = position[e, 0] - px
-            nodes[r, s, 1] = position[e, 1] - py
+            nodes[r, s, x0] = position[e, 0] - px
+            nodes[r, s, x0 + 1] = position[e, 1] - py
             for m in range(n_pred):
-                nodes[r, s, 2 + 2 * m] = predictions[e, m, 0] - px
-                nodes[r, s, 3 + 2 * m] = predictions[e, m, 1] - py
+                nodes[r, s, x0 + 2 * (m + 1)] = predictions[e, m, 0] - px
+                nodes[r, s, x0 + 2 * (m + 1) + 1] = predictions[e, m, 1] - py
             if is_robot[e]:
-                nodes[r, s, 2 * n_pred + 2] = 1.0
+                nodes[r, s, columns.is_robot] = 1.0
             else:
-                nodes[r, s, 2 * n_pred + 3] = 1.0
+                nodes[r, s, columns.is_human] = 1.0
             node_mask[r, s] = 1.0
             for t in range(n_fit + 1):
                 if sees[e, slot_entity[r, t]]:
@@ -267,15 +408,17 @@ def _build_obstacles(
     visibility: np.ndarray,
     slot_entity: np.ndarray,
     n_unobserved: np.ndarray,
+    columns: NodeColumns,
 ) -> None:
-    """:func:`_build` with obstacle nodes and three labels (the module docstring's layout with obstacles).
+    """:func:`_build` with obstacle nodes and three labels (the module docstring's layout with obstacles;
+    ``columns`` of that layout).
 
     ``slot_entity`` holds ``k < n`` for entity ``k`` and ``n + p`` for the robot's obstacle point ``p``.
     """
     n = position.shape[0]
     n_slots = nodes.shape[1]
     n_pred = predictions.shape[1]
-    label = 2 * n_pred + 2  # is_robot; then is_human, is_obstacle
+    x0 = columns.trajectory_start  # step m's (x, y) is in columns x0 + 2 m, x0 + 2 m + 1
     dist_sq = np.empty(n + obstacle_points.shape[1])
     for r in range(robots.shape[0]):
         j = robots[r]
@@ -316,21 +459,21 @@ def _build_obstacles(
                 qx = obstacle_points[r, e - n, 0] - px
                 qy = obstacle_points[r, e - n, 1] - py
                 for m in range(n_pred + 1):
-                    nodes[r, s, 2 * m] = qx
-                    nodes[r, s, 2 * m + 1] = qy
-                nodes[r, s, label + 2] = 1.0
+                    nodes[r, s, x0 + 2 * m] = qx
+                    nodes[r, s, x0 + 2 * m + 1] = qy
+                nodes[r, s, columns.is_obstacle] = 1.0
                 visibility[r, s, s] = 1.0
                 visibility[r, 0, s] = 1.0
                 continue
-            nodes[r, s, 0] = position[e, 0] - px
-            nodes[r, s, 1] = position[e, 1] - py
+            nodes[r, s, x0] = position[e, 0] - px
+            nodes[r, s, x0 + 1] = position[e, 1] - py
             for m in range(n_pred):
-                nodes[r, s, 2 + 2 * m] = predictions[e, m, 0] - px
-                nodes[r, s, 3 + 2 * m] = predictions[e, m, 1] - py
+                nodes[r, s, x0 + 2 * (m + 1)] = predictions[e, m, 0] - px
+                nodes[r, s, x0 + 2 * (m + 1) + 1] = predictions[e, m, 1] - py
             if is_robot[e]:
-                nodes[r, s, label] = 1.0
+                nodes[r, s, columns.is_robot] = 1.0
             else:
-                nodes[r, s, label + 1] = 1.0
+                nodes[r, s, columns.is_human] = 1.0
             for t in range(n_fit + 1):
                 f = slot_entity[r, t]
                 if f < n and sees[e, f]:
@@ -376,10 +519,10 @@ def build_batch_observations(
     """
     n_copies = position.shape[0]
     m = n_copies * n_robots
-    n_pred = predictions.shape[2]
     n_slots = 1 + max_observed
     with_obstacles = obstacle_points is not None
-    nodes = np.zeros((m, n_slots, node_feature_size(n_pred, with_obstacles)), dtype=np.float32)
+    layout = ObservationLayout.for_scene(n_slots, predictions.shape[2], obstacles=with_obstacles)
+    nodes = np.zeros((m, n_slots, layout.node_size), dtype=np.float32)
     node_mask = np.zeros((m, n_slots), dtype=np.float32)
     visibility = np.zeros((m, n_slots, n_slots), dtype=np.float32)
     slot_entity = np.empty((m, n_slots), dtype=np.int64)
@@ -389,14 +532,14 @@ def build_batch_observations(
             raise ValueError("obstacle_points needs obstacle_count, the number of points each robot senses")
         _build_batch_obstacles(
             n_robots, position, predictions, is_robot, sees, obstacle_points, obstacle_count, nodes, node_mask,
-            visibility, slot_entity, n_unobserved,
+            visibility, slot_entity, n_unobserved, layout.columns,
         )
     else:
         _build_batch(
-            n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved
+            n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved,
+            layout.columns,
         )
     robots = slice(0, n_robots)
-    layout = ObservationLayout
     ego = np.empty((n_copies, n_robots, EGO_SIZE), dtype=np.float32)
     ego[..., layout.EGO_POSITION] = position[:, robots]
     ego[..., layout.EGO_VELOCITY] = velocity[:, robots]
@@ -420,13 +563,14 @@ def _build_batch(
     visibility: np.ndarray,
     slot_entity: np.ndarray,
     n_unobserved: np.ndarray,
+    columns: NodeColumns,
 ) -> None:
     robots = np.arange(n_robots)
     for c in range(position.shape[0]):
         rows = slice(c * n_robots, (c + 1) * n_robots)
         _build(
             robots, position[c], predictions[c], is_robot, sees[c], nodes[rows], node_mask[rows],
-            visibility[rows], slot_entity[rows], n_unobserved[rows],
+            visibility[rows], slot_entity[rows], n_unobserved[rows], columns,
         )
 
 
@@ -444,11 +588,12 @@ def _build_batch_obstacles(
     visibility: np.ndarray,
     slot_entity: np.ndarray,
     n_unobserved: np.ndarray,
+    columns: NodeColumns,
 ) -> None:
     robots = np.arange(n_robots)
     for c in range(position.shape[0]):
         rows = slice(c * n_robots, (c + 1) * n_robots)
         _build_obstacles(
             robots, position[c], predictions[c], is_robot, sees[c], obstacle_points[c], obstacle_count[c],
-            nodes[rows], node_mask[rows], visibility[rows], slot_entity[rows], n_unobserved[rows],
+            nodes[rows], node_mask[rows], visibility[rows], slot_entity[rows], n_unobserved[rows], columns,
         )

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+# the adapters live beside the observation layout; imported here under their old names for existing callers
+from multicrowdnav.adapters import add_obstacle_label, drop_obstacle_nodes, robots_as_humans
 from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import goal_seeking_action
 from multicrowdnav.observation import ObservationLayout
@@ -29,81 +31,21 @@ def normalization_path(model_path: str | Path) -> Path:
     return own if own.is_file() else path.parent / "vecnormalize.pkl"
 
 
-def drop_obstacle_nodes(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """A batch of observations of a scene with obstacles in the layout of a scene without: the obstacle nodes and
-    the ``is_obstacle`` column are dropped, and every robot's remaining slots are packed to the front, nearest first
-    as they were, with ``node_mask`` and ``visibility`` following them (padding zero).
-
-    Entities that the obstacle points pushed out of the slots stay out: the result holds what the robot observed,
-    without its walls. A batch without obstacle columns is returned as it is.
-
-    :param batch: observations stacked on a leading robot axis (``nodes`` (m, N, 2 (K + 1) + 3), ...)
-    :return: the same keys, ``nodes`` (m, N, 2 (K + 1) + 2)
-    """
-    nodes = np.asarray(batch["nodes"])
-    layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2])
-    if not layout.has_obstacles:
-        return dict(batch)
-    keep = (np.asarray(batch["node_mask"]) > 0.5) & (nodes[:, :, layout.label_obstacle] < 0.5)
-    order = np.argsort(~keep, axis=1, kind="stable")  # kept slots first, in their order (nearest first)
-    filled = np.arange(nodes.shape[1])[None, :] < keep.sum(axis=1)[:, None]
-    packed = np.take_along_axis(np.delete(nodes, layout.label_obstacle, axis=2), order[:, :, None], axis=1)
-    visibility = np.take_along_axis(np.asarray(batch["visibility"]), order[:, :, None], axis=1)  # rows, then columns
-    visibility = np.take_along_axis(visibility, order[:, None, :], axis=2)
-    out = dict(batch)
-    out["nodes"] = np.where(filled[:, :, None], packed, 0.0).astype(nodes.dtype)
-    out["node_mask"] = filled.astype(np.asarray(batch["node_mask"]).dtype)
-    out["visibility"] = np.where(filled[:, :, None] & filled[:, None, :], visibility, 0.0).astype(visibility.dtype)
-    return out
-
-
-def add_obstacle_label(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """A batch of observations of a scene without obstacles in the layout of a scene with obstacles: an all-zero
-    ``is_obstacle`` column after the two labels (no node is an obstacle point). A batch with it is returned as it is.
-
-    :param batch: observations stacked on a leading robot axis (``nodes`` (m, N, 2 (K + 1) + 2), ...)
-    :return: the same keys, ``nodes`` (m, N, 2 (K + 1) + 3)
-    """
-    nodes = np.asarray(batch["nodes"])
-    if ObservationLayout.from_width(nodes.shape[1], nodes.shape[2]).has_obstacles:
-        return dict(batch)
-    return {**batch, "nodes": np.concatenate([nodes, np.zeros(nodes.shape[:2] + (1,), nodes.dtype)], axis=2)}
-
-
-def robots_as_humans(batch: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """A batch of observations with every other robot labelled as a human: the nodes in slots ``1..`` that carry
-    the ``is_robot`` label get ``is_human`` instead. Slot 0 (the robot itself), humans, obstacle points and
-    padding are unchanged, and so are the positions, the mask and the visibility.
-
-    A model trained with a single robot has seen the ``is_robot`` label only on its own node; in a scene with
-    other robots, this lets it treat them as the pedestrians it was trained among (docs/RESULTS.md, Table I).
-
-    :param batch: observations stacked on a leading robot axis (``nodes`` (m, N, 2 (K + 1) + L), ...)
-    :return: the same keys, with a relabelled copy of ``nodes``
-    """
-    nodes = np.array(batch["nodes"], copy=True)
-    layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2])
-    others = nodes[:, 1:]  # a view: writing it writes nodes
-    robot = others[..., layout.label_robot] > 0.5
-    others[..., layout.label_human] = np.where(robot, 1.0, others[..., layout.label_human])
-    others[..., layout.label_robot] = np.where(robot, 0.0, others[..., layout.label_robot])
-    return {**batch, "nodes": nodes}
-
-
 class ModelController:
     """Deterministic actions of a trained SB3 model (recurrent or not), one hidden state per robot.
 
     Observations are put in the layout of the model's observation space when the two differ only in the obstacle
     label: a model trained without obstacles gets the observations of a scene with obstacles without the obstacle
-    nodes (:func:`drop_obstacle_nodes`: it runs, but is blind to the walls, and a ``UserWarning`` says so once),
-    and a model trained with obstacles gets those of a scene without them with an all-zero ``is_obstacle`` column
-    (:func:`add_obstacle_label`). A model trained with obstacles takes a scene's obstacles as they are.
+    nodes (:func:`~multicrowdnav.adapters.drop_obstacle_nodes`: it runs, but is blind to the walls, and a
+    ``UserWarning`` says so once), and a model trained with obstacles gets those of a scene without them with an
+    all-zero ``is_obstacle`` column (:func:`~multicrowdnav.adapters.add_obstacle_label`). A model trained with
+    obstacles takes a scene's obstacles as they are.
 
     :param model: a loaded SB3 / sb3-contrib model
     :param deterministic: use the mean action (the paper's test protocol)
     :param normalizer: a ``VecNormalize`` whose observation statistics the model was trained with
     :param robots_as_humans: label the other robots as humans in the model's observations
-        (:func:`robots_as_humans`), e.g. for a model trained with a single robot
+        (:func:`~multicrowdnav.adapters.robots_as_humans`), e.g. for a model trained with a single robot
     """
 
     def __init__(self, model: Any, deterministic: bool = True, normalizer: Any = None,
@@ -119,10 +61,13 @@ class ModelController:
         self._index: dict[str, int] = {}
         self.recurrent = hasattr(model.policy, "lstm_hidden_state_shape")
         space = getattr(model, "observation_space", None)
-        #: whether the model's observations have the obstacle label (None: unknown, observations go as they are)
-        self.model_obstacles: bool | None = None
+        #: the layout of the model's observations (None: unknown, observations go as they are); a saved model's
+        #: space declares no labels, so it is read from the node width, checked
+        self.model_layout: ObservationLayout | None = None
         if space is not None:
-            self.model_obstacles = ObservationLayout.from_space(space).has_obstacles
+            self.model_layout = ObservationLayout.from_space(space)
+        #: whether the model's observations have the obstacle label (None: unknown)
+        self.model_obstacles: bool | None = None if self.model_layout is None else self.model_layout.has_obstacles
         self._warned = False
         #: the recurrent state of every row of :meth:`act_batch` (grown on demand)
         self._batch_states: tuple[np.ndarray, ...] | None = None
@@ -218,16 +163,23 @@ class ModelController:
 
     def _adapt(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The batch in the model's layout (see the class docstring)."""
+        if self.model_layout is None and not self.robots_as_humans:
+            return batch
+        nodes = np.asarray(batch["nodes"])
+        if self.model_layout is None:
+            layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2])
+        else:  # the batch must have the model's predictions: only its labels are read from the width
+            try:
+                layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2], self.model_layout.n_predictions)
+            except ValueError as error:
+                raise ValueError(f"the observations do not fit the layout of the model, {self.model_layout}: "
+                                 f"{error}") from None
         if self.robots_as_humans:
-            batch = robots_as_humans(batch)
-        if self.model_obstacles is None:
+            batch = robots_as_humans(batch, layout)
+        if self.model_layout is None or layout.has_obstacles == self.model_layout.has_obstacles:
             return batch
-        nodes = batch["nodes"]
-        with_obstacles = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2]).has_obstacles
-        if with_obstacles == self.model_obstacles:
-            return batch
-        if self.model_obstacles:
-            return add_obstacle_label(batch)
+        if self.model_layout.has_obstacles:
+            return add_obstacle_label(batch, layout)
         if not self._warned:
             self._warned = True
             warnings.warn(
@@ -236,7 +188,7 @@ class ModelController:
                 UserWarning,
                 stacklevel=3,
             )
-        return drop_obstacle_nodes(batch)
+        return drop_obstacle_nodes(batch, layout)
 
 
 class GoalSeekingController:
