@@ -196,7 +196,8 @@ def test_a_run_over_a_distribution_stopped_and_continued_ends_as_the_whole_run(t
 
     entry = {"mix": {
         "policy": "MultiSocPolicy", "env": "R2H3", "n_timesteps": 3 * 2 * 16 * 3, "n_envs": 3, "n_steps": 16,
-        "batch_size": 48, "n_epochs": 1, "normalize": {"norm_obs_keys": ["ego"]}, "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback"],
+        "batch_size": 48, "n_epochs": 1, "normalize": {"norm_obs_keys": ["ego"]},
+        "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback"],
         "policy_kwargs": {"architecture": "compact", "edge_sampling": "argmax"},
         "env_kwargs": {"mode": "respawn", "max_steps": 20, "robot": {"waypoints": True}, "scenes": {
             "robots": [1, 2], "copies_per_engine": 1, "scenes": SCENES["scenes"]}},

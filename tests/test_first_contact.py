@@ -82,7 +82,8 @@ def test_zoo_forms_of_the_train_flags(capsys: pytest.CaptureFixture[str], tmp_pa
     config = tmp_path / "tiny.yml"
     config.write_text(yaml.safe_dump({"R2H0-tiny": {
         "policy": "MultiSocPolicy", "env": "R2H0", "n_timesteps": 64, "n_envs": 2, "n_steps": 16, "batch_size": 32,
-        "n_epochs": 1, "policy_kwargs": {"architecture": "compact"}, "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback"],
+        "n_epochs": 1, "policy_kwargs": {"architecture": "compact"},
+        "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback"],
         "env_kwargs": {"mode": "respawn"}}}))
     assert main(["train", "--env", "R2H0-tiny", "-conf", str(config), "-tb", str(tmp_path / "tb"), "-P",
                  "-f", str(tmp_path / "logs"), "--verbose", "0", "--num-threads", "1"]) == 0
