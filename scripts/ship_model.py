@@ -30,6 +30,8 @@ from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.evaluation.controllers import PRETRAINED_DIR, make_controller_factory, normalization_path
 from sb3_multisoc.evaluation.paper import paper_metrics
 from sb3_multisoc.files import atomic_write, atomic_write_text
+from sb3_multisoc.run.spec import apply_overrides
+from sb3_multisoc.run.zoo import parse_pairs
 
 COLUMNS = (("success_rate", "Success", "{:.1%}"), ("collision_rate", "Collision", "{:.1%}"),
            ("timeout_rate", "Timeout", "{:.1%}"), ("intrusion_ratio", "Intrusion", "{:.1%}"),
@@ -153,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default="best", help="best, final, resume, or a .zip path in the run")
     parser.add_argument("--tests", nargs="+", default=None, help="env ids to test on (default: the training env)")
     parser.add_argument("--human-policy", default="orca")
+    parser.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE",
+                        help="env overrides of every test, for both controllers (e.g. robot.waypoints:true for a "
+                             "model trained with waypoints), applied as train's --env-kwargs are")
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--unseen-seed", type=int, default=100000,
@@ -185,6 +190,13 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"the run started from {start_model}, which shipping as {args.name!r} would overwrite: "
                          "move it (and its vecnormalize.pkl) first and give its new path with --start-model")
     tests = args.tests or [env_id]
+    eval_seed = int(run_args.get("eval_seed", 1000))  # runs started before --eval-seed evaluated on seed 1000
+    eval_episodes = int(run_args.get("eval_episodes", 100))
+    # the checkpoint selection saw the training env's episodes eval_seed...: where they are among the test's
+    # episodes, the card repeats the test on unseen seeds
+    selection_overlaps = eval_seed < args.seed + args.episodes and args.seed < eval_seed + eval_episodes
+    test_overrides = apply_overrides({"human": {"policy": args.human_policy}},
+                                     parse_pairs(args.env_kwargs, "--env-kwargs"), where="--env-kwargs")
     if args.reuse_metrics:  # checked before anything is copied
         metrics_file = folder / "metrics.json"
         saved = set(json.loads(metrics_file.read_text())) if metrics_file.is_file() else set()
@@ -209,9 +221,9 @@ def main(argv: list[str] | None = None) -> int:
         results = json.loads((folder / "metrics.json").read_text())
     else:
         for test in tests:
-            overrides = {"human": {"policy": args.human_policy}}
+            overrides = test_overrides
             # the checkpoint selection saw only training-env episodes: elsewhere seed 1000's are unseen already
-            labels = ((("paper", args.seed), ("unseen", args.unseen_seed)) if test == env_id
+            labels = ((("paper", args.seed), ("unseen", args.unseen_seed)) if test == env_id and selection_overlaps
                       else (("paper", args.seed),))
             for label, seed in labels:
                 for controller in (args.name, "orca-full"):
@@ -231,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         references[f"paper {paper_model}"] = paper_main["success_rate"]
     if (folder / "evaluations.csv").is_file():
         learning_curve(folder / "evaluations.csv", folder / "learning_curve.png",
-                       f"{args.name}: periodic evaluations on {env_id} (seeds 1000+)",
+                       f"{args.name}: periodic evaluations on {env_id} (seeds {eval_seed}+)",
                        references, start_steps)
     hours = hours_at(run / "progress.csv")
     n_robots, n_humans = parse_env_id(env_id)
@@ -240,12 +252,19 @@ def main(argv: list[str] | None = None) -> int:
     else:
         start_name = f"`{start_model}`"
     commands = (run / "command.txt").read_text().strip().splitlines()
+    run_config = yaml.safe_load((run / "config.yml").read_text()) if (run / "config.yml").is_file() else {}
+    if (run_config.get("env_kwargs") or {}).get("scenes"):  # a scene distribution: each episode draws its scene
+        trained_on = (f"over the scene distribution of its zoo entry (`env_kwargs.scenes` in `config.yml`: "
+                      f"scenarios, humans and their policies, geometry drawn per episode; {env_id}'s robots in the "
+                      "evaluations).")
+    else:
+        trained_on = (f"on {env_id} (" + (f"{args.human_policy.upper()} humans that ignore the robots)." if n_humans
+                                          else "robots only, no humans)."))
     lines = [
         f"# {args.name}",
         "",
         f"{type(model.policy).__name__} ({n_params:,} parameters, `{model.policy.architecture}` sizes) trained "
-        f"with RecurrentPPO on {env_id} ("
-        + (f"{args.human_policy.upper()} humans that ignore the robots)." if n_humans else "robots only, no humans)."),
+        f"with RecurrentPPO {trained_on}",
         "",
     ]
     if args.status:
@@ -263,8 +282,8 @@ def main(argv: list[str] | None = None) -> int:
         packages_row(run, folder / f"{args.name}.zip"),
         *milestones(folder / "evaluations.csv", run / "progress.csv"),
         f"| checkpoint | `{args.checkpoint}`: "
-        + ("the best of the periodic evaluations (100 episodes, seeds 1000-1099)" if args.checkpoint == "best"
-           else "as named") + " |",
+        + (f"the best of the periodic evaluations ({eval_episodes} episodes, seeds {eval_seed}-"
+           f"{eval_seed + eval_episodes - 1})" if args.checkpoint == "best" else "as named") + " |",
         "",
         "Commands of the run, in order (a run continued with `-i <run dir>` appends its command):",
         "",
@@ -276,9 +295,12 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Paper protocol: {args.episodes} episodes, seed {args.seed} (episode `k` uses seed `{args.seed} + k`), "
         "episode mode, deterministic actions, at most 150 steps. `orca-full` is the built-in ORCA robot taking all "
-        f"of the avoidance, on the same episodes. \"unseen\" repeats it with seed {args.unseen_seed} on {env_id}: "
-        + (f"the best-checkpoint selection saw {env_id} episodes 1000-1099, which the paper's seed-1000 set "
-           "contains." if args.checkpoint == "best" else "episodes that no periodic evaluation used."),
+        "of the avoidance, on the same episodes"
+        + (f". \"unseen\" repeats it with seed {args.unseen_seed} on {env_id}: "
+           + (f"the best-checkpoint selection saw {env_id} episodes {eval_seed}-{eval_seed + eval_episodes - 1}, "
+              "which the paper's test set contains." if args.checkpoint == "best"
+              else "episodes that no periodic evaluation used.") if selection_overlaps
+           else f"; no checkpoint selection saw them (the periodic evaluations used seeds {eval_seed} and on)."),
         "",
         "| Model | Test | " + " | ".join(title for _, title, _ in COLUMNS) + " |",
         "|---|---|" + "---|" * len(COLUMNS),
@@ -299,7 +321,8 @@ def main(argv: list[str] | None = None) -> int:
         "## Use",
         "",
         "```bash",
-        f"sb3-multisoc evaluate {args.name} --robots {n_robots} --humans {n_humans} --episodes 1000 --seed 1000",
+        f"sb3-multisoc evaluate {args.name} --robots {n_robots} --humans {n_humans} --episodes 1000 --seed 1000"
+        + "".join(f" --env-kwargs {pair!r}" for pair in args.env_kwargs or ()),
         "```",
         "",
         "## Files",
