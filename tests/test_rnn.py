@@ -1,4 +1,5 @@
-"""gru_sequence: nn.GRU's values and gradients as one autograd node, and the policy's use of it."""
+"""gru_sequence: where it applies and the policy's use of it (its equivalence with nn.GRU:
+``tests/test_fast_paths.py``)."""
 
 from __future__ import annotations
 
@@ -8,41 +9,6 @@ from torch import nn
 
 from sb3_multisoc import rnn as rnn_module
 from sb3_multisoc.policies.rnn import gru_sequence, gru_sequence_applies
-
-
-@pytest.mark.parametrize("dtype,tol", [(th.float64, 1e-12), (th.float32, 2e-5)])
-@pytest.mark.parametrize("n_steps,batch", [(1, 3), (7, 5), (50, 2)])
-def test_values_and_gradients_equal_nn_gru(dtype: th.dtype, tol: float, n_steps: int, batch: int) -> None:
-    th.manual_seed(0)
-    gru = nn.GRU(6, 4).to(dtype)
-    x = th.randn(n_steps, batch, 6, dtype=dtype, requires_grad=True)
-    h0 = th.randn(1, batch, 4, dtype=dtype, requires_grad=True)
-    weight_out, weight_last = th.randn(n_steps, batch, 4, dtype=dtype), th.randn(1, batch, 4, dtype=dtype)
-    results = []
-    for fn in (gru, lambda a, b: gru_sequence(gru, a, b)):
-        out, last = fn(x, h0)
-        loss = (out * weight_out).sum() + (last * weight_last).sum()
-        results.append((out, last, th.autograd.grad(loss, [x, h0, *gru.parameters()])))
-    (out, last, grads), (out_ref, last_ref, grads_ref) = results[1], results[0]
-    th.testing.assert_close(out, out_ref, rtol=tol, atol=tol)
-    th.testing.assert_close(last, last_ref, rtol=tol, atol=tol)
-    for name, got, expected in zip(["x", "h0", *(n for n, _ in gru.named_parameters())], grads, grads_ref,
-                                   strict=True):
-        th.testing.assert_close(got, expected, rtol=tol, atol=tol, msg=name)
-
-
-def test_gradcheck_and_unused_outputs() -> None:
-    th.manual_seed(1)
-    gru = nn.GRU(3, 2).double()
-    x = th.randn(4, 2, 3, dtype=th.float64, requires_grad=True)
-    h0 = th.randn(1, 2, 2, dtype=th.float64, requires_grad=True)
-    assert th.autograd.gradcheck(lambda a, b, *p: gru_sequence(gru, a, b), (x, h0, *gru.parameters()))
-    # only the outputs or only the final state enter the loss
-    out, _ = gru_sequence(gru, x, h0)
-    assert th.autograd.grad(out.sum(), x)[0].abs().sum() > 0
-    _, last = gru_sequence(gru, x, h0)
-    ref = th.autograd.grad(gru(x, h0)[1].sum(), x)[0]
-    th.testing.assert_close(th.autograd.grad(last.sum(), x)[0], ref)
 
 
 def test_unsupported_grus_are_rejected() -> None:
