@@ -13,7 +13,7 @@ MODEL is a ``.zip`` (its VecNormalize statistics beside it), a shipped model's n
 from __future__ import annotations
 
 import argparse
-from collections import defaultdict
+from collections import Counter, defaultdict
 
 from multicrowdnav import make_config
 from multicrowdnav.distribution import draw_scene
@@ -36,6 +36,8 @@ def validate(model: str, episodes: int, seed: int, n_robots: int, shield: str | 
     m = result.metrics
     cells = [f"{100 * sum(v) / len(v):.0f}% ({len(v) // n_robots})" if (v := by_scene.get(s)) else "-" for s in SCENES]
     label = model + (f" + --shield {shield}" if shield else "")
+    hits = Counter(outcome.collision for outcome in result.outcomes if outcome.status == "collided")
+    label += " (collisions: " + ", ".join(f"{kind} {hits[kind]}" for kind in ("human", "robot", "obstacle")) + ")"
     return (f"| {label} | {100 * m['success_rate']:.1f}% / {100 * m['collision_rate']:.1f}% / "
             f"{100 * m['timeout_rate']:.1f}% | " + " | ".join(cells) + " |")
 

@@ -221,6 +221,7 @@ def test_goal() -> None:
         # the potential terms add up to 2 * (2 - 0.25); nothing else: the human is 4.4 m away or more
         "episode_return": 3.5, "intrusion_steps": 0,
         "min_human_distance": gap((0.0, 0.25), (5.0, 0.0)),  # after the first step
+        "collision": None,
     }])
     assert len(env.frames) == 8
 
@@ -233,7 +234,7 @@ def test_collision() -> None:
         "status": "collided", "steps": 2, "travel_time": 0.5, "path_length": 0.5,
         # step 1: progress 2 * 0.25, discomfort (0.15 - 0.25) * 2.5; step 2: the collision penalty alone
         "episode_return": 0.5 + discomfort(0.15) - 20.0,
-        "intrusion_steps": 2, "min_human_distance": -0.1,
+        "intrusion_steps": 2, "min_human_distance": -0.1, "collision": "human",
     }])
 
 

@@ -119,6 +119,7 @@ class RobotOutcome:
     :param intrusion_steps: active steps with an intrusion
     :param min_human_distance: smallest surface distance to a human while active [m] (None without humans)
     :param episode_return: undiscounted return
+    :param collision: what a collided robot hit (``human``, ``robot`` or ``obstacle``); None otherwise
     """
 
     episode: int
@@ -131,6 +132,7 @@ class RobotOutcome:
     intrusion_steps: int
     min_human_distance: float | None
     episode_return: float
+    collision: str | None = None
 
 
 def start_episode(controller: Controller, env: MultiCrowdNavEnv) -> None:
@@ -177,6 +179,7 @@ def run_episode(controller: Controller, env: MultiCrowdNavEnv, seed: int, episod
             intrusion_steps=int(intrusions[j]),
             min_human_distance=None if env.config.n_humans == 0 else float(min_human[j]),
             episode_return=float(returns[j]),
+            collision=final[j].get("collision"),
         )
         for j in range(n_robots)
     ]
@@ -333,6 +336,7 @@ def _run_scene_batched(
                     intrusion_steps=int(intrusions[c, j]),
                     min_human_distance=None if cfg.n_humans == 0 else float(min_human[c, j]),
                     episode_return=float(returns[c, j]),
+                    collision=final[c][j].get("collision"),
                 )
                 for j in range(n_robots)
             ]
@@ -526,4 +530,9 @@ def _run_in_workers(
             except Exception:  # noqa: BLE001 - queue.Empty from the manager's proxy
                 continue
         parts = [f.result() for f in futures]
+        while bar is not None:  # the episodes reported while the last futures finished
+            try:
+                bar.episode_done(*queue.get_nowait())
+            except Exception:  # noqa: BLE001 - queue.Empty: every report is counted
+                break
     return sorted((o for part in parts for o in part), key=lambda o: (o.episode, o.robot))
