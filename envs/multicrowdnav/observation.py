@@ -47,6 +47,7 @@ columns from it (:attr:`ObservationLayout.columns`), and the adapters that put o
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
@@ -172,12 +173,7 @@ class ObservationLayout:
     @property
     def columns(self) -> NodeColumns:
         """The ``nodes`` columns as integers (see :class:`NodeColumns`), for the numba kernels."""
-        stop = 2 * (self.n_predictions + 1)
-        label = {name: stop + i for i, name in enumerate(self.label_names)}
-        return NodeColumns(
-            trajectory_start=0, trajectory_stop=stop, label_start=stop, label_stop=stop + self.n_labels,
-            is_robot=label["is_robot"], is_human=label["is_human"], is_obstacle=label.get("is_obstacle", -1),
-        )
+        return _node_columns(self.n_predictions, self.label_names)
 
     def label_column(self, name: str) -> int:
         """The ``nodes`` column of the label ``name`` (one of :attr:`label_names`).
@@ -266,26 +262,8 @@ class ObservationLayout:
         """
         if not _is_integer(width):
             raise ValueError(f"width={width!r} is not a node width; allowed: integers (the columns of a node row)")
-        width = int(width)
-        if n_predictions is not None:
-            n_labels = width - 2 * (int(n_predictions) + 1)
-            if n_labels not in cls.LABEL_COUNTS:
-                k = int(n_predictions)
-                raise ValueError(
-                    f"width={width} is not a node width with n_predictions={k}; allowed: {2 * (k + 1) + 2} "
-                    f"(labels {list(LABELS_WITHOUT_OBSTACLES)}) or {2 * (k + 1) + 3} "
-                    f"(labels {list(LABELS_WITH_OBSTACLES)})"
-                )
-        else:
-            n_labels = 2 + width % 2
-            if width < 2 + n_labels:  # at least the current position (K = 0)
-                raise ValueError(
-                    f"width={width} is not a node width; allowed: 2 (K + 1) + 2, an even width >= 4 (labels "
-                    f"{list(LABELS_WITHOUT_OBSTACLES)}), or 2 (K + 1) + 3, an odd width >= 5 (labels "
-                    f"{list(LABELS_WITH_OBSTACLES)}), for K >= 0 predictions"
-                )
-        labels = LABELS_WITH_OBSTACLES if n_labels == 3 else LABELS_WITHOUT_OBSTACLES
-        return cls(n_nodes=int(n_nodes), n_predictions=(width - n_labels) // 2 - 1, label_names=labels)
+        # cached: the classical controllers and the shield read the layout of every robot's observation each step
+        return _layout_from_width(cls, int(n_nodes), int(width), None if n_predictions is None else int(n_predictions))
 
     @classmethod
     def from_observation(cls, observation: dict[str, np.ndarray],
@@ -597,3 +575,39 @@ def _build_batch_obstacles(
             robots, position[c], predictions[c], is_robot, sees[c], obstacle_points[c], obstacle_count[c],
             nodes[rows], node_mask[rows], visibility[rows], slot_entity[rows], n_unobserved[rows], columns,
         )
+
+
+@functools.lru_cache(maxsize=64)
+def _node_columns(n_predictions: int, label_names: tuple[str, ...]) -> NodeColumns:
+    """:attr:`ObservationLayout.columns` (cached: hot Python paths read it per robot and step)."""
+    stop = 2 * (n_predictions + 1)
+    label = {name: stop + i for i, name in enumerate(label_names)}
+    return NodeColumns(
+        trajectory_start=0, trajectory_stop=stop, label_start=stop, label_stop=stop + len(label_names),
+        is_robot=label["is_robot"], is_human=label["is_human"], is_obstacle=label.get("is_obstacle", -1),
+    )
+
+
+@functools.lru_cache(maxsize=256)
+def _layout_from_width(cls: type[ObservationLayout], n_nodes: int, width: int,
+                       n_predictions: int | None) -> ObservationLayout:
+    """:meth:`ObservationLayout.from_width` on integers (errors are raised, not cached)."""
+    if n_predictions is not None:
+        n_labels = width - 2 * (int(n_predictions) + 1)
+        if n_labels not in cls.LABEL_COUNTS:
+            k = int(n_predictions)
+            raise ValueError(
+                f"width={width} is not a node width with n_predictions={k}; allowed: {2 * (k + 1) + 2} "
+                f"(labels {list(LABELS_WITHOUT_OBSTACLES)}) or {2 * (k + 1) + 3} "
+                f"(labels {list(LABELS_WITH_OBSTACLES)})"
+            )
+    else:
+        n_labels = 2 + width % 2
+        if width < 2 + n_labels:  # at least the current position (K = 0)
+            raise ValueError(
+                f"width={width} is not a node width; allowed: 2 (K + 1) + 2, an even width >= 4 (labels "
+                f"{list(LABELS_WITHOUT_OBSTACLES)}), or 2 (K + 1) + 3, an odd width >= 5 (labels "
+                f"{list(LABELS_WITH_OBSTACLES)}), for K >= 0 predictions"
+            )
+    labels = LABELS_WITH_OBSTACLES if n_labels == 3 else LABELS_WITHOUT_OBSTACLES
+    return cls(n_nodes=int(n_nodes), n_predictions=(width - n_labels) // 2 - 1, label_names=labels)
