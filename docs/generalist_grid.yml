@@ -1,7 +1,8 @@
 # The general policy's matrix (docs/GENERALIST.md), produced by:
 #   sb3-multisoc grid docs/generalist_grid.yml --out docs/generalist_matrix.md --n-workers 2
-# (--n-workers changes the speed only, never the numbers). Not run yet: it needs the shipped multisoc_generalist
-# (docs/GENERALIST.md says where its training stands).
+# (--n-workers changes the speed only, never the numbers). The shield's row is in generalist_grid_shield.yml, on
+# fewer episodes: the shield plans one ORCA step per robot in Python, about 0.5 s of CPU per 3-robot episode among
+# walls, so 1000 episodes a cell would take hours on 2 cores.
 title: "One policy for every scene: multisoc_generalist against the specialists and the classical robots"
 description: |
   The paper's test protocol on every cell: 1000 episodes of at most 150 steps, seed 1000 (episode `k` uses seed
@@ -12,8 +13,7 @@ description: |
   seed).
 
   * `multisoc_generalist` trained over the scene distribution of the zoo entry `generalist-cpu`, with waypoints
-    (`robot.waypoints`), so it is tested with them; `+ shield` passes its actions through the ORCA shield
-    (`--shield orca`).
+    (`robot.waypoints`), so it is tested with them. With the ORCA shield (`--shield orca`): generalist_grid_shield.yml.
   * The specialists are the shipped models of the paper's settings, as trained (no waypoints, no obstacle label:
     blind to the walls, see docs/baselines_obstacles.md); the best of them for a cell is the cell's specialist.
   * `orca-full` and `sf` are the classical robots with waypoints, their strongest form among walls
@@ -23,7 +23,6 @@ seed: 1000
 max_steps: 150
 models:
   multisoc_generalist: {model: multisoc_generalist, waypoints: true}
-  multisoc_generalist + shield: {model: multisoc_generalist, waypoints: true, shield: orca}
   multisoc_r1h20: multisoc_r1h20
   multisoc_r5h20: multisoc_r5h20
   multisoc_r3h17: multisoc_r3h17
