@@ -115,7 +115,7 @@ class EntrySpec:
     The zoo's own keys:
 
     :param env: the env id (``R5H20``) of an entry whose name is not one
-    :param n_timesteps: the budget [agent-steps] (> 0)
+    :param n_timesteps: the budget [agent-steps] (>= 0; 0 saves the initial model)
     :param policy: the policy: an alias (``MultiSocPolicy``, ``AttnGraphPolicy``, ``MultiInputLstmPolicy``...)
     :param n_envs: simulator copies (>= 1); each adds one sub-env per robot
     :param env_kwargs: env config overrides (:func:`multicrowdnav.make_config`'s keywords)
@@ -147,7 +147,7 @@ class EntrySpec:
     """
 
     env: str | None = _any("str")
-    n_timesteps: float | None = _real(0.0, low_inclusive=False)
+    n_timesteps: float | None = _real(0.0)
     policy: str | None = _any("str")
     n_envs: int | None = _int(1)
     env_kwargs: Mapping[str, Any] | None = _any("mapping")
