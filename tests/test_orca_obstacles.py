@@ -192,9 +192,7 @@ def test_tree_walk_finds_the_brute_force_neighbour_set(seed: int) -> None:
     rng = np.random.default_rng(seed)
     for p in rng.uniform(-7.0, 7.0, (200, 2)):
         reach_sq = rng.uniform(0.1, 5.0) ** 2
-        count = orca._select_obstacle_neighbors(p[0], p[1], reach_sq, prepared.point, prepared.next,
-                                                prepared.tree_edge, prepared.tree_left, prepared.tree_right, stack,
-                                                found, dist_sq)
+        count = orca._select_obstacle_neighbors(p[0], p[1], reach_sq, prepared, stack, found, dist_sq)
         outside = (a[:, 0] - p[0]) * (b[:, 1] - a[:, 1]) - (a[:, 1] - p[1]) * (b[:, 0] - a[:, 0]) < 0.0
         t = np.clip(np.einsum("ij,ij->i", p - a, b - a) / np.einsum("ij,ij->i", b - a, b - a), 0.0, 1.0)
         near = np.einsum("ij,ij->i", p - a - t[:, None] * (b - a), p - a - t[:, None] * (b - a)) < reach_sq
@@ -238,9 +236,8 @@ def _compare_scene(seed: int, n: int, neighbor_dist: float, max_neighbors: int, 
     for i in range(n):
         where = f"seed {seed} agent {i}"
         reach = time_horizon_obst * ms[i] + r[i]
-        n_edges = orca._select_obstacle_neighbors(p[i, 0], p[i, 1], reach * reach, prepared.point, prepared.next,
-                                                  prepared.tree_edge, prepared.tree_left, prepared.tree_right, stack,
-                                                  edges, edge_dist)
+        n_edges = orca._select_obstacle_neighbors(p[i, 0], p[i, 1], reach * reach, prepared, stack, edges,
+                                                  edge_dist)
         ours = list(edges[:n_edges])
         ref_edges = [sim.get_agent_obstacle_neighbor(i, j) for j in range(sim.get_agent_num_obstacle_neighbors(i))]
         assert sorted(ours) == sorted(ref_edges), where
@@ -252,8 +249,7 @@ def _compare_scene(seed: int, n: int, neighbor_dist: float, max_neighbors: int, 
         # RVO2's lines from RVO2's neighbour order (the velocity below is the kernel's, from its own order)
         ref_order = np.array(ref_edges, dtype=np.int64).reshape(-1)
         n_hard = orca._build_obstacle_lines(p[i, 0], p[i, 1], v[i, 0], v[i, 1], r[i], 1.0 / time_horizon_obst,
-                                            ref_order, n_edges, prepared.point, prepared.next, prepared.prev,
-                                            prepared.direction, prepared.convex, lines)
+                                            ref_order, n_edges, prepared, lines)
         count = orca._select_neighbors(i, p, cand, neighbor_dist**2, nb, nb_dist)
         n_lines = n_hard + orca._build_orca_lines(i, p, v, r, nb, count, 1 / TIME_HORIZON, 1 / DT, lines[n_hard:], 0.5)
         ref_lines = _rvo2_lines(sim, i)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -198,6 +198,25 @@ def obstacles_from_value(value: Any, name: str = "obstacles") -> tuple[Obstacle,
     return tuple(obstacle_from_value(v, f"{name}[{i}]") for i, v in enumerate(value))
 
 
+class ObstacleArrays(NamedTuple):
+    """The arrays of an :class:`ObstacleMap` that the numba kernels read, as one argument (named inside the
+    kernels; from Python they get the plain tuple :meth:`ObstacleMap.kernel_arrays`).
+
+    :param vertex: (n_vertices, 2) float64 polygon vertices [m], counter-clockwise, polygons concatenated
+    :param next_vertex: (n_vertices,) int64 next vertex of the same polygon; edge ``e`` runs from ``vertex[e]``
+        to ``vertex[next_vertex[e]]``
+    :param polygon_start: (n_polygons + 1,) int64 first vertex of each polygon, then n_vertices
+    :param circle_center: (n_circles, 2) float64 circle centres [m]
+    :param circle_radius: (n_circles,) float64 circle radii [m]
+    """
+
+    vertex: np.ndarray
+    next_vertex: np.ndarray
+    polygon_start: np.ndarray
+    circle_center: np.ndarray
+    circle_radius: np.ndarray
+
+
 class ObstacleMap:
     """The obstacles of a scene as named arrays (the same in every copy).
 
@@ -261,7 +280,8 @@ class ObstacleMap:
         return len(self.shapes)
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """``(vertex, next_vertex, polygon_start, circle_center, circle_radius)``, the arrays the kernels take."""
+        """``(vertex, next_vertex, polygon_start, circle_center, circle_radius)``, the arrays the kernels take, in
+        the order of :class:`ObstacleArrays` (a plain tuple: numba types it faster)."""
         return self.vertex, self.next_vertex, self.polygon_start, self.circle_center, self.circle_radius
 
     def clearance(self, points: np.ndarray) -> np.ndarray:

@@ -21,13 +21,14 @@ this runs: the visibility kernel is the plain one.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from .config import MultiCrowdNavConfig
 from .humans import human_fov_deg
-from .obstacles import ObstacleMap, _orient, _segment_blocked, closest_on_segment
+from .obstacles import ObstacleArrays, ObstacleMap, _orient, _segment_blocked, closest_on_segment
 
 #: :func:`~multicrowdnav.obstacles._segment_blocked` compiled to be inlined in the sensing loops: as a call, its
 #: array arguments cost several times the test itself
@@ -38,6 +39,27 @@ _blocked = numba.njit(cache=True, inline="always")(_segment_blocked.py_func)
 SIGHT_CLEARANCE = 1e-6
 #: obstacle points within this of each other in both coordinates are one node [m] (a corner shared by two edges)
 MERGE_DISTANCE = 1e-6
+
+
+class SensorArrays(NamedTuple):
+    """The observers' arrays that the batched sensing kernels read, as one argument.
+
+    From Python the kernels get a plain tuple in this order and name it inside (numba types a plain tuple faster
+    than a NamedTuple), as they do the obstacles' :meth:`~multicrowdnav.obstacles.ObstacleMap.kernel_arrays`
+    (:class:`~multicrowdnav.obstacles.ObstacleArrays`).
+
+    :param position: (n_copies, n, 2) positions [m]
+    :param heading: (n_copies, n) headings [rad]
+    :param radius: (n_copies, n) radii [m]
+    :param sensor_range: (n,) sensing ranges, surface to surface, the same in every copy [m]
+    :param half_fov: (n,) half field-of-view angles, the same in every copy [rad]
+    """
+
+    position: np.ndarray
+    heading: np.ndarray
+    radius: np.ndarray
+    sensor_range: np.ndarray
+    half_fov: np.ndarray
 
 
 @numba.njit(cache=True)
@@ -168,46 +190,29 @@ def visibility_matrices(
     n_copies, n = position.shape[:2]
     if out is None:
         out = np.empty((n_copies, n, n), dtype=np.bool_)
-    if obstacles is None or obstacles.empty:
-        _visibility_batch(position, heading, radius, sensor_range, 0.5 * fov, out)
-    else:
-        _visibility_batch_blocked(position, heading, radius, sensor_range, 0.5 * fov, *obstacles.kernel_arrays(),
-                                  out)
+    sensors = (position, heading, radius, sensor_range, 0.5 * fov)  # SensorArrays' order
+    _visibility_batch(sensors, None if obstacles is None or obstacles.empty else obstacles.kernel_arrays(), out)
     return out
 
 
 @numba.njit(cache=True)
-def _visibility_batch(
-    position: np.ndarray,
-    heading: np.ndarray,
-    radius: np.ndarray,
-    sensor_range: np.ndarray,
-    half_fov: np.ndarray,
-    out: np.ndarray,
-) -> None:
+def _visibility_batch(sensors: SensorArrays, walls: ObstacleArrays | None, out: np.ndarray) -> None:
+    """The visibility matrix of every copy into ``out`` (n_copies, n, n), then, with ``walls``, the obstacles'
+    lines of sight (None: numba compiles the plain kernel, the ``walls is None`` tests resolved at compile time).
+
+    :param sensors: the observers, a plain tuple in :class:`SensorArrays`' order
+    :param walls: the obstacles, :meth:`~multicrowdnav.obstacles.ObstacleMap.kernel_arrays`, or None
+    :param out: (n_copies, n, n) bool output
+    """
+    position, heading, radius, sensor_range, half_fov = sensors
+    if walls is not None:
+        obstacles = ObstacleArrays(*walls)
+        side = np.empty((position.shape[1], obstacles.vertex.shape[0]))
     for c in range(position.shape[0]):
         _visibility_matrix(position[c], heading[c], radius[c], sensor_range, half_fov, out[c])
-
-
-@numba.njit(cache=True)
-def _visibility_batch_blocked(
-    position: np.ndarray,
-    heading: np.ndarray,
-    radius: np.ndarray,
-    sensor_range: np.ndarray,
-    half_fov: np.ndarray,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """:func:`_visibility_batch`, then the obstacles' lines of sight (scenes with obstacles only)."""
-    side = np.empty((position.shape[1], vertex.shape[0]))
-    for c in range(position.shape[0]):
-        _visibility_matrix(position[c], heading[c], radius[c], sensor_range, half_fov, out[c])
-        _block_lines_of_sight(position[c], vertex, next_vertex, circle_center, circle_radius, side, out[c])
+        if walls is not None:
+            _block_lines_of_sight(position[c], obstacles.vertex, obstacles.next_vertex, obstacles.circle_center,
+                                  obstacles.circle_radius, side, out[c])
 
 
 # ------------------------------------------------------------------------------------------------ obstacle nodes
@@ -251,10 +256,9 @@ class ObstacleNodes:
         :param copies: which copies of :attr:`points` the arrays are (a slice, so that the rows are views)
         """
         n_robots = self.points.shape[1]
-        _obstacle_nodes_batch(
-            position[:, :n_robots], heading[:, :n_robots], radius[:, :n_robots], sensor_range[:n_robots],
-            0.5 * fov[:n_robots], *self.obstacles.kernel_arrays(), self.points[copies], self.count[copies],
-        )
+        sensors = (position[:, :n_robots], heading[:, :n_robots], radius[:, :n_robots], sensor_range[:n_robots],
+                   0.5 * fov[:n_robots])  # SensorArrays' order
+        _obstacle_nodes_batch(sensors, self.obstacles.kernel_arrays(), self.points[copies], self.count[copies])
 
 
 def obstacle_nodes(
@@ -310,11 +314,7 @@ def _add_obstacle_point(
     cos_half: float,
     hx: float,
     hy: float,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
+    walls: ObstacleArrays,
     points: np.ndarray,
     count: int,
 ) -> int:
@@ -333,6 +333,7 @@ def _add_obstacle_point(
         # stop just short of q: the obstacle q lies on must not hide it, the ones in front of it do
         sx = qx - dx * (SIGHT_CLEARANCE / dist)
         sy = qy - dy * (SIGHT_CLEARANCE / dist)
+        vertex, next_vertex, polygon_start, circle_center, circle_radius = walls  # an inlined call takes no *walls
         if _blocked(px, py, sx, sy, vertex, next_vertex, polygon_start, circle_center, circle_radius):
             return count
     points[count, 0] = qx
@@ -341,21 +342,16 @@ def _add_obstacle_point(
 
 
 @numba.njit(cache=True)
-def _obstacle_nodes_batch(
-    position: np.ndarray,
-    heading: np.ndarray,
-    radius: np.ndarray,
-    sensor_range: np.ndarray,
-    half_fov: np.ndarray,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
-    points: np.ndarray,
-    count: np.ndarray,
-) -> None:
-    """Fill ``points[c, j]`` and ``count[c, j]`` for the observers ``j`` (the robots) of every copy ``c``."""
+def _obstacle_nodes_batch(sensors: SensorArrays, walls: ObstacleArrays, points: np.ndarray, count: np.ndarray) -> None:
+    """Fill ``points[c, j]`` and ``count[c, j]`` for the observers ``j`` (the robots) of every copy ``c``.
+
+    :param sensors: the observers, a plain tuple in :class:`SensorArrays`' order
+    :param walls: the obstacles, :meth:`~multicrowdnav.obstacles.ObstacleMap.kernel_arrays`
+    :param points: (n_copies, n_robots, max_points, 2) output [m]
+    :param count: (n_copies, n_robots) int64 output
+    """
+    position, heading, radius, sensor_range, half_fov = sensors
+    vertex, next_vertex, _, circle_center, circle_radius = walls
     for c in range(position.shape[0]):
         for j in range(position.shape[1]):
             px = position[c, j, 0]
@@ -369,9 +365,8 @@ def _obstacle_nodes_batch(
             for e in range(vertex.shape[0]):
                 n = next_vertex[e]
                 qx, qy = _nearest_on_edge(px, py, vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1])
-                found = _add_obstacle_point(px, py, qx, qy, r, sensor_range[j], full_circle, cos_half, hx, hy, vertex,
-                                            next_vertex, polygon_start, circle_center, circle_radius, points[c, j],
-                                            found)
+                found = _add_obstacle_point(px, py, qx, qy, r, sensor_range[j], full_circle, cos_half, hx, hy, walls,
+                                            points[c, j], found)
             for k in range(circle_radius.shape[0]):
                 cx = circle_center[k, 0]
                 cy = circle_center[k, 1]
@@ -382,9 +377,8 @@ def _obstacle_nodes_batch(
                     dx, dy, d = hx, hy, 1.0
                 qx = cx + circle_radius[k] * dx / d
                 qy = cy + circle_radius[k] * dy / d
-                found = _add_obstacle_point(px, py, qx, qy, r, sensor_range[j], full_circle, cos_half, hx, hy, vertex,
-                                            next_vertex, polygon_start, circle_center, circle_radius, points[c, j],
-                                            found)
+                found = _add_obstacle_point(px, py, qx, qy, r, sensor_range[j], full_circle, cos_half, hx, hy, walls,
+                                            points[c, j], found)
             count[c, j] = found
 
 

@@ -53,6 +53,7 @@ import numpy as np
 from multicrowdnav.config import HumanConfig, MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import robot_action
 from multicrowdnav.humans import orca_velocities, social_force_velocities
+from multicrowdnav.humans.agents import AgentArrays
 from multicrowdnav.observation import ObservationLayout
 from multicrowdnav.obstacles import ObstacleMap
 from multicrowdnav.scenarios import make_scenario
@@ -286,7 +287,9 @@ class _ObservationController(ABC):
         radius[0] = scene.radius + self.radius_margin
         update = np.zeros(n, dtype=bool)
         update[0] = True  # only the robot is planned; the others keep their observed velocities
-        velocities = self._plan(scene, preferences, radius, np.full(n, scene.v_pref), np.ones((n, n), bool), update)
+        agents = AgentArrays(scene.position, scene.velocity, preferences, radius, np.full(n, scene.v_pref),
+                             np.ones((n, n), bool), update)
+        velocities = self._plan(agents)
         return np.array(velocities[0], dtype=np.float64)
 
     #: added to every radius [m] (a safety margin)
@@ -299,23 +302,12 @@ class _ObservationController(ABC):
         return float(getattr(HumanConfig() if self.human is None else self.human, name))
 
     @abstractmethod
-    def _plan(
-        self,
-        scene: ObservedScene,
-        preferred: np.ndarray,
-        radius: np.ndarray,
-        max_speed: np.ndarray,
-        sees: np.ndarray,
-        update: np.ndarray,
-    ) -> np.ndarray:
+    def _plan(self, agents: AgentArrays) -> np.ndarray:
         """New velocities (n, 2) [m/s] of the reconstructed scene (row 0, the robot, is the action).
 
-        :param scene: the robot's reconstructed scene
-        :param preferred: (n, 2) preferred velocities (the robot's towards its goal, zero for the others) [m/s]
-        :param radius: (n,) radii, margin included [m]
-        :param max_speed: (n,) speed limits [m/s]
-        :param sees: (n, n) who takes whom into account (everyone)
-        :param update: (n,) rows to plan (the robot only)
+        :param agents: the scene's entities, the robot first: observed positions and velocities, preferred
+            velocities (the robot's towards its goal, zero for the others), radii with the margin, speed limits
+            (``v_pref``), everyone taking everyone into account, and only the robot to plan
         """
 
 
@@ -383,23 +375,9 @@ class ORCARobotController(_ObservationController):
     def radius_margin(self) -> float:  # type: ignore[override]
         return self.safety_space
 
-    def _plan(
-        self,
-        scene: ObservedScene,
-        preferred: np.ndarray,
-        radius: np.ndarray,
-        max_speed: np.ndarray,
-        sees: np.ndarray,
-        update: np.ndarray,
-    ) -> np.ndarray:
+    def _plan(self, agents: AgentArrays) -> np.ndarray:
         return orca_velocities(
-            scene.position,
-            scene.velocity,
-            preferred,
-            radius,
-            max_speed,
-            sees,
-            update,
+            *agents,
             self.neighbor_dist,
             self.max_neighbors,
             self.time_horizon,
@@ -450,23 +428,9 @@ class SocialForceRobotController(_ObservationController):
         self.wall_a = None if wall_a is None else _check_non_negative("wall_a", wall_a)
         self.wall_b = None if wall_b is None else _check_positive("wall_b", wall_b)
 
-    def _plan(
-        self,
-        scene: ObservedScene,
-        preferred: np.ndarray,
-        radius: np.ndarray,
-        max_speed: np.ndarray,
-        sees: np.ndarray,
-        update: np.ndarray,
-    ) -> np.ndarray:
+    def _plan(self, agents: AgentArrays) -> np.ndarray:
         return social_force_velocities(
-            scene.position,
-            scene.velocity,
-            preferred,
-            radius,
-            max_speed,
-            sees,
-            update,
+            *agents,
             a=self.a,
             b=self.b,
             ki=self.ki,

@@ -75,12 +75,13 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from ..obstacles import ObstacleMap, check_obstacle_map
+from .agents import AgentArrays
 
 __all__ = ["OrcaObstacles", "circle_polygon", "orca_obstacles", "orca_velocities"]
 
@@ -332,6 +333,27 @@ def _select_neighbors(
     return count
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _cutoff_circle_exit(
+    wx: float, wy: float, w_len_sq: float, combined: float, inv_time: float
+) -> tuple[float, float, float, float]:
+    """Where the nearest way out of a velocity obstacle is through its cut-off circle: the line's direction and
+    the smallest change ``u`` of the relative velocity that leaves the obstacle.
+
+    :param wx: x of the relative velocity seen from the circle's centre, ``v_rel - p_rel * inv_time`` [m/s]
+    :param wy: y of it [m/s]
+    :param w_len_sq: its squared length [m^2/s^2], > 0
+    :param combined: sum of the two radii [m]; the circle's radius is ``combined * inv_time``
+    :param inv_time: ``1 / time_horizon``, or ``1 / time_step`` for an overlapping pair [1/s]
+    :return: ``(dir_x, dir_y, ux, uy)`` [m/s]
+    """
+    w_len = math.sqrt(w_len_sq)
+    unit_x = wx / w_len
+    unit_y = wy / w_len
+    scale = combined * inv_time - w_len
+    return unit_y, -unit_x, scale * unit_x, scale * unit_y
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _build_orca_lines(
     i: int,
@@ -389,14 +411,7 @@ def _build_orca_lines(
             dot1 = wx * rel_px + wy * rel_py
             if dot1 < 0.0 and dot1 * dot1 > combined_sq * w_len_sq:
                 # Nearest boundary point is on the cut-off circle.
-                w_len = math.sqrt(w_len_sq)
-                unit_x = wx / w_len
-                unit_y = wy / w_len
-                dir_x = unit_y
-                dir_y = -unit_x
-                scale = combined * inv_time_horizon - w_len
-                ux = scale * unit_x
-                uy = scale * unit_y
+                dir_x, dir_y, ux, uy = _cutoff_circle_exit(wx, wy, w_len_sq, combined, inv_time_horizon)
             else:
                 # Nearest boundary point is on one of the two legs of the cone.
                 leg = math.sqrt(dist_sq - combined_sq)
@@ -419,14 +434,7 @@ def _build_orca_lines(
             if w_len_sq == 0.0:
                 # Undefined line direction (e.g. coincident agents with equal velocity): skip.
                 continue
-            w_len = math.sqrt(w_len_sq)
-            unit_x = wx / w_len
-            unit_y = wy / w_len
-            dir_x = unit_y
-            dir_y = -unit_x
-            scale = combined * inv_time_step - w_len
-            ux = scale * unit_x
-            uy = scale * unit_y
+            dir_x, dir_y, ux, uy = _cutoff_circle_exit(wx, wy, w_len_sq, combined, inv_time_step)
 
         lines[n_lines, 0] = vix + responsibility * ux
         lines[n_lines, 1] = viy + responsibility * uy
@@ -436,47 +444,23 @@ def _build_orca_lines(
     return n_lines
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _orca_kernel(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    neighbor_dist: float,
-    max_neighbors: int,
-    time_horizon: float,
-    time_step: float,
-    responsibility: float,
-) -> np.ndarray:
-    """Core of :func:`orca_velocities` on validated, C-contiguous arrays (same parameters and result)."""
-    n = position.shape[0]
-    out = velocity.copy()
-    m = min(max_neighbors, max(n - 1, 0))
-    nb_index = np.empty(m, dtype=np.int64)
-    nb_dist_sq = np.empty(m, dtype=np.float64)
-    lines = np.empty((m, 4), dtype=np.float64)
-    projected = np.empty((m, 4), dtype=np.float64)
-    inv_time_horizon = 1.0 / time_horizon
-    inv_time_step = 1.0 / time_step
-    range_sq = neighbor_dist * neighbor_dist
+class OrcaParams(NamedTuple):
+    """The solver's scalar parameters, as the ORCA kernel takes them (see :func:`orca_velocities`).
 
-    for i in range(n):
-        if not update[i]:
-            continue
-        count = _select_neighbors(i, position, candidate, range_sq, nb_index, nb_dist_sq)
-        n_lines = _build_orca_lines(
-            i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines, responsibility
-        )
-        speed = max_speed[i]
-        fail, vx, vy = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
-        if fail < n_lines:
-            vx, vy = _linear_program3(lines, n_lines, 0, fail, speed, vx, vy, projected)
-        out[i, 0] = vx
-        out[i, 1] = vy
-    return out
+    :param neighbor_dist: neighbour cut-off on the centre distance [m] (strict ``<``)
+    :param max_neighbors: maximum number of agent neighbours per agent
+    :param time_horizon: time horizon for agents [s]
+    :param time_step: simulation time step [s], the horizon for pairs that already overlap
+    :param responsibility: share of each pair's avoidance an updated agent takes (ORCA: 0.5)
+    :param time_horizon_obst: time horizon for obstacles [s]
+    """
+
+    neighbor_dist: float
+    max_neighbors: int
+    time_horizon: float
+    time_step: float
+    responsibility: float
+    time_horizon_obst: float
 
 
 # --------------------------------------------------------------------------------------------------
@@ -490,8 +474,7 @@ _CIRCLE_MIN_SIDES = 8
 _CIRCLE_MAX_SIDES = 64
 
 
-@dataclass(frozen=True, eq=False)
-class OrcaObstacles:
+class OrcaObstacles(NamedTuple):
     """The obstacle edges as RVO2 sees them once ``processObstacles`` has built its obstacle k-d tree.
 
     Vertex ``e`` starts edge ``e``, which runs to ``point[next[e]]``. The first vertices are the input
@@ -509,6 +492,9 @@ class OrcaObstacles:
     :param tree_left: (m,) int64 left child of each node, or -1
     :param tree_right: (m,) int64 right child of each node, or -1
     :param n_input: number of vertices before splitting
+
+    The ORCA kernel takes it as the plain tuple :meth:`kernel_arrays` and names it again inside (numba types a
+    plain tuple faster than a NamedTuple).
     """
 
     point: np.ndarray
@@ -525,10 +511,9 @@ class OrcaObstacles:
     def n_edges(self) -> int:
         return int(self.point.shape[0])
 
-    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays the ORCA kernels take, in their order."""
-        return (self.point, self.next, self.prev, self.direction, self.convex, self.tree_edge, self.tree_left,
-                self.tree_right)
+    def kernel_arrays(self) -> tuple:
+        """What the ORCA kernel takes: these fields as a plain tuple, in their order."""
+        return tuple(self)
 
 
 def circle_polygon(center: np.ndarray, radius: float) -> np.ndarray:
@@ -699,11 +684,7 @@ def _select_obstacle_neighbors(
     px: float,
     py: float,
     range_sq: float,
-    point: np.ndarray,
-    nxt: np.ndarray,
-    tree_edge: np.ndarray,
-    tree_left: np.ndarray,
-    tree_right: np.ndarray,
+    obstacles: OrcaObstacles,
     stack: np.ndarray,
     nb_edge: np.ndarray,
     nb_dist_sq: np.ndarray,
@@ -718,16 +699,14 @@ def _select_obstacle_neighbors(
     :param px: x of the agent [m]
     :param py: y of the agent [m]
     :param range_sq: squared search range [m^2]
-    :param point: (m, 2) vertices [m]
-    :param nxt: (m,) next vertex
-    :param tree_edge: (m,) edge of each tree node
-    :param tree_left: (m,) left child or -1
-    :param tree_right: (m,) right child or -1
+    :param obstacles: the edges and their tree (``m`` edges)
     :param stack: (2 m + 2, 2) int64 scratch
     :param nb_edge: (m,) int64 output, edge indices nearest first
     :param nb_dist_sq: (m,) float64 output, squared distances to the segments [m^2]
     :return: number of edges found
     """
+    point, nxt = obstacles.point, obstacles.next
+    tree_edge, tree_left, tree_right = obstacles.tree_edge, obstacles.tree_left, obstacles.tree_right
     if tree_edge.shape[0] == 0:
         return 0
     count = 0
@@ -808,11 +787,7 @@ def _build_obstacle_lines(
     inv_time_horizon_obst: float,
     nb_edge: np.ndarray,
     count: int,
-    point: np.ndarray,
-    nxt: np.ndarray,
-    prv: np.ndarray,
-    direction: np.ndarray,
-    convex: np.ndarray,
+    obstacles: OrcaObstacles,
     lines: np.ndarray,
 ) -> int:
     """Write the ORCA half-planes of one agent for its obstacle edges, in neighbour order (RVO2's cases).
@@ -835,14 +810,12 @@ def _build_obstacle_lines(
     :param inv_time_horizon_obst: ``1 / time_horizon_obst`` [1/s]
     :param nb_edge: (m,) obstacle neighbours (edge indices), nearest first
     :param count: number of them
-    :param point: (m, 2) vertices [m]
-    :param nxt: (m,) next vertex
-    :param prv: (m,) previous vertex
-    :param direction: (m, 2) unit edge directions
-    :param convex: (m,) bool convex vertices
+    :param obstacles: the edges (vertices, links, unit directions, convexity)
     :param lines: (k, 4) output buffer, k >= count
     :return: number of lines written
     """
+    point, nxt, prv, direction, convex = (obstacles.point, obstacles.next, obstacles.prev, obstacles.direction,
+                                          obstacles.convex)
     n_lines = 0
     radius_sq = radius * radius
     scaled_radius = radius * inv_time_horizon_obst
@@ -955,26 +928,18 @@ def _build_obstacle_lines(
         t_left = (vx - lcx) * left_x + (vy - lcy) * left_y
         t_right = (vx - rcx) * right_x + (vy - rcy) * right_y
 
-        if (t < 0.0 and t_left < 0.0) or (single and t_left < 0.0 and t_right < 0.0):
-            wx = vx - lcx
-            wy = vy - lcy
+        left_disc = (t < 0.0 and t_left < 0.0) or (single and t_left < 0.0 and t_right < 0.0)
+        if left_disc or (t > 1.0 and t_right < 0.0):
+            # v projects on a cut-off disc (the left one first): the line touches it at the point nearest to v
+            cx = lcx if left_disc else rcx
+            cy = lcy if left_disc else rcy
+            wx = vx - cx
+            wy = vy - cy
             w_len = math.sqrt(wx * wx + wy * wy)
             ux = wx / w_len
             uy = wy / w_len
-            lines[n_lines, 0] = lcx + scaled_radius * ux
-            lines[n_lines, 1] = lcy + scaled_radius * uy
-            lines[n_lines, 2] = uy
-            lines[n_lines, 3] = -ux
-            n_lines += 1
-            continue
-        if t > 1.0 and t_right < 0.0:
-            wx = vx - rcx
-            wy = vy - rcy
-            w_len = math.sqrt(wx * wx + wy * wy)
-            ux = wx / w_len
-            uy = wy / w_len
-            lines[n_lines, 0] = rcx + scaled_radius * ux
-            lines[n_lines, 1] = rcy + scaled_radius * uy
+            lines[n_lines, 0] = cx + scaled_radius * ux
+            lines[n_lines, 1] = cy + scaled_radius * uy
             lines[n_lines, 2] = uy
             lines[n_lines, 3] = -ux
             n_lines += 1
@@ -1018,67 +983,56 @@ def _build_obstacle_lines(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _orca_kernel_obstacles(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    neighbor_dist: float,
-    max_neighbors: int,
-    time_horizon: float,
-    time_step: float,
-    responsibility: float,
-    time_horizon_obst: float,
-    point: np.ndarray,
-    nxt: np.ndarray,
-    prv: np.ndarray,
-    direction: np.ndarray,
-    convex: np.ndarray,
-    tree_edge: np.ndarray,
-    tree_left: np.ndarray,
-    tree_right: np.ndarray,
-) -> np.ndarray:
-    """:func:`_orca_kernel` with static obstacles (the arrays of :class:`OrcaObstacles`).
+def _orca_kernel(agents: AgentArrays, params: OrcaParams, obstacles: OrcaObstacles | None) -> np.ndarray:
+    """Core of :func:`orca_velocities` on validated, C-contiguous arrays (same parameters and result).
 
     Per agent: obstacle neighbours within ``time_horizon_obst * max_speed + radius``, their lines first, then
-    the agent lines; the fallback LP keeps the obstacle lines as hard constraints.
+    the agent lines; the fallback LP keeps the obstacle lines as hard constraints. With ``obstacles`` None, numba
+    compiles the agents-only kernel: the ``obstacles is None`` tests are resolved at compile time and the obstacle
+    code is left out (with an empty map it would build no line, but its calls cost ~1.5 us per scene of 20).
+
+    :param agents: the agents' arrays, (n, ...), in :class:`~.agents.AgentArrays`' order
+    :param params: the solver's parameters, in :class:`OrcaParams`' order
+    :param obstacles: the obstacle edges and their tree, :meth:`OrcaObstacles.kernel_arrays`, or None for none
+    :return: (n, 2) new velocities [m/s]; rows not in ``update`` are copies of ``velocity``
     """
+    # plain tuples from Python (see the agents module), named here
+    position, velocity, pref_velocity, radius, max_speed, candidate, update = agents
+    params = OrcaParams(*params)
     n = position.shape[0]
     out = velocity.copy()
-    m = min(max_neighbors, max(n - 1, 0))
-    n_edges = point.shape[0]
+    m = min(params.max_neighbors, max(n - 1, 0))
+    n_edges = 0
+    if obstacles is not None:
+        edges = OrcaObstacles(*obstacles)
+        n_edges = edges.point.shape[0]
+        ob_edge = np.empty(n_edges, dtype=np.int64)
+        ob_dist_sq = np.empty(n_edges, dtype=np.float64)
+        stack = np.empty((2 * n_edges + 2, 2), dtype=np.int64)
+        inv_time_horizon_obst = 1.0 / params.time_horizon_obst
     nb_index = np.empty(m, dtype=np.int64)
     nb_dist_sq = np.empty(m, dtype=np.float64)
-    ob_edge = np.empty(n_edges, dtype=np.int64)
-    ob_dist_sq = np.empty(n_edges, dtype=np.float64)
-    stack = np.empty((2 * n_edges + 2, 2), dtype=np.int64)
     lines = np.empty((m + n_edges, 4), dtype=np.float64)
     projected = np.empty((m + n_edges, 4), dtype=np.float64)
-    inv_time_horizon = 1.0 / time_horizon
-    inv_time_step = 1.0 / time_step
-    inv_time_horizon_obst = 1.0 / time_horizon_obst
-    range_sq = neighbor_dist * neighbor_dist
+    inv_time_horizon = 1.0 / params.time_horizon
+    inv_time_step = 1.0 / params.time_step
+    range_sq = params.neighbor_dist * params.neighbor_dist
 
     for i in range(n):
         if not update[i]:
             continue
         speed = max_speed[i]
-        reach = time_horizon_obst * speed + radius[i]
-        n_ob = _select_obstacle_neighbors(
-            position[i, 0], position[i, 1], reach * reach, point, nxt, tree_edge, tree_left, tree_right, stack,
-            ob_edge, ob_dist_sq,
-        )
-        n_hard = _build_obstacle_lines(
-            position[i, 0], position[i, 1], velocity[i, 0], velocity[i, 1], radius[i], inv_time_horizon_obst,
-            ob_edge, n_ob, point, nxt, prv, direction, convex, lines,
-        )
+        n_hard = 0
+        if obstacles is not None:
+            reach = params.time_horizon_obst * speed + radius[i]
+            n_ob = _select_obstacle_neighbors(position[i, 0], position[i, 1], reach * reach, edges, stack, ob_edge,
+                                              ob_dist_sq)
+            n_hard = _build_obstacle_lines(position[i, 0], position[i, 1], velocity[i, 0], velocity[i, 1], radius[i],
+                                           inv_time_horizon_obst, ob_edge, n_ob, edges, lines)
         count = _select_neighbors(i, position, candidate, range_sq, nb_index, nb_dist_sq)
         n_lines = n_hard + _build_orca_lines(
             i, position, velocity, radius, nb_index, count, inv_time_horizon, inv_time_step, lines[n_hard:],
-            responsibility,
+            params.responsibility,
         )
         fail, vx, vy = _linear_program2(lines, n_lines, speed, pref_velocity[i, 0], pref_velocity[i, 1], False)
         if fail < n_hard:
@@ -1188,34 +1142,9 @@ def orca_velocities(
     ):
         raise ValueError(f"time_horizon_obst={time_horizon_obst!r} is not allowed; expected a finite number > 0")
 
-    if not obstacles.empty:
-        return _orca_kernel_obstacles(
-            position,
-            velocity,
-            pref_velocity,
-            radius,
-            max_speed,
-            candidate,
-            update,
-            float(neighbor_dist),
-            int(max_neighbors),
-            float(time_horizon),
-            float(time_step),
-            float(responsibility),
-            float(time_horizon_obst),
-            *orca_obstacles(obstacles).kernel_arrays(),
-        )
     return _orca_kernel(
-        position,
-        velocity,
-        pref_velocity,
-        radius,
-        max_speed,
-        candidate,
-        update,
-        float(neighbor_dist),
-        int(max_neighbors),
-        float(time_horizon),
-        float(time_step),
-        float(responsibility),
+        (position, velocity, pref_velocity, radius, max_speed, candidate, update),
+        (float(neighbor_dist), int(max_neighbors), float(time_horizon), float(time_step), float(responsibility),
+         float(time_horizon_obst)),
+        None if obstacles.empty else orca_obstacles(obstacles).kernel_arrays(),
     )

@@ -15,10 +15,12 @@ import numba
 import numpy as np
 
 from ..config import HumanConfig
+from ..obstacles import ObstacleArrays
 from ..registry import HUMAN_POLICY_CLASSES, register_human_policy
 from ..world import World, WorldBatch
-from .orca import _orca_kernel, _orca_kernel_obstacles, orca_obstacles
-from .social_force import _social_force
+from .agents import AgentArrays, copy_arrays
+from .orca import OrcaObstacles, OrcaParams, _orca_kernel, orca_obstacles
+from .social_force import SocialForceParams, _social_force
 
 #: extra radius CrowdNav adds on top of the safety space when it feeds humans to RVO2 [m]
 ORCA_RADIUS_EPSILON = 0.01
@@ -60,91 +62,19 @@ def _preferred_velocity_batch(
 
 
 @numba.njit(cache=True)
-def _orca_batch(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    neighbor_dist: float,
-    max_neighbors: int,
-    time_horizon: float,
-    time_step: float,
-    out: np.ndarray,
-) -> None:
-    """The ORCA kernel on each copy (arrays with a leading copy axis), CrowdNav's responsibility 0.5."""
-    for c in range(position.shape[0]):
-        out[c] = _orca_kernel(
-            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
-            neighbor_dist, max_neighbors, time_horizon, time_step, 0.5,
-        )
+def _orca_batch(agents: AgentArrays, params: OrcaParams, obstacles: OrcaObstacles | None, out: np.ndarray) -> None:
+    """The ORCA kernel on each copy among shared static obstacles or none (the kernel's arguments, plain tuples,
+    with a leading copy axis on ``agents``), into ``out`` (n_copies, n, 2) [m/s]."""
+    for c in range(AgentArrays(*agents).position.shape[0]):
+        out[c] = _orca_kernel(copy_arrays(agents, c), params, obstacles)
 
 
 @numba.njit(cache=True)
-def _orca_batch_obstacles(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    neighbor_dist: float,
-    max_neighbors: int,
-    time_horizon: float,
-    time_step: float,
-    time_horizon_obst: float,
-    point: np.ndarray,
-    nxt: np.ndarray,
-    prv: np.ndarray,
-    direction: np.ndarray,
-    convex: np.ndarray,
-    tree_edge: np.ndarray,
-    tree_left: np.ndarray,
-    tree_right: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """:func:`_orca_batch` among static obstacles (the arrays of :class:`~.orca.OrcaObstacles`, shared)."""
-    for c in range(position.shape[0]):
-        out[c] = _orca_kernel_obstacles(
-            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
-            neighbor_dist, max_neighbors, time_horizon, time_step, 0.5, time_horizon_obst,
-            point, nxt, prv, direction, convex, tree_edge, tree_left, tree_right,
-        )
-
-
-@numba.njit(cache=True)
-def _social_force_batch(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    a: float,
-    b: float,
-    ki: float,
-    time_step: float,
-    out: np.ndarray,
-    wall_a: float,
-    wall_b: float,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
-) -> None:
-    """The social force kernel on each copy (arrays with a leading copy axis), with the obstacles' push (the
-    arrays of ``ObstacleMap.kernel_arrays()``, shared; empty without obstacles)."""
-    for c in range(position.shape[0]):
-        _social_force(
-            position[c], velocity[c], pref_velocity[c], radius[c], max_speed[c], candidate[c], update[c],
-            a, b, ki, time_step, out[c], wall_a, wall_b, vertex, next_vertex, polygon_start, circle_center,
-            circle_radius,
-        )
+def _social_force_batch(agents: AgentArrays, params: SocialForceParams, walls: ObstacleArrays, out: np.ndarray) -> None:
+    """The social force kernel on each copy among shared static obstacles (the kernel's arguments, plain tuples,
+    with a leading copy axis on ``agents``), into ``out`` (n_copies, n, 2) [m/s]."""
+    for c in range(AgentArrays(*agents).position.shape[0]):
+        _social_force(copy_arrays(agents, c), params, walls, out[c])
 
 
 class HumanPolicy(ABC):
@@ -180,7 +110,7 @@ class ORCAPolicy(HumanPolicy):
     """Optimal Reciprocal Collision Avoidance with CrowdNav's parameters (see :class:`HumanConfig`).
 
     Humans avoid the batch's static obstacles as RVO2 agents do (``time_horizon_obst``; see
-    :mod:`~multicrowdnav.humans.orca`); without obstacles the agents-only kernel runs, unchanged.
+    :mod:`~multicrowdnav.humans.orca`); without obstacles no obstacle line is built: agents-only ORCA.
     """
 
     def velocities(self, batch: WorldBatch, candidate: np.ndarray) -> np.ndarray:
@@ -192,20 +122,14 @@ class ORCAPolicy(HumanPolicy):
         pref = np.zeros_like(batch.velocity)
         _preferred_velocity_batch(batch.position, batch.goal, batch.v_pref, batch.n_robots, pref)
         out = np.empty_like(batch.velocity)
+        radius = batch.radius + ORCA_RADIUS_EPSILON + cfg.safety_space
+        # plain tuples in the order of AgentArrays and OrcaParams (numba types them faster); CrowdNav's
+        # responsibility 0.5: every human reacts
+        agents = (batch.position, batch.velocity, pref, radius, batch.v_pref, candidate, update)
+        params = (float(cfg.neighbor_dist), int(cfg.max_neighbors), float(cfg.time_horizon), float(batch.time_step),
+                  0.5, float(cfg.time_horizon_obst))
         obstacles = batch.obstacles
-        if obstacles.empty:
-            _orca_batch(
-                batch.position, batch.velocity, pref, batch.radius + ORCA_RADIUS_EPSILON + cfg.safety_space,
-                batch.v_pref, candidate, update, float(cfg.neighbor_dist), int(cfg.max_neighbors),
-                float(cfg.time_horizon), float(batch.time_step), out,
-            )
-            return out
-        _orca_batch_obstacles(
-            batch.position, batch.velocity, pref, batch.radius + ORCA_RADIUS_EPSILON + cfg.safety_space,
-            batch.v_pref, candidate, update, float(cfg.neighbor_dist), int(cfg.max_neighbors),
-            float(cfg.time_horizon), float(batch.time_step), float(cfg.time_horizon_obst),
-            *orca_obstacles(obstacles).kernel_arrays(), out,
-        )
+        _orca_batch(agents, params, None if obstacles.empty else orca_obstacles(obstacles).kernel_arrays(), out)
         return out
 
 
@@ -225,11 +149,11 @@ class SocialForcePolicy(HumanPolicy):
         dist = np.sqrt(np.einsum("cij,cij->ci", delta, delta))
         pref = delta * (batch.v_pref / np.maximum(dist, 1e-12))[..., None]
         out = np.empty_like(batch.velocity)
-        _social_force_batch(
-            batch.position, batch.velocity, pref, batch.radius, batch.v_pref, candidate, update,
-            float(cfg.sf_a), float(cfg.sf_b), float(cfg.sf_ki), float(batch.time_step), out,
-            float(cfg.sf_wall_a), float(cfg.sf_wall_b), *batch.obstacles.kernel_arrays(),
-        )
+        # plain tuples in the order of AgentArrays and SocialForceParams (numba types them faster)
+        agents = (batch.position, batch.velocity, pref, batch.radius, batch.v_pref, candidate, update)
+        params = (float(cfg.sf_a), float(cfg.sf_b), float(cfg.sf_ki), float(batch.time_step), float(cfg.sf_wall_a),
+                  float(cfg.sf_wall_b))
+        _social_force_batch(agents, params, batch.obstacles.kernel_arrays(), out)
         return out
 
 

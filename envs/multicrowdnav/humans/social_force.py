@@ -11,30 +11,41 @@ Without obstacles the wall sum is empty and the result is the CrowdNav++ model, 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
-from ..obstacles import ObstacleMap, check_obstacle_map, closest_on_segment, inside_polygon
+from ..obstacles import ObstacleArrays, ObstacleMap, check_obstacle_map, closest_on_segment, inside_polygon
+from .agents import AgentArrays
 
 #: exponents are capped here so that deep overlaps with a small B stay finite
 _MAX_EXPONENT = 50.0
 
 
+class SocialForceParams(NamedTuple):
+    """The model's constants, as the social force kernel takes them (see :func:`social_force_velocities`).
+
+    :param a: repulsion strength A [m/s^2]
+    :param b: repulsion range B [m]
+    :param ki: goal attraction gain KI [1/s]
+    :param time_step: integration step dt [s]
+    :param wall_a: obstacle repulsion strength A_w [m/s^2]
+    :param wall_b: obstacle repulsion range B_w [m]
+    """
+
+    a: float
+    b: float
+    ki: float
+    time_step: float
+    wall_a: float
+    wall_b: float
+
+
 @numba.njit(cache=True)
-def _wall_force(
-    px: float,
-    py: float,
-    radius: float,
-    a: float,
-    b: float,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
-) -> tuple[float, float]:
-    """Sum over obstacles of ``a exp((radius - d) / b) n`` at ``p`` (see the module docstring) [m/s^2]."""
+def _wall_force(px: float, py: float, radius: float, a: float, b: float, walls: ObstacleArrays) -> tuple[float, float]:
+    """Sum over obstacles ``walls`` of ``a exp((radius - d) / b) n`` at ``p`` (see the module docstring) [m/s^2]."""
+    vertex, next_vertex, polygon_start, circle_center, circle_radius = walls
     fx = 0.0
     fy = 0.0
     for poly in range(polygon_start.shape[0] - 1):
@@ -83,32 +94,22 @@ def _wall_force(
 
 
 @numba.njit(cache=True)
-def _social_force(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    pref_velocity: np.ndarray,
-    radius: np.ndarray,
-    max_speed: np.ndarray,
-    candidate: np.ndarray,
-    update: np.ndarray,
-    a: float,
-    b: float,
-    ki: float,
-    time_step: float,
-    out: np.ndarray,
-    wall_a: float,
-    wall_b: float,
-    vertex: np.ndarray,
-    next_vertex: np.ndarray,
-    polygon_start: np.ndarray,
-    circle_center: np.ndarray,
-    circle_radius: np.ndarray,
-) -> None:
-    """Core of :func:`social_force_velocities` (same parameters, the obstacles as the arrays of
-    ``ObstacleMap.kernel_arrays()``), into ``out``."""
+def _social_force(agents: AgentArrays, params: SocialForceParams, walls: ObstacleArrays, out: np.ndarray) -> None:
+    """Core of :func:`social_force_velocities` (same parameters and result), into ``out``.
+
+    :param agents: the agents' arrays, (n, ...), in :class:`~.agents.AgentArrays`' order
+    :param params: the model's constants, in :class:`SocialForceParams`' order
+    :param walls: the obstacles' arrays, ``ObstacleMap.kernel_arrays()``
+    :param out: (n, 2) new velocities [m/s]; rows not in ``update`` are copies of ``velocity``
+    """
+    # plain tuples from Python (see the agents module), named here
+    position, velocity, pref_velocity, radius, max_speed, candidate, update = agents
+    params = SocialForceParams(*params)
+    walls = ObstacleArrays(*walls)
+    a, b, ki, time_step = params.a, params.b, params.ki, params.time_step
     n = position.shape[0]
     # no wall term at all without obstacles: adding a zero push could flip the sign of a zero velocity
-    has_walls = polygon_start.shape[0] > 1 or circle_radius.shape[0] > 0
+    has_walls = walls.polygon_start.shape[0] > 1 or walls.circle_radius.shape[0] > 0
     for i in range(n):
         if not update[i]:
             out[i, 0] = velocity[i, 0]
@@ -129,8 +130,7 @@ def _social_force(
             fx += magnitude * dx / dist
             fy += magnitude * dy / dist
         if has_walls:
-            wx, wy = _wall_force(position[i, 0], position[i, 1], radius[i], wall_a, wall_b, vertex, next_vertex,
-                                 polygon_start, circle_center, circle_radius)
+            wx, wy = _wall_force(position[i, 0], position[i, 1], radius[i], params.wall_a, params.wall_b, walls)
             fx += wx
             fy += wy
         vx = velocity[i, 0] + fx * time_step
@@ -185,7 +185,9 @@ def social_force_velocities(
         raise ValueError(f"wall_b={wall_b!r} is not allowed; expected a finite number > 0")
     out = np.empty_like(velocity)
     _social_force(
-        position, velocity, pref_velocity, radius, max_speed, candidate, update, float(a), float(b), float(ki),
-        float(time_step), out, float(wall_a), float(wall_b), *obstacles.kernel_arrays(),
+        (position, velocity, pref_velocity, radius, max_speed, candidate, update),
+        (float(a), float(b), float(ki), float(time_step), float(wall_a), float(wall_b)),
+        obstacles.kernel_arrays(),
+        out,
     )
     return out
