@@ -227,7 +227,9 @@ def main(argv: list[str] | None = None) -> int:
                       else (("paper", args.seed),))
             for label, seed in labels:
                 for controller in (args.name, "orca-full"):
-                    result = evaluate(make_controller_factory(controller), test, n_episodes=args.episodes,
+                    # the copy by its path: by name, loading checks the card's digests, which are written last
+                    source = str(folder / f"{args.name}.zip") if controller == args.name else controller
+                    result = evaluate(make_controller_factory(source), test, n_episodes=args.episodes,
                                       seed=seed, n_workers=args.n_workers, **overrides)
                     results.setdefault(f"{test}/{label}", {})[controller] = result.metrics
                     print(f"{controller} {test} seed {seed}: success {result.metrics['success_rate']:.3f}",

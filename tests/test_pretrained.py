@@ -30,7 +30,18 @@ SHIPPED = {
                               MultiSocPolicy),
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
     "attngraph_r1h20_base": (PRETRAINED / "attngraph_r1h20_base" / "attngraph_r1h20_base.zip", AttnGraphPolicy),
+    "multisoc_generalist": (PRETRAINED / "multisoc_generalist" / "multisoc_generalist.zip", MultiSocPolicy),
 }
+
+
+def _against_orca_full(name: str, env_id: str, n_episodes: int) -> tuple[dict[str, float], dict[str, float]]:
+    """The metrics of the shipped model ``name`` and of the built-in ORCA robot (``orca-full``) on the same
+    ``n_episodes`` test episodes of ``env_id`` (seed 5000, which no checkpoint selection saw)."""
+    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+
+    ours = evaluate(make_controller_factory(name), env_id, n_episodes=n_episodes, seed=5000).metrics
+    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], env_id, n_episodes=n_episodes, seed=5000).metrics
+    return ours, orca
 
 
 @pytest.fixture(scope="module")
@@ -134,10 +145,7 @@ def test_multisoc_r1h20_beats_orca_full_at_r1h20() -> None:
     """The shipped R1H20 model against the built-in ORCA robot on the same 100 episodes, which no checkpoint
     selection saw (its card has the 1000-episode figures: success 97.2% / 85.1%, collisions 2.5% / 13.8%,
     intrusion 2.8% / 29.8%)."""
-    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
-
-    ours = evaluate(make_controller_factory("multisoc_r1h20"), "R1H20", n_episodes=100, seed=5000).metrics
-    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R1H20", n_episodes=100, seed=5000).metrics
+    ours, orca = _against_orca_full("multisoc_r1h20", "R1H20", 100)
     assert ours["success_rate"] >= 0.9, ours
     assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
@@ -148,10 +156,7 @@ def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
     """The shipped R5H20 model against the built-in ORCA robot on the same 40 episodes (200 robot-episodes), which
     no checkpoint selection saw (its card has the 1000-episode figures: success 96.2% / 83.5%, collisions 3.4% /
     15.5%, intrusion 2.8% / 32.9%)."""
-    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
-
-    ours = evaluate(make_controller_factory("multisoc_r5h20"), "R5H20", n_episodes=40, seed=5000).metrics
-    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R5H20", n_episodes=40, seed=5000).metrics
+    ours, orca = _against_orca_full("multisoc_r5h20", "R5H20", 40)
     assert ours["success_rate"] >= 0.9, ours
     assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
@@ -176,10 +181,7 @@ def test_multisoc_r3h17_beats_orca_full_at_r3h17() -> None:
     """The shipped R3H17 model against the built-in ORCA robot on the same 40 episodes (120 robot-episodes), which
     no checkpoint selection saw (its card has the 1000-episode figures: success 93.8% / 89.7%, collisions 6.0% /
     9.9%, intrusion 4.4% / 28.0%)."""
-    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
-
-    ours = evaluate(make_controller_factory("multisoc_r3h17"), "R3H17", n_episodes=40, seed=5000).metrics
-    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], "R3H17", n_episodes=40, seed=5000).metrics
+    ours, orca = _against_orca_full("multisoc_r3h17", "R3H17", 40)
     assert ours["success_rate"] >= 0.85, ours
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
 

@@ -277,9 +277,10 @@ R5H15-nhead8-cpu:
 # 3800 agent-steps in 2 minibatches of 1900), two copies share a scene. Robots plan around the walls on the map
 # (robot.waypoints): they observe their next waypoint and are rewarded for progress along the path. The rest is
 # R1H20-cpu's recipe, with argmax edges while training (edge_sampling: Gumbel-sampled edges among the points of a
-# wall make PPO's ratios noise); started from multisoc_r5h20 with the obstacle label added
-# (scripts/add_obstacle_label.py --edge-sampling argmax) at a learning rate of 1e-4 (the fine-tuning rate of
-# multisoc_r1h20; 2e-4 is compared in docs/GENERALIST.md)
+# wall make PPO's ratios noise) and without the absolute position (ego_position: false). The shipped model was
+# trained in two phases (its card has the commands): from scratch with -params learning_rate:0.0003 to 15M
+# agent-steps, then from its best checkpoint with -i at this entry's 1e-4 (docs/GENERALIST.md compares the
+# recipes, including warm starts from multisoc_r5h20 with the obstacle label added)
 generalist-cpu:
   <<: *r1h20_cpu
   env: R3H10
@@ -293,6 +294,7 @@ generalist-cpu:
     gumbel_schedule:
       start: 0.05
     edge_sampling: argmax
+    ego_position: false  # relative quantities only (docs/GENERALIST.md: the absolute position carried a prior)
   env_kwargs:
     mode: respawn
     robot: {waypoints: true}
