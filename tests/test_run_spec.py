@@ -145,3 +145,22 @@ def test_grid_conditions_apply_their_settings_through_the_same_overrides() -> No
                                                                         "human": {"policy": "sf", "fov": 3.0}})
     assert orca.human_policy == "orca" and orca.overrides["human"] == {"policy": "orca"}
     assert dotted.human_policy == "orca+sf" and dotted.overrides["robot"] == {"waypoints": True}
+
+
+def test_a_runs_config_yml_replays_it_exactly(tmp_path) -> None:
+    """``-conf <run>/config.yml`` is the whole run: the same seed gives the same parameters, bit for bit."""
+    import zipfile
+
+    config = _tiny(tmp_path)
+    common = ["--seed", "3", "--verbose", "0", "--num-threads", "1", "-n", "256"]
+    assert main(["train", "--env", "tiny", "-conf", str(config), "-f", str(tmp_path / "a"), *common,
+                 "-params", "policy_kwargs.n_head:2", "gamma:0.95"]) == 0
+    first = tmp_path / "a" / "recurrent_ppo" / "tiny_1"
+    assert main(["train", "--env", "ignored", "-conf", str(first / "config.yml"), "-f", str(tmp_path / "b"),
+                 *common]) == 0
+    second = tmp_path / "b" / "recurrent_ppo" / "ignored_1"
+    replayed = yaml.safe_load((second / "config.yml").read_text())
+    assert replayed == yaml.safe_load((first / "config.yml").read_text())
+    assert yaml.safe_load((second / "args.yml").read_text())["env_id"] == "R2H0"
+    with zipfile.ZipFile(first / "R2H0.zip") as a, zipfile.ZipFile(second / "R2H0.zip") as b:
+        assert a.read("policy.pth") == b.read("policy.pth")

@@ -63,6 +63,8 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     """
     algo_class(algo)  # an unknown algorithm is reported as such, not as a missing file
     path, table = _read_table(algo, config_file)
+    if "run_callbacks" in table:  # a run directory's config.yml: the one entry that run ran, to replay it
+        return _replayed_entry(algo, path, table, entry)
     if entry in table:
         params = dict(table[entry])
     elif "default" in table and _is_env_id(entry):  # a plain R<r>H<h> id takes the default; a typo does not
@@ -72,11 +74,35 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
         extra = f" Did you mean {hint[0]!r}?" if hint else ""
         fallback = " (a plain R<robots>H<humans> id takes its 'default')" if "default" in table else ""
         raise ValueError(f"no entry {entry!r} in {str(path)!r}{fallback}.{extra}")
-    where = f"{path.name}:{entry}"
+    _check_entry(algo, params, f"{path.name}:{entry}")
+    env_id = str(params.pop("env", entry))
+    return env_id, params
+
+
+def _check_entry(algo: str, params: Mapping[str, Any], where: str) -> None:
+    """An entry's keys and values, and its policy's keywords, checked against the run spec."""
     checked = validate_keys(algo, params, where=where)
     spec.check_policy_kwargs(algo, checked.policy or "MultiSocPolicy", checked.policy_kwargs,
                              where=f"{where}: policy_kwargs")
-    env_id = str(params.pop("env", entry))
+
+
+def _replayed_entry(algo: str, path: Path, table: Mapping[str, Any], entry: str) -> tuple[str, dict[str, Any]]:
+    """The entry of a run's ``config.yml`` (``-conf <run>/config.yml``): its env id from the ``args.yml`` beside it
+    (else ``entry``, which must then be an env id); ``run_callbacks``, train's record of what it ran, is dropped
+    (the entry's ``callback`` and train's infrastructure build the same list again)."""
+    params = {key: value for key, value in table.items() if key != "run_callbacks"}
+    args_file = path.parent / "args.yml"
+    if args_file.is_file():
+        from ..files import read_yaml
+
+        env_id = str((read_yaml(args_file, "run arguments") or {}).get("env_id", entry))
+    elif _is_env_id(entry):
+        env_id = entry
+    else:
+        raise ValueError(f"{str(path)!r} is a run's config.yml without its args.yml: give its env id with --env "
+                         f"(such as R5H20), not {entry!r}")
+    _check_entry(algo, params, str(path))
+    params.pop("env", None)
     return env_id, params
 
 
