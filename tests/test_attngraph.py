@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch as th
 from sb3_contrib import RecurrentPPO
@@ -18,7 +14,7 @@ from sb3_multisoc.policies import count_parameters
 from sb3_multisoc.policies.attngraph import AttnGraphExtractor, AttnGraphPolicy
 from sb3_multisoc.vec_env import make_vec_env
 
-from .test_policy import collect_observations
+from .test_policy import assert_same_actions_in_fresh_process, collect_observations, pad_slots, permute_slots
 
 
 def test_alias_and_sizes() -> None:
@@ -39,19 +35,12 @@ def test_padding_permutation_and_labels() -> None:
     with th.no_grad():
         base = extractor(obs)
         extra = 7
-        padded = {
-            "ego": obs["ego"],
-            "nodes": th.nn.functional.pad(obs["nodes"], (0, 0, 0, extra)),
-            "node_mask": th.nn.functional.pad(obs["node_mask"], (0, extra)),
-            "visibility": th.nn.functional.pad(obs["visibility"], (0, extra, 0, extra)),
-        }
+        padded = pad_slots(obs, extra)
         padded["nodes"][:, -extra:] = 50.0
         th.testing.assert_close(extractor(padded), base, rtol=0, atol=1e-5)
         n = obs["nodes"].shape[1]
         order = th.cat([th.zeros(1, dtype=th.long), 1 + th.randperm(n - 1, generator=th.Generator().manual_seed(2))])
-        permuted = {"ego": obs["ego"], "nodes": obs["nodes"][:, order], "node_mask": obs["node_mask"][:, order],
-                    "visibility": obs["visibility"][:, order][:, :, order]}
-        th.testing.assert_close(extractor(permuted), base, rtol=0, atol=1e-5)
+        th.testing.assert_close(extractor(permute_slots(obs, order)), base, rtol=0, atol=1e-5)
         # other robots are seen as humans: the label columns do not matter
         relabelled = dict(obs, nodes=obs["nodes"].clone())
         relabelled["nodes"][:, :, -2:] = relabelled["nodes"][:, :, -2:].flip(-1)
@@ -67,25 +56,4 @@ def test_train_save_load_in_fresh_process(tmp_path: Path) -> None:
     venv = make_vec_env("R2H3", n_copies=2, max_steps=20)
     model = RecurrentPPO("AttnGraphPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0,
                          policy_kwargs={"architecture": "compact"}).learn(64)
-    path = tmp_path / "attngraph.zip"
-    model.save(path)
-    obs = collect_observations("R2H3", n_steps=3)
-    np.savez(tmp_path / "obs.npz", **{k: v.numpy() for k, v in obs.items()})
-    batch = obs["ego"].shape[0]
-    expected, _ = model.predict({k: v.numpy() for k, v in obs.items()}, episode_start=np.ones(batch),
-                                deterministic=True)
-    script = textwrap.dedent(
-        f"""
-        import numpy as np
-        from sb3_contrib import RecurrentPPO
-        import sb3_multisoc  # noqa: F401
-        model = RecurrentPPO.load({str(path)!r})
-        obs = dict(np.load({str(tmp_path / "obs.npz")!r}))
-        actions, _ = model.predict(obs, episode_start=np.ones({batch}), deterministic=True)
-        np.save({str(tmp_path / "actions.npy")!r}, actions)
-        print(type(model.policy).__name__)
-        """
-    )
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    assert "AttnGraphPolicy" in out.stdout
-    np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
+    assert "AttnGraphPolicy" in assert_same_actions_in_fresh_process(model, tmp_path / "attngraph.zip")

@@ -3,24 +3,14 @@ side, with the ratios of their figures."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from .helpers import ROOT, load_script
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("benchmark_compare", ROOT / "benchmarks" / "compare.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-compare = _load()
+compare = load_script(ROOT / "benchmarks" / "compare.py", "benchmark_compare")
 
 
 def test_flatten_names_numbers_by_their_path_and_list_items_by_their_label() -> None:

@@ -17,20 +17,9 @@ from sb3_multisoc.baselines.classical import ORCARobotController, SocialForceRob
 from sb3_multisoc.evaluation import evaluate, run_episode
 from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, GoalSeekingController, make_controller_factory
 
+from .helpers import freeze
+
 CLASSICAL = (ORCARobotController, SocialForceRobotController)
-
-
-def _freeze_human(env: MultiCrowdNavEnv, i: int, position: np.ndarray) -> None:
-    """Put entity ``i`` (a human) at ``position`` and keep it there: zero velocity, goal there, v_pref 0.
-
-    ``v_pref`` 0 also keeps it still when the scenario hands it a new goal on arrival.
-    """
-    world = env.world
-    world.position[i] = position
-    world.prev_position[i] = position
-    world.goal[i] = position
-    world.velocity[i] = 0.0
-    world.v_pref[i] = 0.0
 
 
 def _settle(env: MultiCrowdNavEnv) -> dict[str, dict[str, np.ndarray]]:
@@ -82,7 +71,7 @@ def test_orca_avoids_a_static_human_on_the_straight_line(seed: int) -> None:
         env.reset(seed=seed)
         world = env.world
         middle = 0.5 * (world.position[0] + world.goal[0])
-        _freeze_human(env, 1, middle)
+        freeze(env, 1, middle)
         observations = _settle(env)
         controller.reset(env.possible_agents)
         closest = np.inf
@@ -108,8 +97,8 @@ def _observation_with_unseen_human(offset: tuple[float, float]) -> dict[str, np.
     ahead = np.array([np.cos(world.heading[0]), np.sin(world.heading[0])])
     left = np.array([-ahead[1], ahead[0]])
     robot = world.position[0].copy()
-    _freeze_human(env, 1, robot + 1.5 * ahead + 0.2 * left)
-    _freeze_human(env, 2, robot + offset[0] * ahead + offset[1] * left)
+    freeze(env, 1, robot + 1.5 * ahead + 0.2 * left)
+    freeze(env, 2, robot + offset[0] * ahead + offset[1] * left)
     return _settle(env)["robot_0"]
 
 

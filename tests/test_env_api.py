@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import multicrowdnav
+
+from .helpers import pettingzoo_tests
 
 PRESETS = [
     ("R1H20", {}),
@@ -20,14 +21,7 @@ PRESETS = [
 ]
 
 
-@pytest.mark.parametrize(("env_id", "overrides"), PRESETS)
-def test_parallel_api(env_id: str, overrides: dict) -> None:
-    parallel_api_test(multicrowdnav.parallel_env(env_id, **overrides), num_cycles=200)
-
-
-@pytest.mark.parametrize(("env_id", "overrides"), PRESETS)
-def test_parallel_seed(env_id: str, overrides: dict) -> None:
-    parallel_seed_test(lambda: multicrowdnav.parallel_env(env_id, **overrides))
+test_parallel_api, test_parallel_seed = pettingzoo_tests(PRESETS)
 
 
 def test_observation_space_independent_of_counts() -> None:

@@ -450,6 +450,15 @@ def assert_step_ok(env: MultiCrowdNavEnv, result) -> None:
     assert np.isfinite(w.position).all() and np.isfinite(w.velocity).all() and np.isfinite(w.heading).all()
 
 
+def assert_still_steps_ok(env: MultiCrowdNavEnv, steps: int = 3) -> None:
+    """Up to ``steps`` steps with the robots standing still (fewer if the episode ends), each :func:`assert_step_ok`."""
+    for _ in range(steps):
+        if not env.agents:
+            break
+        assert_step_ok(env, env.step({a: np.zeros(2) for a in env.agents}))
+
+
+
 @FUZZ_ENV
 @given(overrides=valid_env_overrides(), seed=st.integers(0, 2**31 - 1), action_seed=st.integers(0, 1000))
 def test_valid_configs_build_reset_and_step_with_finite_outputs(overrides, seed, action_seed) -> None:
@@ -559,10 +568,7 @@ def test_coincident_entities(n_robots, n_humans, policy, n_points, data, mode, f
         assert all(env.visibility[j, k] for k in together)
         assert int(batch["node_mask"][j].sum()) == 1 + min(max_observed, int(env.visibility[j].sum()) - 1)
         assert n_unobserved[j] == max(0, int(env.visibility[j].sum()) - 1 - max_observed)
-    for _ in range(3):
-        if not env.agents:
-            break
-        assert_step_ok(env, env.step({a: np.zeros(2) for a in env.agents}))
+    assert_still_steps_ok(env)
 
 
 @FUZZ_ENV
@@ -639,10 +645,7 @@ def test_zero_velocities(n_robots, n_humans, policy, mode, data, at_goal, motion
         nodes = batch["nodes"][r][filled]
         for m in range(1, K + 1):  # zero velocity: every prediction is the current position
             np.testing.assert_array_equal(nodes[:, 2 * m: 2 * m + 2], nodes[:, 0:2])
-    for _ in range(3):
-        if not env.agents:
-            break
-        assert_step_ok(env, env.step({a: np.zeros(2) for a in env.agents}))
+    assert_still_steps_ok(env)
 
 
 @FUZZ_ENV

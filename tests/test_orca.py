@@ -15,18 +15,16 @@ from multicrowdnav.humans import orca
 from multicrowdnav.humans.orca import orca_velocities
 
 from .conftest import require_dev
+from .helpers import load_script
 
 #: RVO2's own run of the scenario, shipped with the tests (``tests/data/make_rvo2_reference.py`` remakes it
 #: from the pyrvo wheel, bit for bit: ``test_shipped_reference_is_rvo2s_run``)
 FIXTURE = Path(__file__).resolve().parent / "data" / "rvo2_circle20.npz"
 
-# Parameters of the fixture run (see tests/data/make_rvo2_reference.py).
-DT = 0.25
-NEIGHBOR_DIST = 10.0
-MAX_NEIGHBORS = 10
-TIME_HORIZON = 5.0
-RADIUS = 0.3
-MAX_SPEED = 1.0
+#: the script that makes the fixture: the parameters of its run are this module's
+REFERENCE = load_script(FIXTURE.with_name("make_rvo2_reference.py"), "make_rvo2_reference")
+# Parameters of the fixture run (RVO2's time horizon for obstacles and the preferred speed are not used here).
+DT, NEIGHBOR_DIST, MAX_NEIGHBORS, TIME_HORIZON, _, RADIUS, MAX_SPEED, _ = REFERENCE.PARAMS
 
 
 @pytest.fixture(scope="module")
@@ -38,12 +36,7 @@ def circle() -> dict[str, np.ndarray]:
 def test_shipped_reference_is_rvo2s_run(circle: dict[str, np.ndarray]) -> None:
     """The shipped reference is what RVO2 (the pyrvo wheel) computes for the scenario today, bit for bit."""
     require_dev("pyrvo")
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("make_rvo2_reference", FIXTURE.with_name("make_rvo2_reference.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    fresh = module.run()
+    fresh = REFERENCE.run()
     assert sorted(fresh) == sorted(circle)
     for key, value in fresh.items():
         if value.dtype.kind == "U":

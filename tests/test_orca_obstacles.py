@@ -30,14 +30,10 @@ from multicrowdnav.obstacles import Circle, Obstacle, ObstacleMap, Polygon, box,
 from multicrowdnav.world import WorldBatch
 
 from .conftest import require_dev
+from .test_orca import _f32, _rvo2_lines
 
 DT = 0.25
 TIME_HORIZON = 5.0
-
-
-def _f32(a: np.ndarray) -> np.ndarray:
-    """Round to float32 and widen back, so RVO2 and this kernel see the same numbers."""
-    return np.asarray(a, dtype=np.float32).astype(np.float64)
 
 
 def _f32_polygon(polygon: Polygon) -> Polygon:
@@ -112,14 +108,6 @@ def _rvo2(shapes: list[Obstacle], p: np.ndarray, v: np.ndarray, pv: np.ndarray, 
         sim.set_agent_pref_velocity(i, (pv[i, 0], pv[i, 1]))
     sim.do_step()
     return sim
-
-
-def _rvo2_lines(sim: object, i: int) -> np.ndarray:
-    rows = []
-    for j in range(sim.get_agent_num_orca_lines(i)):
-        direction, point = sim.get_agent_orca_line(i, j)
-        rows.append((point[0], point[1], direction[0], direction[1]))
-    return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
 
 def _violation(lines: np.ndarray, vel: np.ndarray) -> float:

@@ -35,6 +35,23 @@ def collect_observations(env_id: str = "R4H12", n_steps: int = 12, seed: int = 0
     return {key: th.as_tensor(np.stack(values)) for key, values in batch.items()}
 
 
+def pad_slots(obs: dict[str, th.Tensor], extra: int) -> dict[str, th.Tensor]:
+    """``obs`` with ``extra`` more node slots at the end, all padding: zero rows, mask and visibility."""
+    return {
+        "ego": obs["ego"],
+        "nodes": th.nn.functional.pad(obs["nodes"], (0, 0, 0, extra)),
+        "node_mask": th.nn.functional.pad(obs["node_mask"], (0, extra)),
+        "visibility": th.nn.functional.pad(obs["visibility"], (0, extra, 0, extra)),
+    }
+
+
+def permute_slots(obs: dict[str, th.Tensor], order: th.Tensor) -> dict[str, th.Tensor]:
+    """``obs`` with its node slots in ``order`` (a permutation of the slots), rows and columns of ``visibility``
+    alike."""
+    return {"ego": obs["ego"], "nodes": obs["nodes"][:, order], "node_mask": obs["node_mask"][:, order],
+            "visibility": obs["visibility"][:, order][:, :, order]}
+
+
 def make_extractor(space, **kwargs) -> MultiSocExtractor:
     th.manual_seed(0)
     sizes = {"node_hidden": 32, "node_size": 32, "n_head": 4, "gat_hidden": 32, "gat_width": 32, "gat_heads": 4,
@@ -201,12 +218,7 @@ def test_staged_buckets_equal_one_pass_in_value_and_gradient(env_space, observat
 def test_padding_invariance(env_space, observations) -> None:
     extractor = make_extractor(env_space)
     extra = 9
-    padded = {
-        "ego": observations["ego"],
-        "nodes": th.nn.functional.pad(observations["nodes"], (0, 0, 0, extra)),
-        "node_mask": th.nn.functional.pad(observations["node_mask"], (0, extra)),
-        "visibility": th.nn.functional.pad(observations["visibility"], (0, extra, 0, extra)),
-    }
+    padded = pad_slots(observations, extra)
     # garbage in padded node features must not matter either
     padded["nodes"][:, -extra:] = th.randn_like(padded["nodes"][:, -extra:]) * 100
     with th.no_grad(), extractor.deterministic_edges():
@@ -222,12 +234,7 @@ def test_permutation_invariance_of_the_action_distribution(env_space, observatio
     n_slots = observations["nodes"].shape[1]
     g = th.Generator().manual_seed(1)
     order = th.cat([th.zeros(1, dtype=th.long), 1 + th.randperm(n_slots - 1, generator=g)])
-    permuted = {
-        "ego": observations["ego"],
-        "nodes": observations["nodes"][:, order],
-        "node_mask": observations["node_mask"][:, order],
-        "visibility": observations["visibility"][:, order][:, :, order],
-    }
+    permuted = permute_slots(observations, order)
     batch = observations["ego"].shape[0]
     states = (th.zeros(1, batch, policy.lstm_output_dim), th.zeros(1, batch, policy.lstm_output_dim))
     starts = th.ones(batch)
@@ -358,13 +365,15 @@ def test_same_seed_same_parameters() -> None:
     assert any(not th.equal(pa, pc) for pa, pc in zip(a.policy.parameters(), c.policy.parameters(), strict=True))
 
 
-@pytest.mark.slow
-def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
-    model = _train(0)
-    path = tmp_path / "multisoc.zip"
+def assert_same_actions_in_fresh_process(model: RecurrentPPO, path: Path) -> str:
+    """Save ``model`` to ``path``, load it in a fresh Python process and check that it takes exactly the same
+    deterministic actions there on a batch of real R2H3 observations (files beside ``path``).
+
+    :return: what the fresh process printed: the policy's class and its recurrent layer's, ``"MultiSocPolicy GRU"``
+    """
     model.save(path)
     obs = collect_observations("R2H3", n_steps=3)
-    np.savez(tmp_path / "obs.npz", **{k: v.numpy() for k, v in obs.items()})
+    np.savez(path.parent / "obs.npz", **{k: v.numpy() for k, v in obs.items()})
     batch = obs["ego"].shape[0]
     expected, _ = model.predict({k: v.numpy() for k, v in obs.items()}, episode_start=np.ones(batch),
                                 deterministic=True)
@@ -378,15 +387,21 @@ def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
         # the float sums, and the comparison below is exact
         th.set_num_threads({th.get_num_threads()})
         model = RecurrentPPO.load({str(path)!r})
-        obs = dict(np.load({str(tmp_path / "obs.npz")!r}))
+        obs = dict(np.load({str(path.parent / "obs.npz")!r}))
         actions, _ = model.predict(obs, episode_start=np.ones({batch}), deterministic=True)
-        np.save({str(tmp_path / "actions.npy")!r}, actions)
+        np.save({str(path.parent / "actions.npy")!r}, actions)
         print(type(model.policy).__name__, type(model.policy.lstm_actor).__name__)
         """
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    assert "MultiSocPolicy GRU" in out.stdout
-    np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
+    np.testing.assert_array_equal(np.load(path.parent / "actions.npy"), expected)
+    return out.stdout
+
+
+@pytest.mark.slow
+def test_save_load_in_fresh_process_and_resume(tmp_path: Path) -> None:
+    path = tmp_path / "multisoc.zip"
+    assert "MultiSocPolicy GRU" in assert_same_actions_in_fresh_process(_train(0), path)
     # resume: load with an env and keep learning
     loaded = RecurrentPPO.load(path, env=make_vec_env("R2H3", n_copies=2, max_steps=20))
     before = loaded.num_timesteps

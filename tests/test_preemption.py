@@ -6,9 +6,7 @@ VecNormalize statistics and evaluations of a run that nothing interrupted.
 
 from __future__ import annotations
 
-import csv
 import os
-import pickle
 import signal
 import subprocess
 import sys
@@ -22,6 +20,8 @@ import yaml
 from sb3_contrib import RecurrentPPO
 
 from sb3_multisoc.run.training import train
+
+from .helpers import final_state
 
 ENTRY = {
     "preempt-test": {
@@ -45,11 +45,7 @@ SB3_MULTISOC = str(Path(sys.executable).parent / "sb3-multisoc")
 
 
 def _final(run: Path) -> tuple[dict[str, th.Tensor], object, list[dict[str, str]]]:
-    model = RecurrentPPO.load(run / "R2H3.zip", device="cpu")
-    with open(run / "vecnormalize.pkl", "rb") as handle:
-        normalize = pickle.load(handle)
-    with open(run / "evaluations.csv") as handle:
-        rows = list(csv.DictReader(handle))
+    model, normalize, rows = final_state(run)
     return model.policy.state_dict(), normalize, rows
 
 

@@ -34,16 +34,6 @@ SHIPPED = {
 }
 
 
-def _against_orca_full(name: str, env_id: str, n_episodes: int) -> tuple[dict[str, float], dict[str, float]]:
-    """The metrics of the shipped model ``name`` and of the built-in ORCA robot (``orca-full``) on the same
-    ``n_episodes`` test episodes of ``env_id`` (seed 5000, which no checkpoint selection saw)."""
-    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
-
-    ours = evaluate(make_controller_factory(name), env_id, n_episodes=n_episodes, seed=5000).metrics
-    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], env_id, n_episodes=n_episodes, seed=5000).metrics
-    return ours, orca
-
-
 @pytest.fixture(scope="module")
 def straight_to_goal():
     return evaluate(GoalSeekingController, "R3H5", n_episodes=20, seed=2000).metrics
@@ -140,25 +130,35 @@ def test_model_cards_list_the_digests_of_their_files() -> None:
         assert packages, f"{card}: no packages row"
 
 
-@pytest.mark.slow
-def test_multisoc_r1h20_beats_orca_full_at_r1h20() -> None:
-    """The shipped R1H20 model against the built-in ORCA robot on the same 100 episodes, which no checkpoint
-    selection saw (its card has the 1000-episode figures: success 97.2% / 85.1%, collisions 2.5% / 13.8%,
-    intrusion 2.8% / 29.8%)."""
-    ours, orca = _against_orca_full("multisoc_r1h20", "R1H20", 100)
-    assert ours["success_rate"] >= 0.9, ours
-    assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
-    assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
+#: the shipped models that beat the built-in ORCA robot (``orca-full``) on the same test episodes (seed 5000), which
+#: no checkpoint selection saw: (model, env id, episodes, least success rate, fewer collisions too). Their cards have
+#: the 1000-episode figures (model / ORCA):
+#:
+#: * multisoc_r1h20 at R1H20 (100 episodes): success 97.2% / 85.1%, collisions 2.5% / 13.8%, intrusion 2.8% / 29.8%;
+#: * multisoc_r5h20 at R5H20 (40 episodes, 200 robot-episodes): success 96.2% / 83.5%, collisions 3.4% / 15.5%,
+#:   intrusion 2.8% / 32.9%;
+#: * multisoc_r3h17 at R3H17 (40 episodes, 120 robot-episodes): success 93.8% / 89.7%, collisions 6.0% / 9.9%,
+#:   intrusion 4.4% / 28.0%.
+AGAINST_ORCA_FULL = [
+    ("multisoc_r1h20", "R1H20", 100, 0.9, True),
+    ("multisoc_r5h20", "R5H20", 40, 0.9, True),
+    ("multisoc_r3h17", "R3H17", 40, 0.85, False),
+]
 
 
 @pytest.mark.slow
-def test_multisoc_r5h20_beats_orca_full_at_r5h20() -> None:
-    """The shipped R5H20 model against the built-in ORCA robot on the same 40 episodes (200 robot-episodes), which
-    no checkpoint selection saw (its card has the 1000-episode figures: success 96.2% / 83.5%, collisions 3.4% /
-    15.5%, intrusion 2.8% / 32.9%)."""
-    ours, orca = _against_orca_full("multisoc_r5h20", "R5H20", 40)
-    assert ours["success_rate"] >= 0.9, ours
-    assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
+@pytest.mark.parametrize(("name", "env_id", "n_episodes", "min_success", "fewer_collisions"), AGAINST_ORCA_FULL)
+def test_shipped_model_beats_orca_full(name: str, env_id: str, n_episodes: int, min_success: float,
+                                       fewer_collisions: bool) -> None:
+    """The shipped model succeeds at least ``min_success`` of the time and intrudes less than a third as often as
+    the built-in ORCA robot on the same episodes (and collides less, where ``fewer_collisions``)."""
+    from sb3_multisoc.evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory
+
+    ours = evaluate(make_controller_factory(name), env_id, n_episodes=n_episodes, seed=5000).metrics
+    orca = evaluate(BUILTIN_CONTROLLERS["orca-full"], env_id, n_episodes=n_episodes, seed=5000).metrics
+    assert ours["success_rate"] >= min_success, ours
+    if fewer_collisions:
+        assert ours["collision_rate"] < orca["collision_rate"], (ours, orca)
     assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
 
 
@@ -174,16 +174,6 @@ def test_multisoc_r1h20_needs_other_robots_as_humans() -> None:
                           seed=5000).metrics
     assert relabelled["success_rate"] >= 0.85, relabelled
     assert relabelled["success_rate"] >= plain["success_rate"] + 0.1, (plain, relabelled)
-
-
-@pytest.mark.slow
-def test_multisoc_r3h17_beats_orca_full_at_r3h17() -> None:
-    """The shipped R3H17 model against the built-in ORCA robot on the same 40 episodes (120 robot-episodes), which
-    no checkpoint selection saw (its card has the 1000-episode figures: success 93.8% / 89.7%, collisions 6.0% /
-    9.9%, intrusion 4.4% / 28.0%)."""
-    ours, orca = _against_orca_full("multisoc_r3h17", "R3H17", 40)
-    assert ours["success_rate"] >= 0.85, ours
-    assert ours["intrusion_ratio"] < orca["intrusion_ratio"] / 3, (ours, orca)
 
 
 @pytest.mark.parametrize("name", ["multisoc_r3h0", "multisoc_r10h0"])

@@ -2,17 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
+from .helpers import ROOT, load_script
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("recipe_wallclock", ROOT / "benchmarks" / "recipe_wallclock.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(ROOT / "benchmarks" / "recipe_wallclock.py", "recipe_wallclock")
 
 
 def test_every_card_gives_its_entry_budget_and_hours() -> None:

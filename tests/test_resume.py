@@ -31,6 +31,8 @@ from sb3_multisoc.run.resume import (
 )
 from sb3_multisoc.run.training import AppendingCSVOutputFormat, merge_env_kwargs, train
 
+from .helpers import final_state
+
 # 2 robots among 3 humans, 4 copies x 16 steps = 128 agent-steps a rollout; every part of the state that a
 # rollout starts from is in play: VecNormalize (obs and reward), staggered clocks, a training-only reward,
 # the Gumbel schedule, time limits within the budget (max_steps 20)
@@ -72,13 +74,7 @@ def whole_run(tmp_path_factory: pytest.TempPathFactory, config_file: str) -> Pat
 
 
 def _final(run: Path) -> tuple[dict[str, th.Tensor], VecNormalize, list[dict[str, str]]]:
-    model = RecurrentPPO.load(run / "R2H3.zip", device="cpu")
-    with open(run / "vecnormalize.pkl", "rb") as handle:
-        import pickle
-
-        normalize = pickle.load(handle)
-    with open(run / "evaluations.csv") as handle:
-        rows = list(csv.DictReader(handle))
+    model, normalize, rows = final_state(run)
     assert model.num_timesteps == 640
     return model.policy.state_dict(), normalize, rows
 

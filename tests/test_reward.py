@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from multicrowdnav import MultiCrowdNavEnv
+from multicrowdnav.scenarios.reward import RewardTerms
 from multicrowdnav.sensing import visibility_matrix
 
 R_C = -20.0
@@ -49,6 +50,17 @@ def _terms(env, prev_goal_distance=None, sees=None):
     return env.scenario.reward(w, np.asarray(prev_goal_distance, dtype=float), predictions, sees)
 
 
+def _robot_and_human_apart(gap: float) -> RewardTerms:
+    """The reward terms of robot 0 (radius 0.25 m) at the origin with human 2 (radius 0.5 m) ``gap`` [m] east of it,
+    surface to surface (a binary fraction, so that the distance is exact), the others far away."""
+    env = _parked_env()
+    w = env.world
+    w.radius[0], w.radius[2] = 0.25, 0.5
+    _place(env, 0, [0.0, 0.0])
+    _place(env, 2, [0.75 + gap, 0.0])
+    return _terms(env)
+
+
 # ---------------------------------------------------------------------- baseline
 def test_no_event_no_reward():
     env = _parked_env()
@@ -82,12 +94,7 @@ def test_collision_overrides_prediction_and_discomfort_and_goal_reward():
 
 
 def test_surface_contact_is_not_a_collision():
-    env = _parked_env()
-    w = env.world
-    w.radius[0], w.radius[2] = 0.25, 0.5
-    _place(env, 0, [0.0, 0.0])
-    _place(env, 2, [0.75, 0.0])  # surface distance exactly 0
-    t = _terms(env)
+    t = _robot_and_human_apart(0.0)  # touching
     assert not t.collided[0]
     assert t.min_distance[0] == 0.0
     assert t.reward[0] == pytest.approx((0.0 - 0.25) * 2.5)
@@ -350,12 +357,7 @@ def test_no_intrusion_far_from_humans_and_their_paths():
 
 
 def test_intrusion_threshold_is_strict():
-    env = _parked_env()
-    w = env.world
-    w.radius[0], w.radius[2] = 0.25, 0.5
-    _place(env, 0, [0.0, 0.0])
-    _place(env, 2, [1.0, 0.0])  # surface distance exactly 0.25
-    t = _terms(env)
+    t = _robot_and_human_apart(0.25)  # exactly the discomfort distance
     assert not t.intrusion[0]
     assert t.reward[0] == 0.0
 

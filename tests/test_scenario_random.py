@@ -22,6 +22,8 @@ from multicrowdnav.registry import SCENARIO_CLASSES
 from multicrowdnav.scenario_random import RandomObstacles
 from multicrowdnav.scenarios import make_scenario
 
+from .helpers import assert_starts_keep_clear, respawns_and_new_goals
+
 LAYOUT_SEEDS = (0, 1, 2, 3)
 
 
@@ -154,10 +156,8 @@ def test_starts_and_goals_are_free_and_connected_over_resets(seed: int) -> None:
     for episode in range(15):
         env.reset(seed=100 * seed + episode)
         _assert_spawn_ok(env, everyone)
+        assert_starts_keep_clear(env)
         w = env.world
-        gap = np.hypot(*(w.position[:, None] - w.position[None]).transpose(2, 0, 1)) - w.radius[:, None] - w.radius
-        np.fill_diagonal(gap, np.inf)
-        assert gap.min() >= env.config.spawn_margin - 1e-9  # starts keep clear of each other
         robots = w.robots
         assert (np.hypot(*(w.goal[robots] - w.position[robots]).T) >= travel).all()
 
@@ -167,32 +167,13 @@ def test_respawns_and_new_human_goals_keep_clear_and_connected() -> None:
     env.reset(seed=7)
     rng = np.random.default_rng(0)
     w = env.world
-    respawns = new_goals = 0
-    for _ in range(400):
-        if not env.agents:
-            env.reset()
-            _assert_spawn_ok(env, np.arange(w.n_entities))
-            continue
-        before = w.goal.copy()
-        # towards the goal with noise: robots and humans finish, so both rules run
-        actions = {a: (w.goal[j] - w.position[j]) + rng.normal(0.0, 0.3, 2) for j, a in enumerate(env.possible_agents)
-                   if a in env.agents}
-        _, _, _, truncations, infos = env.step(actions)
-        if any(truncations.values()):
-            continue
-        robots = np.array([j for j, a in enumerate(env.possible_agents) if infos[a].get("robot_episode_done")], int)
-        if robots.size:
-            _assert_spawn_ok(env, robots)
-            respawns += robots.size
-        changed = np.flatnonzero((w.goal != before).any(axis=1))
-        humans = changed[changed >= w.n_robots]
-        if humans.size:
-            _assert_spawn_ok(env, humans, starts=False)
-            for i in humans.tolist():  # joined to where the human stands
-                space = env.scenario.free_space(env.scenario._grid_radius(w, i))
-                if space.label(w.position[i]) >= 0:
-                    assert space.connected(w.position[i], w.goal[i])
-            new_goals += humans.size
+
+    def towards_the_goals() -> dict[str, np.ndarray]:
+        # with noise: robots and humans finish, so both rules run
+        return {a: (w.goal[j] - w.position[j]) + rng.normal(0.0, 0.3, 2) for j, a in enumerate(env.possible_agents)
+                if a in env.agents}
+
+    respawns, new_goals = respawns_and_new_goals(env, 400, towards_the_goals, _assert_spawn_ok)
     assert respawns >= 5 and new_goals >= 5, (respawns, new_goals)
 
 

@@ -26,6 +26,8 @@ from multicrowdnav.registry import SCENARIO_CLASSES
 from multicrowdnav.rendering import OBSTACLE_FILL
 from multicrowdnav.scenarios import Corridor, Doorway, Intersection, SquareCrossing, ZoneScenario
 
+from .helpers import assert_starts_keep_clear, respawns_and_new_goals
+
 ZONE_SCENARIOS = ("corridor", "doorway", "intersection", "square_crossing")
 #: every scene with obstacles or zones: the four, and the paper's circle crossing with a pillar and a wall
 SCENES = {
@@ -89,10 +91,7 @@ def test_starts_and_goals_keep_clear_of_obstacles_and_are_connected_over_resets(
     for seed in range(25):
         env.reset(seed=seed)
         _assert_spawn_ok(env, everyone)
-        w = env.world
-        gap = np.hypot(*(w.position[:, None] - w.position[None]).transpose(2, 0, 1)) - w.radius[:, None] - w.radius
-        np.fill_diagonal(gap, np.inf)
-        assert gap.min() >= env.config.spawn_margin - 1e-9  # starts keep clear of each other too
+        assert_starts_keep_clear(env)  # starts keep clear of each other too
 
 
 @pytest.mark.parametrize("scene", list(SCENES))
@@ -100,30 +99,9 @@ def test_respawns_and_new_human_goals_keep_clear_and_connected(scene: str) -> No
     env = _env(scene, "R4H12", mode="respawn", max_steps=100)
     env.reset(seed=7)
     rng = np.random.default_rng(0)
-    w = env.world
-    respawns = new_goals = 0
-    for _ in range(600):
-        if not env.agents:
-            env.reset()
-            _assert_spawn_ok(env, np.arange(w.n_entities))
-            continue
-        before = w.goal.copy()
-        _, _, _, truncations, infos = env.step({a: rng.uniform(-1.0, 1.0, 2) for a in env.agents})
-        if any(truncations.values()):
-            continue
-        robots = np.array([j for j, a in enumerate(env.possible_agents) if infos[a].get("robot_episode_done")], int)
-        if robots.size:
-            _assert_spawn_ok(env, robots)
-            respawns += robots.size
-        changed = np.flatnonzero((w.goal != before).any(axis=1))
-        humans = changed[changed >= w.n_robots]
-        if humans.size:
-            _assert_spawn_ok(env, humans, starts=False)
-            for i in humans.tolist():  # joined to where the human stands, unless it stands in an occupied cell
-                space = env.scenario.free_space(env.scenario._grid_radius(w, i))
-                if space.label(w.position[i]) >= 0:
-                    assert space.connected(w.position[i], w.goal[i])
-            new_goals += humans.size
+    respawns, new_goals = respawns_and_new_goals(
+        env, 600, lambda: {a: rng.uniform(-1.0, 1.0, 2) for a in env.agents}, _assert_spawn_ok
+    )
     assert respawns >= 5 and new_goals >= 5, (respawns, new_goals)
 
 

@@ -29,19 +29,11 @@ from sb3_multisoc.evaluation.reporting import run_grid
 from sb3_multisoc.evaluation.shield import TIME_HORIZON, ShieldedController, shielded
 from sb3_multisoc.run.cli import main
 
+from .helpers import freeze
+
 #: a shipped model, as an inner controller of the shield (its actions are not the ORCA robot's preferred velocity)
 MODEL = shipped_models().get("multisoc_r5h20")
 needs_model = pytest.mark.skipif(MODEL is None, reason="the shipped multisoc_r5h20 model is not there")
-
-
-def _freeze(env: MultiCrowdNavEnv, i: int, position: np.ndarray) -> None:
-    """Put human ``i`` at ``position`` and keep it there (zero velocity, its goal there, v_pref 0)."""
-    world = env.world
-    world.position[i] = position
-    world.prev_position[i] = position
-    world.goal[i] = position
-    world.velocity[i] = 0.0
-    world.v_pref[i] = 0.0
 
 
 def _place_robot(env: MultiCrowdNavEnv, j: int, position: np.ndarray, goal: np.ndarray) -> None:
@@ -84,7 +76,7 @@ def _static_human_scene(seed: int, gap: float, lateral: float, kinematics: str):
     world = env.world
     ahead = (world.goal[0] - world.position[0]) / np.linalg.norm(world.goal[0] - world.position[0])
     across = np.array([-ahead[1], ahead[0]])
-    _freeze(env, 1, world.position[0] + (world.radius[0] + world.radius[1] + gap) * ahead + lateral * across)
+    freeze(env, 1, world.position[0] + (world.radius[0] + world.radius[1] + gap) * ahead + lateral * across)
     _heading_to(env, 0)
     return env, _settle(env)
 
@@ -239,8 +231,8 @@ def test_with_nothing_near_the_inner_action_goes_through(make_inner: Callable[[]
     env.reset(seed=4)
     world = env.world
     ahead = (world.goal[0] - world.position[0]) / np.linalg.norm(world.goal[0] - world.position[0])
-    _freeze(env, 1, world.position[0] - 2.5 * ahead)
-    _freeze(env, 2, world.position[0] - 3.5 * ahead + np.array([-ahead[1], ahead[0]]))
+    freeze(env, 1, world.position[0] - 2.5 * ahead)
+    freeze(env, 2, world.position[0] - 3.5 * ahead + np.array([-ahead[1], ahead[0]]))
     _heading_to(env, 0)
     far = _settle(env)
     assert far["robot_0"]["node_mask"].sum() == 3  # the robot and both humans

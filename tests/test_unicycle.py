@@ -10,11 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import multicrowdnav
 from multicrowdnav import MultiCrowdNavEnv, RobotConfig, make_config
 from multicrowdnav.kinematics import unicycle_command, unicycle_motion, wrap_angle
+
+from .helpers import pettingzoo_tests
 
 DT = 0.25
 UNICYCLE = {"kinematics": "unicycle"}
@@ -343,14 +344,7 @@ PRESETS = [
 ]
 
 
-@pytest.mark.parametrize(("env_id", "overrides"), PRESETS)
-def test_parallel_api(env_id: str, overrides: dict) -> None:
-    parallel_api_test(multicrowdnav.parallel_env(env_id, **overrides), num_cycles=200)
-
-
-@pytest.mark.parametrize(("env_id", "overrides"), PRESETS)
-def test_parallel_seed(env_id: str, overrides: dict) -> None:
-    parallel_seed_test(lambda: multicrowdnav.parallel_env(env_id, **overrides))
+test_parallel_api, test_parallel_seed = pettingzoo_tests(PRESETS)
 
 
 def test_vec_env_takes_the_unicycle_action_space_and_both_backends_agree() -> None:

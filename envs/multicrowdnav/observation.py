@@ -313,91 +313,88 @@ def observation_space(max_observed: int, n_predictions: int, obstacles: bool = F
     return ObservationLayout.for_scene(1 + max_observed, n_predictions, obstacles).space()
 
 
+class EntityArrays(NamedTuple):
+    """What the observation kernel reads of a scene's entities, as one argument.
+
+    From Python the kernels get a plain tuple in this order and name it inside (numba types a plain tuple faster
+    than a NamedTuple; see :mod:`multicrowdnav.humans.agents`). The shapes are those of one scene of ``n``
+    entities; :func:`_build_batch` takes them with a leading copy axis ``(n_copies, ...)`` but ``is_robot``.
+
+    :param position: (n, 2) positions [m]
+    :param predictions: (n, K, 2) predicted positions [m]
+    :param is_robot: (n,) bool, the same in every copy
+    :param sees: (n, n) bool visibility, ``[a, b]`` when ``a`` sees ``b``
+    """
+
+    position: np.ndarray
+    predictions: np.ndarray
+    is_robot: np.ndarray
+    sees: np.ndarray
+
+
+class ObstaclePoints(NamedTuple):
+    """The obstacle points the robots sense (:class:`~multicrowdnav.sensing.ObstacleNodes`), as one argument
+    (a plain tuple in this order from Python, as :class:`EntityArrays`); a leading copy axis in :func:`_build_batch`.
+
+    :param points: (n_robots, P, 2) obstacle points [m]; robot ``r``'s first ``count[r]`` are filled
+    :param count: (n_robots,) int64, how many points each robot senses
+    """
+
+    points: np.ndarray
+    count: np.ndarray
+
+
+class ObservationArrays(NamedTuple):
+    """The arrays the observation kernel fills (zeroed by the caller), as one argument (a plain tuple in this
+    order from Python, as :class:`EntityArrays`); ``m`` rows, one per robot observed.
+
+    :param nodes: (m, N, F) float32 node rows (the module docstring's layout)
+    :param node_mask: (m, N) float32, 1 on filled slots
+    :param visibility: (m, N, N) float32 visibility among the slots
+    :param slot_entity: (m, N) int64, the node in each slot: entity ``k < n``, obstacle point ``p`` as ``n + p``,
+        -1 on padding
+    :param n_unobserved: (m,) int64 entities seen but left out of the slots (obstacle points not counted)
+    """
+
+    nodes: np.ndarray
+    node_mask: np.ndarray
+    visibility: np.ndarray
+    slot_entity: np.ndarray
+    n_unobserved: np.ndarray
+
+
 @numba.njit(cache=True)
 def _build(
     robots: np.ndarray,
-    position: np.ndarray,
-    predictions: np.ndarray,
-    is_robot: np.ndarray,
-    sees: np.ndarray,
-    nodes: np.ndarray,
-    node_mask: np.ndarray,
-    visibility: np.ndarray,
-    slot_entity: np.ndarray,
-    n_unobserved: np.ndarray,
+    entities: EntityArrays,
+    obstacles: ObstaclePoints | None,
+    out: ObservationArrays,
     columns: NodeColumns,
 ) -> None:
-    """Fill the observations of ``robots`` (outputs zeroed by the caller), writing the node columns ``columns``
-    says (:attr:`ObservationLayout.columns` of the layout without obstacles)."""
-    n = position.shape[0]
-    n_slots = nodes.shape[1]
-    n_pred = predictions.shape[1]
-    x0 = columns.trajectory_start  # step m's (x, y) is in columns x0 + 2 m, x0 + 2 m + 1
-    dist_sq = np.empty(n)
-    for r in range(robots.shape[0]):
-        j = robots[r]
-        # entities seen by j, other than j, ordered by centre distance
-        n_seen = 0
-        for k in range(n):
-            if k != j and sees[j, k]:
-                dx = position[k, 0] - position[j, 0]
-                dy = position[k, 1] - position[j, 1]
-                dist_sq[k] = dx * dx + dy * dy
-                n_seen += 1
-            else:
-                dist_sq[k] = np.inf
-        order = np.argsort(dist_sq, kind="mergesort")  # stable: ties keep entity order
-        n_fit = min(n_seen, n_slots - 1)
-        n_unobserved[r] = n_seen - n_fit
-        slot_entity[r, :] = -1
-        slot_entity[r, 0] = j
-        for s in range(n_fit):
-            slot_entity[r, s + 1] = order[s]
-        px = position[j, 0]
-        py = position[j, 1]
-        for s in range(n_fit + 1):
-            e = slot_entity[r, s]
-            nodes[r, s, x0] = position[e, 0] - px
-            nodes[r, s, x0 + 1] = position[e, 1] - py
-            for m in range(n_pred):
-                nodes[r, s, x0 + 2 * (m + 1)] = predictions[e, m, 0] - px
-                nodes[r, s, x0 + 2 * (m + 1) + 1] = predictions[e, m, 1] - py
-            if is_robot[e]:
-                nodes[r, s, columns.is_robot] = 1.0
-            else:
-                nodes[r, s, columns.is_human] = 1.0
-            node_mask[r, s] = 1.0
-            for t in range(n_fit + 1):
-                if sees[e, slot_entity[r, t]]:
-                    visibility[r, s, t] = 1.0
+    """Fill the observations of ``robots`` (one row of ``out`` each) in the layout whose columns ``columns`` says
+    (:attr:`ObservationLayout.columns`).
 
+    With ``obstacles`` the robots' obstacle points are nodes too (the module docstring's layout with obstacles);
+    with None numba compiles the kernel without them (the ``obstacles is None`` tests resolved at compile time),
+    the layout of a scene without obstacles.
 
-@numba.njit(cache=True)
-def _build_obstacles(
-    robots: np.ndarray,
-    position: np.ndarray,
-    predictions: np.ndarray,
-    is_robot: np.ndarray,
-    sees: np.ndarray,
-    obstacle_points: np.ndarray,
-    obstacle_count: np.ndarray,
-    nodes: np.ndarray,
-    node_mask: np.ndarray,
-    visibility: np.ndarray,
-    slot_entity: np.ndarray,
-    n_unobserved: np.ndarray,
-    columns: NodeColumns,
-) -> None:
-    """:func:`_build` with obstacle nodes and three labels (the module docstring's layout with obstacles;
-    ``columns`` of that layout).
-
-    ``slot_entity`` holds ``k < n`` for entity ``k`` and ``n + p`` for the robot's obstacle point ``p``.
+    :param robots: (m,) int64 entity index of each row's robot
+    :param entities: the scene's entities, a plain tuple in :class:`EntityArrays`' order
+    :param obstacles: the rows' obstacle points, a plain tuple in :class:`ObstaclePoints`' order, or None
+    :param out: the outputs, a plain tuple in :class:`ObservationArrays`' order
+    :param columns: the layout's node columns
     """
+    position, predictions, is_robot, sees = entities
+    nodes, node_mask, visibility, slot_entity, n_unobserved = out
     n = position.shape[0]
     n_slots = nodes.shape[1]
     n_pred = predictions.shape[1]
     x0 = columns.trajectory_start  # step m's (x, y) is in columns x0 + 2 m, x0 + 2 m + 1
-    dist_sq = np.empty(n + obstacle_points.shape[1])
+    n_candidates = n
+    if obstacles is not None:
+        points, count = obstacles
+        n_candidates += points.shape[1]
+    dist_sq = np.empty(n_candidates)
     for r in range(robots.shape[0]):
         j = robots[r]
         px = position[j, 0]
@@ -412,14 +409,16 @@ def _build_obstacles(
                 n_seen += 1
             else:
                 dist_sq[k] = np.inf
-        n_points = obstacle_count[r]
-        for p in range(obstacle_points.shape[1]):
-            if p < n_points:
-                dx = obstacle_points[r, p, 0] - px
-                dy = obstacle_points[r, p, 1] - py
-                dist_sq[n + p] = dx * dx + dy * dy
-            else:
-                dist_sq[n + p] = np.inf
+        n_points = 0
+        if obstacles is not None:
+            n_points = count[r]
+            for p in range(points.shape[1]):
+                if p < n_points:
+                    dx = points[r, p, 0] - px
+                    dy = points[r, p, 1] - py
+                    dist_sq[n + p] = dx * dx + dy * dy
+                else:
+                    dist_sq[n + p] = np.inf
         order = np.argsort(dist_sq, kind="mergesort")  # stable: ties keep entities first, in order
         n_fit = min(n_seen + n_points, n_slots - 1)
         slot_entity[r, :] = -1
@@ -433,16 +432,17 @@ def _build_obstacles(
         for s in range(n_fit + 1):
             e = slot_entity[r, s]
             node_mask[r, s] = 1.0
-            if e >= n:  # an obstacle point: static, seen by j (slot 0), seeing only itself
-                qx = obstacle_points[r, e - n, 0] - px
-                qy = obstacle_points[r, e - n, 1] - py
-                for m in range(n_pred + 1):
-                    nodes[r, s, x0 + 2 * m] = qx
-                    nodes[r, s, x0 + 2 * m + 1] = qy
-                nodes[r, s, columns.is_obstacle] = 1.0
-                visibility[r, s, s] = 1.0
-                visibility[r, 0, s] = 1.0
-                continue
+            if obstacles is not None:
+                if e >= n:  # an obstacle point: static, seen by j (slot 0), seeing only itself
+                    qx = points[r, e - n, 0] - px
+                    qy = points[r, e - n, 1] - py
+                    for m in range(n_pred + 1):
+                        nodes[r, s, x0 + 2 * m] = qx
+                        nodes[r, s, x0 + 2 * m + 1] = qy
+                    nodes[r, s, columns.is_obstacle] = 1.0
+                    visibility[r, s, s] = 1.0
+                    visibility[r, 0, s] = 1.0
+                    continue
             nodes[r, s, x0] = position[e, 0] - px
             nodes[r, s, x0 + 1] = position[e, 1] - py
             for m in range(n_pred):
@@ -505,18 +505,14 @@ def build_batch_observations(
     visibility = np.zeros((m, n_slots, n_slots), dtype=np.float32)
     slot_entity = np.empty((m, n_slots), dtype=np.int64)
     n_unobserved = np.zeros(m, dtype=np.int64)
+    points = None
     if with_obstacles:
         if obstacle_count is None:
             raise ValueError("obstacle_points needs obstacle_count, the number of points each robot senses")
-        _build_batch_obstacles(
-            n_robots, position, predictions, is_robot, sees, obstacle_points, obstacle_count, nodes, node_mask,
-            visibility, slot_entity, n_unobserved, layout.columns,
-        )
-    else:
-        _build_batch(
-            n_robots, position, predictions, is_robot, sees, nodes, node_mask, visibility, slot_entity, n_unobserved,
-            layout.columns,
-        )
+        points = (obstacle_points, obstacle_count)  # ObstaclePoints' order
+    # plain tuples in EntityArrays' and ObservationArrays' order
+    _build_batch(n_robots, (position, predictions, is_robot, sees), points,
+                 (nodes, node_mask, visibility, slot_entity, n_unobserved), layout.columns)
     robots = slice(0, n_robots)
     ego = np.empty((n_copies, n_robots, EGO_SIZE), dtype=np.float32)
     ego[..., layout.EGO_POSITION] = position[:, robots]
@@ -532,49 +528,26 @@ def build_batch_observations(
 @numba.njit(cache=True)
 def _build_batch(
     n_robots: int,
-    position: np.ndarray,
-    predictions: np.ndarray,
-    is_robot: np.ndarray,
-    sees: np.ndarray,
-    nodes: np.ndarray,
-    node_mask: np.ndarray,
-    visibility: np.ndarray,
-    slot_entity: np.ndarray,
-    n_unobserved: np.ndarray,
+    entities: EntityArrays,
+    obstacles: ObstaclePoints | None,
+    out: ObservationArrays,
     columns: NodeColumns,
 ) -> None:
+    """:func:`_build` for the robots ``0 .. n_robots - 1`` of every copy: the arrays of ``entities`` (but
+    ``is_robot``) and ``obstacles`` have a leading copy axis, ``out`` has rows ``c * n_robots + j``."""
+    position, predictions, is_robot, sees = entities
+    nodes, node_mask, visibility, slot_entity, n_unobserved = out
     robots = np.arange(n_robots)
     for c in range(position.shape[0]):
         rows = slice(c * n_robots, (c + 1) * n_robots)
-        _build(
-            robots, position[c], predictions[c], is_robot, sees[c], nodes[rows], node_mask[rows],
-            visibility[rows], slot_entity[rows], n_unobserved[rows], columns,
-        )
-
-
-@numba.njit(cache=True)
-def _build_batch_obstacles(
-    n_robots: int,
-    position: np.ndarray,
-    predictions: np.ndarray,
-    is_robot: np.ndarray,
-    sees: np.ndarray,
-    obstacle_points: np.ndarray,
-    obstacle_count: np.ndarray,
-    nodes: np.ndarray,
-    node_mask: np.ndarray,
-    visibility: np.ndarray,
-    slot_entity: np.ndarray,
-    n_unobserved: np.ndarray,
-    columns: NodeColumns,
-) -> None:
-    robots = np.arange(n_robots)
-    for c in range(position.shape[0]):
-        rows = slice(c * n_robots, (c + 1) * n_robots)
-        _build_obstacles(
-            robots, position[c], predictions[c], is_robot, sees[c], obstacle_points[c], obstacle_count[c],
-            nodes[rows], node_mask[rows], visibility[rows], slot_entity[rows], n_unobserved[rows], columns,
-        )
+        scene = (position[c], predictions[c], is_robot, sees[c])
+        rows_out = (nodes[rows], node_mask[rows], visibility[rows], slot_entity[rows], n_unobserved[rows])
+        # an if statement, not an if expression: numba resolves only the statement at compile time (the
+        # expression would make the points an optional, tested at run time in the kernel)
+        if obstacles is None:
+            _build(robots, scene, None, rows_out, columns)
+        else:
+            _build(robots, scene, (obstacles[0][c], obstacles[1][c]), rows_out, columns)
 
 
 @functools.lru_cache(maxsize=64)

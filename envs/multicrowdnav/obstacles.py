@@ -424,6 +424,26 @@ def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) ->
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
+@numba.njit(cache=True, inline="always")
+def _crosses_edge(ax: float, ay: float, bx: float, by: float, vertex: np.ndarray, next_vertex: np.ndarray,
+                  e: int) -> bool:
+    """True when the segment ``a``-``b`` properly crosses polygon edge ``e`` (from ``vertex[e]`` to
+    ``vertex[next_vertex[e]]``): each segment's ends lie strictly on the two sides of the other's line, so touching
+    at an end point or through a vertex does not count.
+
+    Inlined (IR-level) in the loops over the edges: as a call, its array arguments would cost more than the test.
+    """
+    n = next_vertex[e]
+    cx, cy, dx, dy = vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1]
+    d1 = _orient(cx, cy, dx, dy, ax, ay)
+    d2 = _orient(cx, cy, dx, dy, bx, by)
+    if d1 * d2 >= 0.0:
+        return False
+    d3 = _orient(ax, ay, bx, by, cx, cy)
+    d4 = _orient(ax, ay, bx, by, dx, dy)
+    return d3 * d4 < 0.0
+
+
 @numba.njit(cache=True)
 def _segment_blocked(
     ax: float,
@@ -442,15 +462,7 @@ def _segment_blocked(
     boundary (an obstacle node) is blocked only by the obstacles in front of it.
     """
     for e in range(vertex.shape[0]):
-        n = next_vertex[e]
-        cx, cy, dx, dy = vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1]
-        d1 = _orient(cx, cy, dx, dy, ax, ay)
-        d2 = _orient(cx, cy, dx, dy, bx, by)
-        if d1 * d2 >= 0.0:
-            continue
-        d3 = _orient(ax, ay, bx, by, cx, cy)
-        d4 = _orient(ax, ay, bx, by, dx, dy)
-        if d3 * d4 < 0.0:
+        if _crosses_edge(ax, ay, bx, by, vertex, next_vertex, e):
             return True
     for c in range(circle_radius.shape[0]):
         qx, qy = closest_on_segment(circle_center[c, 0], circle_center[c, 1], ax, ay, bx, by)

@@ -27,7 +27,7 @@ import math
 import numba
 import numpy as np
 
-from .obstacles import Circle, ObstacleMap, Polygon, _orient, inside_polygon
+from .obstacles import Circle, ObstacleMap, Polygon, _crosses_edge, inside_polygon
 
 #: sides of the octagon that stands for an inflated circle, and the widest arc piece of an inflated corner [rad]
 _CIRCLE_SIDES = 8
@@ -101,17 +101,7 @@ def _sight_blocked(
     (``skip_a``/``skip_b``: (n_polygons,) bool, the polygons containing ``a``/``b``)."""
     for e in range(vertex.shape[0]):
         k = edge_polygon[e]
-        if skip_a[k] or skip_b[k]:
-            continue
-        n = next_vertex[e]
-        cx, cy, dx, dy = vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1]
-        d1 = _orient(cx, cy, dx, dy, ax, ay)
-        d2 = _orient(cx, cy, dx, dy, bx, by)
-        if d1 * d2 >= 0.0:
-            continue
-        d3 = _orient(ax, ay, bx, by, cx, cy)
-        d4 = _orient(ax, ay, bx, by, dx, dy)
-        if d3 * d4 < 0.0:
+        if not (skip_a[k] or skip_b[k]) and _crosses_edge(ax, ay, bx, by, vertex, next_vertex, e):
             return True
     return False
 

@@ -8,7 +8,8 @@ ranges; the ``robot_*`` properties are views, so writing through them updates th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numba
 import numpy as np
@@ -21,6 +22,18 @@ STATUS_NAMES = ("active", "reached_goal", "collided", "timed_out")
 
 #: Values of :attr:`World.kind`.
 ROBOT, HUMAN = 0, 1
+
+
+def _state_array(rows: str, *shape: int, dtype: type = np.float64, per_copy: bool = True) -> Any:
+    """Declare a state array of :class:`World`: its ``__post_init__`` allocates it (zeros), and :class:`WorldBatch`
+    stacks it along a copy axis (:data:`WORLD_ARRAYS`) unless ``per_copy`` is False.
+
+    :param rows: ``"entities"`` (``n`` rows) or ``"robots"`` (``n_robots`` rows)
+    :param shape: the dimensions after the rows
+    :param dtype: the array's dtype
+    :param per_copy: each copy of a batch has its own (False: one array shared by every copy)
+    """
+    return field(init=False, metadata={"rows": rows, "shape": shape, "dtype": dtype, "per_copy": per_copy})
 
 
 @dataclass
@@ -38,48 +51,39 @@ class World:
     time_step: float
     obstacles: ObstacleMap = field(default_factory=ObstacleMap, repr=False)
     #: (n, 2) positions [m]
-    position: np.ndarray = field(init=False)
+    position: np.ndarray = _state_array("entities", 2)
     #: (n, 2) positions one step earlier [m], for the constant-velocity estimate
-    prev_position: np.ndarray = field(init=False)
+    prev_position: np.ndarray = _state_array("entities", 2)
     #: (n, 2) velocities applied during the last step [m/s]
-    velocity: np.ndarray = field(init=False)
+    velocity: np.ndarray = _state_array("entities", 2)
     #: (n, 2) goal positions [m]
-    goal: np.ndarray = field(init=False)
+    goal: np.ndarray = _state_array("entities", 2)
     #: (n,) radii [m]
-    radius: np.ndarray = field(init=False)
+    radius: np.ndarray = _state_array("entities")
     #: (n,) preferred (maximum) speeds [m/s]
-    v_pref: np.ndarray = field(init=False)
+    v_pref: np.ndarray = _state_array("entities")
     #: (n,) headings [rad]: direction of the last non-zero velocity, else towards the goal; for unicycle robots,
     #: state that their actions turn (see :mod:`multicrowdnav.kinematics`)
-    heading: np.ndarray = field(init=False)
-    #: (n,) int8 entity kind, :data:`ROBOT` or :data:`HUMAN`
-    kind: np.ndarray = field(init=False)
+    heading: np.ndarray = _state_array("entities")
+    #: (n,) int8 entity kind, :data:`ROBOT` or :data:`HUMAN`; the one array a :class:`WorldBatch` shares
+    kind: np.ndarray = _state_array("entities", dtype=np.int8, per_copy=False)
     #: (n_robots,) int8 robot status (:data:`ACTIVE`, :data:`REACHED_GOAL`, ...)
-    robot_status: np.ndarray = field(init=False)
+    robot_status: np.ndarray = _state_array("robots", dtype=np.int8)
     #: (n_robots, 2) start of each robot's current episode [m]
-    robot_start: np.ndarray = field(init=False)
+    robot_start: np.ndarray = _state_array("robots", 2)
     #: (n_robots,) path length travelled in the current robot episode [m]
-    robot_path_length: np.ndarray = field(init=False)
+    robot_path_length: np.ndarray = _state_array("robots")
     #: (n_robots,) steps spent in the current robot episode
-    robot_steps: np.ndarray = field(init=False)
+    robot_steps: np.ndarray = _state_array("robots", dtype=np.int64)
     #: number of env steps since reset
     step_count: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
-        n = self.n_robots + self.n_humans
-        self.position = np.zeros((n, 2))
-        self.prev_position = np.zeros((n, 2))
-        self.velocity = np.zeros((n, 2))
-        self.goal = np.zeros((n, 2))
-        self.radius = np.zeros(n)
-        self.v_pref = np.zeros(n)
-        self.heading = np.zeros(n)
-        self.kind = np.full(n, HUMAN, dtype=np.int8)
+        rows = {"entities": self.n_robots + self.n_humans, "robots": self.n_robots}
+        for f in _STATE_ARRAYS:
+            setattr(self, f.name, np.zeros((rows[f.metadata["rows"]], *f.metadata["shape"]), f.metadata["dtype"]))
+        self.kind[:] = HUMAN
         self.kind[: self.n_robots] = ROBOT
-        self.robot_status = np.zeros(self.n_robots, dtype=np.int8)
-        self.robot_start = np.zeros((self.n_robots, 2))
-        self.robot_path_length = np.zeros(self.n_robots)
-        self.robot_steps = np.zeros(self.n_robots, dtype=np.int64)
 
     @property
     def n_entities(self) -> int:
@@ -177,39 +181,10 @@ def _predict(position: np.ndarray, prev_position: np.ndarray, out: np.ndarray) -
             out[i, k, 1] = position[i, 1] + (k + 1) * dy
 
 
-@numba.njit(cache=True)
-def _integrate(
-    position: np.ndarray,
-    prev_position: np.ndarray,
-    velocity: np.ndarray,
-    heading: np.ndarray,
-    time_step: float,
-    active_robots: np.ndarray,
-    robot_path_length: np.ndarray,
-    robot_steps: np.ndarray,
-    n_steered: int,
-) -> None:
-    for i in range(position.shape[0]):
-        vx = velocity[i, 0]
-        vy = velocity[i, 1]
-        prev_position[i, 0] = position[i, 0]
-        prev_position[i, 1] = position[i, 1]
-        position[i, 0] += vx * time_step
-        position[i, 1] += vy * time_step
-        speed_sq = vx * vx + vy * vy
-        # an entity standing still keeps its heading; steered (unicycle) robots' headings are state, set already
-        if speed_sq > 1e-12 and i >= n_steered:
-            heading[i] = math.atan2(vy, vx)
-        if i < active_robots.shape[0] and active_robots[i]:
-            robot_path_length[i] += math.sqrt(speed_sq) * time_step
-            robot_steps[i] += 1
-
-
-#: the per-entity array fields of :class:`World` that :class:`WorldBatch` stacks along a copy axis
-WORLD_ARRAYS = (
-    "position", "prev_position", "velocity", "goal", "radius", "v_pref", "heading",
-    "robot_status", "robot_start", "robot_path_length", "robot_steps",
-)
+#: the state arrays of :class:`World`, as their fields (declared with :func:`_state_array`)
+_STATE_ARRAYS = tuple(f for f in fields(World) if "rows" in f.metadata)
+#: the array fields of :class:`World` that :class:`WorldBatch` stacks along a copy axis (all but ``kind``)
+WORLD_ARRAYS = tuple(f.name for f in _STATE_ARRAYS if f.metadata["per_copy"])
 
 
 class WorldBatch:
@@ -328,8 +303,22 @@ def _integrate_batch(
     robot_steps: np.ndarray,
     n_steered: int,
 ) -> None:
+    """Move every entity of every copy (arrays with a leading copy axis, :class:`WorldBatch`'s) one step with its
+    velocity, in place: positions, previous positions, headings of moving entities but the first ``n_steered``
+    (unicycle robots, whose headings are state set already), and the odometry of ``active_robots`` (n_copies,
+    n_robots)."""
     for c in range(position.shape[0]):
-        _integrate(
-            position[c], prev_position[c], velocity[c], heading[c], time_step, active_robots[c],
-            robot_path_length[c], robot_steps[c], n_steered,
-        )
+        for i in range(position.shape[1]):
+            vx = velocity[c, i, 0]
+            vy = velocity[c, i, 1]
+            prev_position[c, i, 0] = position[c, i, 0]
+            prev_position[c, i, 1] = position[c, i, 1]
+            position[c, i, 0] += vx * time_step
+            position[c, i, 1] += vy * time_step
+            speed_sq = vx * vx + vy * vy
+            # an entity standing still keeps its heading; steered (unicycle) robots' headings are state, set already
+            if speed_sq > 1e-12 and i >= n_steered:
+                heading[c, i] = math.atan2(vy, vx)
+            if i < active_robots.shape[1] and active_robots[c, i]:
+                robot_path_length[c, i] += math.sqrt(speed_sq) * time_step
+                robot_steps[c, i] += 1

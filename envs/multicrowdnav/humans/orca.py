@@ -95,6 +95,39 @@ def _det(ax: float, ay: float, bx: float, by: float) -> float:
     return ax * by - ay * bx
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _insert_sorted(dist_sq: np.ndarray, index: np.ndarray, slot: int, d: float, k: int) -> None:
+    """Insert neighbour ``k`` at distance squared ``d`` into the lists ``dist_sq``/``index``, ascending in
+    ``dist_sq``, whose entries ``0 .. slot - 1`` are filled: the larger ones move up one place (entry ``slot``,
+    free or the farthest kept, is overwritten); a tie goes after the entries already there.
+
+    :param dist_sq: (m,) distances squared of the kept neighbours, ascending
+    :param index: (m,) int64 the neighbours
+    :param slot: the entry to fill when ``d`` is the largest
+    :param d: the new neighbour's distance squared
+    :param k: the new neighbour
+    """
+    while slot > 0 and d < dist_sq[slot - 1]:
+        dist_sq[slot] = dist_sq[slot - 1]
+        index[slot] = index[slot - 1]
+        slot -= 1
+    dist_sq[slot] = d
+    index[slot] = k
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _put_line(lines: np.ndarray, n_lines: int, px: float, py: float, dx: float, dy: float) -> int:
+    """Write the line through ``p`` with unit direction ``d`` (permitted side on its left) as line ``n_lines``.
+
+    :return: the number of lines now written, ``n_lines + 1``
+    """
+    lines[n_lines, 0] = px
+    lines[n_lines, 1] = py
+    lines[n_lines, 2] = dx
+    lines[n_lines, 3] = dy
+    return n_lines + 1
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _linear_program1(
     lines: np.ndarray,
@@ -321,13 +354,7 @@ def _select_neighbors(
             continue
         if count < m:
             count += 1
-        slot = count - 1
-        while slot > 0 and dist_sq < nb_dist_sq[slot - 1]:
-            nb_dist_sq[slot] = nb_dist_sq[slot - 1]
-            nb_index[slot] = nb_index[slot - 1]
-            slot -= 1
-        nb_dist_sq[slot] = dist_sq
-        nb_index[slot] = k
+        _insert_sorted(nb_dist_sq, nb_index, count - 1, dist_sq, k)
         if count == m:
             range_sq = nb_dist_sq[m - 1]
     return count
@@ -436,11 +463,7 @@ def _build_orca_lines(
                 continue
             dir_x, dir_y, ux, uy = _cutoff_circle_exit(wx, wy, w_len_sq, combined, inv_time_step)
 
-        lines[n_lines, 0] = vix + responsibility * ux
-        lines[n_lines, 1] = viy + responsibility * uy
-        lines[n_lines, 2] = dir_x
-        lines[n_lines, 3] = dir_y
-        n_lines += 1
+        n_lines = _put_line(lines, n_lines, vix + responsibility * ux, viy + responsibility * uy, dir_x, dir_y)
     return n_lines
 
 
@@ -711,7 +734,7 @@ def _select_obstacle_neighbors(
         return 0
     count = 0
     top = 1
-    stack[0, 0] = 0
+    stack[0, 0] = 0  # the root, not yet visited
     stack[0, 1] = 0
     while top > 0:
         top -= 1
@@ -725,39 +748,30 @@ def _select_obstacle_neighbors(
         # RVO2's leftOf(a, b, p): positive when p is on the edge's interior (left) side
         side = (ax - px) * (by - ay) - (ay - py) * (bx - ax)
         if visited == 0:
+            # back to this node once its near side is walked
             stack[top, 1] = 1
             top += 1
-            near = tree_left[node] if side >= 0.0 else tree_right[node]
-            if near >= 0:
-                stack[top, 0] = near
-                stack[top, 1] = 0
-                top += 1
-            continue
-        ex = bx - ax
-        ey = by - ay
-        length_sq = ex * ex + ey * ey
-        if not side * side / length_sq < range_sq:
-            continue
-        if side < 0.0:
-            r = ((px - ax) * ex + (py - ay) * ey) / length_sq
-            if r < 0.0:
-                dist_sq = (px - ax) ** 2 + (py - ay) ** 2
-            elif r > 1.0:
-                dist_sq = (px - bx) ** 2 + (py - by) ** 2
-            else:
-                dist_sq = (px - ax - r * ex) ** 2 + (py - ay - r * ey) ** 2
-            if dist_sq < range_sq:
-                slot = count
-                count += 1
-                while slot > 0 and dist_sq < nb_dist_sq[slot - 1]:
-                    nb_dist_sq[slot] = nb_dist_sq[slot - 1]
-                    nb_edge[slot] = nb_edge[slot - 1]
-                    slot -= 1
-                nb_dist_sq[slot] = dist_sq
-                nb_edge[slot] = e
-        far = tree_right[node] if side >= 0.0 else tree_left[node]
-        if far >= 0:
-            stack[top, 0] = far
+            child = tree_left[node] if side >= 0.0 else tree_right[node]
+        else:
+            ex = bx - ax
+            ey = by - ay
+            length_sq = ex * ex + ey * ey
+            if not side * side / length_sq < range_sq:
+                continue  # the far side is out of range too
+            if side < 0.0:
+                r = ((px - ax) * ex + (py - ay) * ey) / length_sq
+                if r < 0.0:
+                    dist_sq = (px - ax) ** 2 + (py - ay) ** 2
+                elif r > 1.0:
+                    dist_sq = (px - bx) ** 2 + (py - by) ** 2
+                else:
+                    dist_sq = (px - ax - r * ex) ** 2 + (py - ay - r * ey) ** 2
+                if dist_sq < range_sq:
+                    _insert_sorted(nb_dist_sq, nb_edge, count, dist_sq, e)
+                    count += 1
+            child = tree_right[node] if side >= 0.0 else tree_left[node]
+        if child >= 0:  # push the near side (first visit) or the far side (second), not yet visited
+            stack[top, 0] = child
             stack[top, 1] = 0
             top += 1
     return count
@@ -853,28 +867,16 @@ def _build_obstacle_lines(
         if s < 0.0 and dist_sq1 <= radius_sq:
             if convex[o1] and dist_sq1 > 0.0:
                 norm = math.sqrt(dist_sq1)
-                lines[n_lines, 0] = 0.0
-                lines[n_lines, 1] = 0.0
-                lines[n_lines, 2] = -r1y / norm
-                lines[n_lines, 3] = r1x / norm
-                n_lines += 1
+                n_lines = _put_line(lines, n_lines, 0.0, 0.0, -r1y / norm, r1x / norm)
             continue
         if s > 1.0 and dist_sq2 <= radius_sq:
             # The right vertex is left to the next edge when the agent is on that edge's outer side.
             if convex[o2] and dist_sq2 > 0.0 and _det(r2x, r2y, direction[o2, 0], direction[o2, 1]) >= 0.0:
                 norm = math.sqrt(dist_sq2)
-                lines[n_lines, 0] = 0.0
-                lines[n_lines, 1] = 0.0
-                lines[n_lines, 2] = -r2y / norm
-                lines[n_lines, 3] = r2x / norm
-                n_lines += 1
+                n_lines = _put_line(lines, n_lines, 0.0, 0.0, -r2y / norm, r2x / norm)
             continue
         if 0.0 <= s <= 1.0 and dist_sq_line <= radius_sq:
-            lines[n_lines, 0] = 0.0
-            lines[n_lines, 1] = 0.0
-            lines[n_lines, 2] = -direction[o1, 0]
-            lines[n_lines, 3] = -direction[o1, 1]
-            n_lines += 1
+            n_lines = _put_line(lines, n_lines, 0.0, 0.0, -direction[o1, 0], -direction[o1, 1])
             continue
 
         # No contact: the legs. Seen obliquely, one vertex alone bounds the velocity obstacle.
@@ -938,11 +940,7 @@ def _build_obstacle_lines(
             w_len = math.sqrt(wx * wx + wy * wy)
             ux = wx / w_len
             uy = wy / w_len
-            lines[n_lines, 0] = cx + scaled_radius * ux
-            lines[n_lines, 1] = cy + scaled_radius * uy
-            lines[n_lines, 2] = uy
-            lines[n_lines, 3] = -ux
-            n_lines += 1
+            n_lines = _put_line(lines, n_lines, cx + scaled_radius * ux, cy + scaled_radius * uy, uy, -ux)
             continue
 
         # Otherwise the nearest of the cut-off segment and the two legs.
@@ -974,11 +972,8 @@ def _build_obstacle_lines(
             base_x = rcx
             base_y = rcy
         # shift the boundary outwards by the agent's radius (to the left of the line's direction)
-        lines[n_lines, 0] = base_x - scaled_radius * dir_y
-        lines[n_lines, 1] = base_y + scaled_radius * dir_x
-        lines[n_lines, 2] = dir_x
-        lines[n_lines, 3] = dir_y
-        n_lines += 1
+        n_lines = _put_line(lines, n_lines, base_x - scaled_radius * dir_y, base_y + scaled_radius * dir_x, dir_x,
+                            dir_y)
     return n_lines
 
 

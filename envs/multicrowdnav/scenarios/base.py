@@ -362,6 +362,16 @@ class Scenario(ABC):
         """
         return np.zeros(0, dtype=np.int64)
 
+    def _placement_error(self, world: World, i: int, draws: int) -> RuntimeError:
+        """The error of entity ``i`` that found no start and goal clear of the obstacles and of the others in
+        ``draws`` draws (a scene too crowded): what the spawning of every scenario with obstacles raises."""
+        what = f"robot {i}" if i < world.n_robots else f"human {i - world.n_robots}"
+        return RuntimeError(
+            f"could not place {what} of scenario {self.config.scenario!r} clear of the obstacles and of the others "
+            f"in {draws} draws: the scene is too crowded; use fewer robots or humans, a smaller spawn_margin, or "
+            "more room (config.geometry, config.obstacles)"
+        )
+
     def copies_with_arrivals(self, batch: WorldBatch) -> np.ndarray:
         """(n_copies,) bool: the copies in which :meth:`update_human_goals` has a human to give a new goal."""
         return _any_arrived(batch.position, batch.goal, batch.radius, batch.n_robots, self._goal_tolerance)
@@ -437,11 +447,12 @@ class Scenario(ABC):
         collided = np.empty(shape, dtype=np.bool_)
         reached_goal = np.empty(shape, dtype=np.bool_)
         reward = np.empty(shape)
+        # plain tuples in the orders of RewardScene, RewardParams and RewardGeometry
         _reward_batch(
-            n_robots, position, radius, goal, kind, predictions, sees, weights,
-            rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
-            rcfg.prediction_penalty, rcfg.goal_reward, prev_goal_distance,
-            min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path,
+            n_robots, (position, radius, goal, kind, predictions, sees, weights),
+            (rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
+             rcfg.prediction_penalty, rcfg.goal_reward),
+            prev_goal_distance, (min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path),
             collided, reached_goal, reward,
         )
         collided_with_human = collided & (kind[nearest] == HUMAN)

@@ -97,12 +97,7 @@ class CircleCrossing(Scenario):
                 return
         if obstacle_check is None:
             raise RuntimeError(f"could not place entity {i}")  # unreachable: the spread keeps growing
-        what = f"robot {i}" if i < world.n_robots else f"human {i - world.n_robots}"
-        raise RuntimeError(
-            f"could not place {what} of scenario {self.config.scenario!r} clear of the obstacles and of the others "
-            f"in {_TRIES_WITH_OBSTACLES} draws: the scene is too crowded; use fewer robots or humans, a smaller "
-            "spawn_margin, or more room (config.geometry, config.obstacles)"
-        )
+        raise self._placement_error(world, i, _TRIES_WITH_OBSTACLES)
 
     def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
         """Random start and goal in the square, ``robot_min_travel`` apart, clear of placed entities."""

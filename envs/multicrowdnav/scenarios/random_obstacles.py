@@ -27,7 +27,7 @@ from ..obstacles import Circle, Obstacle, ObstacleMap, _label_components, box, w
 from ..registry import register_scenario
 from ..schema import _int, _pair, _real
 from ..world import ROBOT, World
-from .base import _BATCH, _FREE_CELL, _PACKING, _TRIES_WITH_OBSTACLES, SpawnArea, _first_clear
+from .base import _BATCH, _FREE_CELL, _TRIES_WITH_OBSTACLES, SpawnArea, _first_clear
 from .zones import WallGeometry, Zone, ZoneScenario, _walls_around
 
 #: the kinds of obstacle a layout draws, each with probability 1/3
@@ -145,17 +145,11 @@ class RandomObstacles(ZoneScenario):
                 f"{spare:.3g} m^2 to spare beyond {_MIN_FREE_FLOOR:.0%} free floor; allowed: n_obstacles <= "
                 f"{max(most, 0)} with these sizes, smaller obstacles or a larger arena_size"
             )
-        disc = math.pi * (self._largest_radius + 0.5 * cfg.spawn_margin) ** 2
-        capacity = int(_PACKING * self.floor_area() / disc)
-        if cfg.n_entities > capacity:
-            name = "n_humans" if cfg.n_humans else "n_robots"
-            raise ValueError(
-                f"{name}={getattr(cfg, name)} is too many for the room of scenario {cfg.scenario!r} ({cfg.n_robots} "
-                f"robots and {cfg.n_humans} humans on the {self.floor_area():.3g} m^2 of free floor that "
-                f"geometry.n_obstacles={g.n_obstacles} obstacles leave on average in geometry.arena_size="
-                f"{g.arena_size!r}); allowed: n_robots + n_humans <= {capacity} with radius {self._largest_radius:g} m "
-                f"and spawn_margin {cfg.spawn_margin:g} m, or fewer obstacles or a larger arena_size"
-            )
+        self._check_capacity(
+            f"the {self.floor_area():.3g} m^2 of free floor that geometry.n_obstacles={g.n_obstacles} obstacles leave "
+            f"on average in geometry.arena_size={g.arena_size!r}",
+            "fewer obstacles or a larger arena_size",
+        )
 
     def _mean_blocked_area(self, c: float) -> float:
         """Mean area [m^2] an obstacle of the layout takes from the free floor: its own, plus a band of ``c`` [m]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -42,30 +43,84 @@ class RewardTerms:
     min_obstacle_distance: np.ndarray
 
 
+class RewardScene(NamedTuple):
+    """What the reward kernels read of a scene after the step, as one argument.
+
+    From Python the kernels get a plain tuple in this order and name it inside (numba types a plain tuple faster
+    than a NamedTuple; see :mod:`multicrowdnav.humans.agents`). The shapes are those of one scene of ``n``
+    entities; :func:`_reward_batch` takes them with a leading copy axis ``(n_copies, ...)`` but ``kind`` and
+    ``weights``.
+
+    :param position: (n, 2) positions [m]
+    :param radius: (n,) radii [m]
+    :param goal: (n, 2) goals [m]
+    :param kind: (n,) int8 entity kinds (:data:`~multicrowdnav.world.HUMAN`, ...), the same in every copy
+    :param predictions: (n, K, 2) constant-velocity predictions [m]
+    :param sees: (n, n) bool visibility; the prediction penalty counts only what a robot sees
+    :param weights: (K,) prediction penalty of a hit on the k-th prediction (negative)
+    """
+
+    position: np.ndarray
+    radius: np.ndarray
+    goal: np.ndarray
+    kind: np.ndarray
+    predictions: np.ndarray
+    sees: np.ndarray
+    weights: np.ndarray
+
+
+class RewardGeometry(NamedTuple):
+    """The per-robot distances and prediction hits :func:`_reward_geometry` fills, as one argument (a plain tuple
+    in this order from Python, as :class:`RewardScene`); (n_robots,) arrays, a leading copy axis in
+    :func:`_reward_batch`.
+
+    :param min_distance: surface distance to the nearest other entity [m] (inf if alone)
+    :param nearest: int64 index of that entity (-1 if alone)
+    :param min_human_distance: surface distance to the nearest human [m] (inf without humans)
+    :param goal_distance: distance from the centre to the goal [m]
+    :param pred_penalty: min over seen entities ``i`` and ``k`` of ``weights[k]`` where the robot overlaps ``i``'s
+        k-th prediction (0 if none)
+    :param in_human_path: bool, the robot overlaps some human's predicted position
+    """
+
+    min_distance: np.ndarray
+    nearest: np.ndarray
+    min_human_distance: np.ndarray
+    goal_distance: np.ndarray
+    pred_penalty: np.ndarray
+    in_human_path: np.ndarray
+
+
+class RewardParams(NamedTuple):
+    """The reward's coefficients (:class:`~multicrowdnav.config.RewardConfig`), as one argument (a plain tuple in
+    this order from Python, as :class:`RewardScene`).
+
+    :param collision_penalty: ``r_c``, the reward of a collision
+    :param potential_factor: reward per metre of progress towards the goal [1/m]
+    :param discomfort_dist: distance to the nearest entity below which the discomfort penalty starts [m]
+    :param discomfort_factor: discomfort penalty per metre inside ``discomfort_dist`` [1/m]
+    :param use_prediction_penalty: add the prediction penalty
+    :param goal_reward: reward of reaching the goal
+    """
+
+    collision_penalty: float
+    potential_factor: float
+    discomfort_dist: float
+    discomfort_factor: float
+    use_prediction_penalty: bool
+    goal_reward: float
+
+
 @numba.njit(cache=True)
-def _reward_geometry(
-    n_robots: int,
-    position: np.ndarray,
-    radius: np.ndarray,
-    goal: np.ndarray,
-    kind: np.ndarray,
-    predictions: np.ndarray,
-    sees: np.ndarray,
-    weights: np.ndarray,
-    min_distance: np.ndarray,
-    nearest: np.ndarray,
-    min_human_distance: np.ndarray,
-    goal_distance: np.ndarray,
-    pred_penalty: np.ndarray,
-    in_human_path: np.ndarray,
-) -> None:
+def _reward_geometry(n_robots: int, scene: RewardScene, geometry: RewardGeometry) -> None:
     """Per-robot distances and prediction hits on the state after the step (outputs filled in place).
 
-    ``min_distance``/``nearest``: surface distance to and index of the nearest other entity (inf/-1 if
-    alone); ``min_human_distance``: the same over humans; ``pred_penalty``: min over seen entities ``i`` and
-    ``k`` of ``weights[k]`` where robot ``j`` overlaps ``i``'s k-th prediction (0 if none);
-    ``in_human_path``: robot overlaps some human's predicted position.
+    :param n_robots: robots (entities ``0 .. n_robots - 1``)
+    :param scene: the scene, a plain tuple in :class:`RewardScene`'s order
+    :param geometry: the outputs, (n_robots,) arrays in :class:`RewardGeometry`'s order
     """
+    position, radius, goal, kind, predictions, sees, weights = scene
+    min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path = geometry
     n = position.shape[0]
     n_pred = predictions.shape[1]
     for j in range(n_robots):
@@ -109,77 +164,70 @@ def _reward_geometry(
 
 @numba.njit(cache=True)
 def _combine_reward(
-    collision_penalty: float,
-    potential_factor: float,
-    discomfort_dist: float,
-    discomfort_factor: float,
-    use_prediction_penalty: bool,
-    goal_reward: float,
+    params: RewardParams,
     prev_goal_distance: np.ndarray,
-    goal_distance: np.ndarray,
-    min_distance: np.ndarray,
-    pred_penalty: np.ndarray,
+    geometry: RewardGeometry,
     reached_goal: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """``r_c`` on collision, else progress + prediction penalty + discomfort (+ goal reward)."""
+    """``r_c`` on collision, else progress + prediction penalty + discomfort (+ goal reward).
+
+    :param params: the coefficients, in :class:`RewardParams`' order
+    :param prev_goal_distance: (n_robots,) distances to the goals before the step [m]
+    :param geometry: :func:`_reward_geometry`'s outputs, in :class:`RewardGeometry`'s order
+    :param reached_goal: (n_robots,) bool
+    :param out: (n_robots,) rewards
+    """
+    params = RewardParams(*params)
+    min_distance, _, _, goal_distance, pred_penalty, _ = geometry
     for j in range(out.shape[0]):
         if min_distance[j] < 0.0:
-            out[j] = collision_penalty
+            out[j] = params.collision_penalty
             continue
-        r = potential_factor * (prev_goal_distance[j] - goal_distance[j])
-        if use_prediction_penalty:
+        r = params.potential_factor * (prev_goal_distance[j] - goal_distance[j])
+        if params.use_prediction_penalty:
             r += pred_penalty[j]
-        if min_distance[j] < discomfort_dist:
-            r += (min_distance[j] - discomfort_dist) * discomfort_factor
+        if min_distance[j] < params.discomfort_dist:
+            r += (min_distance[j] - params.discomfort_dist) * params.discomfort_factor
         if reached_goal[j]:
-            r += goal_reward
+            r += params.goal_reward
         out[j] = r
 
 
 @numba.njit(cache=True)
 def _reward_batch(
     n_robots: int,
-    position: np.ndarray,
-    radius: np.ndarray,
-    goal: np.ndarray,
-    kind: np.ndarray,
-    predictions: np.ndarray,
-    sees: np.ndarray,
-    weights: np.ndarray,
-    collision_penalty: float,
-    potential_factor: float,
-    discomfort_dist: float,
-    discomfort_factor: float,
-    use_prediction_penalty: bool,
-    goal_reward: float,
+    scene: RewardScene,
+    params: RewardParams,
     prev_goal_distance: np.ndarray,
-    min_distance: np.ndarray,
-    nearest: np.ndarray,
-    min_human_distance: np.ndarray,
-    goal_distance: np.ndarray,
-    pred_penalty: np.ndarray,
-    in_human_path: np.ndarray,
+    geometry: RewardGeometry,
     collided: np.ndarray,
     reached_goal: np.ndarray,
     reward: np.ndarray,
 ) -> None:
-    """:func:`_reward_geometry` and :func:`_combine_reward` for every copy (leading axis of each array); also
-    fills ``collided`` (surface distance < 0) and ``reached_goal`` (closer to the goal than the radius, no
-    collision)."""
+    """:func:`_reward_geometry` and :func:`_combine_reward` for every copy; also fills ``collided`` (surface
+    distance < 0) and ``reached_goal`` (closer to the goal than the radius, no collision).
+
+    :param n_robots: robots per copy
+    :param scene: the scenes, in :class:`RewardScene`'s order with a leading copy axis (but ``kind``, ``weights``)
+    :param params: the coefficients, in :class:`RewardParams`' order
+    :param prev_goal_distance: (n_copies, n_robots) distances to the goals before the step [m]
+    :param geometry: (n_copies, n_robots) outputs in :class:`RewardGeometry`'s order
+    :param collided: (n_copies, n_robots) bool output
+    :param reached_goal: (n_copies, n_robots) bool output
+    :param reward: (n_copies, n_robots) output
+    """
+    position, radius, goal, kind, predictions, sees, weights = scene
+    min_distance, nearest, min_human_distance, goal_distance, pred_penalty, in_human_path = geometry
     for c in range(position.shape[0]):
-        _reward_geometry(
-            n_robots, position[c], radius[c], goal[c], kind, predictions[c], sees[c], weights,
-            min_distance[c], nearest[c], min_human_distance[c], goal_distance[c], pred_penalty[c], in_human_path[c],
-        )
+        copy_geometry = (min_distance[c], nearest[c], min_human_distance[c], goal_distance[c], pred_penalty[c],
+                         in_human_path[c])
+        _reward_geometry(n_robots, (position[c], radius[c], goal[c], kind, predictions[c], sees[c], weights),
+                         copy_geometry)
         for j in range(n_robots):
             collided[c, j] = min_distance[c, j] < 0.0
             reached_goal[c, j] = goal_distance[c, j] < radius[c, j] and not collided[c, j]
-        _combine_reward(
-            collision_penalty, potential_factor, discomfort_dist, discomfort_factor, use_prediction_penalty,
-            goal_reward, prev_goal_distance[c], goal_distance[c], min_distance[c], pred_penalty[c],
-            reached_goal[c], reward[c],
-        )
+        _combine_reward(params, prev_goal_distance[c], copy_geometry, reached_goal[c], reward[c])
 
 
 @numba.njit(cache=True)

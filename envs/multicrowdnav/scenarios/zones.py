@@ -182,18 +182,24 @@ class ZoneScenario(CircleCrossing):
                          f"{self.config.scenario!r}: {why}; allowed: zone_depth <= {limit_text} = {limit:.4g} m "
                          f"(or a larger {name})")
 
-    def _check_capacity(self) -> None:
-        """Refuse more entities than fill ``_PACKING`` of the floor (a scene that full would spawn forever)."""
+    def _check_capacity(self, floor: str | None = None, remedy: str = "a larger geometry") -> None:
+        """Refuse more entities than fill ``_PACKING`` of the floor (a scene that full would spawn forever).
+
+        :param floor: the error's words for the floor of :meth:`floor_area` (None: "<area> m^2 inside the walls")
+        :param remedy: the error's words for what else makes room
+        :raises ValueError: naming the count of robots or humans and what is allowed
+        """
         cfg = self.config
         disc = math.pi * (self._largest_radius + 0.5 * cfg.spawn_margin) ** 2
         capacity = int(_PACKING * self.floor_area() / disc)
         if cfg.n_entities > capacity:
             name = "n_humans" if cfg.n_humans else "n_robots"
+            floor = f"{self.floor_area():.3g} m^2 inside the walls" if floor is None else floor
             raise ValueError(
                 f"{name}={getattr(cfg, name)} is too many for the {self.place_name} of scenario {cfg.scenario!r} "
-                f"({cfg.n_robots} robots and {cfg.n_humans} humans on {self.floor_area():.3g} m^2 inside the walls); "
-                f"allowed: n_robots + n_humans <= {capacity} with radius {self._largest_radius:g} m and spawn_margin "
-                f"{cfg.spawn_margin:g} m, or a larger geometry"
+                f"({cfg.n_robots} robots and {cfg.n_humans} humans on {floor}); allowed: n_robots + n_humans <= "
+                f"{capacity} with radius {self._largest_radius:g} m and spawn_margin {cfg.spawn_margin:g} m, or "
+                f"{remedy}"
             )
 
     def _inset(self, radius: float) -> float:
@@ -274,12 +280,7 @@ class ZoneScenario(CircleCrossing):
                 world.goal[i] = goal[m]
                 return
             spread += _WIDENING_STEP
-        what = f"robot {i}" if i < world.n_robots else f"human {i - world.n_robots}"
-        raise RuntimeError(
-            f"could not place {what} of scenario {cfg.scenario!r} clear of the obstacles and of the others in "
-            f"{n_batches * _BATCH} draws: the scene is too crowded; use fewer robots or humans, a smaller "
-            "spawn_margin, or more room (config.geometry, config.obstacles)"
-        )
+        raise self._placement_error(world, i, n_batches * _BATCH)
 
     def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
         self._place_on_route(world, j, rng, placed)
