@@ -47,6 +47,28 @@ def _row(label: str, test: str, metrics: dict[str, float]) -> str:
     return f"| {label} | {test} | " + " | ".join(cells) + " |"
 
 
+def _portable(command: str) -> str:
+    """A run's command as a reader runs it: paths under the repository relative to it, and no ``-f`` of this
+    machine (the run's log folder)."""
+    import shlex
+
+    root = Path(__file__).resolve().parents[1]
+    words, out = shlex.split(command), []
+    skip = False
+    for word in words:
+        if skip:
+            skip = False
+            continue
+        if word == "-f":
+            skip = True
+            continue
+        path = Path(word)
+        if path.is_absolute() and path.resolve().is_relative_to(root):
+            word = str(path.resolve().relative_to(root))
+        out.append(word)
+    return shlex.join(out)
+
+
 def sha256(path: Path) -> str:
     import hashlib
 
@@ -253,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         start_name = f"the shipped `{Path(start_model).stem}`"  # not this machine's absolute path
     else:
         start_name = f"`{start_model}`"
-    commands = (run / "command.txt").read_text().strip().splitlines()
+    commands = [_portable(line) for line in (run / "command.txt").read_text().strip().splitlines()]
     run_config = yaml.safe_load((run / "config.yml").read_text()) if (run / "config.yml").is_file() else {}
     if (run_config.get("env_kwargs") or {}).get("scenes"):  # a scene distribution: each episode draws its scene
         trained_on = (f"over the scene distribution of its zoo entry (`env_kwargs.scenes` in `config.yml`: "

@@ -11,5 +11,5 @@ rollout_threads: 0
 save_freq: 0
 seed: 0
 tensorboard: false
-trained_agent: /work/main/sb3_multisoc/pretrained/multisoc_r1h20/multisoc_r1h20.zip
+trained_agent: sb3_multisoc/pretrained/multisoc_r1h20/multisoc_r1h20.zip
 update_workers: 0

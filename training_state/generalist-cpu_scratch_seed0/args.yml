@@ -1,5 +1,5 @@
 algo: recurrent_ppo
-config_file: /work/main/zoo_configs/recurrent_ppo.yml
+config_file: zoo_configs/recurrent_ppo.yml
 env: generalist-cpu
 env_id: R3H10
 eval_episodes: 100

@@ -1,5 +1,5 @@
 algo: recurrent_ppo
-config_file: /work/main/zoo_configs/recurrent_ppo.yml
+config_file: zoo_configs/recurrent_ppo.yml
 env: generalist-cpu
 env_id: R3H10
 eval_episodes: 100
@@ -12,5 +12,5 @@ rollout_threads: 0
 save_freq: 0
 seed: 0
 tensorboard: false
-trained_agent: /work/runs/gen/start/multisoc_r5h20_obstacles.zip
+trained_agent: start/multisoc_r5h20_obstacles.zip
 update_workers: 0
