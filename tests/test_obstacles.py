@@ -136,3 +136,40 @@ def test_obstacle_between_start_and_goal_does_not_collide_when_passed_by() -> No
     config = make_config("R1H0", mode="episode", obstacles=[{"center": [0, 0], "radius": 1.0}])
     reward, info = _drive_into(config, [2.0, 2.0], [-2.0, 2.0], [-1.0, 0.0], n_steps=30)
     assert info["status"] == "reached_goal" and info["collision"] is None
+
+
+# ------------------------------------------------------------------------------------------------ the wall term
+def _terms_beside_a_pillar(gap: float, **reward):
+    """Reward terms of robot 0 standing still ``gap`` [m] (surface to surface) east of a 1 m pillar at the origin."""
+    config = make_config("R1H0", mode="episode", obstacles=[{"center": [0, 0], "radius": 1.0}], reward=reward)
+    env = MultiCrowdNavEnv(config)
+    env.reset(seed=0)
+    w = env.world
+    w.position[0] = w.prev_position[0] = [1.0 + w.radius[0] + gap, 0.0]
+    w.goal[0] = w.position[0] + [0.0, 5.0]
+    goal_distance = np.hypot(*(w.goal[w.robots] - w.position[w.robots]).T)
+    sees = np.ones((w.n_entities, w.n_entities), dtype=bool)
+    return env.scenario.reward(w, goal_distance, w.predict(config.n_predictions), sees)
+
+
+@pytest.mark.parametrize("gap", [0.0625, 0.125, 0.1875])
+def test_wall_term_below_its_distance(gap) -> None:
+    terms = _terms_beside_a_pillar(gap, obstacle_discomfort_dist=0.25, obstacle_discomfort_factor=4.0)
+    assert terms.min_obstacle_distance[0] == pytest.approx(gap)
+    assert terms.reward[0] == pytest.approx((gap - 0.25) * 4.0)
+    assert not terms.collided[0]
+
+
+def test_wall_term_off_by_default_and_beyond_its_distance() -> None:
+    assert _terms_beside_a_pillar(0.0625).reward[0] == 0.0  # the paper's reward: no wall term
+    assert _terms_beside_a_pillar(0.5, obstacle_discomfort_dist=0.25).reward[0] == 0.0
+
+
+def test_wall_term_not_added_to_a_collision() -> None:
+    terms = _terms_beside_a_pillar(-0.125, obstacle_discomfort_dist=0.25, obstacle_discomfort_factor=4.0)
+    assert terms.collided[0] and terms.reward[0] == -20.0
+
+
+def test_wall_term_distance_is_checked() -> None:
+    with pytest.raises(ValueError, match="obstacle_discomfort_dist"):
+        make_config("R1H0", reward={"obstacle_discomfort_dist": -1.0})

@@ -281,7 +281,7 @@ R5H15-nhead8-cpu:
 # trained in two phases (its card has the commands): from scratch with -params learning_rate:0.0003 to 15M
 # agent-steps, then from its best checkpoint with -i at this entry's 1e-4 (docs/GENERALIST.md compares the
 # recipes, including warm starts from multisoc_r5h20 with the obstacle label added)
-generalist-cpu:
+generalist-cpu: &generalist_cpu
   <<: *r1h20_cpu
   env: R3H10
   n_timesteps: !!float 3e7
@@ -312,3 +312,14 @@ generalist-cpu:
         - {scenario: intersection, weight: 1.5, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
            geometry: {corridor_width: [3.0, 5.0]}}
         - {scenario: random_obstacles, weight: 2, n_humans: [0, 9], human_policies: [orca, sf, orca+sf]}
+
+# generalist-cpu with a wall term in the training reward (docs/GENERALIST.md, fourth leg): within 0.2 m of a wall
+# or an obstacle, the robot's reward loses 2.5 per metre inside, like the humans' discomfort distance. The periodic
+# evaluations keep the paper's reward (train_env_kwargs changes the training env only)
+generalist-cpu-walls:
+  <<: *generalist_cpu
+  train_env_kwargs:
+    reward:
+      goal_reward: 10.0
+      obstacle_discomfort_dist: 0.2
+      obstacle_discomfort_factor: 2.5

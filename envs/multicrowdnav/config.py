@@ -167,6 +167,10 @@ class RewardConfig:
     :param prediction_penalty: add ``min_{i,k} [hit k-th prediction of i] * r_c / 2**(k + 1)``
     :param goal_reward: reward for reaching the goal (0 in the paper's multi-robot setting; CrowdNav++ uses
         10 for a single robot)
+    :param obstacle_discomfort_dist: distance from the robot's surface to the nearest static obstacle below which
+        the wall term applies [m]; 0 (the paper's reward, which has no such term) turns it off
+    :param obstacle_discomfort_factor: the wall term is ``(d_obstacle - obstacle_discomfort_dist) *
+        obstacle_discomfort_factor``, added like the humans' discomfort term (not on a collision step)
     """
 
     collision_penalty: float = _real(-20.0, -1e4, 0.0)
@@ -175,6 +179,8 @@ class RewardConfig:
     discomfort_factor: float = _real(2.5, 0.0, 1e4)
     prediction_penalty: bool = _bool(True)
     goal_reward: float = _real(0.0, -1e4, 1e4)
+    obstacle_discomfort_dist: float = _real(0.0, 0.0, 10.0)
+    obstacle_discomfort_factor: float = _real(2.5, 0.0, 1e4)
 
     def __post_init__(self) -> None:
         validate_fields(self, "reward.")

@@ -467,6 +467,14 @@ class Scenario(ABC):
                 collided = collided | hit
                 reached_goal = reached_goal & ~hit
                 reward = np.where(hit, rcfg.collision_penalty, reward)
+            if rcfg.obstacle_discomfort_dist > 0.0:
+                # the wall term: the humans' discomfort term with the obstacles' own distance (not on a collision)
+                near = ~collided & (min_obstacle_distance < rcfg.obstacle_discomfort_dist)
+                reward = np.where(
+                    near,
+                    reward + (min_obstacle_distance - rcfg.obstacle_discomfort_dist) * rcfg.obstacle_discomfort_factor,
+                    reward,
+                )
         intrusion = (min_human_distance < rcfg.discomfort_dist) | in_human_path
         return RewardTerms(
             reward=reward,
