@@ -438,3 +438,57 @@ def test_grid_entries_take_the_shield(tmp_path: Path) -> None:
             run_grid(grid, out=out)
         assert all(word in str(error.value) for word in words), str(error.value)
         assert not out.exists()
+
+
+# ------------------------------------------------------------------------------------------------ the batched path
+class _GivenActions:
+    """A test controller whose batch actions are set by the test (random ones, some beyond v_pref)."""
+
+    actions: np.ndarray
+
+    def reset(self, agents) -> None:
+        pass
+
+    def act(self, observations):
+        raise AssertionError("only act_batch is used")
+
+    def act_batch(self, observations, rows, episode_starts):
+        return self.actions
+
+
+_BATCH_SCENES = [
+    ("R3H10", {}),
+    ("R3H10", {"scenario": "doorway"}),
+    ("R3H10", {"scenario": "random_obstacles"}),
+    ("R5H20", {"scenario": "corridor", "robot": {"waypoints": True}}),
+    ("R2H5", {"robot": {"kinematics": "unicycle"}}),
+]
+
+
+@pytest.mark.parametrize(("env_id", "overrides"), _BATCH_SCENES)
+@pytest.mark.parametrize("obstacle_map", [True, False])
+def test_the_batched_shield_and_orca_robot_equal_the_row_by_row_ones(env_id, overrides, obstacle_map) -> None:
+    env = MultiCrowdNavEnv(env_id, **{**overrides, "mode": "episode", "max_steps": 40})
+    rng = np.random.default_rng(0)
+    inner = _GivenActions()
+    shield = ShieldedController(inner, obstacle_map=obstacle_map)
+    orca = ORCARobotController(responsibility=1.0, obstacle_map=obstacle_map)
+    n_changed = 0
+    for seed in range(3):
+        observations, _ = env.reset(seed=seed)
+        for controller in (shield, orca):
+            start_episode(controller, env)
+        while env.agents:
+            agents = list(env.agents)
+            batch = {key: np.stack([observations[a][key] for a in agents]) for key in observations[agents[0]]}
+            inner.actions = rng.uniform(-1.5, 1.5, size=(len(agents), 2)).astype(np.float32)
+            rows, starts = np.arange(len(agents)), np.zeros(len(agents), dtype=bool)
+            batched = shield.act_batch(batch, rows, starts)
+            by_row = np.stack([shield.shield(observations[a], inner.actions[i]) for i, a in enumerate(agents)])
+            assert batched.dtype == by_row.dtype == np.float32
+            np.testing.assert_array_equal(batched, by_row)
+            n_changed += int(np.count_nonzero(np.any(batched != inner.actions, axis=1)))
+            planned = orca.act_batch(batch, rows, starts)
+            np.testing.assert_array_equal(planned, np.stack([orca.act({a: observations[a]})[a] for a in agents]))
+            observations, *_ = env.step({a: planned[i] for i, a in enumerate(agents)})
+    assert n_changed > 0  # the shield stepped in, so the comparison covers its ORCA step

@@ -48,12 +48,14 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 
+import numba
 import numpy as np
 
 from multicrowdnav.config import HumanConfig, MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import robot_action
 from multicrowdnav.humans import orca_velocities, social_force_velocities
 from multicrowdnav.humans.agents import AgentArrays
+from multicrowdnav.humans.orca import _orca_kernel, orca_obstacles
 from multicrowdnav.observation import ObservationLayout
 from multicrowdnav.obstacles import ObstacleMap
 from multicrowdnav.scenarios import make_scenario
@@ -164,6 +166,84 @@ def split_rows(batch: Mapping[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
     arrays = [np.asarray(batch[key]) for key in keys]
     n = arrays[0].shape[0] if arrays else 0
     return [dict(zip(keys, (a[i] for a in arrays), strict=True)) for i in range(n)]
+
+
+@numba.njit(cache=True)
+def _orca_observed_batch(
+    ego: np.ndarray,
+    nodes: np.ndarray,
+    node_mask: np.ndarray,
+    preferred: np.ndarray,
+    columns: tuple[int, int, int],
+    radii: tuple[float, float, float],
+    time_step: float,
+    on_map: bool,
+    params: tuple[float, int, float, float, float, float],
+    obstacles: tuple | None,
+) -> np.ndarray:
+    """:meth:`ORCARobotController.plan_velocity` of ``m`` robots in one call: each robot's
+    :func:`observed_scene` (without its obstacle points and moved to the world frame when ``on_map``), then one
+    ORCA step of the robot alone, the same arithmetic in the same order.
+
+    :param ego: (m, EGO_SIZE) the robots' ``ego`` rows
+    :param nodes: (m, N, F) their ``nodes``
+    :param node_mask: (m, N) their ``node_mask``
+    :param preferred: (m, 2) float64 preferred velocities [m/s]
+    :param columns: the ``nodes`` columns ``(x of the position, x of the first prediction or -1, is_obstacle or
+        -1)``
+    :param radii: ``(other_radius, obstacle_radius, margin)`` [m]
+    :param time_step: step between the position and the first prediction [s]
+    :param on_map: plan on the map's (world) frame without the obstacle points
+    :param params: ORCA's parameters in :class:`~multicrowdnav.humans.orca.OrcaParams`' order
+    :param obstacles: the map's ORCA edges (:meth:`OrcaObstacles.kernel_arrays`), or None
+    :return: (m, 2) float64 planned velocities [m/s]
+    """
+    position_col, prediction_col, obstacle_col = columns
+    other_radius, obstacle_radius, margin = radii
+    m, n_slots = node_mask.shape
+    out = np.empty((m, 2))
+    rows = np.empty(n_slots, dtype=np.int64)
+    for r in range(m):
+        n = 0
+        for slot in range(n_slots):
+            if slot > 0 and not node_mask[r, slot] > 0.5:
+                continue
+            if on_map and obstacle_col >= 0 and nodes[r, slot, obstacle_col] > 0.5:
+                continue
+            rows[n] = slot
+            n += 1
+        position = np.empty((n, 2))
+        velocity = np.zeros((n, 2))
+        radius = np.empty(n)
+        for k in range(n):
+            row = nodes[r, rows[k]]
+            px = np.float64(row[position_col])
+            py = np.float64(row[position_col + 1])
+            is_obstacle = obstacle_col >= 0 and row[obstacle_col] > 0.5
+            if prediction_col >= 0 and not is_obstacle:
+                velocity[k, 0] = (np.float64(row[prediction_col]) - px) / time_step
+                velocity[k, 1] = (np.float64(row[prediction_col + 1]) - py) / time_step
+            if on_map:
+                px = px + np.float64(ego[r, 0])
+                py = py + np.float64(ego[r, 1])
+            position[k, 0] = px
+            position[k, 1] = py
+            radius[k] = (obstacle_radius if is_obstacle else other_radius) + margin
+        velocity[0, 0] = ego[r, 2]
+        velocity[0, 1] = ego[r, 3]
+        radius[0] = np.float64(ego[r, 7]) + margin
+        preferences = np.zeros((n, 2))
+        preferences[0, 0] = preferred[r, 0]
+        preferences[0, 1] = preferred[r, 1]
+        max_speed = np.full(n, np.float64(ego[r, 8]))
+        candidate = np.ones((n, n), dtype=np.bool_)
+        update = np.zeros(n, dtype=np.bool_)
+        update[0] = True
+        planned = _orca_kernel((position, velocity, preferences, radius, max_speed, candidate, update), params,
+                               obstacles)
+        out[r, 0] = planned[0, 0]
+        out[r, 1] = planned[0, 1]
+    return out
 
 
 @functools.lru_cache(maxsize=32)
@@ -374,6 +454,53 @@ class ORCARobotController(_ObservationController):
     @property
     def radius_margin(self) -> float:  # type: ignore[override]
         return self.safety_space
+
+    def plan_velocities(self, observations: Mapping[str, np.ndarray],
+                        preferred: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`plan_velocity` of ``m`` robots in one compiled call: the same velocities, bit for bit.
+
+        :param observations: key -> (m, ...) arrays, one row per robot
+        :param preferred: (m, 2) preferred velocities [m/s]; None: each straight to its goal
+        :return: (m, 2) float64 velocities [m/s]
+        """
+        ego = np.ascontiguousarray(observations["ego"])
+        nodes = np.ascontiguousarray(observations["nodes"])
+        node_mask = np.ascontiguousarray(observations["node_mask"])
+        if ego.shape[0] == 0:
+            return np.zeros((0, 2))
+        layout = ObservationLayout.from_width(nodes.shape[1], nodes.shape[2])
+        if preferred is None:
+            to_goal = np.asarray(ego[:, ObservationLayout.EGO_GOAL], dtype=np.float64)
+            preferred = goal_velocity(to_goal, np.asarray(ego[:, ObservationLayout.EGO_V_PREF], dtype=np.float64),
+                                      self.time_step)
+        preferred = np.ascontiguousarray(preferred, dtype=np.float64).reshape(ego.shape[0], 2)
+        columns = (layout.node_position(0).start,
+                   layout.node_position(1).start if layout.n_predictions >= 1 else -1,
+                   layout.columns.is_obstacle)
+        on_map = self.obstacles is not None
+        return _orca_observed_batch(
+            ego, nodes, node_mask, preferred, columns,
+            (self.other_radius, self.obstacle_radius, self.radius_margin), self.time_step, on_map,
+            (float(self.neighbor_dist), int(self.max_neighbors), float(self.time_horizon), float(self.time_step),
+             float(self.responsibility), float(self._shared("time_horizon_obst", self.time_horizon_obst))),
+            orca_obstacles(self.obstacles).kernel_arrays() if on_map else None,
+        )
+
+    def act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
+                  episode_starts: np.ndarray) -> np.ndarray:
+        """:meth:`act` for ``m`` robots of several episodes, in one compiled call (:meth:`plan_velocities`): the
+        same actions as row by row.
+
+        :param observations: key -> (m, ...) arrays, one row per live robot
+        :param rows: (m,) ids of the robots' slots (unused: the controller is stateless)
+        :param episode_starts: (m,) bool (unused)
+        :return: (m, 2) float32 actions
+        """
+        velocities = self.plan_velocities(observations).astype(np.float32)  # as velocity() rounds them
+        if self.robot is None or self.robot.kinematics == "holonomic":
+            return velocities
+        return np.stack([robot_action(v, obs, self.robot) for v, obs in zip(velocities, split_rows(observations),
+                                                                             strict=True)])
 
     def _plan(self, agents: AgentArrays) -> np.ndarray:
         return orca_velocities(

@@ -173,10 +173,28 @@ class ShieldedController:
     def _act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
                    episode_starts: np.ndarray) -> np.ndarray:
         actions = self.inner.act_batch(observations, rows, episode_starts)
-        if self.responsibility == 0.0:
+        if self.responsibility == 0.0 or len(actions) == 0:
             return actions
-        return np.stack([self.shield(obs, action) for obs, action in zip(split_rows(observations), actions,
-                                                                           strict=True)])
+        # every robot's ORCA step in one compiled call (ORCARobotController.plan_velocities): the same velocities
+        # as shield() row by row, bit for bit
+        robot = self.orca.robot
+        if robot is None or robot.kinematics == "holonomic":
+            preferred = self.driven_velocities(observations["ego"], actions)
+        else:  # the unicycle's arc per row, as shield() computes it (numpy's vector loops may round differently)
+            preferred = np.stack([self.driven_velocity(obs, action)
+                                  for obs, action in zip(split_rows(observations), actions, strict=True)])
+        velocities = self.orca.plan_velocities(observations, preferred)
+        changed = np.max(np.abs(velocities - preferred), axis=1) > UNCHANGED_TOLERANCE
+        if not changed.any():
+            return actions
+        shielded = np.array(actions, copy=True)
+        if robot is None or robot.kinematics == "holonomic":
+            shielded[changed] = velocities[changed].astype(np.float32)  # as robot_action rounds it
+        else:
+            split = split_rows(observations)
+            for i in np.flatnonzero(changed):
+                shielded[i] = robot_action(velocities[i], split[i], robot)
+        return shielded
 
     def shield(self, observation: Mapping[str, np.ndarray], action: np.ndarray) -> np.ndarray:
         """One robot's shielded action.
@@ -193,6 +211,20 @@ class ShieldedController:
         if float(np.max(np.abs(velocity - preferred))) <= UNCHANGED_TOLERANCE:
             return action
         return robot_action(velocity, observation, self.orca.robot)
+
+    def driven_velocities(self, ego: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """:meth:`driven_velocity` of ``m`` holonomic robots at once (the same values).
+
+        :param ego: (m, EGO_SIZE) the robots' ``ego`` rows (``v_pref``)
+        :param actions: (m, 2) their ``(vx, vy)`` actions
+        :return: (m, 2) float64 velocities [m/s]
+        """
+        v_pref = np.asarray(ego, dtype=np.float64)[:, ObservationLayout.EGO_V_PREF]
+        command = np.array(actions, dtype=np.float64).reshape(-1, 2)
+        speed = np.hypot(command[:, 0], command[:, 1])
+        fast = speed > v_pref
+        command[fast] *= (v_pref[fast] / speed[fast])[:, None]
+        return command
 
     def driven_velocity(self, observation: Mapping[str, np.ndarray], action: np.ndarray) -> np.ndarray:
         """The velocity an action drives the robot at over the next step, as the env clips and moves it.
