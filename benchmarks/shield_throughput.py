@@ -86,46 +86,50 @@ def main() -> None:
     print(f"{'scene':8} {'robot-steps':>11} {'shield rows/s':>14} {'batched':>10} {'x':>6} "
           f"{'orca rows/s':>12} {'batched':>10} {'x':>6}")
     for name in args.scenes:
-        env_id, overrides = SCENES[name]
-        config, batches = record(env_id, overrides, args.episodes, args.batch_rows)
-        inner = _GivenActions()
-        shield = ShieldedController(inner)
-        orca = ORCARobotController(responsibility=1.0)
-        shield.configure(config)
-        orca.configure(config)
-        actions = [rng.uniform(-1.5, 1.5, size=(len(b["ego"]), 2)).astype(np.float32) for b in batches]
-        n_rows = sum(len(a) for a in actions)
+        measure(name, args.episodes, args.batch_rows, rng)
 
-        def shield_rows() -> list[np.ndarray]:
-            return [np.stack([shield.shield({k: v[i] for k, v in b.items()}, a[i]) for i in range(len(a))])
-                    for b, a in zip(batches, actions, strict=True)]
 
-        def shield_batched() -> list[np.ndarray]:
-            out = []
-            for b, a in zip(batches, actions, strict=True):
-                inner.actions = a
-                out.append(shield.act_batch(b, np.arange(len(a)), np.zeros(len(a), dtype=bool)))
-            return out
+def measure(name: str, n_episodes: int, batch_rows: int, rng: np.random.Generator) -> None:
+    """Time both paths of the shield and of the ORCA robot on the recorded batches of one scene; print a row."""
+    env_id, overrides = SCENES[name]
+    config, batches = record(env_id, overrides, n_episodes, batch_rows)
+    inner = _GivenActions()
+    shield = ShieldedController(inner)
+    orca = ORCARobotController(responsibility=1.0)
+    shield.configure(config)
+    orca.configure(config)
+    actions = [rng.uniform(-1.5, 1.5, size=(len(b["ego"]), 2)).astype(np.float32) for b in batches]
+    n_rows = sum(len(a) for a in actions)
 
-        def orca_rows() -> list[np.ndarray]:
-            return [np.stack([orca.velocity({k: v[i] for k, v in b.items()}) for i in range(len(b["ego"]))])
-                    for b in batches]
+    def shield_rows() -> list[np.ndarray]:
+        return [np.stack([shield.shield({k: v[i] for k, v in b.items()}, a[i]) for i in range(len(a))])
+                for b, a in zip(batches, actions, strict=True)]
 
-        def orca_batched() -> list[np.ndarray]:
-            return [orca.act_batch(b, np.arange(len(b["ego"])), np.zeros(len(b["ego"]), dtype=bool)) for b in batches]
+    def shield_batched() -> list[np.ndarray]:
+        out = []
+        for b, a in zip(batches, actions, strict=True):
+            inner.actions = a
+            out.append(shield.act_batch(b, np.arange(len(a)), np.zeros(len(a), dtype=bool)))
+        return out
 
-        shield_batched()  # compile
-        orca_batched()
-        t_shield, by_row = _cpu(shield_rows)
-        t_shield_b, batched = _cpu(shield_batched)
-        t_orca, orca_by_row = _cpu(orca_rows)
-        t_orca_b, orca_b = _cpu(orca_batched)
-        for x, y in zip(by_row + orca_by_row, batched + orca_b, strict=True):
-            np.testing.assert_array_equal(x, y)
-        print(f"{name:8} {n_rows:11d} {n_rows / t_shield:14,.0f} {n_rows / t_shield_b:10,.0f} "
-              f"{t_shield / t_shield_b:6.1f} {n_rows / t_orca:12,.0f} {n_rows / t_orca_b:10,.0f} "
-              f"{t_orca / t_orca_b:6.1f}")
+    def orca_rows() -> list[np.ndarray]:
+        return [np.stack([orca.velocity({k: v[i] for k, v in b.items()}) for i in range(len(b["ego"]))])
+                for b in batches]
 
+    def orca_batched() -> list[np.ndarray]:
+        return [orca.act_batch(b, np.arange(len(b["ego"])), np.zeros(len(b["ego"]), dtype=bool)) for b in batches]
+
+    shield_batched()  # compile
+    orca_batched()
+    t_shield, by_row = _cpu(shield_rows)
+    t_shield_b, batched = _cpu(shield_batched)
+    t_orca, orca_by_row = _cpu(orca_rows)
+    t_orca_b, orca_b = _cpu(orca_batched)
+    for x, y in zip(by_row + orca_by_row, batched + orca_b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    print(f"{name:8} {n_rows:11d} {n_rows / t_shield:14,.0f} {n_rows / t_shield_b:10,.0f} "
+          f"{t_shield / t_shield_b:6.1f} {n_rows / t_orca:12,.0f} {n_rows / t_orca_b:10,.0f} "
+          f"{t_orca / t_orca_b:6.1f}")
 
 if __name__ == "__main__":
     main()

@@ -30,7 +30,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 from supersuit.vector import ConcatVecEnv, MarkovVectorEnv
 from supersuit.vector.constructors import call_wrap
@@ -39,6 +39,9 @@ from supersuit.vector.multiproc_vec import ProcConcatVec
 from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 from multicrowdnav.batched import BatchedMultiCrowdNav
 from multicrowdnav.distribution import SceneMixtureEngine
+from multicrowdnav.obstacles import ObstacleMap
+
+from .evaluation.shield import ShieldedController, check_responsibility, check_shield
 
 #: seeds sent through SuperSuit are multiplied by this, so that its small per-copy offsets can be removed
 SEED_STRIDE = 2**20
@@ -247,6 +250,28 @@ class MultiRobotVecEnv(VecEnv):
             return [vec_env.par_env.world for vec_env in self.venv.vec_envs]
         raise RuntimeError("the copies are stepped in worker processes; their worlds are not reachable here")
 
+    def scene_rows(self) -> list[tuple[slice, MultiCrowdNavConfig, ObstacleMap]]:
+        """The sub-envs of each scene stepped now: ``(rows, config, static map)`` per engine (one for a single
+        config; one per group of copies with a scene distribution, whose scenes change with their episodes).
+
+        :raises RuntimeError: with the ``"supersuit"`` backend, whose copies' scenes are not reachable here
+        """
+        if isinstance(self.venv, SceneMixtureEngine):
+            return [(rows, engine.config, engine.batch.obstacles)
+                    for rows, engine in zip(self.venv._rows, self.venv.engines, strict=True)]
+        if isinstance(self.venv, BatchedMultiCrowdNav):
+            return [(slice(0, self.num_envs), self.config, self.venv.batch.obstacles)]
+        raise RuntimeError(f"backend={self.backend!r}: the copies' scenes are not reachable here (use 'batched')")
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """Every sub-env's observation of the current state, as the last reset or step returned it (the batched
+        backend; after the state was replaced, e.g. by a resume)."""
+        if isinstance(self.venv, SceneMixtureEngine):
+            return SceneMixtureEngine._concat([engine.observe()[0] for engine in self.venv.engines])
+        if isinstance(self.venv, BatchedMultiCrowdNav):
+            return self.venv.observe()[0]
+        raise RuntimeError(f"backend={self.backend!r}: the copies' states are not reachable here (use 'batched')")
+
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
 
@@ -315,6 +340,8 @@ def make_vec_env(
     monitor: bool = True,
     backend: str | None = None,
     stagger_time_limits: bool = False,
+    shield: str | None = None,
+    shield_responsibility: float = 1.0,
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build the training VecEnv: ``n_copies`` simulators, one SB3 sub-env per robot.
@@ -329,8 +356,12 @@ def make_vec_env(
         in one process
     :param stagger_time_limits: spread the copies' time limits evenly over ``max_steps`` (see
         :class:`MultiRobotVecEnv`)
+    :param shield: None, or ``"orca"`` to train with the ORCA safety shield between the policy and the simulators
+        (:class:`ShieldedVecEnv`; the batched backend)
+    :param shield_responsibility: the shield's share of the avoidance, in [0, 1] (only with a shield)
     :param env_kwargs: config overrides, e.g. ``human={"policy": "sf"}``
     """
+    shield, shield_responsibility = check_shield(shield, shield_responsibility)
     env_kwargs.setdefault("mode", "respawn")
     config = make_config(env_id, **env_kwargs)
     venv: VecEnv = MultiRobotVecEnv(
@@ -339,11 +370,98 @@ def make_vec_env(
     )
     if seed is not None:
         venv.seed(seed)
+    if shield is not None:
+        venv = ShieldedVecEnv(venv, responsibility=shield_responsibility)
     if monitor:
         from stable_baselines3.common.vec_env import VecMonitor
 
         venv = VecMonitor(venv, info_keywords=("final_status",))
     return venv
+
+
+class ShieldedVecEnv(VecEnvWrapper):
+    """Training with the ORCA safety shield: every action of the rollout passes through the shield
+    (:class:`~sb3_multisoc.evaluation.shield.ShieldedController`'s step) before the simulator executes it.
+
+    The shield is part of the environment's dynamics: PPO learns from the policy's own actions (their
+    log-probabilities and advantages), the simulator moves the robots by the shielded ones. Each action is shielded
+    against what its robot perceives (its last observation, kept from the last reset or step) and the static map of
+    its own scene (:meth:`MultiRobotVecEnv.scene_rows`: with a scene distribution, each group's current scene).
+    Wrap the :class:`MultiRobotVecEnv` itself, below ``VecMonitor`` and ``VecNormalize`` (the shield reads raw
+    observations); :func:`make_vec_env` does it with ``shield="orca"``.
+
+    :param venv: the simulators (batched backend)
+    :param responsibility: the shield's share of the avoidance, in [0, 1]; 0 executes the policy's actions as they
+        are
+    :param orca_options: the shield's other parameters (see :class:`~sb3_multisoc.evaluation.shield.ShieldedController`)
+    """
+
+    def __init__(self, venv: MultiRobotVecEnv, responsibility: float = 1.0, **orca_options: Any) -> None:
+        if not isinstance(venv, MultiRobotVecEnv):
+            raise ValueError(f"venv={venv!r} is not allowed; ShieldedVecEnv wraps a MultiRobotVecEnv (make_vec_env) "
+                             "directly, below VecMonitor and VecNormalize")
+        venv.scene_rows()  # the supersuit backend fails now, not at the first step
+        super().__init__(venv)
+        self.responsibility = check_responsibility(responsibility)
+        self.orca_options = dict(orca_options)
+        self._make_shield()  # bad options fail now
+        self._shields: list[Any] = []
+        self._scenes: list[MultiCrowdNavConfig | None] = []
+        self._observations: dict[str, np.ndarray] | None = None
+        #: actions the shield changed, and actions it saw, since the wrapper was built
+        self.n_shielded = 0
+        self.n_actions = 0
+
+    def _make_shield(self) -> Any:
+        """A shield for one scene (configured when its scene is first stepped)."""
+        return ShieldedController(_NoInner(), responsibility=self.responsibility, **self.orca_options)
+
+    def reset(self) -> VecEnvObs:
+        self._observations = self.venv.reset()
+        return self._observations
+
+    def refresh(self) -> None:
+        """Read the observations again from the simulators (after their state was replaced: a resume)."""
+        self._observations = self.venv.observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._observations is None:
+            self.refresh()
+        actions = np.asarray(actions)
+        shielded = actions
+        for g, (rows, config, obstacles) in enumerate(self.venv.scene_rows()):
+            if g == len(self._shields):
+                self._shields.append(self._make_shield())
+                self._scenes.append(None)
+            shield = self._shields[g]
+            if self._scenes[g] is not config:  # a new scene: its time step, robots and map
+                shield.orca.configure(config, obstacles)
+                self._scenes[g] = config
+            part = shield.shield_batch({key: value[rows] for key, value in self._observations.items()},
+                                       actions[rows])
+            if part is not actions[rows] and shielded is actions:
+                shielded = np.array(actions, copy=True)
+            if shielded is not actions:
+                shielded[rows] = part
+        self.n_actions += len(actions)
+        if shielded is not actions:
+            self.n_shielded += int(np.count_nonzero(np.any(shielded != actions, axis=1)))
+        self.venv.step_async(shielded)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        observations, rewards, dones, infos = self.venv.step_wait()
+        self._observations = observations
+        return observations, rewards, dones, infos
+
+
+class _NoInner:
+    """The inner controller of a :class:`ShieldedVecEnv`'s shield: the policy acts outside it."""
+
+    def reset(self, agents: Any) -> None:
+        pass
+
+    def act(self, observations: Any) -> dict[str, np.ndarray]:
+        raise RuntimeError("ShieldedVecEnv shields the policy's actions with shield_batch")
 
 
 #: observation keys that VecNormalize may normalise (masks and the visibility matrix must stay 0/1)

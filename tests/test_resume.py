@@ -56,6 +56,12 @@ ENTRY = {
 }
 # the same without the staggered clocks, which keep the copies in this process: for simulator worker processes
 ENTRY["resume-test-cpus"] = {**ENTRY["resume-test"], "vec_env_kwargs": {}}
+# trained with the ORCA shield around a pillar: the shield acts on the restored robots' observations
+ENTRY["resume-test-shield"] = {
+    **ENTRY["resume-test"],
+    "env_kwargs": {**ENTRY["resume-test"]["env_kwargs"], "obstacles": [{"center": [0.0, 0.0], "radius": 0.4}]},
+    "vec_env_kwargs": {"stagger_time_limits": True, "shield": "orca"},
+}
 COMMON = {"seed": 3, "eval_freq": 256, "eval_episodes": 2, "verbose": 0, "num_threads": 1}
 
 
@@ -110,6 +116,25 @@ def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path:
     assert not (split / RESUME_DIR).exists(), "a finished run keeps no resumable state"
     assert_same_end(whole_run, split)
     assert len((split / "command.txt").read_text().splitlines()) == 2
+
+
+@pytest.mark.slow
+def test_a_shielded_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path: Path,
+                                                                                  config_file: str) -> None:
+    whole = train(env="resume-test-shield", config_file=config_file, log_folder=str(tmp_path / "a"), **COMMON)
+    split = train(env="resume-test-shield", config_file=config_file, log_folder=str(tmp_path / "b"), stop_at=300,
+                  **COMMON)
+    assert train(trained_agent=str(split), verbose=0, num_threads=1) == split
+    assert_same_end(whole, split)
+    # the periodic evaluations validate the policy as it acts: through the shield
+    callbacks = yaml.safe_load((whole / "config.yml").read_text())["callback"]
+    evaluation = next(c for c in callbacks if isinstance(c, dict) and "PaperEvalCallback" in next(iter(c)))
+    assert next(iter(evaluation.values()))["shield"] == "orca"
+    # and the shield changed the run: the same entry without it ends elsewhere
+    unshielded = train(env="resume-test-shield", config_file=config_file, log_folder=str(tmp_path / "c"),
+                       hyperparams={"vec_env_kwargs.shield": None}, **COMMON)
+    params_a, params_c = _final(whole)[0], _final(unshielded)[0]
+    assert any(not th.equal(params_a[key], params_c[key]) for key in params_a)
 
 
 #: a run of ENTRY["resume-test"] (COMMON's settings) stopped at 384 agent-steps by the code of version 1 of the

@@ -492,3 +492,64 @@ def test_the_batched_shield_and_orca_robot_equal_the_row_by_row_ones(env_id, ove
             np.testing.assert_array_equal(planned, np.stack([orca.act({a: observations[a]})[a] for a in agents]))
             observations, *_ = env.step({a: planned[i] for i, a in enumerate(agents)})
     assert n_changed > 0  # the shield stepped in, so the comparison covers its ORCA step
+
+
+# ------------------------------------------------------------------------------------------------ in training
+_MIXTURE = {
+    "mode": "respawn", "robot": {"waypoints": True}, "max_steps": 20,
+    "scenes": {"robots": [1, 3], "copies_per_engine": 1, "scenes": [
+        {"scenario": "circle_crossing", "n_humans": [5, 10]},
+        {"scenario": "doorway", "n_humans": [0, 5]},
+        {"scenario": "random_obstacles", "n_humans": [0, 5]},
+    ]},
+}
+
+
+@pytest.mark.parametrize("env_kwargs", [{"scenario": "doorway"}, _MIXTURE], ids=["doorway", "mixture"])
+def test_training_with_the_shield_executes_the_shielded_actions(env_kwargs) -> None:
+    from sb3_multisoc.vec_env import ShieldedVecEnv, make_vec_env
+
+    venv = make_vec_env("R3H10", n_copies=4, seed=5, monitor=False, shield="orca", **env_kwargs)
+    assert isinstance(venv, ShieldedVecEnv)
+    sim = venv.venv
+    rng = np.random.default_rng(1)
+    observations = venv.reset()
+    n_changed = 0
+    scenes: list = []  # the configs themselves (ids of collected ones could be reused)
+    for _ in range(60):
+        actions = rng.uniform(-1.2, 1.2, size=(venv.num_envs, 2)).astype(np.float32)
+        expected = np.array(actions, copy=True)
+        for rows, config, _ in sim.scene_rows():  # an independent shield per scene, configured from its config
+            if not any(config is seen for seen in scenes):
+                scenes.append(config)
+            shield = ShieldedController(GoalSeekingController())
+            shield.configure(config)
+            for i in range(rows.start, rows.stop):
+                expected[i] = shield.shield({key: value[i] for key, value in observations.items()}, actions[i])
+        venv.step_async(actions)
+        np.testing.assert_array_equal(sim._actions, expected)  # what the simulators execute
+        n_changed += int(np.count_nonzero(np.any(expected != actions, axis=1)))
+        observations, *_ = venv.step_wait()
+    assert n_changed > 0 and venv.n_shielded == n_changed and venv.n_actions == 60 * venv.num_envs
+    if "scenes" in env_kwargs:
+        assert len(scenes) > len(sim.scene_rows())  # groups drew new scenes, and the shield followed them
+    # a switched-off shield executes the policy's actions
+    off = make_vec_env("R3H10", n_copies=2, seed=5, monitor=False, shield="orca", shield_responsibility=0.0,
+                       **env_kwargs)
+    off.reset()
+    actions = rng.uniform(-1.2, 1.2, size=(off.num_envs, 2)).astype(np.float32)
+    off.step_async(actions)
+    np.testing.assert_array_equal(off.venv._actions, actions)
+
+
+def test_training_shield_options_are_checked() -> None:
+    from sb3_multisoc.vec_env import ShieldedVecEnv, make_vec_env
+
+    with pytest.raises(ValueError, match="shield='cbf'"):
+        make_vec_env("R2H3", n_copies=1, shield="cbf")
+    with pytest.raises(ValueError, match="shield_responsibility=2"):
+        make_vec_env("R2H3", n_copies=1, shield="orca", shield_responsibility=2)
+    with pytest.raises(RuntimeError, match="backend='supersuit'"):
+        make_vec_env("R2H3", n_copies=1, shield="orca", backend="supersuit")
+    with pytest.raises(ValueError, match="wraps a MultiRobotVecEnv"):
+        ShieldedVecEnv(make_vec_env("R2H3", n_copies=1))

@@ -300,13 +300,23 @@ class _ObservationController(ABC):
         #: the env's human config (from :meth:`configure`): the obstacle settings the robot shares with the humans
         self.human: HumanConfig | None = None
 
-    def configure(self, config: MultiCrowdNavConfig) -> None:
+    def configure(self, config: MultiCrowdNavConfig, obstacles: ObstacleMap | None = None) -> None:
         """Take the env's time step, which spaces the observation's predictions, the robots' kinematics, and the
-        scene's static obstacles with the humans' settings for them (called by the evaluation)."""
+        scene's static obstacles with the humans' settings for them (called by the evaluation).
+
+        :param config: the env's config
+        :param obstacles: the scene's map where the caller holds it (a training engine's), so that it is not
+            built again from ``config``; None builds it (:func:`scene_obstacles`)
+        """
         self.time_step = _check_positive("time_step", config.time_step)
         self.robot = config.robot
         self.human = config.human
-        self.obstacles = scene_obstacles(config) if self.obstacle_map else None
+        if not self.obstacle_map:
+            self.obstacles = None
+        elif obstacles is not None:
+            self.obstacles = None if obstacles.empty else obstacles
+        else:
+            self.obstacles = scene_obstacles(config)
 
     def reset(self, agents: Sequence[str]) -> None:  # noqa: B027 - the Controller protocol's hook
         """Stateless: nothing to reset."""

@@ -173,10 +173,21 @@ class ShieldedController:
     def _act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
                    episode_starts: np.ndarray) -> np.ndarray:
         actions = self.inner.act_batch(observations, rows, episode_starts)
+        if self.responsibility == 0.0:
+            return actions
+        return self.shield_batch(observations, actions)
+
+    def shield_batch(self, observations: Mapping[str, np.ndarray], actions: np.ndarray) -> np.ndarray:
+        """:meth:`shield` of ``m`` robots, every ORCA step in one compiled call
+        (:meth:`~sb3_multisoc.baselines.classical.ORCARobotController.plan_velocities`):
+        the same actions as row by row, bit for bit.
+
+        :param observations: key -> (m, ...) arrays, one row per robot
+        :param actions: (m, 2) the actions to shield
+        :return: (m, 2) shielded actions: ``actions`` itself where no row changed, else a copy
+        """
         if self.responsibility == 0.0 or len(actions) == 0:
             return actions
-        # every robot's ORCA step in one compiled call (ORCARobotController.plan_velocities): the same velocities
-        # as shield() row by row, bit for bit
         robot = self.orca.robot
         if robot is None or robot.kinematics == "holonomic":
             preferred = self.driven_velocities(observations["ego"], actions)

@@ -36,7 +36,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from ..vec_env import MultiRobotVecEnv
+from ..vec_env import MultiRobotVecEnv, ShieldedVecEnv
 from .snapshot import read_snapshot, write_snapshot
 
 #: the folder of a run directory that holds its resumable state
@@ -265,6 +265,9 @@ def load_resume_state(model: Any, folder: str | Path) -> int:
                          f"({type(sim.venv).__name__}, {sim.num_envs} sub-envs)")
     sim.venv.close()
     sim.venv = saved
+    shielded = _unwrap(venv, ShieldedVecEnv)
+    if shielded is not None:  # the shield acts on the restored robots' observations
+        shielded.refresh()
     monitor = _unwrap(venv, VecMonitor)
     if monitor is not None and state["monitor"] is not None:
         for key, value in state["monitor"].items():

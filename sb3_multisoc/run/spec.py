@@ -196,7 +196,7 @@ class EntrySpec:
 
 
 #: keywords of make_vec_env that a zoo entry may set through ``vec_env_kwargs``
-VEC_ENV_KEYS = ("stagger_time_limits", "backend")
+VEC_ENV_KEYS = ("stagger_time_limits", "backend", "shield", "shield_responsibility")
 
 
 def check_vec_env_kwargs(value: Mapping[str, Any] | None) -> dict[str, Any]:

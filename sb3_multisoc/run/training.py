@@ -41,6 +41,7 @@ from multicrowdnav import make_config
 
 from ..evaluation.controllers import ModelController, check_model_file, normalization_path, resolve_device
 from ..evaluation.protocol import METRIC_NAMES, evaluate
+from ..evaluation.shield import ShieldedController, check_shield
 from ..files import atomic_write, atomic_write_text
 from ..policies.buffers import BatchedSequencesCallback
 from ..policies.multisoc import MultiSocPolicy, RecurrentGraphPolicy
@@ -168,6 +169,9 @@ class PaperEvalCallback(BaseCallback):
     :param run_dir: where ``evaluations.csv`` and ``best_model.zip`` go
     :param stop: the run's :class:`~sb3_multisoc.run.resume.StopCallback`, if any: no evaluation once it stopped
         (the resumed run makes it)
+    :param shield: None, or ``"orca"``: evaluate the policy through the ORCA shield (a run trained with it,
+        ``vec_env_kwargs: {shield: orca}``, is validated as it acts)
+    :param shield_responsibility: the shield's share of the avoidance
     """
 
     def __init__(
@@ -180,8 +184,11 @@ class PaperEvalCallback(BaseCallback):
         run_dir: Path,
         verbose: int = 0,
         stop: StopCallback | None = None,
+        shield: str | None = None,
+        shield_responsibility: float = 1.0,
     ) -> None:
         super().__init__(verbose)
+        self.shield, self.shield_responsibility = check_shield(shield, shield_responsibility)
         self.stop = stop
         self.eval_freq = int(eval_freq)
         self.env_id = env_id
@@ -207,8 +214,14 @@ class PaperEvalCallback(BaseCallback):
             return True
         self._next += self.eval_freq
         normalizer = self.model.get_vec_normalize_env()
+        def make_controller() -> Any:
+            controller = ModelController(self.model, normalizer=normalizer)
+            if self.shield is None:
+                return controller
+            return ShieldedController(controller, responsibility=self.shield_responsibility)
+
         result = evaluate(
-            lambda: ModelController(self.model, normalizer=normalizer),
+            make_controller,
             self.env_id,
             n_episodes=self.n_episodes,
             seed=self.seed,
@@ -709,9 +722,11 @@ def _run_callbacks(
         add(CheckpointCallback(save_freq, run_dir / "checkpoints", verbose=verbose, stop=stop), save_freq=save_freq,
             save_dir="checkpoints")
     if eval_freq > 0:
+        shield = {key: value for key, value in (params.get("vec_env_kwargs") or {}).items()
+                  if key in ("shield", "shield_responsibility") and value is not None}
         add(PaperEvalCallback(eval_freq, env_id, params["env_kwargs"], eval_episodes, eval_seed, run_dir,
-                              verbose=verbose, stop=stop),
-            eval_freq=eval_freq, env_id=env_id, n_episodes=eval_episodes, seed=eval_seed)
+                              verbose=verbose, stop=stop, **shield),
+            eval_freq=eval_freq, env_id=env_id, n_episodes=eval_episodes, seed=eval_seed, **shield)
     if stop is not None and (stop.time_limit is not None or stop.stop_at is not None):
         add(stop, time_limit_s=stop.time_limit, stop_at=stop.stop_at)
     elif stop is not None:  # only the signals' stop: infrastructure that does not shape the run, so not recorded
