@@ -127,7 +127,7 @@ def test_a_shielded_run_split_at_a_boundary_ends_where_the_uninterrupted_run_end
     assert train(trained_agent=str(split), verbose=0, num_threads=1) == split
     assert_same_end(whole, split)
     # the periodic evaluations validate the policy as it acts: through the shield
-    callbacks = yaml.safe_load((whole / "config.yml").read_text())["callback"]
+    callbacks = yaml.safe_load((whole / "config.yml").read_text())["run_callbacks"]
     evaluation = next(c for c in callbacks if isinstance(c, dict) and "PaperEvalCallback" in next(iter(c)))
     assert next(iter(evaluation.values()))["shield"] == "orca"
     # and the shield changed the run: the same entry without it ends elsewhere
