@@ -1,8 +1,7 @@
 # The general policy's matrix (docs/GENERALIST.md), produced by:
 #   sb3-multisoc grid docs/generalist_grid.yml --out docs/generalist_matrix.md --n-workers 2
 # (--n-workers changes the speed only, never the numbers). The shield's row is in generalist_grid_shield.yml, on
-# fewer episodes: the shield plans one ORCA step per robot in Python, about 0.5 s of CPU per 3-robot episode among
-# walls, so 1000 episodes a cell would take hours on 2 cores.
+# the same episodes.
 title: "One policy for every scene: multisoc_generalist against the specialists and the classical robots"
 description: |
   The paper's test protocol on every cell: 1000 episodes of at most 150 steps, seed 1000 (episode `k` uses seed
