@@ -1,4 +1,6 @@
 batch_size: 1900
+callback:
+- sb3_multisoc.run.callbacks.GumbelTemperatureCallback
 clip_range: 0.2
 ent_coef: 0.0
 env_kwargs:
@@ -114,7 +116,7 @@ run_callbacks:
     seed: 1000000
 - sb3_multisoc.run.resume.StopCallback:
     stop_at: null
-    time_limit_s: 6900.0
+    time_limit_s: 4800.0
 - sb3_multisoc.run.callbacks.TimeLimitBootstrapCallback
 train_env_kwargs:
   reward:

@@ -1,0 +1,16 @@
+algo: recurrent_ppo
+config_file: null
+env: generalist-cpu-walls
+env_id: R3H10
+eval_episodes: 100
+eval_freq: 500000
+eval_seed: 1000000
+n_timesteps: 30000000
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 0
+seed: 1
+tensorboard: false
+trained_agent: training_state/generalist-cpu_ft_lr1e-4_seed1/best_model.zip
+update_workers: 0
