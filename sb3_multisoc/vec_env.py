@@ -428,7 +428,7 @@ class ShieldedVecEnv(VecEnvWrapper):
         if self._observations is None:
             self.refresh()
         actions = np.asarray(actions)
-        shielded = actions
+        shielded = np.array(actions, copy=True)
         for g, (rows, config, obstacles) in enumerate(self.venv.scene_rows()):
             if g == len(self._shields):
                 self._shields.append(self._make_shield())
@@ -437,15 +437,10 @@ class ShieldedVecEnv(VecEnvWrapper):
             if self._scenes[g] is not config:  # a new scene: its time step, robots and map
                 shield.orca.configure(config, obstacles)
                 self._scenes[g] = config
-            part = shield.shield_batch({key: value[rows] for key, value in self._observations.items()},
-                                       actions[rows])
-            if part is not actions[rows] and shielded is actions:
-                shielded = np.array(actions, copy=True)
-            if shielded is not actions:
-                shielded[rows] = part
+            shielded[rows] = shield.shield_batch({key: value[rows] for key, value in self._observations.items()},
+                                                 actions[rows])
         self.n_actions += len(actions)
-        if shielded is not actions:
-            self.n_shielded += int(np.count_nonzero(np.any(shielded != actions, axis=1)))
+        self.n_shielded += int(np.count_nonzero(np.any(shielded != actions, axis=1)))
         self.venv.step_async(shielded)
 
     def step_wait(self) -> VecEnvStepReturn:

@@ -245,14 +245,11 @@ class ShieldedController:
         :return: (2,) float64 velocity [m/s]
         """
         ego = np.asarray(observation["ego"], dtype=np.float64)
-        v_pref = float(ego[ObservationLayout.EGO_V_PREF])
-        command = np.array(action, dtype=np.float64).reshape(1, 2)
         robot = self.orca.robot
         if robot is None or robot.kinematics == "holonomic":
-            speed = float(np.hypot(command[0, 0], command[0, 1]))
-            if speed > v_pref:
-                command *= v_pref / speed
-            return command[0]
+            return self.driven_velocities(ego[None], np.asarray(action)[None])[0]
+        v_pref = float(ego[ObservationLayout.EGO_V_PREF])
+        command = np.array(action, dtype=np.float64).reshape(1, 2)
         clip_unicycle(command, np.array([v_pref]), robot.max_rotation)
         heading = np.array([ego[ObservationLayout.EGO_HEADING]])
         velocity, _ = unicycle_motion(heading, command, self.orca.time_step)
