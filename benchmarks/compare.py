@@ -38,6 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_KEYS = r"(per_s|_s$|seconds|steps_s|throughput)"
 #: fields that name an item of a list of results (its path segment instead of the index)
 LABEL_KEYS = ("setting", "case", "label", "policy", "name", "controller")
+#: fields that tell apart list items whose labels are equal (one policy measured at several thread settings)
+SETTING_KEYS = ("threads",)
 
 
 def flatten(value: Any, prefix: str = "") -> dict[str, float]:
@@ -47,13 +49,25 @@ def flatten(value: Any, prefix: str = "") -> dict[str, float]:
         for key, item in value.items():
             out.update(flatten(item, f"{prefix}{key}."))
     elif isinstance(value, list):
-        for index, item in enumerate(value):
-            label = next((item[k] for k in LABEL_KEYS if isinstance(item, dict) and isinstance(item.get(k), str)),
-                         str(index))
+        labels = [_label(item, index) for index, item in enumerate(value)]
+        for index, (item, label) in enumerate(zip(value, labels, strict=True)):
+            if labels.count(label) > 1:  # e.g. one policy at several thread settings: name each by its setting
+                label = _label(item, index, secondary=True)
             out.update(flatten(item, f"{prefix}{label}."))
     elif isinstance(value, (int, float)) and not isinstance(value, bool):
         out[prefix[:-1]] = float(value)
     return out
+
+
+def _label(item: Any, index: int, secondary: bool = False) -> str:
+    """A list item's path segment: its first label field, else its index; with ``secondary``, followed by its
+    setting fields (``threads``), ``/``-separated."""
+    if not isinstance(item, dict):
+        return str(index)
+    label = next((item[k] for k in LABEL_KEYS if isinstance(item.get(k), str)), str(index))
+    if not secondary:
+        return label
+    return "/".join([label, *(item[k] for k in SETTING_KEYS if isinstance(item.get(k), str))])
 
 
 def parse_json(stdout: str) -> Any:

@@ -18,6 +18,10 @@ def test_flatten_names_numbers_by_their_path_and_list_items_by_their_label() -> 
                                                        {"x": 2.5}]}
     assert compare.flatten(document) == {"meta.load.0": 1.5, "meta.load.1": 2.0,
                                          "results.compact.agent_steps_per_s": 3000.0, "results.1.x": 2.5}
+    # one policy at two thread settings: each item is named by its label and its setting
+    twice = {"results": [{"policy": "compact", "threads": "1+1", "s": 1},
+                         {"policy": "compact", "threads": "2", "s": 2}]}
+    assert compare.flatten(twice) == {"results.compact/1+1.s": 1.0, "results.compact/2.s": 2.0}
 
 
 def test_parse_json_skips_text_before_the_document() -> None:
