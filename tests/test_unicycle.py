@@ -14,6 +14,7 @@ import pytest
 import multicrowdnav
 from multicrowdnav import MultiCrowdNavEnv, RobotConfig, make_config
 from multicrowdnav.kinematics import unicycle_command, unicycle_motion, wrap_angle
+from multicrowdnav.observation import ObservationLayout
 
 from .helpers import pettingzoo_tests
 
@@ -458,3 +459,58 @@ def test_cli_evaluates_a_classical_controller_on_unicycle_robots(tmp_path: Path)
     assert printed != pytest.approx(holonomic.metrics)
     saved = json.loads((tmp_path / "eval_orca_R2H3_orca_seed1000.json").read_text())
     assert saved["config"]["robot"]["kinematics"] == "unicycle" and saved["config"]["robot"]["max_rotation"] == 0.5
+
+
+# --------------------------------------------------------------------------------------------- models
+def test_a_holonomic_model_drives_unicycle_robots_through_the_unicycle_command() -> None:
+    """A shipped (holonomic) model on unicycle robots: each velocity it asks for becomes unicycle_command's
+    command, with a warning; taken as they are, its velocities would be read as (speed, rotation) and fail."""
+    from sb3_multisoc.evaluation import evaluate, start_episode
+    from sb3_multisoc.evaluation.controllers import ModelController, make_controller_factory
+
+    factory = make_controller_factory("multisoc_r1h20")
+    robot = {**UNICYCLE, "max_rotation": 0.3}
+    env = MultiCrowdNavEnv("R1H20", mode="episode", robot=robot)
+    obs, _ = env.reset(seed=3)
+    controller, raw = factory(), factory()
+    with pytest.warns(UserWarning, match="trained on holonomic robots"):
+        start_episode(controller, env)
+    raw.reset(env.possible_agents)  # not configured: the model's own velocities
+    velocity = raw.act(obs)["robot_0"]
+    heading = obs["robot_0"]["ego"][ObservationLayout.EGO_HEADING]
+    expected = unicycle_command(velocity[None].astype(np.float64), np.array([heading]), 0.3)[0].astype(np.float32)
+    np.testing.assert_array_equal(controller.act(obs)["robot_0"], expected)
+    batch = {key: value[None] for key, value in obs["robot_0"].items()}
+    fresh = factory()
+    with pytest.warns(UserWarning, match="trained on holonomic robots"):
+        fresh.configure(env.config)
+    np.testing.assert_allclose(fresh.act_batch(batch, np.array([0]), np.array([True]))[0], expected, atol=1e-6)
+
+    class AsTheyAre(ModelController):
+        def configure(self, config) -> None:  # the velocities go to the env as (speed, rotation)
+            pass
+
+    def as_they_are() -> ModelController:
+        return AsTheyAre(factory().model, normalizer=factory().normalizer)
+
+    with pytest.warns(UserWarning, match="trained on holonomic robots"):
+        converted = evaluate(factory, "R1H20", n_episodes=20, seed=1000, robot=robot)
+    unconverted = evaluate(as_they_are, "R1H20", n_episodes=20, seed=1000, robot=robot)
+    assert converted.metrics["success_rate"] >= 0.5, converted.metrics
+    assert unconverted.metrics["success_rate"] <= 0.1, unconverted.metrics
+
+
+def test_a_unicycle_model_is_refused_on_holonomic_robots() -> None:
+    from sb3_contrib import RecurrentPPO
+
+    import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
+    from sb3_multisoc.evaluation.controllers import ModelController
+    from sb3_multisoc.vec_env import make_vec_env
+
+    model = RecurrentPPO("MultiSocPolicy", make_vec_env("R2H3", n_copies=1, robot=UNICYCLE), n_steps=8,
+                         batch_size=8, policy_kwargs={"architecture": "compact"})
+    controller = ModelController(model)
+    controller.configure(make_config("R2H3", robot=UNICYCLE))  # its own robots: commands as they are
+    assert controller.unicycle is None
+    with pytest.raises(ValueError, match=r"unicycle commands.*robot\.kinematics='holonomic'.*kinematics:unicycle"):
+        controller.configure(make_config("R2H3"))

@@ -14,6 +14,7 @@ import numpy as np
 from multicrowdnav.adapters import add_obstacle_label, drop_obstacle_nodes, robots_as_humans
 from multicrowdnav.config import MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import goal_seeking_action
+from multicrowdnav.kinematics import unicycle_command
 from multicrowdnav.observation import ObservationLayout
 
 from ..baselines.classical import ORCARobotController, SocialForceRobotController, split_rows
@@ -40,6 +41,11 @@ class ModelController:
     ``UserWarning`` says so once), and a model trained with obstacles gets those of a scene without them with an
     all-zero ``is_obstacle`` column (:func:`~multicrowdnav.adapters.add_obstacle_label`). A model trained with
     obstacles takes a scene's obstacles as they are.
+
+    Robots' kinematics (:meth:`configure`): a model whose actions are holonomic velocities (a symmetric action
+    space, the same bound on both axes: every shipped model) drives unicycle robots as the built-in controllers do,
+    its velocity turned into the unicycle command that follows it (:func:`multicrowdnav.kinematics.unicycle_command`;
+    a ``UserWarning`` says so once). A model trained on unicycle robots is refused on holonomic ones.
 
     :param model: a loaded SB3 / sb3-contrib model
     :param deterministic: use the mean action (the paper's test protocol)
@@ -69,6 +75,10 @@ class ModelController:
         #: whether the model's observations have the obstacle label (None: unknown)
         self.model_obstacles: bool | None = None if self.model_layout is None else self.model_layout.has_obstacles
         self._warned = False
+        self._warned_kinematics = False
+        #: the env's unicycle robots that this holonomic model drives through unicycle_command (see
+        #: :meth:`configure`); None: its actions go to the env as they are
+        self.unicycle: RobotConfig | None = None
         #: the recurrent state of every row of :meth:`act_batch` (grown on demand)
         self._batch_states: tuple[np.ndarray, ...] | None = None
 
@@ -89,6 +99,49 @@ class ModelController:
             normalizer.training = False
         return cls(load_model(path, device), deterministic, normalizer, robots_as_humans=robots_as_humans)
 
+    def configure(self, config: MultiCrowdNavConfig) -> None:
+        """Match the model's actions to the env's robots (called by the evaluation before each episode).
+
+        :param config: the env's config
+        :raises ValueError: a model trained on unicycle robots, on holonomic ones
+        """
+        space = getattr(self.model, "action_space", None)
+        robot = config.robot
+        self.unicycle = None
+        if space is None or getattr(space, "shape", None) != (2,):
+            return
+        low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        holonomic = bool(np.array_equal(low, -high) and high[0] == high[1])
+        if robot.kinematics == "holonomic":
+            if not holonomic:
+                raise ValueError(
+                    f"the model's actions are unicycle commands (action space {space}: speed, rotation), but this "
+                    f"scene's robots are holonomic (robot.kinematics='holonomic'); evaluate it with "
+                    f"robot.kinematics='unicycle' (--env-kwargs robot.kinematics:unicycle)"
+                )
+            return
+        unicycle_high = np.array([robot.v_pref, robot.max_rotation], dtype=np.float32).astype(np.float64)
+        if not holonomic or np.array_equal(high, unicycle_high):
+            return  # trained on unicycle robots (or indistinguishable from them): commands as they are
+        self.unicycle = robot
+        if not self._warned_kinematics:
+            self._warned_kinematics = True
+            warnings.warn(
+                f"the model was trained on holonomic robots (action space {space}: velocities); this scene's robots "
+                f"are unicycle (robot.kinematics='unicycle', max_rotation={robot.max_rotation}): each velocity it "
+                "asks for becomes the unicycle command that follows it, as for the built-in controllers",
+                UserWarning,
+                stacklevel=2,
+            )
+
+    def _to_robots(self, actions: np.ndarray, ego: np.ndarray) -> np.ndarray:
+        """(m, 2) model actions in the robots' convention: unicycle commands for :attr:`unicycle` robots."""
+        actions = np.asarray(actions, dtype=np.float32).reshape(-1, 2)
+        if self.unicycle is None:
+            return actions
+        heading = np.asarray(ego, dtype=np.float64).reshape(actions.shape[0], -1)[:, ObservationLayout.EGO_HEADING]
+        return unicycle_command(actions, heading, self.unicycle.max_rotation).astype(np.float32)
+
     def reset(self, agents: Sequence[str]) -> None:
         self._index = {agent: i for i, agent in enumerate(agents)}
         self._started = dict.fromkeys(agents, True)
@@ -100,6 +153,7 @@ class ModelController:
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
         agents = list(observations)
         batch = {key: np.stack([observations[a][key] for a in agents]) for key in observations[agents[0]]}
+        ego = batch["ego"]
         batch = self._adapt(batch)
         if self.normalizer is not None:
             batch = self.normalizer.normalize_obs(batch)
@@ -116,7 +170,8 @@ class ModelController:
             actions, _ = self.model.predict(batch, deterministic=self.deterministic)
         for a in agents:
             self._started[a] = False
-        return {a: np.asarray(actions[i], dtype=np.float32) for i, a in enumerate(agents)}
+        actions = self._to_robots(actions, ego)
+        return {a: actions[i] for i, a in enumerate(agents)}
 
     def act_batch(self, observations: Mapping[str, np.ndarray], rows: np.ndarray,
                   episode_starts: np.ndarray) -> np.ndarray:
@@ -159,7 +214,7 @@ class ModelController:
                 full[:, rows] = part
         else:
             actions, _ = self.model.predict(batch, deterministic=self.deterministic)
-        return np.asarray(actions, dtype=np.float32).reshape(rows.size, -1)
+        return self._to_robots(actions, observations["ego"])
 
     def _adapt(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The batch in the model's layout (see the class docstring)."""
