@@ -31,13 +31,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import torch as th
 from sb3_contrib import RecurrentPPO
 
 import sb3_multisoc  # noqa: F401  (registers MultiSocPolicy)
-from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.evaluation import EvaluationResult, evaluate
 from sb3_multisoc.evaluation.controllers import make_controller_factory
 from sb3_multisoc.policies.buffers import BatchedSequencesCallback
 from sb3_multisoc.vec_env import make_vec_env
@@ -45,29 +46,14 @@ from sb3_multisoc.vec_env import make_vec_env
 PPO = {"n_steps": 50, "batch_size": 2000, "n_epochs": 5, "learning_rate": 4e-5, "max_grad_norm": 0.5}
 
 
-#: copies of the training env; ``--n-copies`` sets it
-N_COPIES = {"value": 16}
+def device_side(dry_run: bool) -> contextlib.AbstractContextManager:
+    """The block stands for the device: in a dry run (the CPU in its place) it runs the PyTorch formulation that
+    CUDA runs, the numba kernels off; on a GPU the device's own tensors already take that path."""
+    return mock.patch.dict(os.environ, {"SB3_MULTISOC_KERNELS": "0"}) if dry_run else contextlib.nullcontext()
 
 
-@contextlib.contextmanager
-def device_path(device: str):
-    """Within the block, run what ``device`` runs: on the CPU (a dry run) the PyTorch formulation CUDA uses."""
-    if device != "cpu":
-        yield
-        return
-    previous = os.environ.get("SB3_MULTISOC_KERNELS")
-    os.environ["SB3_MULTISOC_KERNELS"] = "0"
-    try:
-        yield
-    finally:
-        if previous is None:
-            os.environ.pop("SB3_MULTISOC_KERNELS")
-        else:
-            os.environ["SB3_MULTISOC_KERNELS"] = previous
-
-
-def _model(architecture: str, device: str, seed: int = 0) -> RecurrentPPO:
-    env = make_vec_env("R5H20", n_copies=N_COPIES["value"], seed=seed)
+def _model(architecture: str, device: str, n_copies: int, seed: int = 0) -> RecurrentPPO:
+    env = make_vec_env("R5H20", n_copies=n_copies, seed=seed)
     batch_size = min(PPO["batch_size"], PPO["n_steps"] * env.num_envs)
     return RecurrentPPO("MultiSocPolicy", env, device=device, seed=seed, verbose=0,
                         policy_kwargs={"architecture": architecture}, **{**PPO, "batch_size": batch_size})
@@ -88,12 +74,12 @@ def _outputs(policy, data, device: str) -> list[th.Tensor]:
         p.grad.detach().cpu() for p in policy.parameters() if p.grad is not None]
 
 
-def check_equivalence(device: str, rtol: float, atol: float) -> bool:
-    model = _model("paper", "cpu")
+def check_equivalence(device: str, rtol: float, atol: float, n_copies: int, dry_run: bool) -> bool:
+    model = _model("paper", "cpu", n_copies)
     model.learn(model.n_steps * model.env.num_envs, callback=BatchedSequencesCallback())
     data = next(iter(model.rollout_buffer.get(model.batch_size)))
     cpu = _outputs(model.policy, data, "cpu")
-    with device_path(device):
+    with device_side(dry_run):
         gpu = _outputs(model.policy, data, device)
     # allclose's own measure: every element within atol + rtol |cpu| (a ratio <= 1) passes
     worst = max(float(((a - b).abs() / (atol + rtol * a.abs())).max()) for a, b in zip(cpu, gpu, strict=True))
@@ -105,9 +91,9 @@ def check_equivalence(device: str, rtol: float, atol: float) -> bool:
     return close
 
 
-def check_cross_device_load(device: str, steps: int) -> bool:
-    model = _model("compact", device)
-    with device_path(device):
+def check_cross_device_load(device: str, steps: int, n_copies: int, dry_run: bool) -> bool:
+    model = _model("compact", device, n_copies)
+    with device_side(dry_run):
         model.learn(steps, callback=BatchedSequencesCallback())
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "model.zip"
@@ -115,7 +101,7 @@ def check_cross_device_load(device: str, steps: int) -> bool:
         on_cpu = RecurrentPPO.load(path, device="cpu")
     obs = model.env.reset()
     starts = np.ones(model.env.num_envs, dtype=bool)
-    with device_path(device):
+    with device_side(dry_run):
         a, _ = model.predict(obs, episode_start=starts, deterministic=True)
     b, _ = on_cpu.predict(obs, episode_start=starts, deterministic=True)
     same = bool(np.allclose(a, b, atol=1e-4))
@@ -124,10 +110,10 @@ def check_cross_device_load(device: str, steps: int) -> bool:
     return same
 
 
-def throughput(architecture: str, device: str, steps: int, dry_run: bool = False) -> float:
+def throughput(architecture: str, device: str, steps: int, n_copies: int, dry_run: bool = False) -> float:
     """Agent-steps/s of ``learn`` on ``device``; ``dry_run``: the CPU running the device's formulation."""
-    model = _model(architecture, device)
-    with device_path(device) if dry_run else contextlib.nullcontext():
+    model = _model(architecture, device, n_copies)
+    with device_side(dry_run):
         model.learn(model.n_steps * model.env.num_envs, callback=BatchedSequencesCallback())  # warm-up
         if device.startswith("cuda"):
             th.cuda.synchronize()
@@ -138,26 +124,23 @@ def throughput(architecture: str, device: str, steps: int, dry_run: bool = False
     return (model.num_timesteps - before) / (time.perf_counter() - start)
 
 
-def evaluation(model_name: str, device: str, n_episodes: int, dry_run: bool = False) -> tuple[float, object]:
+def evaluation(model_name: str, device: str, n_episodes: int, dry_run: bool = False) -> tuple[float, EvaluationResult]:
     """Episodes/s of the batched paper protocol (R5H20, seed 1000) with the policy on ``device``, and the result."""
     factory = make_controller_factory(model_name, device=device)
-    with device_path(device) if dry_run else contextlib.nullcontext():
+    with device_side(dry_run):
         start = time.perf_counter()
         result = evaluate(factory, "R5H20", n_episodes=n_episodes, seed=1000)
     return n_episodes / (time.perf_counter() - start), result
 
 
 def check_evaluation(model_name: str, device: str, n_episodes: int, dry_run: bool) -> None:
-    rates, results = {}, {}
-    for side, is_device in ((device, True), ("cpu", False)):
-        rates[side, is_device], results[side, is_device] = evaluation(model_name, side, n_episodes,
-                                                                      dry_run and is_device)
-    on_device, on_cpu = results[device, True], results["cpu", False]
+    device_rate, on_device = evaluation(model_name, device, n_episodes, dry_run)
+    cpu_rate, on_cpu = evaluation(model_name, "cpu", n_episodes)
     differ = sum((a.status, a.steps) != (b.status, b.steps)
                  for a, b in zip(on_device.outcomes, on_cpu.outcomes, strict=True))
     print(f"| evaluation | {model_name}, R5H20, {n_episodes} episodes "
-          f"| {device}: {rates[device, True]:,.1f} episodes/s, success {on_device.metrics['success_rate']:.3f} "
-          f"| cpu: {rates['cpu', False]:,.1f} episodes/s, success {on_cpu.metrics['success_rate']:.3f} "
+          f"| {device}: {device_rate:,.1f} episodes/s, success {on_device.metrics['success_rate']:.3f} "
+          f"| cpu: {cpu_rate:,.1f} episodes/s, success {on_cpu.metrics['success_rate']:.3f} "
           f"| {differ} of {len(on_cpu.outcomes)} robots differ in outcome or steps |")
 
 
@@ -174,7 +157,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-episodes", type=int, default=1000, help="episodes of the evaluation (0: skip it)")
     parser.add_argument("--eval-model", default="multisoc_r5h20", help="shipped model of the evaluation")
     args = parser.parse_args(argv)
-    N_COPIES["value"] = args.n_copies
     dry_run = args.device == "cpu"
     if dry_run:
         print("gpu_check: dry run on the CPU (the device side runs the PyTorch formulation CUDA runs)")
@@ -183,12 +165,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     else:
         print(f"device: {th.cuda.get_device_name(th.device(args.device))}, torch {th.__version__}")
-    ok = check_equivalence(args.device, args.rtol, args.atol) and check_cross_device_load(args.device, args.steps)
+    ok = (check_equivalence(args.device, args.rtol, args.atol, args.n_copies, dry_run)
+          and check_cross_device_load(args.device, args.steps, args.n_copies, dry_run))
     th.set_num_threads(args.threads)
     print("| preset | device | agent-steps/s |\n|---|---|---|")
     for architecture in args.presets:
         for device, is_device in ((args.device, True), ("cpu", False)):
-            rate = throughput(architecture, device, args.steps, dry_run and is_device)
+            rate = throughput(architecture, device, args.steps, args.n_copies, dry_run and is_device)
             label = f"{device} (dry run)" if dry_run and is_device else device
             print(f"| {architecture} | {label} | {rate:,.0f} |", flush=True)
     if args.eval_episodes > 0:

@@ -35,19 +35,12 @@ from sb3_contrib import RecurrentPPO
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train_throughput  # noqa: E402  (the benchmark's PPO settings and callbacks)
 
-import sb3_multisoc  # noqa: E402
-
 PIECES = ("node_mlp", "heads", "evaluate_actions")
 
 
 def _minibatch(seed: int):
-    env = sb3_multisoc.make_vec_env("R5H20", n_copies=16, seed=seed)
-    model = RecurrentPPO("MultiSocPolicy", env, policy_kwargs={"architecture": "compact"}, seed=seed, device="cpu",
-                         verbose=0, **train_throughput.PPO_SETTINGS)
-    callbacks = train_throughput._callbacks(model, train_throughput.RolloutTimer(), (1, 1, 0))
-    model.learn(model.n_steps * env.num_envs, callback=callbacks)
-    data = next(iter(model.rollout_buffer.get(model.batch_size)))
-    return model, data
+    model = train_throughput.trained_compact_model(seed=seed)
+    return model, next(iter(model.rollout_buffer.get(model.batch_size)))
 
 
 def _pieces(model: RecurrentPPO, data) -> dict[str, tuple[Callable[..., th.Tensor], tuple]]:

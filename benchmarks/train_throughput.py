@@ -151,6 +151,22 @@ def _callbacks(model: RecurrentPPO, timer: RolloutTimer, threads: tuple[int, int
     return CallbackList([*callbacks, timer])
 
 
+def trained_compact_model(env_id: str = "R5H20", n_copies: int = 16, seed: int = 0, rollouts: int = 1,
+                          workers: int = 0) -> RecurrentPPO:
+    """The benchmark's compact RecurrentPPO (its PPO settings and ``sb3-multisoc train``'s callbacks) after
+    ``rollouts`` rollouts and their updates, for the scripts that study one update (``update_profile.py``,
+    ``torch_compile_check.py``). With ``workers``, the update workers stay attached."""
+    env = sb3_multisoc.make_vec_env(env_id, n_copies=n_copies, seed=seed)
+    model = RecurrentPPO("MultiSocPolicy", env, policy_kwargs={"architecture": "compact"}, seed=seed, device="cpu",
+                         verbose=0, **PPO_SETTINGS)
+    model.learn(rollouts * model.n_steps * env.num_envs, callback=_callbacks(model, RolloutTimer(), (1, 1, workers)))
+    if workers:  # learn() detached them at its end
+        from sb3_multisoc.policies import parallel
+
+        model.policy.update_workers = parallel._STARTED[model.policy]
+    return model
+
+
 def parse_threads(text: str) -> tuple[int, int, int]:
     """``"N"`` -> (N, N, 0); ``"R/U"`` -> R threads while collecting rollouts, U during updates; a suffix ``+W``
     adds W update worker processes (:class:`~sb3_multisoc.ParallelUpdateCallback`)."""

@@ -36,19 +36,7 @@ from torch.profiler import ProfilerActivity, profile
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train_throughput  # noqa: E402  (the benchmark's PPO settings and callbacks)
 
-import sb3_multisoc  # noqa: E402
 from sb3_multisoc.policies import parallel  # noqa: E402
-
-
-def _model(env_id: str, n_copies: int, seed: int, workers: int) -> RecurrentPPO:
-    env = sb3_multisoc.make_vec_env(env_id, n_copies=n_copies, seed=seed)
-    model = RecurrentPPO("MultiSocPolicy", env, policy_kwargs={"architecture": "compact"}, seed=seed, device="cpu",
-                         verbose=0, **train_throughput.PPO_SETTINGS)
-    callbacks = train_throughput._callbacks(model, train_throughput.RolloutTimer(), (1, 1, workers))
-    model.learn(2 * model.n_steps * env.num_envs, callback=callbacks)
-    if workers:
-        model.policy.update_workers = parallel._STARTED[model.policy]  # learn() detached them at its end
-    return model
 
 
 def _best_train_s(model: RecurrentPPO, reps: int) -> float:
@@ -143,11 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     th.set_num_threads(1)
     print(f"torch {th.__version__}; {args.env} x {args.n_copies} copies, compact preset, 1 thread")
-    model = _model(args.env, args.n_copies, args.seed, workers=0)
+    model = train_throughput.trained_compact_model(args.env, args.n_copies, args.seed, rollouts=2)
     fixed_and_variable(model, args.batch_sizes, args.reps)
     operations(model, args.top)
     model.env.close()
-    worker_model = _model(args.env, args.n_copies, args.seed, workers=1)
+    worker_model = train_throughput.trained_compact_model(args.env, args.n_copies, args.seed, rollouts=2,
+                                                          workers=1)
     worker_waits(worker_model, args.reps)
     worker_model.policy.update_workers.close()
     worker_model.env.close()
