@@ -18,18 +18,19 @@ from multicrowdnav.kinematics import unicycle_command
 from multicrowdnav.observation import ObservationLayout
 
 from ..baselines.classical import ORCARobotController, SocialForceRobotController, split_rows
+from ..policies.invariant import BatchInvariantMode, batch_invariant
 from .shield import check_shield, shielded
 
 
 def normalization_path(model_path: str | Path) -> Path:
-    """The VecNormalize statistics saved with a model: ``best_vecnormalize.pkl`` for ``best_model.zip``,
-    ``model_<N>_steps_vecnormalize.pkl`` for the checkpoint ``model_<N>_steps.zip`` (when the run wrote one), else
-    the ``vecnormalize.pkl`` beside it. The path may not exist (a model trained without normalisation)."""
-    path = Path(model_path)
-    if path.stem == "best_model":
-        return path.parent / "best_vecnormalize.pkl"
-    own = path.parent / f"{path.stem}_vecnormalize.pkl"
-    return own if own.is_file() else path.parent / "vecnormalize.pkl"
+    """The VecNormalize statistics saved with a model: in a folder with a model card, the one the card lists
+    (``vecnormalize.pkl``: a stray file beside a shipped model is never picked); elsewhere ``best_vecnormalize.pkl``
+    for ``best_model.zip``, ``model_<N>_steps_vecnormalize.pkl`` for the checkpoint ``model_<N>_steps.zip`` (when
+    the run wrote one), else the ``vecnormalize.pkl`` beside it. The path may not exist (a model trained without
+    normalisation; :func:`~sb3_multisoc.run.integrity.model_statistics` says whether that is allowed)."""
+    from ..run.integrity import statistics_path
+
+    return statistics_path(model_path)
 
 
 class ModelController:
@@ -47,17 +48,29 @@ class ModelController:
     its velocity turned into the unicycle command that follows it (:func:`multicrowdnav.kinematics.unicycle_command`;
     a ``UserWarning`` says so once). A model trained on unicycle robots is refused on holonomic ones.
 
+    Batch invariance: on a CPU the model's forward pass runs under
+    :class:`~sb3_multisoc.policies.invariant.BatchInvariantMode`, so that a robot's action depends only on its own
+    observation and recurrent state, never on which robots or episodes share the batch: the per-episode
+    evaluation, the batched one (any batch size) and any number of workers give the same episodes.
+
     :param model: a loaded SB3 / sb3-contrib model
     :param deterministic: use the mean action (the paper's test protocol)
     :param normalizer: a ``VecNormalize`` whose observation statistics the model was trained with
     :param robots_as_humans: label the other robots as humans in the model's observations
         (:func:`~multicrowdnav.adapters.robots_as_humans`), e.g. for a model trained with a single robot
+    :param batch_invariant: compute the forward pass batch-invariantly on a CPU (default); False: PyTorch's own
+        kernels, whose rounding depends on the batch (a rare episode may then end otherwise in a batch of another
+        size)
     """
 
     def __init__(self, model: Any, deterministic: bool = True, normalizer: Any = None,
-                 robots_as_humans: bool = False) -> None:
+                 robots_as_humans: bool = False, batch_invariant: bool = True) -> None:
         if not isinstance(robots_as_humans, bool):
             raise ValueError(f"robots_as_humans={robots_as_humans!r} must be True or False")
+        if not isinstance(batch_invariant, bool):
+            raise ValueError(f"batch_invariant={batch_invariant!r} must be True or False")
+        self.batch_invariant = batch_invariant
+        self._invariant_mode: BatchInvariantMode | None = None
         self.model = model
         self.deterministic = deterministic
         self.normalizer = normalizer
@@ -87,15 +100,25 @@ class ModelController:
                   robots_as_humans: bool = False) -> ModelController:
         """Load a ``.zip`` saved by RecurrentPPO (or PPO) onto ``device`` and wrap it, with the
         VecNormalize statistics saved with it (:func:`normalization_path`) when there are some.
-        Both files run code when loaded: load only files you trust. ``robots_as_humans``: as in the class."""
-        path = Path(path)
-        stats = normalization_path(path)
-        normalizer = None
-        if stats.is_file():
-            import pickle
+        ``robots_as_humans``: as in the class.
 
-            with open(stats, "rb") as handle:
-                normalizer = pickle.load(handle)
+        Both files are read as data (:mod:`sb3_multisoc.run.safe_load`). A model inside the package's
+        ``pretrained/`` folder, by whatever path, is checked against its card's digests, with exactly the statistics
+        the card lists; a copy elsewhere is not (``sb3-multisoc verify DIR`` checks one). A model whose statistics
+        are missing is refused when its card, its run's ``config.yml`` or the ``.zip`` says it was trained with
+        them, and runs unnormalised with a warning when nothing says
+        (:func:`~sb3_multisoc.run.integrity.model_statistics`).
+
+        :raises ValueError: for a refused file or missing statistics, naming the file
+        """
+        from ..run.integrity import model_statistics
+        from ..run.safe_load import load_vec_normalize
+
+        path = Path(path)
+        stats = model_statistics(path, PRETRAINED_DIR)
+        normalizer = None
+        if stats is not None:
+            normalizer = load_vec_normalize(stats)
             normalizer.training = False
         return cls(load_model(path, device), deterministic, normalizer, robots_as_humans=robots_as_humans)
 
@@ -162,12 +185,11 @@ class ModelController:
         if self.recurrent:
             assert self._states is not None
             state = tuple(s[:, rows] for s in self._states)
-            actions, new_state = self.model.predict(batch, state=state, episode_start=starts,
-                                                    deterministic=self.deterministic)
+            actions, new_state = self._predict(batch, state=state, episode_start=starts)
             for full, part in zip(self._states, new_state, strict=True):
                 full[:, rows] = part
         else:
-            actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+            actions, _ = self._predict(batch)
         for a in agents:
             self._started[a] = False
         actions = self._to_robots(actions, ego)
@@ -208,13 +230,21 @@ class ModelController:
             for full in self._batch_states:
                 full[:, rows[starts]] = 0.0
             state = tuple(full[:, rows] for full in self._batch_states)
-            actions, new_state = self.model.predict(batch, state=state, episode_start=starts,
-                                                    deterministic=self.deterministic)
+            actions, new_state = self._predict(batch, state=state, episode_start=starts)
             for full, part in zip(self._batch_states, new_state, strict=True):
                 full[:, rows] = part
         else:
-            actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+            actions, _ = self._predict(batch)
         return self._to_robots(actions, observations["ego"])
+
+    def _predict(self, batch: dict[str, np.ndarray], **kwargs: Any) -> tuple[np.ndarray, Any]:
+        """``model.predict``, batch-invariant where it applies (see the class docstring)."""
+        if not self.batch_invariant or getattr(self.model, "device", None) is None or self.model.device.type != "cpu":
+            return self.model.predict(batch, deterministic=self.deterministic, **kwargs)
+        if self._invariant_mode is None:
+            self._invariant_mode = BatchInvariantMode()
+        with batch_invariant(self._invariant_mode):
+            return self.model.predict(batch, deterministic=self.deterministic, **kwargs)
 
     def _adapt(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The batch in the model's layout (see the class docstring)."""

@@ -14,7 +14,9 @@ thread), and more use numba's pool. Starting that pool leaves torch's own thread
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 
 import numba
 import numpy as np
@@ -158,10 +160,28 @@ def _attention_pool_backward_serial(
                                         grad_alpha)
 
 
+#: depth of :func:`serial_kernels` blocks in progress (> 0: every kernel runs its serial build)
+_serial_depth = 0
+
+
+@contextlib.contextmanager
+def serial_kernels() -> Iterator[None]:
+    """Within the block, the kernels run their serial build whatever torch's thread count: one build, so that a
+    sample's result does not depend on the thread count (the batch-invariant evaluation,
+    :mod:`sb3_multisoc.policies.invariant`). The parallel and serial builds are compiled apart, and with
+    fast-math reassociation they may round differently."""
+    global _serial_depth
+    _serial_depth += 1
+    try:
+        yield
+    finally:
+        _serial_depth -= 1
+
+
 def _run(parallel_kernel, serial_kernel, *arrays: np.ndarray) -> None:
     """Run a kernel on as many threads as torch uses: the serial build on one, else numba's thread pool."""
     threads = th.get_num_threads()
-    if threads == 1:
+    if threads == 1 or _serial_depth > 0:
         serial_kernel(*arrays)
         return
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))

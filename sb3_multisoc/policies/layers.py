@@ -6,8 +6,9 @@ policy), ``H`` heads. A ``visibility`` entry ``[b, i, j] = 1`` means node ``i`` 
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import torch as th
@@ -16,8 +17,25 @@ from torch import nn
 
 from .kernels import MASKED_LOGIT, NEIGHBOUR_SUM_MIN, attention_pool, neighbour_attention
 
-__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "hard_gumbel_softmax",
-           "mlp"]
+__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "full_node_slots",
+           "hard_gumbel_softmax", "mlp"]
+
+#: depth of :func:`full_node_slots` blocks in progress
+_full_slots_depth = 0
+
+
+@contextlib.contextmanager
+def full_node_slots() -> Iterator[None]:
+    """Within the block, :func:`forward_in_size_buckets` keeps every node slot of every sample: the loops over a
+    sample's nodes then have the same length whatever the batch (the batch-invariant evaluation,
+    :mod:`sb3_multisoc.policies.invariant`; a cut that depends on the other samples would change how the fused
+    kernels' vectorised sums split)."""
+    global _full_slots_depth
+    _full_slots_depth += 1
+    try:
+        yield
+    finally:
+        _full_slots_depth -= 1
 
 
 def hard_gumbel_softmax(
@@ -86,6 +104,9 @@ def forward_in_size_buckets(
     n_slots = mask.shape[1]
     positions = th.arange(1, n_slots + 1, device=mask.device)
     needed = (mask * positions).amax(dim=1)  # last filled slot + 1; 0 for an all-padding sample
+    if _full_slots_depth > 0:
+        out = run(observations)
+        return out * (needed > 0).view(-1, *([1] * (out.dim() - 1))).to(out.dtype)
     if mask.shape[0] < min_batch:
         # small batches (rollout steps) are dominated by per-call overhead: one call, cut to the largest sample
         out = run(_cut(observations, slice(None), max(1, int(needed.max()))))
