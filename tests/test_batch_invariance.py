@@ -164,3 +164,7 @@ def test_a_shipped_models_episodes_are_the_same_for_any_batch_size_and_worker_co
     for name, result in runs.items():
         assert result.outcome_rows() == reference.outcome_rows(), name
         assert result.metrics == reference.metrics, name
+
+
+#: compared bit for bit (or against a committed fixture): rerun under other CPU kernels by .ci/run
+pytestmark = pytest.mark.exact

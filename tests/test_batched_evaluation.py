@@ -175,3 +175,7 @@ class NaNRobots(GoalSeekingController):
 def test_bad_batched_actions_name_the_robot() -> None:
     with pytest.raises(ValueError, match="robot_0 in episode 0 .* finite"):
         evaluate(NaNRobots, "R2H3", n_episodes=2, seed=0)
+
+
+#: compared bit for bit (or against a committed fixture): rerun under other CPU kernels by .ci/run
+pytestmark = pytest.mark.exact

@@ -130,3 +130,7 @@ def test_envs_do_not_share_random_state():
             b.step({ag: b_actions[ag] for ag in b.agents})
         rec.append(("step", *a.step({ag: actions[t, a.possible_agents.index(ag)] for ag in a.agents})))
     _assert_same(ref, rec)
+
+
+#: compared bit for bit (or against a committed fixture): rerun under other CPU kernels by .ci/run
+pytestmark = pytest.mark.exact

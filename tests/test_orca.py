@@ -34,15 +34,17 @@ def circle() -> dict[str, np.ndarray]:
 
 
 def test_shipped_reference_is_rvo2s_run(circle: dict[str, np.ndarray]) -> None:
-    """The shipped reference is what RVO2 (the pyrvo wheel) computes for the scenario today, bit for bit."""
+    """The shipped reference is what RVO2 (the pyrvo wheel) computes for the scenario today: bit for bit on the
+    x86-64 machines it was checked on; within 1e-4 (m, m/s) wherever the wheel's float32 arithmetic is compiled
+    otherwise (e.g. with fused multiply-adds), far below the 1e-3 m that the comparisons with our ORCA allow."""
     require_dev("pyrvo")
     fresh = REFERENCE.run()
     assert sorted(fresh) == sorted(circle)
     for key, value in fresh.items():
         if value.dtype.kind == "U":
             assert list(value) == list(circle[key]), key
-        else:
-            np.testing.assert_array_equal(value, circle[key], err_msg=key)
+        elif not np.array_equal(value, circle[key]):
+            np.testing.assert_allclose(value, circle[key], rtol=0, atol=1e-4, err_msg=key)
 
 
 def _f32(a: np.ndarray) -> np.ndarray:
@@ -428,3 +430,7 @@ def test_bad_responsibility(value: float) -> None:
     with pytest.raises(ValueError, match="responsibility"):
         orca_velocities(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), np.ones(1),
                         np.ones((1, 1), bool), np.ones(1, bool), 1.0, 1, 1.0, 0.25, responsibility=value)
+
+
+#: compared bit for bit (or against a committed fixture): rerun under other CPU kernels by .ci/run
+pytestmark = pytest.mark.exact

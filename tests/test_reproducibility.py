@@ -125,3 +125,7 @@ def test_trained_model_evaluation_is_bit_identical(trained: dict[str, Path], tmp
     for key, value in first.items():
         if isinstance(value, float) and value == value:  # not NaN
             assert abs(workers[key] - value) <= 1e-6 * max(1.0, abs(value)), key
+
+
+#: compared bit for bit (or against a committed fixture): rerun under other CPU kernels by .ci/run
+pytestmark = pytest.mark.exact

@@ -22,9 +22,10 @@ one :class:`~multicrowdnav.batched.BatchedMultiCrowdNav` in episode mode, with o
 all live robots of all copies (:meth:`BatchController.act_batch`). A copy whose robots all finished takes the next
 episode, reseeded with that episode's seed ``s + k``; copy ``c`` reseeded with ``s + k`` runs exactly the episode
 a :class:`~multicrowdnav.MultiCrowdNavEnv` reset with ``s + k`` runs, so the outcomes do not depend on the batch
-size or the worker count. The built-in controllers give the per-episode path's metrics bit for bit; a trained
-model gives the same episodes up to the floating-point effects of batched matrix products (a rare episode
-diverges: see docs/benchmarks.md). Controllers without ``act_batch`` run the per-episode path
+size or the worker count. The built-in controllers give the per-episode path's metrics bit for bit, and so does a
+trained model: :class:`~sb3_multisoc.evaluation.ModelController` computes its forward pass batch-invariantly
+(:mod:`sb3_multisoc.policies.invariant`), so that a robot's action does not depend on the rows beside it.
+Controllers without ``act_batch`` run the per-episode path
 (:func:`run_episode`), as does ``batch_size=1``. With a scene distribution (``config.scenes``) the episodes are
 grouped by the scene :func:`~multicrowdnav.distribution.draw_scene` draws from their seeds, each group batched
 on an engine of its scene (in the obstacle layout, as the env builds it).

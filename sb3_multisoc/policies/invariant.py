@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch.overrides import TorchFunctionMode
 
 from . import kernels
-from .layers import full_node_slots
+from .layers import own_size_buckets
 
 __all__ = ["BatchInvariantMode", "batch_invariant"]
 
@@ -40,8 +40,8 @@ __all__ = ["BatchInvariantMode", "batch_invariant"]
 # ----------------------------------------------------------------------------------------------- numba kernels
 # No fastmath anywhere: reassociation (or fused multiply-adds) would let LLVM reorder or round the sums by the
 # vector width. Products accumulate in the tensors' dtype, in order over the inner dimension. Each iteration of
-# the outer loop is one output row, computed by the same code whatever the batch. Serial builds: one build for any thread
-# count, and no OpenMP runtime in a process that later forks its evaluation workers (GNU OpenMP forbids it).
+# the outer loop is one output row, computed by the same code whatever the batch. Serial builds: one build for any
+# thread count, and no OpenMP runtime in a process that later forks its evaluation workers (GNU OpenMP forbids it).
 @numba.njit(cache=True, inline="always")
 def _accumulate_rows(x, m0, n_block, wt, acc):  # pragma: no cover - compiled
     # acc[i] = sum over k, in order, of x[m0 + i, k] * wt[k] (accumulated in acc's dtype); rows are blocked only
@@ -380,11 +380,11 @@ def _numpy_dtype(tensor: th.Tensor) -> np.dtype:
 @contextlib.contextmanager
 def batch_invariant(mode: BatchInvariantMode | None = None) -> Iterator[BatchInvariantMode]:
     """Run the block's PyTorch operations batch-invariantly (:class:`BatchInvariantMode`), with the fused
-    attention kernels in their serial build (one build for every thread count) and every node slot kept
-    (:func:`~sb3_multisoc.policies.layers.full_node_slots`: loops of one length for every sample).
+    attention kernels in their serial build (one build for every thread count) and every sample cut to a number of
+    node slots of its own (:func:`~sb3_multisoc.policies.layers.own_size_buckets`).
 
     :param mode: the mode to enter (one kept by the caller reuses its weight cache); default: a new one
     """
     mode = BatchInvariantMode() if mode is None else mode
-    with kernels.serial_kernels(), full_node_slots(), th.no_grad(), mode:
+    with kernels.serial_kernels(), own_size_buckets(), th.no_grad(), mode:
         yield mode

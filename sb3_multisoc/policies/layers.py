@@ -17,25 +17,26 @@ from torch import nn
 
 from .kernels import MASKED_LOGIT, NEIGHBOUR_SUM_MIN, attention_pool, neighbour_attention
 
-__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "full_node_slots",
+__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "own_size_buckets",
            "hard_gumbel_softmax", "mlp"]
 
-#: depth of :func:`full_node_slots` blocks in progress
-_full_slots_depth = 0
+#: depth of :func:`own_size_buckets` blocks in progress
+_own_size_depth = 0
 
 
 @contextlib.contextmanager
-def full_node_slots() -> Iterator[None]:
-    """Within the block, :func:`forward_in_size_buckets` keeps every node slot of every sample: the loops over a
-    sample's nodes then have the same length whatever the batch (the batch-invariant evaluation,
-    :mod:`sb3_multisoc.policies.invariant`; a cut that depends on the other samples would change how the fused
+def own_size_buckets() -> Iterator[None]:
+    """Within the block, :func:`forward_in_size_buckets` cuts every sample to the power of two at or above its own
+    last filled slot, whatever the batch (no cut to the batch's largest sample, no merging of small groups): the
+    loops over a sample's nodes then have a length that the sample alone decides (the batch-invariant evaluation,
+    :mod:`sb3_multisoc.policies.invariant`; a length that the other samples decide would change how the fused
     kernels' vectorised sums split)."""
-    global _full_slots_depth
-    _full_slots_depth += 1
+    global _own_size_depth
+    _own_size_depth += 1
     try:
         yield
     finally:
-        _full_slots_depth -= 1
+        _own_size_depth -= 1
 
 
 def hard_gumbel_softmax(
@@ -104,10 +105,8 @@ def forward_in_size_buckets(
     n_slots = mask.shape[1]
     positions = th.arange(1, n_slots + 1, device=mask.device)
     needed = (mask * positions).amax(dim=1)  # last filled slot + 1; 0 for an all-padding sample
-    if _full_slots_depth > 0:
-        out = run(observations)
-        return out * (needed > 0).view(-1, *([1] * (out.dim() - 1))).to(out.dtype)
-    if mask.shape[0] < min_batch:
+    own_size = _own_size_depth > 0
+    if mask.shape[0] < min_batch and not own_size:
         # small batches (rollout steps) are dominated by per-call overhead: one call, cut to the largest sample
         out = run(_cut(observations, slice(None), max(1, int(needed.max()))))
         return out * (needed > 0).view(-1, *([1] * (out.dim() - 1))).to(out.dtype)
@@ -115,7 +114,7 @@ def forward_in_size_buckets(
     # all-padding samples (RecurrentPPO pads its sequences with zero observations) get zeros, not compute
     size = th.where(needed > 0, size, th.zeros_like(size))
     sizes = [k for k in th.unique(size).tolist() if k > 0]
-    min_group = MIN_GROUP if min_group is None else min_group
+    min_group = 0 if own_size else MIN_GROUP if min_group is None else min_group
     if min_group > 0 and len(sizes) > 1:
         # a group's fixed cost (one pass of every layer) outweighs the padding of a few samples cut larger
         counts = {k: int((size == k).sum()) for k in sizes}
