@@ -6,6 +6,7 @@ evaluations of the run that was not split (same seed), and keep one run director
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import shutil
@@ -163,14 +164,49 @@ def test_the_state_is_data_not_a_pickle(tmp_path: Path, config_file: str) -> Non
         read_resume_state(folder)
 
 
+#: how far (relative to the distance its last two updates moved the parameters, from 384 to 640 agent-steps) the
+#: continued version-1 fixture may end from the uninterrupted run computed here: the fixture's first half was computed
+#: on another CPU, whose kernels round differently, and the last bits' differences grow through the rollouts (measured:
+#: 2.5%, here and under ATEN_CPU_CAPABILITY=default; a state restored wrongly, another rollout or minibatch order,
+#: moves them by the whole distance)
+VERSION_1_TOLERANCE = 0.1
+
+
+def assert_close_end(whole: Path, split: Path, start: Path) -> None:
+    """``split`` ended where ``whole`` ended, up to the rounding of another CPU (:data:`VERSION_1_TOLERANCE`), from the
+    parameters in ``start`` (a model .zip): the same evaluation steps and VecNormalize counts, statistics within
+    rtol 1e-3 (measured: 1.5e-5)."""
+    params_a, norm_a, evals_a = _final(whole)
+    params_b, norm_b, evals_b = _final(split)
+    first = RecurrentPPO.load(start, device="cpu").policy.state_dict()
+    assert params_a.keys() == params_b.keys() == first.keys()
+    distance = sum(float(((params_a[k] - params_b[k]).double() ** 2).sum()) for k in params_a) ** 0.5
+    moved = sum(float(((params_a[k] - first[k]).double() ** 2).sum()) for k in params_a) ** 0.5
+    assert distance <= VERSION_1_TOLERANCE * moved, (distance, moved)
+    for key in ("mean", "var"):
+        for a, b in ((norm_a.obs_rms["ego"], norm_b.obs_rms["ego"]), (norm_a.ret_rms, norm_b.ret_rms)):
+            np.testing.assert_allclose(getattr(b, key), getattr(a, key), rtol=1e-3, atol=1e-8)
+    assert norm_a.obs_rms["ego"].count == norm_b.obs_rms["ego"].count and norm_a.ret_rms.count == norm_b.ret_rms.count
+    assert [r["timesteps"] for r in evals_a] == [r["timesteps"] for r in evals_b] == ["256", "512"]
+
+
 @pytest.mark.slow
 def test_a_version_1_state_is_migrated_and_continues_where_the_uninterrupted_run_ends(tmp_path: Path,
                                                                                        whole_run: Path) -> None:
+    """A version-1 state continues only once migrated on purpose (it is a pickle); then it ends where the
+    uninterrupted run computed here ends, within the rounding of the CPU that computed the fixture's first half,
+    and two continuations computed here end bit for bit the same."""
     run = tmp_path / "run"
     shutil.copytree(VERSION_1_RUN, run)
     assert (run / RESUME_DIR / "state.pkl").is_file()
+    with pytest.raises(ValueError, match="pickled version-1 resumable state.*sb3-multisoc migrate .* --trust-pickle"):
+        train(trained_agent=str(run), verbose=0, num_threads=1)
+    assert migrate_resume_state(run, trust_pickle=True) is True
+    again = Path(shutil.copytree(run, tmp_path / "again"))
     assert train(trained_agent=str(run), verbose=0, num_threads=1) == run
-    assert_same_end(whole_run, run)
+    assert train(trained_agent=str(again), verbose=0, num_threads=1) == again
+    assert_same_end(run, again)
+    assert_close_end(whole_run, run, VERSION_1_RUN / RESUME_DIR / "model.zip")
 
 
 def test_migrating_a_version_1_state_writes_data_and_keeps_every_field(tmp_path: Path) -> None:
@@ -180,9 +216,11 @@ def test_migrating_a_version_1_state_writes_data_and_keeps_every_field(tmp_path:
         import pickle
 
         old = pickle.load(handle)
-    assert migrate_resume_state(tmp_path) is True
+    with pytest.raises(ValueError, match="unpickling a file runs whatever code it names"):
+        migrate_resume_state(tmp_path)  # without trust_pickle
+    assert migrate_resume_state(tmp_path, trust_pickle=True) is True
     assert sorted(p.name for p in folder.iterdir()) == ["model.zip", "state.json", "state.npz"]
-    assert migrate_resume_state(folder) is False  # already data
+    assert migrate_resume_state(folder, trust_pickle=True) is False  # already data
     new = read_resume_state(folder)
     assert new["num_timesteps"] == old["num_timesteps"] == 384
     np.testing.assert_array_equal(new["normalize"]["returns"], old["normalize_returns"])
@@ -207,6 +245,9 @@ def test_committed_training_states_are_data(folder: Path) -> None:
     assert not (folder / "state.pkl").exists() and not (folder / "vecnormalize.pkl").exists()
     state = read_resume_state(folder)
     assert state["num_timesteps"] > 0 and state["simulator"].n_envs > 0
+    # and their simulators still step with this version's code (what -i checks on a copy before continuing)
+    simulator = copy.deepcopy(state["simulator"])
+    simulator.step(np.zeros((simulator.n_envs, 2), dtype=np.float32))
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:

@@ -6,10 +6,12 @@ from __future__ import annotations
 import json
 from collections import OrderedDict, deque
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 import torch as th
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
 
 from multicrowdnav.config import MultiCrowdNavConfig
 from sb3_multisoc import snapshot
@@ -64,10 +66,61 @@ def test_objects_outside_the_allowed_modules_are_refused_with_their_path() -> No
         to_data({"x": [0, OrderedDict()]})
     with pytest.raises(TypeError, match="Python objects"):
         to_data(np.array([None]))
+    with pytest.raises(TypeError, match=r"state\[0\]: an object of class tests.test_snapshot:Pair .*ALLOWED_CLASSES"):
+        to_data([Pair(1, 2)])  # a namedtuple outside the table is not written either
     tree, arrays = to_data(MultiCrowdNavConfig())
     tree["class"] = "os:system"
-    with pytest.raises(ValueError, match="outside the allowed modules"):
+    with pytest.raises(ValueError, match=r"tree.class: class 'os:system' is not one that a state may hold"):
         from_data(tree, arrays)
+
+
+class Pair(NamedTuple):
+    a: int
+    b: int
+
+
+@pytest.mark.parametrize("name", [
+    # a module of the table and a walk through its attributes to subprocess.Popen (issue 44)
+    "sb3_multisoc.policies.kernels:th.cuda._memory_viz.subprocess.Popen",
+    "sb3_multisoc.run.snapshot:th.utils.collect_env.subprocess.Popen",
+    "multicrowdnav.config:MultiCrowdNavConfig.__init__",
+    "multicrowdnav.config:dataclasses",
+    "sb3_multisoc.run.snapshot:importlib",
+    "multicrowdnav.world:World ",
+    "multicrowdnav.world",
+])
+def test_a_class_is_looked_up_only_by_its_exact_name_in_the_table(name: str) -> None:
+    tree, arrays = to_data({"x": RNNStates((th.zeros(1),) * 2, (th.zeros(1),) * 2)})
+    node = tree["items"][0][1]
+    assert node["$"] == "namedtuple"
+    node["class"] = name
+    with pytest.raises(ValueError, match=r"^tree.items\[0\]\[1\].class: class .* is not one that a state may hold"):
+        from_data(tree, arrays)
+    # a class of the table that is not a namedtuple is not called with the items
+    node["class"] = "multicrowdnav.world:World"
+    with pytest.raises(ValueError, match="is not a namedtuple"):
+        from_data(tree, arrays)
+
+
+def test_the_table_holds_exact_names_of_classes_that_name_themselves_so() -> None:
+    for name in snapshot.ALLOWED_CLASSES:
+        cls = snapshot._resolve(name)
+        assert f"{cls.__module__}:{cls.__qualname__}" == name and "." not in name.partition(":")[2]
+    for old, new in snapshot.CLASS_ALIASES.items():
+        assert new in snapshot.ALLOWED_CLASSES and snapshot._resolve(old) is snapshot._resolve(new)
+
+
+def test_arrays_record_their_shape_and_dtype_and_are_checked_against_them() -> None:
+    tree, arrays = to_data({"x": np.zeros((2, 3), np.float32)})
+    node = tree["items"][0][1]
+    assert node["shape"] == [2, 3] and node["dtype"] == "<f4"
+    node["shape"] = [3, 2]
+    with pytest.raises(ValueError, match=r"tree.items\[0\]\[1\]: array 'a0' has shape \(2, 3\).*records \(3, 2\)"):
+        from_data(tree, arrays)
+    del node["shape"], node["dtype"]  # as states written before the tree recorded them
+    assert from_data(tree, arrays)["x"].shape == (2, 3)
+    with pytest.raises(ValueError, match="dtype <U1"):
+        from_data(tree, {"a0": np.array(["x"])})
 
 
 def test_a_moved_class_is_found_through_the_aliases(monkeypatch: pytest.MonkeyPatch) -> None:
