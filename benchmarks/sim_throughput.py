@@ -9,11 +9,13 @@ by one call of each kernel, the same episodes) and reports its env steps/s per w
 comparable with the single env's figure. Figures are medians over repeats.
 
     python benchmarks/sim_throughput.py [--steps 3000] [--repeats 5] [--copies 16] [--clock wall|cpu] [--json]
-                                        [--settings R5H20 R3H10:corridor ...]
+                                        [--settings R5H20 R3H10:corridor ...] [--wall-rays 72]
 
 A setting is an env id, or ``<env id>:<scenario>`` for another scenario than the id's default: the rows after the
 paper's settings run the scenarios with walls and the square crossing (``docs/scenarios.md``). RVO2 has no
-counterpart there (its humans would need the walls too), so those rows report no RVO2 time.
+counterpart there (its humans would need the walls too), so those rows report no RVO2 time. ``--wall-rays N`` turns
+on the ``wall_rays`` observation key (``robot.wall_rays = N``) in every setting, to measure its cost against a run
+without it.
 
 Targets (one core): R1H20 >= 5,000 env steps/s, R5H20 >= 3,000, ORCA update of 20 humans within 3x of
 RVO2's doStep.
@@ -149,6 +151,8 @@ def main() -> None:
                         help="env ids, or <env id>:<scenario> (default: the paper's settings, then the scenarios)")
     parser.add_argument("--copies", type=int, default=16, help="worlds of the batched engine")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--wall-rays", type=int, default=0,
+                        help="robot.wall_rays of every setting (the wall_rays observation key); 0: off")
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                         help="wall: elapsed time; cpu: this process's CPU time (for a machine busy with other work)")
     args = parser.parse_args()
@@ -157,6 +161,8 @@ def main() -> None:
     rows = []
     for setting in args.settings:
         env_id, overrides = parse_setting(setting)
+        if args.wall_rays:
+            overrides["robot"] = {"wall_rays": args.wall_rays}
         rate = env_steps_per_second(env_id, args.steps, args.repeats, **overrides)
         batched = batched_copy_steps_per_second(env_id, args.copies, args.steps, args.repeats, **overrides)
         ours, rvo2 = human_update_us(env_id, max(args.steps // 3, 200), args.repeats, **overrides)

@@ -225,3 +225,192 @@ def test_respawn_mode_replans_new_goals() -> None:
         waypoint, _, _ = engine.planner.waypoints(position, goal, distances)
         assert np.array_equal(waypoint.reshape(2, 3, 2), engine.waypoint)
     assert done_any
+
+
+# ------------------------------------------------------------------- waypoints that never point through a wall
+#: a 0.2 m wall along x = 0 from y = -3 to 3 (faces at x = -0.1 and 0.1)
+THIN_WALL = ObstacleMap([wall((0.0, -3.0), (0.0, 3.0), 0.2)])
+
+
+def _plan_one(planner: WaypointPlanner, start, goal, look_ahead: float = 1.5):
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    distances = planner.goal_distances(goal)
+    waypoint, length, _, ahead = planner.plan(start[None], goal[None], distances[None], look_ahead)
+    return waypoint[0], float(length[0]), ahead[0]
+
+
+def _assert_in_sight(obstacles: ObstacleMap, start, *targets) -> None:
+    for target in targets:
+        assert not obstacles.blocked(np.asarray(start, dtype=float), target), (start, target)
+
+
+@pytest.mark.parametrize("start", [(-0.3, 0.0), (-0.45, 0.0), (-0.15, 2.9), (-0.4, -2.95)])
+def test_a_robot_by_a_wall_never_observes_its_goal_through_it(start) -> None:
+    """Issue 45's case: within the margin of a thin wall with its goal straight behind it, the robot once observed
+    the goal through the wall (a 2.3 m straight line); it now plans from its free point round the wall's end."""
+    planner = WaypointPlanner(THIN_WALL, CLEARANCE)
+    goal = np.array([2.0, 0.0])
+    waypoint, length, ahead = _plan_one(planner, start, goal)
+    _assert_in_sight(THIN_WALL, start, waypoint, ahead)
+    assert not np.array_equal(waypoint, goal) and abs(waypoint[1]) > 3.0  # round one end of the wall
+    free = planner.free_point(np.array(start))
+    around = min(np.linalg.norm(np.array(start) - end) + np.linalg.norm(end - goal) for end in ([0, 3], [0, -3]))
+    assert around <= length < around + 2.0  # round an end of the wall, not through it
+    path = planner.path(np.array(start), goal)
+    assert np.allclose(path[1], free) and math.isclose(_length(path), length, rel_tol=1e-9)
+    assert free[0] <= -0.1 - CLEARANCE or abs(free[1]) >= 3.0 + CLEARANCE * 0.9  # out of the inflated wall
+
+
+def test_a_robot_nearer_a_wall_than_the_clearance_plans_a_finite_path() -> None:
+    """A robot closer to a wall than the clearance, its goal out of sight behind a second wall: a path of finite
+    length (a planner whose robot-to-node sight lines are blocked by the shape containing the robot finds none)."""
+    obstacles = ObstacleMap([wall((0.0, -3.0), (0.0, 3.0), 0.2), wall((2.0, -1.0), (2.0, 5.0), 0.2)])
+    planner = WaypointPlanner(obstacles, CLEARANCE)
+    start, goal = np.array([-0.42, 1.0]), np.array([4.0, 2.0])
+    assert obstacles.clearance(start) < CLEARANCE
+    waypoint, length, ahead = _plan_one(planner, start, goal)
+    assert math.isfinite(length)
+    _assert_in_sight(obstacles, start, waypoint, ahead)
+    engine_like = planner.waypoints(start[None], goal[None], planner.goal_distances(goal)[None])
+    assert math.isfinite(engine_like[1][0])
+
+
+def test_free_points_in_a_corner_and_by_a_pillar() -> None:
+    # a room corner: two walls meeting at (0, 0); a robot 0.35 m from both lies inside both inflated walls
+    corner = ObstacleMap([wall((-0.1, 0.0), (4.0, 0.0), 0.2), wall((0.0, -0.1), (0.0, 4.0), 0.2)])
+    planner = WaypointPlanner(corner, CLEARANCE)
+    start = np.array([0.45, 0.45])
+    free = planner.free_point(start)
+    # the nearest free point is the reflex corner of the union, where both inflated faces (at 0.55) cross
+    assert np.allclose(free, [0.1 + CLEARANCE, 0.1 + CLEARANCE], atol=1e-5)
+    waypoint, length, ahead = _plan_one(planner, start, [3.0, 3.0])
+    assert np.array_equal(waypoint, [3.0, 3.0]) and math.isfinite(length)
+    # a pillar: inside its inflated octagon, with the goal behind it
+    pillar = ObstacleMap([Circle(center=(0.0, 0.0), radius=0.3)])
+    planner = WaypointPlanner(pillar, CLEARANCE)
+    for angle in np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False):
+        start = 0.65 * np.array([math.cos(angle), math.sin(angle)])
+        waypoint, length, ahead = _plan_one(planner, start, -3.0 * start / 0.65)
+        assert math.isfinite(length)
+        _assert_in_sight(pillar, start, waypoint, ahead)
+
+
+def test_a_robot_in_a_door_jamb_observes_a_waypoint_in_sight() -> None:
+    from multicrowdnav.scenarios import make_scenario
+
+    obstacles = make_scenario(multicrowdnav.make_config("R1H0", scenario="doorway")).obstacles
+    planner = WaypointPlanner(obstacles, CLEARANCE)
+    jambs = obstacles.vertex[np.abs(obstacles.vertex[:, 1]) == np.abs(obstacles.vertex[:, 1]).min()]
+    rng = np.random.default_rng(0)
+    checked = 0
+    for corner in jambs:
+        for _ in range(40):  # points between 0.31 and 0.44 m of the jamb's corner: inside its inflated shape
+            angle = rng.uniform(0.0, 2.0 * np.pi)
+            start = corner + rng.uniform(0.31, 0.44) * np.array([math.cos(angle), math.sin(angle)])
+            if obstacles.clearance(start) <= 0.3:
+                continue
+            for goal in ([-4.0, 3.0], [4.0, -3.0], [4.0, 3.0], [-4.0, -3.0]):
+                waypoint, length, ahead = _plan_one(planner, start, goal)
+                assert math.isfinite(length)
+                _assert_in_sight(obstacles, start, waypoint, ahead)
+                checked += 1
+    assert checked > 100
+
+
+WALLED_SCENARIOS = ["corridor", "doorway", "intersection", "random_obstacles"]
+
+
+@pytest.mark.parametrize("scenario", WALLED_SCENARIOS)
+def test_the_observed_waypoint_is_always_in_sight_in_every_walled_scenario(scenario: str) -> None:
+    """Property over many resets: the segment from each robot to its observed waypoint (and to its look-ahead point)
+    crosses no real obstacle, for the robots where the scenario spawns them and for robots put anywhere within the
+    margin of a wall (closer than the clearance), with the engine's own goals."""
+    config = multicrowdnav.make_config("R3H0", scenario=scenario, robot={"waypoints": True,
+                                                                       "waypoint_look_ahead": 1.5})
+    engine = multicrowdnav.batched.BatchedMultiCrowdNav(config, 4, auto_reset=False)
+    obstacles = engine.batch.obstacles
+    planner = engine.planner
+    x0, y0, x1, y1 = obstacles.bounds()
+    rng = np.random.default_rng(1)
+    near_walls = 0
+    for seed in range(6):
+        engine.reset(seeds=[10 * seed + c for c in range(4)])
+        position = engine.batch.position[:, :3].reshape(-1, 2)
+        for p, w, a in zip(position, engine.waypoint.reshape(-1, 2), engine.look_ahead_point.reshape(-1, 2),
+                           strict=True):
+            _assert_in_sight(obstacles, p, w, a)
+        goal = engine.batch.goal[:, :3].reshape(-1, 2)
+        distances = engine.node_distance.reshape(len(goal), -1)
+        # robots moved to random points within the clearance of a wall (where a robot of radius 0.3 can be)
+        points = rng.uniform([x0, y0], [x1, y1], size=(4000, 2))
+        gap = obstacles.clearance(points)
+        points = points[(gap > config.robot.radius) & (gap < CLEARANCE)][: 20 * len(goal)]
+        near_walls += len(points)
+        index = np.arange(len(points)) % len(goal)
+        waypoint, length, _, ahead = planner.plan(points, goal[index], distances[index], 1.5)
+        assert not obstacles.blocked(points, waypoint).any()
+        assert not obstacles.blocked(points, ahead).any()
+    assert near_walls > 300
+
+
+def test_look_ahead_point_lies_on_the_path_a_set_distance_ahead() -> None:
+    doorway = multicrowdnav.make_config("R1H0", scenario="doorway")
+    from multicrowdnav.scenarios import make_scenario
+
+    obstacles = make_scenario(doorway).obstacles
+    planner = WaypointPlanner(obstacles, CLEARANCE, sight_clearance=0.3)
+    start, goal = np.array([-4.0, 3.0]), np.array([4.0, 3.0])
+    path = planner.path(start, goal)
+    waypoint, length, ahead = _plan_one(planner, start, goal, look_ahead=1.5)
+    assert np.array_equal(waypoint, path[1])
+    assert math.isclose(np.linalg.norm(ahead - start), 1.5, rel_tol=1e-9)  # on the first, long leg
+    # near the door's first corner the point is past the corner, further than the corner itself
+    near = path[1] + 0.3 * (start - path[1]) / np.linalg.norm(start - path[1])
+    waypoint, _, ahead = _plan_one(planner, near, goal, look_ahead=1.5)
+    assert np.allclose(waypoint, path[1])
+    assert np.linalg.norm(ahead - near) > 0.6
+    _assert_in_sight(obstacles, near, ahead)
+    assert obstacles.clearance(near + np.linspace(0, 1, 100)[:, None] * (ahead - near)).min() >= 0.3 - 1e-6
+    # short of the goal: the goal itself
+    _, _, ahead = _plan_one(planner, goal - [0.5, 0.0], goal, look_ahead=1.5)
+    assert np.array_equal(ahead, goal)
+
+
+def test_look_ahead_off_changes_nothing_and_needs_waypoints() -> None:
+    """``waypoint_look_ahead`` unset and 0 give the same episodes bit for bit, in a walled scene and an open one."""
+    for scenario, n_humans in (("doorway", 3), ("circle_crossing", 5)):
+        envs = [multicrowdnav.parallel_env(f"R2H{n_humans}", scenario=scenario, robot=robot)
+                for robot in ({"waypoints": True}, {"waypoints": True, "waypoint_look_ahead": 0.0})]
+        traces = []
+        for env in envs:
+            obs, _ = env.reset(seed=3)
+            trace = []
+            for _ in range(30):
+                if not env.agents:
+                    break
+                trace.append({a: {k: v.copy() for k, v in o.items()} for a, o in obs.items()})
+                obs, rewards, *_ = env.step({a: obs[a]["ego"][4:6] for a in env.agents})
+                trace.append(dict(rewards))
+            traces.append(trace)
+        assert len(traces[0]) == len(traces[1]) > 10
+        for a, b in zip(*traces, strict=True):
+            if isinstance(next(iter(a.values())), dict):
+                for agent in a:
+                    for key in a[agent]:
+                        assert np.array_equal(a[agent][key], b[agent][key])
+            else:
+                assert a == b
+    with pytest.raises(ValueError, match="robot.waypoint_look_ahead=1.5 needs robot.waypoints=True"):
+        multicrowdnav.parallel_env("R1H0", scenario="doorway", robot={"waypoint_look_ahead": 1.5})
+    with pytest.raises(ValueError, match="robot.waypoint_look_ahead"):
+        multicrowdnav.make_config("R1H0", robot={"waypoint_look_ahead": -1.0})
+
+
+def test_look_ahead_in_an_open_scene_is_on_the_straight_line() -> None:
+    env = multicrowdnav.parallel_env("R2H4", robot={"waypoints": True, "waypoint_look_ahead": 1.5})
+    obs, _ = env.reset(seed=0)
+    world = env.engine.batch
+    for j, agent in enumerate(env.agents):
+        to_goal = world.goal[0, j] - world.position[0, j]
+        expected = to_goal * min(1.0, 1.5 / np.linalg.norm(to_goal))
+        assert np.allclose(obs[agent]["ego"][4:6], expected, atol=1e-6)

@@ -35,10 +35,20 @@ from .kinematics import clip_unicycle, unicycle_command, unicycle_motion
 from .observation import ObservationLayout, build_batch_observations
 from .planning import WaypointPlanner
 from .scenarios import RewardTerms, make_scenario
-from .sensing import ObstacleNodes, sensor_parameters, visibility_matrices
+from .sensing import ObstacleNodes, sensor_parameters, visibility_matrices, wall_rays
 from .world import ACTIVE, COLLIDED, REACHED_GOAL, STATUS_NAMES, TIMED_OUT, WorldBatch, clip_speed, goal_velocity
 
 RENDER_MODES = ("rgb_array",)
+
+
+def _look_ahead(config: MultiCrowdNavConfig) -> float:
+    """``robot.waypoint_look_ahead`` [m] (0 for configs pickled before it existed)."""
+    return getattr(config.robot, "waypoint_look_ahead", 0.0)
+
+
+def _wall_rays(config: MultiCrowdNavConfig) -> int:
+    """``robot.wall_rays`` (0 for configs pickled before it existed)."""
+    return getattr(config.robot, "wall_rays", 0)
 
 
 class Advance(NamedTuple):
@@ -107,6 +117,10 @@ class BatchedMultiCrowdNav:
                 f"auto_reset=True is not allowed with mode={config.mode!r}: an episode-mode copy ends when all its "
                 "robots finished, and the caller resets it; allowed: auto_reset=False, or mode='respawn'"
             )
+        look_ahead = config.robot.waypoint_look_ahead
+        if look_ahead > 0.0 and not config.robot.waypoints:
+            raise ValueError(f"robot.waypoint_look_ahead={look_ahead!r} needs robot.waypoints=True (the point is taken "
+                             "along the planned path); allowed: robot.waypoints=True, or waypoint_look_ahead=0")
         self.config = config
         self.n_copies = n_copies
         self.n_robots = config.n_robots
@@ -144,7 +158,8 @@ class BatchedMultiCrowdNav:
         #: the map planner of ``robot.waypoints`` (None: no waypoints, or a scene without obstacles)
         self.planner: WaypointPlanner | None = None
         if config.robot.waypoints and not self.batch.obstacles.empty:
-            self.planner = WaypointPlanner(self.batch.obstacles, config.robot.radius + config.robot.waypoint_margin)
+            self.planner = WaypointPlanner(self.batch.obstacles, config.robot.radius + config.robot.waypoint_margin,
+                                           sight_clearance=config.robot.radius)
             shape = (n_copies, config.n_robots)
             #: (n_copies, n_robots, n_nodes) distance from each graph node to each robot's goal [m]
             self.node_distance = np.zeros(shape + (self.planner.n_nodes,))
@@ -154,6 +169,9 @@ class BatchedMultiCrowdNav:
             self.path_distance = np.zeros(shape)
             #: (n_copies, n_robots) straight distance to the goal, as the planner measured it [m]
             self.straight_distance = np.zeros(shape)
+            if look_ahead > 0.0:
+                #: (n_copies, n_robots, 2) each robot's look-ahead point (robot.waypoint_look_ahead) [m]
+                self.look_ahead_point = np.zeros(shape + (2,))
 
     def __setstate__(self, state: dict) -> None:
         # resumable training states pickled before the engine ran both modes: one human policy per copy
@@ -168,6 +186,10 @@ class BatchedMultiCrowdNav:
         self.__dict__.update(state)
         if not hasattr(self.scenario, "obstacles"):  # pickled before obstacles existed
             self.scenario.obstacles = self.batch.obstacles
+        planner = state.get("planner")
+        if planner is not None and not hasattr(planner, "real"):  # pickled before free points: the same graph, rebuilt
+            robot = self.config.robot
+            self.planner = WaypointPlanner(self.batch.obstacles, planner.clearance, sight_clearance=robot.radius)
 
     @property
     def layout(self) -> ObservationLayout:
@@ -175,7 +197,8 @@ class BatchedMultiCrowdNav:
         in a scene with obstacles, or when asked for)."""
         # a state pickled before obstacle_layout existed has the obstacle label exactly when it has obstacles
         obstacles = getattr(self, "obstacle_layout", False) or not self.batch.obstacles.empty
-        return ObservationLayout.for_scene(1 + self.config.max_observed, self.config.n_predictions, obstacles)
+        return ObservationLayout.for_scene(1 + self.config.max_observed, self.config.n_predictions, obstacles,
+                                           _wall_rays(self.config))
 
     # ------------------------------------------------------------------ API
     def reset(self, seeds: Sequence[int | None] | None = None) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
@@ -305,13 +328,26 @@ class BatchedMultiCrowdNav:
             points = np.zeros((n_copies, self.n_robots, 0, 2))
             count = np.zeros((n_copies, self.n_robots), dtype=np.int64)
         goal = batch.goal[copies]
+        look_ahead = _look_ahead(self.config)
         if getattr(self, "planner", None) is not None:  # robots observe their waypoints as their goals
             goal = goal.copy()
-            goal[:, : self.n_robots] = self.waypoint[copies]
+            goal[:, : self.n_robots] = self.look_ahead_point[copies] if look_ahead > 0.0 else self.waypoint[copies]
+        elif look_ahead > 0.0:  # no obstacles: the path is the straight line, its look-ahead point on it
+            goal = goal.copy()
+            to_goal = goal[:, : self.n_robots] - batch.position[copies, : self.n_robots]
+            distance = np.sqrt(np.einsum("cij,cij->ci", to_goal, to_goal))
+            scale = np.minimum(1.0, look_ahead / np.maximum(distance, 1e-12))
+            goal[:, : self.n_robots] = batch.position[copies, : self.n_robots] + to_goal * scale[..., None]
+        rays = None
+        n_rays = _wall_rays(self.config)
+        if n_rays:  # the range profile of the static obstacles, over each robot's reach
+            robots = slice(0, self.n_robots)
+            reach = batch.radius[copies, robots] + self._sensor_range[robots]
+            rays = wall_rays(batch.position[copies, robots], reach, n_rays, batch.obstacles)
         return build_batch_observations(
             batch.position[copies], batch.velocity[copies], goal, batch.heading[copies],
             batch.radius[copies], batch.v_pref[copies], self._predictions[copies], batch.kind == 0,
-            self._sees[copies], self.n_robots, self.config.max_observed, points, count,
+            self._sees[copies], self.n_robots, self.config.max_observed, points, count, rays,
         )
 
     def render(self) -> np.ndarray | None:
@@ -473,10 +509,13 @@ class BatchedMultiCrowdNav:
         n = self.n_robots
         position = self.batch.position[copies, :n]
         shape = position.shape
-        waypoint, path, straight = self.planner.waypoints(
+        look_ahead = _look_ahead(self.config)
+        waypoint, path, straight, ahead = self.planner.plan(
             position.reshape(-1, 2), self.batch.goal[copies, :n].reshape(-1, 2),
-            self.node_distance[copies].reshape(-1, self.planner.n_nodes),
+            self.node_distance[copies].reshape(-1, self.planner.n_nodes), look_ahead,
         )
+        if look_ahead > 0.0:
+            self.look_ahead_point[copies] = ahead.reshape(shape)
         unplanned = ~np.isfinite(path)
         path[unplanned] = straight[unplanned]  # a passage narrower than the margin: straight for the goal
         self.waypoint[copies] = waypoint.reshape(shape)

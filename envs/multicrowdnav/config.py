@@ -79,6 +79,15 @@ class RobotConfig:
         walls, and the reward's progress term counts progress along that path. Success is still reaching the final
         goal. Without obstacles the path is the straight line and nothing changes.
     :param waypoint_margin: the planner keeps the path ``radius + waypoint_margin`` from every obstacle [m]
+    :param waypoint_look_ahead: with ``waypoints``, the goal in the robot's observation is the point this far along
+        its planned path [m] (pure pursuit's look-ahead point: the goal when the path is shorter, pulled back to stay
+        in sight round a corner), instead of the path's next corner; in a scene without obstacles, the point this
+        far towards the goal. 0 (default): the next waypoint, as without the option. Needs ``waypoints``
+    :param wall_rays: number of range rays of the ``wall_rays`` observation key, a range profile of the static
+        obstacles only (humans and robots are not in it), evenly spaced over 360 degrees from the robot's centre,
+        ray ``k`` at ``2 pi k / wall_rays`` from the world's x axis (the frame of the ``nodes``); each value is the
+        distance to the first obstacle along the ray over the reach ``radius + sensor_range``, in [0, 1] (1:
+        nothing within reach). 0 (default): no such key, the observation of today
     """
 
     radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
@@ -89,6 +98,8 @@ class RobotConfig:
     max_rotation: float = _real(0.1, 0.0, math.pi, low_inclusive=False)
     waypoints: bool = _bool(False)
     waypoint_margin: float = _real(0.15, 0.0, 5.0)
+    waypoint_look_ahead: float = _real(0.0, 0.0, 100.0)
+    wall_rays: int = _int(0, 0, 1440)
 
     def __post_init__(self) -> None:
         validate_fields(self, "robot.")
@@ -285,8 +296,8 @@ class MultiCrowdNavConfig:
         as obstacles; the episode ends when all robots finished) or ``"respawn"`` (training: a finished
         robot immediately gets a new start and goal; see :class:`~multicrowdnav.env.MultiCrowdNavEnv`)
     :param time_step: simulation step dt [s]
-    :param max_steps: time limit in steps; reaching it is a truncation
-    :param max_observed: number of observation slots for other entities (nearest first)
+    :param max_steps: time limit in steps, in [1, 1e9]; reaching it is a truncation
+    :param max_observed: number of observation slots for other entities (nearest first), in [0, 1000]
     :param n_predictions: constant-velocity prediction horizon in steps
     :param circle_radius: radius of the human spawn circle [m]
     :param spawn_noise: uniform noise half-width on each axis of human spawn positions [m]
@@ -313,8 +324,8 @@ class MultiCrowdNavConfig:
     scenario: str = _choice("circle_crossing", SCENARIOS)
     mode: str = _choice("episode", MODES)
     time_step: float = _real(0.25, 0.0, 10.0, low_inclusive=False)
-    max_steps: int = _int(150, 1)
-    max_observed: int = _int(20, 0, 10000)
+    max_steps: int = _int(150, 1, 10**9)  # bounded: an int beyond C's reaches numpy and fails there
+    max_observed: int = _int(20, 0, 1000)  # each robot's visibility is (1 + max_observed)^2: 4 MB at 1000
     n_predictions: int = _int(5, 0, 100)
     circle_radius: float = _real(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
     spawn_noise: float = _real(1.0, 0.0, 1e2)

@@ -20,6 +20,13 @@ obstacles), independent of the number of robots, humans and obstacles:
     the paper's ``M^j`` restricted to the slots: ``[a, b] = 1`` when the entity in slot ``a`` sees the one
     in slot ``b`` (every node in a slot is seen by robot ``j``); diagonal 1 for filled slots; 0 on padding.
 
+``wall_rays`` (n_rays,), only with ``robot.wall_rays = n_rays > 0``
+    the range profile of the static obstacles from robot ``j`` (:func:`~multicrowdnav.sensing.wall_rays`; humans
+    and robots are not in it): ray ``k`` leaves the robot's centre at ``2 pi k / n_rays`` from the world's x axis
+    (the frame of ``nodes``: translated to the robot, not rotated with its heading); its value is the distance to
+    the first obstacle along it over the reach ``radius + sensor_range``, in [0, 1] (1: nothing within reach, as on
+    every ray of a scene without obstacles; 0 on every ray for a centre inside an obstacle).
+
 Entities (robots and humans) that robot ``j`` sees but that do not fit in the slots are dropped (the
 farthest ones); their count is returned as ``n_unobserved`` and reported by the environment in the info.
 
@@ -37,7 +44,8 @@ edge and of each circle that it can see, :class:`~multicrowdnav.sensing.Obstacle
   which keeps counting entities only (an entity pushed out of the slots by a nearer wall point counts).
 
 Without obstacles the observation is exactly that of a simulator without the feature (same space, same
-arrays, same kernel).
+arrays, same kernel); without ``robot.wall_rays`` there is no ``wall_rays`` key, and every other key is the same
+with it.
 
 :class:`ObservationLayout` is the one statement of this contract: it declares the label columns
 (:data:`LABELS_WITHOUT_OBSTACLES` or :data:`LABELS_WITH_OBSTACLES`), the kernels that write the node rows take their
@@ -47,6 +55,7 @@ columns from it (:attr:`ObservationLayout.columns`), and the adapters that put o
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
@@ -107,14 +116,19 @@ class ObservationLayout:
     :param label_names: the label columns, in order: :data:`LABELS_WITHOUT_OBSTACLES` (``is_robot``,
         ``is_human``) in a scene without obstacles, :data:`LABELS_WITH_OBSTACLES` (then ``is_obstacle``) in a scene
         with obstacles
+    :param n_wall_rays: rays of the :attr:`WALL_RAYS` key (``robot.wall_rays``); 0: no such key
     """
 
     n_nodes: int
     n_predictions: int
     label_names: tuple[str, ...] = LABELS_WITHOUT_OBSTACLES
+    n_wall_rays: int = 0
 
-    #: the observation's keys
+    #: the keys every observation has
     KEYS: ClassVar[tuple[str, ...]] = ("ego", "nodes", "node_mask", "visibility")
+    #: the optional key of the range profile of the static obstacles, (n_wall_rays,) float32 in [0, 1]: the
+    #: distance along each ray over the robot's reach (see the module docstring)
+    WALL_RAYS: ClassVar[str] = "wall_rays"
     #: the fields of ``ego``, in order
     EGO_FIELDS: ClassVar[tuple[str, ...]] = (
         "position_x", "position_y", "velocity_x", "velocity_y", "goal_x", "goal_y", "heading", "radius", "v_pref",
@@ -144,16 +158,27 @@ class ObservationLayout:
                 f"label_names={self.label_names!r} is not allowed; allowed: {[list(s) for s in self.LABEL_SETS]}"
             )
         object.__setattr__(self, "label_names", names)  # a list given is kept as the tuple (hashable, comparable)
+        if not _is_integer(self.n_wall_rays) or self.n_wall_rays < 0:
+            raise ValueError(f"n_wall_rays={self.n_wall_rays!r} is not allowed; allowed: integers >= 0 (0: no "
+                             f"{self.WALL_RAYS} key)")
 
     @classmethod
-    def for_scene(cls, n_nodes: int, n_predictions: int, obstacles: bool = False) -> ObservationLayout:
+    def for_scene(cls, n_nodes: int, n_predictions: int, obstacles: bool = False,
+                  wall_rays: int = 0) -> ObservationLayout:
         """The layout of a scene's observations.
 
         :param n_nodes: node slots ``N = 1 + max_observed``
         :param n_predictions: predicted positions per node ``K``
         :param obstacles: the layout of a scene with obstacles (obstacle nodes and the ``is_obstacle`` label)
+        :param wall_rays: rays of the ``wall_rays`` key (``robot.wall_rays``); 0: no such key
         """
-        return cls(n_nodes, n_predictions, LABELS_WITH_OBSTACLES if obstacles else LABELS_WITHOUT_OBSTACLES)
+        return cls(n_nodes, n_predictions, LABELS_WITH_OBSTACLES if obstacles else LABELS_WITHOUT_OBSTACLES,
+                   wall_rays)
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The keys of an observation in this layout: :attr:`KEYS`, then :attr:`WALL_RAYS` when it has rays."""
+        return self.KEYS + ((self.WALL_RAYS,) if self.n_wall_rays else ())
 
     @property
     def n_labels(self) -> int:
@@ -223,14 +248,15 @@ class ObservationLayout:
     def space(self) -> spaces.Dict:
         """The Dict space of one robot's observation."""
         n, inf = self.n_nodes, np.float32(np.inf)
-        return spaces.Dict(
-            {
-                "ego": spaces.Box(-inf, inf, shape=(self.EGO_SIZE,), dtype=np.float32),
-                "nodes": spaces.Box(-inf, inf, shape=(n, self.node_size), dtype=np.float32),
-                "node_mask": spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32),
-                "visibility": spaces.Box(0.0, 1.0, shape=(n, n), dtype=np.float32),
-            }
-        )
+        boxes = {
+            "ego": spaces.Box(-inf, inf, shape=(self.EGO_SIZE,), dtype=np.float32),
+            "nodes": spaces.Box(-inf, inf, shape=(n, self.node_size), dtype=np.float32),
+            "node_mask": spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32),
+            "visibility": spaces.Box(0.0, 1.0, shape=(n, n), dtype=np.float32),
+        }
+        if self.n_wall_rays:
+            boxes[self.WALL_RAYS] = spaces.Box(0.0, 1.0, shape=(self.n_wall_rays,), dtype=np.float32)
+        return spaces.Dict(boxes)
 
     def check_nodes(self, nodes: np.ndarray) -> None:
         """Check that a batch's ``nodes`` array has this layout.
@@ -287,11 +313,17 @@ class ObservationLayout:
         elif space["ego"].shape != (cls.EGO_SIZE,) or len(space["nodes"].shape) != 2:
             problem = (f"it needs ego of shape ({cls.EGO_SIZE},) and nodes of shape (N, 2 (K + 1) + 2), or "
                        "(N, 2 (K + 1) + 3) with obstacles")
+        elif cls.WALL_RAYS in space.spaces and len(space[cls.WALL_RAYS].shape) != 1:
+            problem = f"it needs {cls.WALL_RAYS} of shape (n_rays,)"
         else:
             try:
-                return cls.from_width(*space["nodes"].shape, n_predictions=n_predictions)
+                layout = cls.from_width(*space["nodes"].shape, n_predictions=n_predictions)
             except ValueError as error:
                 problem = f"its nodes: {error}"
+            else:
+                if cls.WALL_RAYS in space.spaces:
+                    layout = dataclasses.replace(layout, n_wall_rays=int(space[cls.WALL_RAYS].shape[0]))
+                return layout
         raise ValueError(f"observation_space={space} is not a MultiCrowdNav observation: {problem}")
 
 
@@ -472,6 +504,7 @@ def build_batch_observations(
     max_observed: int,
     obstacle_points: np.ndarray | None = None,
     obstacle_count: np.ndarray | None = None,
+    wall_rays: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Observations of every robot of many copies: rows ``c * n_robots + j``.
 
@@ -491,6 +524,8 @@ def build_batch_observations(
         obstacle nodes in the layout with three labels
     :param obstacle_count: (n_copies, n_robots) int64, how many of ``obstacle_points`` each robot senses (with
         ``obstacle_points``)
+    :param wall_rays: None (no ``wall_rays`` key), or the (n_copies, n_robots, n_rays) float32 range profiles of
+        the robots (:func:`~multicrowdnav.sensing.wall_rays`), the ``wall_rays`` key
     :return: ``(obs, n_unobserved)``: a dict of float32 arrays with a leading (m,) = (n_copies * n_robots,)
         robot axis (``ego`` (m, 9), ``nodes`` (m, N, F), ``node_mask`` (m, N), ``visibility`` (m, N, N)), and
         the (m,) number of seen entities (not obstacle points) that did not fit in the slots
@@ -522,6 +557,8 @@ def build_batch_observations(
     ego[..., layout.EGO_RADIUS] = radius[:, robots]
     ego[..., layout.EGO_V_PREF] = v_pref[:, robots]
     obs = {"ego": ego.reshape(m, EGO_SIZE), "nodes": nodes, "node_mask": node_mask, "visibility": visibility}
+    if wall_rays is not None:
+        obs[ObservationLayout.WALL_RAYS] = np.ascontiguousarray(wall_rays, dtype=np.float32).reshape(m, -1)
     return obs, n_unobserved
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from .config import MultiCrowdNavConfig
 from .humans import human_fov_deg
-from .obstacles import ObstacleArrays, ObstacleMap, _orient, _segment_blocked, closest_on_segment
+from .obstacles import ObstacleArrays, ObstacleMap, _orient, _segment_blocked, closest_on_segment, inside_polygon
 
 #: :func:`~multicrowdnav.obstacles._segment_blocked` compiled to be inlined in the sensing loops: as a call, its
 #: array arguments cost several times the test itself
@@ -418,3 +418,116 @@ def sensor_parameters(config: MultiCrowdNavConfig) -> tuple[np.ndarray, np.ndarr
         human_targets[n_robots:, :n_robots] = True
     np.fill_diagonal(human_targets, False)
     return sensor_range, fov, human_targets
+
+
+# ------------------------------------------------------------------------------------------------ wall rays
+def ray_directions(n_rays: int) -> np.ndarray:
+    """(n_rays, 2) unit directions of the wall rays: ray ``k`` at ``2 pi k / n_rays`` from the x axis."""
+    if isinstance(n_rays, bool) or not isinstance(n_rays, (int, np.integer)) or n_rays < 1:
+        raise ValueError(f"n_rays={n_rays!r} is not allowed; allowed: integers >= 1")
+    angle = 2.0 * math.pi * np.arange(n_rays) / n_rays
+    return np.ascontiguousarray(np.stack([np.cos(angle), np.sin(angle)], axis=1))
+
+
+def wall_rays(position: np.ndarray, reach: np.ndarray, n_rays: int, obstacles: ObstacleMap,
+              out: np.ndarray | None = None) -> np.ndarray:
+    """The range profile of the static obstacles from each observer: the ``wall_rays`` observation key.
+
+    Ray ``k`` leaves the observer's centre at ``2 pi k / n_rays`` from the x axis (the world's axes, the frame of
+    the ``nodes``); its value is the distance to the first polygon edge or circle it meets over the observer's
+    ``reach``, clipped to 1 (nothing within reach). Humans and robots are not obstacles here. An observer whose
+    centre is inside an obstacle reads 0 on every ray.
+
+    :param position: (n_copies, m, 2) observer positions [m]
+    :param reach: (n_copies, m) how far each observer's rays reach [m] (> 0): its radius plus its sensor range
+    :param n_rays: rays per observer
+    :param obstacles: the static obstacles (an empty map: every ray reads 1)
+    :param out: optional (n_copies, m, n_rays) float32 array to fill
+    :return: (n_copies, m, n_rays) float32 normalised ranges in [0, 1]
+    """
+    position = np.asarray(position, dtype=np.float64)
+    if out is None:
+        out = np.empty(position.shape[:2] + (n_rays,), dtype=np.float32)
+    if obstacles.empty:
+        out[:] = 1.0
+        return out
+    _wall_rays_batch(position, np.asarray(reach, dtype=np.float64), ray_directions(n_rays), obstacles.kernel_arrays(),
+                     out)
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _ray_span(low: float, high: float, step: float) -> tuple[int, int]:
+    """The rays (indices, not yet wrapped) whose angle lies in ``[low, high]`` [rad], widened by one ray each side."""
+    return int(math.floor(low / step)) - 1, int(math.ceil(high / step)) + 1
+
+
+@numba.njit(cache=True)
+def _wall_rays_batch(position: np.ndarray, reach: np.ndarray, direction: np.ndarray, walls: ObstacleArrays,
+                     out: np.ndarray) -> None:
+    """:func:`wall_rays` into ``out`` (n_copies, m, n_rays): each edge and circle within an observer's reach is
+    tested against the rays of the angle it spans only (widened by a ray each side), the exact ray-segment and
+    ray-circle intersections then deciding."""
+    vertex, next_vertex, polygon_start, circle_center, circle_radius = walls
+    n_rays = direction.shape[0]
+    step = 2.0 * math.pi / n_rays
+    best = np.empty(n_rays)
+    for c in range(position.shape[0]):
+        for j in range(position.shape[1]):
+            px = position[c, j, 0]
+            py = position[c, j, 1]
+            limit = reach[c, j]
+            inside = False
+            for p in range(polygon_start.shape[0] - 1):
+                if inside_polygon(px, py, vertex, polygon_start[p], polygon_start[p + 1]):
+                    inside = True
+            for k in range(circle_radius.shape[0]):
+                if (circle_center[k, 0] - px) ** 2 + (circle_center[k, 1] - py) ** 2 <= circle_radius[k] ** 2:
+                    inside = True
+            if inside:
+                out[c, j, :] = 0.0
+                continue
+            best[:] = limit
+            for e in range(vertex.shape[0]):
+                n = next_vertex[e]
+                qx, qy = closest_on_segment(px, py, vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1])
+                if (qx - px) ** 2 + (qy - py) ** 2 >= limit * limit:
+                    continue
+                ax = vertex[e, 0] - px
+                ay = vertex[e, 1] - py
+                ex = vertex[n, 0] - vertex[e, 0]
+                ey = vertex[n, 1] - vertex[e, 1]
+                a1 = math.atan2(ay, ax)
+                turn = math.atan2(ax * (ay + ey) - ay * (ax + ex), ax * (ax + ex) + ay * (ay + ey))
+                first, last = _ray_span(min(a1, a1 + turn), max(a1, a1 + turn), step)
+                for i in range(first, last + 1):
+                    r = i % n_rays
+                    dx = direction[r, 0]
+                    dy = direction[r, 1]
+                    denominator = dx * ey - dy * ex
+                    if denominator == 0.0:  # parallel: the edges at its ends meet the ray, if it hits
+                        continue
+                    t = (ax * ey - ay * ex) / denominator
+                    u = (ax * dy - ay * dx) / denominator
+                    if 0.0 <= t < best[r] and 0.0 <= u <= 1.0:
+                        best[r] = t
+            for k in range(circle_radius.shape[0]):
+                fx = px - circle_center[k, 0]
+                fy = py - circle_center[k, 1]
+                gap = math.sqrt(fx * fx + fy * fy)
+                if gap - circle_radius[k] >= limit:
+                    continue
+                centre = math.atan2(-fy, -fx)
+                half = math.asin(min(1.0, circle_radius[k] / gap))
+                first, last = _ray_span(centre - half, centre + half, step)
+                for i in range(first, last + 1):
+                    r = i % n_rays
+                    b = fx * direction[r, 0] + fy * direction[r, 1]
+                    disc = b * b - (fx * fx + fy * fy - circle_radius[k] * circle_radius[k])
+                    if disc < 0.0:
+                        continue
+                    t = -b - math.sqrt(disc)
+                    if 0.0 <= t < best[r]:
+                        best[r] = t
+            for r in range(n_rays):
+                out[c, j, r] = best[r] / limit
