@@ -15,11 +15,13 @@ Usage, from the repository root::
 from __future__ import annotations
 
 import argparse
+import atexit
 import csv
 import json
 import platform
 import shutil
 import sys
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -234,7 +236,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from sb3_multisoc.evaluation.controllers import load_model
 
-    model = load_model(folder / f"{args.name}.zip")
+    # loaded and evaluated from a copy outside the package: inside it, a model loads only once its card lists its
+    # digests, and the card is written last
+    stage = Path(tempfile.mkdtemp(prefix=f"ship_{args.name}_"))
+    atexit.register(shutil.rmtree, stage, True)
+    for name in (f"{args.name}.zip", "vecnormalize.pkl", "config.yml"):
+        if (folder / name).is_file():
+            shutil.copyfile(folder / name, stage / name)
+    model = load_model(stage / f"{args.name}.zip")
     n_params = sum(p.numel() for p in model.policy.parameters())
     steps = int(model.num_timesteps)
     start_steps = int(load_model(start_model).num_timesteps) if start_model and str(start_model).endswith(".zip") else 0
@@ -249,8 +258,8 @@ def main(argv: list[str] | None = None) -> int:
                       else (("paper", args.seed),))
             for label, seed in labels:
                 for controller in (args.name, "orca-full"):
-                    # the copy by its path: by name, loading checks the card's digests, which are written last
-                    source = str(folder / f"{args.name}.zip") if controller == args.name else controller
+                    # the staged copy: by name or in the package, loading checks the card's digests, written last
+                    source = str(stage / f"{args.name}.zip") if controller == args.name else controller
                     result = evaluate(make_controller_factory(source), test, n_episodes=args.episodes,
                                       seed=seed, n_workers=args.n_workers, **overrides)
                     results.setdefault(f"{test}/{label}", {})[controller] = result.metrics
@@ -351,9 +360,12 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "## Files",
         "",
-        "Loading a model runs code from it: an SB3 `.zip` holds cloudpickled objects and `vecnormalize.pkl` is a "
-        "pickle. Load only files you trust; these are the SHA-256 digests of the files as shipped "
-        "(`tests/test_pretrained.py` checks them).",
+        "Model files are read as data (`sb3_multisoc.run.safe_load`: the `.zip`'s pickled items and "
+        "`vecnormalize.pkl` go through an unpickler that builds only numpy arrays, gymnasium spaces and SB3's "
+        "statistics and schedules, and names only policy classes), so loading them runs no code. These are the "
+        "SHA-256 digests of the files as shipped: loading the model by name, or by a path inside the installed "
+        "package, checks them, and refuses a model or pickle in this folder that is not listed here "
+        "(`sb3-multisoc verify` checks a folder; `tests/test_pretrained.py` checks them).",
         "",
         "| file | SHA-256 |",
         "|---|---|",

@@ -323,3 +323,31 @@ generalist-cpu-walls:
       goal_reward: 10.0
       obstacle_discomfort_dist: 0.2
       obstacle_discomfort_factor: 2.5
+
+# Issue 40's quick loop (docs/GENERALIST.md, "Perception"): walled scenes without humans, waypoints on, 1 and 3
+# robots, 1.2-2.0 m doors. walls-quick sees the walls as obstacle nodes only (the representation of
+# multisoc_generalist); walls-quick-rays adds the range profile of the walls (robot.wall_rays: 72, read by a
+# circular convolution beside the ego vector; the obstacle nodes are then hidden from the Edge-Selector) and
+# observes the point 1.5 m ahead on the planned path instead of the next corner
+walls-quick: &walls_quick
+  <<: *generalist_cpu
+  n_timesteps: !!float 4e5
+  learning_rate: !!float 3e-4
+  env_kwargs:
+    mode: respawn
+    robot: {waypoints: true}
+    scenes: &walls_quick_scenes
+      robots: [1, 3]
+      copies_per_engine: 2
+      scenes:
+        - {scenario: corridor, n_humans: [0, 0], geometry: {corridor_width: [3.0, 5.0]}}
+        - {scenario: doorway, n_humans: [0, 0], geometry: {door_width: [1.2, 2.0]}}
+        - {scenario: intersection, n_humans: [0, 0], geometry: {corridor_width: [3.0, 5.0]}}
+        - {scenario: random_obstacles, n_humans: [0, 0]}
+
+walls-quick-rays:
+  <<: *walls_quick
+  env_kwargs:
+    mode: respawn
+    robot: {waypoints: true, wall_rays: 72, waypoint_look_ahead: 1.5}
+    scenes: *walls_quick_scenes

@@ -350,11 +350,17 @@ def check_model_file(path: str | Path) -> str:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"model={str(path)!r} does not exist")
+    from ..run.safe_load import MAX_ZIP_BYTES
+
     try:
         with zipfile.ZipFile(path) as archive:
             names = set(archive.namelist())
+            total = sum(info.file_size for info in archive.infolist())
+            if total > MAX_ZIP_BYTES:  # before inflating anything
+                raise ValueError(f"model={str(path)!r}: its members inflate to {total} bytes, more than the "
+                                 f"{MAX_ZIP_BYTES} a model file may")
             data = archive.read("data").decode() if "data" in names else ""
-    except (zipfile.BadZipFile, OSError, UnicodeDecodeError) as error:
+    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError, NotImplementedError) as error:
         raise ValueError(f"model={str(path)!r} is not a readable SB3 .zip file ({error})") from error
     if "policy.pth" not in names or not data:
         raise ValueError(f"model={str(path)!r} is a zip file but not an SB3 model (no data/policy.pth)")
@@ -365,9 +371,13 @@ def load_model(path: str | Path, device: str = "cpu") -> Any:
     """Load an SB3 ``.zip`` onto ``device``; the algorithm is read from the file (RecurrentPPO or PPO). A model
     trained on either device loads on either.
 
-    Loading runs code from the file (SB3 stores cloudpickled objects): load only files you trust.
+    The file is read as data (:func:`~sb3_multisoc.run.safe_load.load_sb3_zip`: SB3's cloudpickled items through
+    a restricted unpickler, no code runs); a file inside the package's ``pretrained/`` folder must match its card's
+    digest. A schedule that the file saved as code (``lin_3e-4`` before schedules were data) is not loaded: the
+    model predicts, and refuses to train (:class:`~sb3_multisoc.run.safe_load.NotLoadedSchedule`).
 
-    :raises ValueError: when the file is missing, truncated or not an SB3 model, or for a bad device
+    :raises ValueError: when the file is missing, truncated, not an SB3 model, or refused (naming the item and the
+        global), or for a bad device
     """
     device = resolve_device(device)
     path = Path(path)
@@ -382,8 +392,13 @@ def load_model(path: str | Path, device: str = "cpu") -> Any:
         from stable_baselines3 import PPO
 
         algo = PPO
+    from ..run.integrity import RefusedFile
+    from ..run.safe_load import load_sb3_zip
+
     try:
-        return algo.load(path, device=device)
+        return load_sb3_zip(algo, path, optional_schedules=True, device=device)
+    except RefusedFile:
+        raise
     except Exception as error:  # noqa: BLE001 - a corrupt archive can fail in many ways inside SB3/torch
         raise ValueError(f"model={str(path)!r} could not be loaded: {type(error).__name__}: {error}") from error
 
@@ -432,12 +447,15 @@ def _inner_factory(model: str | Path, device: str, robots_as_humans: bool) -> Ca
         return BUILTIN_CONTROLLERS[name]
     options = {"device": resolve_device(device), "robots_as_humans": robots_as_humans}
     shipped = shipped_models()
-    if name in shipped:
-        from ..run.integrity import check_shipped
+    from ..run.integrity import check_shipped, model_statistics
 
-        check_shipped(shipped[name])  # loading runs code: a shipped model must match its card's digests
+    if name in shipped:
+        # a shipped model must match its card's digests, with exactly the files it lists (also checked on load)
+        check_shipped(shipped[name])
         return functools.partial(ModelController.from_path, str(shipped[name]), **options)
     if name.endswith(".zip") or Path(name).exists():
+        if Path(name).is_file():  # refuse here, before any episode, what from_path would refuse
+            model_statistics(name, PRETRAINED_DIR)
         return functools.partial(ModelController.from_path, name, **options)
     raise ValueError(
         f"model={name!r} is neither a .zip file, a shipped model ({sorted(shipped)}) nor a built-in controller "

@@ -17,8 +17,8 @@ from torch import nn
 
 from .kernels import MASKED_LOGIT, NEIGHBOUR_SUM_MIN, attention_pool, neighbour_attention
 
-__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "forward_in_size_buckets", "own_size_buckets",
-           "hard_gumbel_softmax", "mlp"]
+__all__ = ["MASKED_LOGIT", "CrowdCoordinator", "EdgeSelector", "RayEncoder", "forward_in_size_buckets",
+           "hard_gumbel_softmax", "mlp", "own_size_buckets"]
 
 #: depth of :func:`own_size_buckets` blocks in progress
 _own_size_depth = 0
@@ -146,13 +146,44 @@ def forward_in_size_buckets(
 
 
 def _cut(observations: dict[str, th.Tensor], index: slice | th.Tensor, n_keep: int) -> dict[str, th.Tensor]:
-    """Samples ``index`` of a batch, keeping the first ``n_keep`` node slots."""
-    return {
-        "ego": observations["ego"][index],
-        "nodes": observations["nodes"][index, :n_keep],
-        "node_mask": observations["node_mask"][index, :n_keep],
-        "visibility": observations["visibility"][index, :n_keep, :n_keep],
-    }
+    """Samples ``index`` of a batch, keeping the first ``n_keep`` node slots (keys without node slots, such as
+    ``wall_rays``, keep every entry of the samples)."""
+    cut = {key: value[index] for key, value in observations.items()}
+    cut["nodes"] = observations["nodes"][index, :n_keep]
+    cut["node_mask"] = observations["node_mask"][index, :n_keep]
+    cut["visibility"] = observations["visibility"][index, :n_keep, :n_keep]
+    return cut
+
+
+class RayEncoder(nn.Module):
+    """A range profile (rays over 360 degrees) -> features: a circular 1-D convolution, then a linear layer.
+
+    The convolution is written as a linear layer over circular windows of the profile (the same computation as
+    ``nn.Conv1d`` with circular padding), so that the batch-invariant evaluation computes it with its row-wise
+    linear kernel.
+
+    :param n_rays: rays of the profile
+    :param channels: channels of the convolution
+    :param kernel: window of the convolution [rays] (odd)
+    :param stride: step between windows [rays]
+    :param out_size: width of the output features
+    """
+
+    def __init__(self, n_rays: int, channels: int = 8, kernel: int = 5, stride: int = 2, out_size: int = 32) -> None:
+        super().__init__()
+        if kernel < 1 or kernel % 2 == 0 or kernel > n_rays:
+            raise ValueError(f"kernel={kernel!r} must be an odd number of rays in [1, n_rays={n_rays}]")
+        self.kernel, self.stride = kernel, stride
+        self.conv = nn.Linear(kernel, channels)
+        n_windows = (n_rays + stride - 1) // stride
+        self.out = nn.Sequential(nn.Linear(n_windows * channels, out_size), nn.ReLU())
+
+    def forward(self, rays: th.Tensor) -> th.Tensor:
+        """(B, n_rays) -> (B, out_size)."""
+        half = self.kernel // 2
+        padded = th.cat([rays[:, rays.shape[1] - half:], rays, rays[:, :half]], dim=1) if half else rays
+        windows = padded.unfold(1, self.kernel, self.stride)  # (B, n_windows, kernel)
+        return self.out(F.relu(self.conv(windows)).flatten(1))
 
 
 def mlp(sizes: list[int], activation: type[nn.Module] = nn.ReLU, last_activation: bool = True) -> nn.Sequential:

@@ -29,7 +29,7 @@ from torch import nn
 from multicrowdnav.observation import ObservationLayout
 
 from .kernels import kernels_enabled
-from .layers import CrowdCoordinator, EdgeSelector, forward_in_size_buckets, mlp
+from .layers import CrowdCoordinator, EdgeSelector, RayEncoder, forward_in_size_buckets, mlp
 from .rnn import gru_sequence, gru_sequence_applies
 
 #: Architecture presets. ``paper`` follows the paper's sizes (about 2M parameters); ``compact`` is for CPUs.
@@ -99,6 +99,14 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         input); False zeroes it there, so that the policy depends only on relative quantities (goal, neighbours,
         walls) and cannot learn where in a scene things happen (a circle-crossing policy learns to detour round
         the centre, which walks it into a corridor's wall)
+    :param wall_nodes: with a ``wall_rays`` key in the observations (``robot.wall_rays``), whether the obstacle
+        nodes stay candidates of the Edge-Selector; False (the default there): the walls reach the policy through
+        the rays only, and the selector and the GAT choose among robots and humans. Without rays: must be True
+
+    Walls as their own input: when the observation space has ``wall_rays`` (the range profile of the static
+    obstacles), a :class:`~sb3_multisoc.policies.layers.RayEncoder` (a circular 1-D convolution) turns it into
+    features that join the ego vector at the Intrinsic Coordinator's input, so that the nearest wall reaches the
+    policy in every step whatever the selector picks. A space without the key builds exactly the paper's network.
     """
 
     def __init__(
@@ -114,8 +122,9 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         embed_size: int = 64,
         temperature: float = DEFAULT_GUMBEL_SCHEDULE["start"],
         ego_position: bool = True,
+        wall_nodes: bool | None = None,
     ) -> None:
-        _check_observation_space(observation_space)
+        layout = _check_observation_space(observation_space)
         kernels_enabled()  # a bad SB3_MULTISOC_KERNELS value fails here, not in the middle of a rollout
         super().__init__(observation_space, features_dim=2 * embed_size)
         node_features = observation_space["nodes"].shape[-1]
@@ -124,7 +133,20 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         self.edge_selector = EdgeSelector(node_size, node_size, n_head)
         self.crowd_coordinator = CrowdCoordinator(node_size, gat_hidden, gat_width, gat_heads)
         self.crowd_embed = nn.Sequential(nn.Linear(gat_width, embed_size), nn.ReLU())
-        self.intrinsic_coordinator = mlp([ego_features, ego_hidden, embed_size])
+        self.n_wall_rays = layout.n_wall_rays
+        if wall_nodes is None:
+            wall_nodes = not self.n_wall_rays
+        if not isinstance(wall_nodes, bool) or (not wall_nodes and not self.n_wall_rays):
+            raise ValueError(f"wall_nodes={wall_nodes!r} is not allowed here: False needs the wall_rays key in the "
+                             "observations (robot.wall_rays > 0); allowed: True, or None for the default")
+        self.wall_nodes = wall_nodes
+        #: the ``is_obstacle`` column of the nodes, whose nodes the selector does not see (-1: it sees every node)
+        self._hidden_label = -1 if wall_nodes or not layout.has_obstacles else layout.label_column("is_obstacle")
+        ray_features = 0
+        if self.n_wall_rays:
+            self.ray_encoder = RayEncoder(self.n_wall_rays)
+            ray_features = self.ray_encoder.out[0].out_features
+        self.intrinsic_coordinator = mlp([ego_features + ray_features, ego_hidden, embed_size])
         self.register_buffer("temperature", th.tensor(float(temperature)))
         self.ego_position = bool(ego_position)
         if not self.ego_position:  # not a buffer: models saved before the option keep their state dict
@@ -165,7 +187,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             than ``n_head`` slots the candidates are padded with zero features of weight 0, which the GAT masks
             exactly, so that every group has the same shapes.
         """
-        node_mask = observations["node_mask"]
+        node_mask = self._node_mask(observations)
         visibility = observations["visibility"] * node_mask.unsqueeze(1) * node_mask.unsqueeze(2)
         embedded = self.node_mlp(observations["nodes"])
         attended, weights, _ = self.edge_selector.forward_ego(
@@ -175,7 +197,24 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         if missing > 0:
             attended = F.pad(attended, (0, 0, 0, missing))
             weights = F.pad(weights, (0, missing))
-        return attended, weights, self._ego(observations["ego"])
+        return attended, weights, self._intrinsic_inputs(observations)
+
+    def _node_mask(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """The node mask, without the obstacle nodes when they are not the selector's candidates (``wall_nodes``)."""
+        if self._hidden_label < 0:
+            return observations["node_mask"]
+        # the label may be normalised (VecNormalize): an obstacle's is above the ego's own (a robot, label 0)
+        labels = observations["nodes"][..., self._hidden_label]
+        mask = observations["node_mask"] * (labels <= labels[:, :1])
+        mask[:, 0] = observations["node_mask"][:, 0]
+        return mask
+
+    def _intrinsic_inputs(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """The Intrinsic Coordinator's input: the ego vector (see :meth:`_ego`) and the wall rays' features."""
+        ego = self._ego(observations["ego"])
+        if not self.n_wall_rays:
+            return ego
+        return th.cat([ego, self.ray_encoder(observations["wall_rays"])], dim=-1)
 
     def _ego(self, ego: th.Tensor) -> th.Tensor:
         """The Intrinsic Coordinator's input: the ego vector, without the absolute position unless ``ego_position``."""
@@ -196,7 +235,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         :param trim: drop the trailing node slots that are padding in the whole batch
         """
         nodes = observations["nodes"]
-        node_mask = observations["node_mask"]
+        node_mask = self._node_mask(observations)
         visibility = observations["visibility"]
         if trim:
             filled = node_mask.amax(dim=0) > 0
@@ -209,7 +248,8 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             embedded, visibility, rows, self.temperature, self.stochastic_edges
         )
         crowd = self.crowd_embed(self.crowd_coordinator(attended, adjacency, rows))
-        ego = self.intrinsic_coordinator(self._ego(observations["ego"])).unsqueeze(1).expand(-1, crowd.shape[1], -1)
+        ego = self.intrinsic_coordinator(self._intrinsic_inputs(observations)).unsqueeze(1).expand(
+            -1, crowd.shape[1], -1)
         return th.cat([crowd, ego], dim=-1)
 
     def selected_edges(self, observations: dict[str, th.Tensor], rows: slice = EGO_ROW) -> th.Tensor:
@@ -472,6 +512,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         scores alike (the points of a wall), the rollout's and the update's graphs differ and the ratios with them
         (``approx_kl`` above 30 at a learning rate of 0, in a doorway). Actions with ``deterministic=True`` take
         argmax edges either way
+    :param wall_nodes: with ``wall_rays`` observations, whether obstacle nodes stay Edge-Selector candidates
+        (default None: False with rays, True without; see :class:`MultiSocExtractor`)
     :param kwargs: sizes and other :class:`RecurrentGraphPolicy` arguments
     """
 
@@ -490,11 +532,15 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         gumbel_schedule: dict[str, float] | None = None,
         edge_sampling: str = "gumbel",
         ego_position: bool = True,
+        wall_nodes: bool | None = None,
         **kwargs: Any,
     ) -> None:
         if not isinstance(ego_position, bool):
             raise ValueError(f"ego_position={ego_position!r} must be True or False")
         self.ego_position = ego_position
+        if wall_nodes is not None and not isinstance(wall_nodes, bool):
+            raise ValueError(f"wall_nodes={wall_nodes!r} must be True, False or None")
+        self.wall_nodes = wall_nodes
         if edge_sampling not in self.EDGE_SAMPLING:
             raise ValueError(f"edge_sampling={edge_sampling!r} is not allowed; "
                              f"choose one of {list(self.EDGE_SAMPLING)}")
@@ -512,7 +558,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         self.extractor.stochastic_edges = edge_sampling == "gumbel"
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
-        return {"temperature": self.gumbel_schedule["start"], "ego_position": self.ego_position}
+        return {"temperature": self.gumbel_schedule["start"], "ego_position": self.ego_position,
+                "wall_nodes": self.wall_nodes}
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -521,6 +568,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
             data["edge_sampling"] = self.edge_sampling
         if not self.ego_position:
             data["ego_position"] = False
+        if self.wall_nodes is not None:
+            data["wall_nodes"] = self.wall_nodes
         return data
 
     @property
