@@ -26,7 +26,7 @@ GUMBEL = "sb3_multisoc.run.callbacks.GumbelTemperatureCallback"
     ({"gamma": 1.5}, r"gamma=1.5 is out of range; allowed: \[0, 1\]"),
     ({"n_envs": 0}, r"n_envs=0 is out of range"),
     ({"batch_size": 2.5}, r"batch_size=2.5 must be an integer"),
-    ({"learning_rate": "lin_x"}, r"schedule 'lin_x' must look like 'lin_3e-4'"),
+    ({"learning_rate": "lin_x"}, r"learning_rate='lin_x' is not a schedule: it must look like 'lin_3e-4'"),
     ({"learning_rate": -1e-4}, r"learning_rate=-0.0001 is out of range"),
     ({"max_grad_norm": 0}, r"max_grad_norm=0 is out of range"),
     ({"learnig_rate": 1e-4}, r"unknown hyperparameter 'learnig_rate' in E\. Did you mean 'learning_rate'\?"),

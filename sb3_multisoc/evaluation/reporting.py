@@ -17,7 +17,7 @@ from multicrowdnav import make_config
 
 from ..files import atomic_write, atomic_write_text
 from ..run.distributed import Cell, CellOutcome, check_backend, connect_ray, import_ray, run_cells
-from ..run.spec import apply_overrides
+from ..run.spec import apply_overrides, check_memory, check_output_file, read_data_file
 from .protocol import evaluate, start_episode
 from .tables import TABLE_COLUMNS, format_row, table_header
 
@@ -116,6 +116,31 @@ class _Condition:
     overrides: dict[str, Any]
 
 
+def _grid_int(where: str, key: str, value: Any, low: int, high: int) -> int:
+    """An integer setting of a grid file (``1000.0`` too), or one error naming where, the key, the value and the
+    allowed range."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{where}{key}={_short(value)} is not allowed; expected an integer in [{low}, {high}]")
+    return value
+
+
+def _short(value: Any) -> str:
+    from ..run.spec import _short as short
+
+    return short(value)
+
+
+def _mapping(where: str, value: Any, what: str) -> dict[Any, Any]:
+    """A grid file's mapping (None: empty), or one error naming where, the value and what it must map."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where}={_short(value)} must be a mapping of {what}")
+    return dict(value)
+
+
 def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
     conditions = []
     import dataclasses
@@ -125,8 +150,11 @@ def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
     from multicrowdnav.config import HumanConfig
 
     known = ["robots", "humans", "human_policy"] + [f.name for f in dataclasses.fields(MultiCrowdNavConfig)]
-    for name, setting in dict(spec.get("conditions") or {}).items():
-        setting = dict(setting or {})
+    max_steps = _grid_int("", "max_steps", spec.get("max_steps", 150), 1, 10**9)
+    for name, setting in _mapping("conditions", spec.get("conditions"),
+                                  "condition labels to settings ({robots: 1, humans: 20})").items():
+        setting = _mapping(f"condition {name!r}", setting, "settings (robots, humans, human_policy and the env "
+                           "config's fields)")
         for key in setting:
             # the grid's own keys first: 'humnas' means 'humans', not the config's 'human'
             if str(key).split(".")[0] not in known:
@@ -134,10 +162,10 @@ def _conditions(spec: Mapping[str, Any]) -> list[_Condition]:
                 extra = f" Did you mean {hint[0]!r}?" if hint else ""
                 raise ValueError(f"condition {name!r}: unknown key {key!r}.{extra} Allowed: robots, humans, "
                                  "human_policy and the env config's fields")
-        robots = int(setting.pop("robots", 1))
-        humans = int(setting.pop("humans", 20))
+        robots = _grid_int(f"condition {name!r}: ", "robots", setting.pop("robots", 1), 1, 1000)
+        humans = _grid_int(f"condition {name!r}: ", "humans", setting.pop("humans", 20), 0, 5000)
         human_policy = setting.pop("human_policy", None)
-        overrides = apply_overrides({"max_steps": int(spec.get("max_steps", 150))}, setting,
+        overrides = apply_overrides({"max_steps": max_steps}, setting,
                                     where=f"condition {name!r}")
         if human_policy is not None:  # the grid's shorthand wins over human.policy, as --human-policy does
             overrides = apply_overrides(overrides, {"human.policy": human_policy})
@@ -156,8 +184,8 @@ def _paper_rows(spec: Any, conditions: list[_Condition], trained_on: Mapping[str
     from .paper import LOOKUP_KEYS, paper_metrics
 
     out: dict[str, dict[str, Any]] = {}
-    for label, keys in dict(spec or {}).items():
-        keys = dict(keys or {})
+    for label, keys in _mapping("paper_rows", spec, "row labels to lookups ({model: ..., table: ...})").items():
+        keys = _mapping(f"paper_rows entry {label!r}", keys, "lookup keys")
         allowed = set(LOOKUP_KEYS) - {"test", "human_policy"}  # the conditions give those
         unknown = set(keys) - allowed
         if unknown:
@@ -174,6 +202,21 @@ def _paper_rows(spec: Any, conditions: list[_Condition], trained_on: Mapping[str
                 found = True
         if not found:
             raise ValueError(f"paper_rows entry {label!r} ({keys}) matches no row of the paper on these conditions")
+    return out
+
+
+def _paper_entry(condition: str, rows: Any) -> dict[str, dict[str, float]]:
+    """A grid's ``paper`` entry: row labels to metrics quoted from a paper (the table's columns, as numbers)."""
+    names = [key for key, _ in TABLE_COLUMNS]
+    out = {}
+    for label, metrics in _mapping(f"paper entry {condition!r}", rows, "row labels to metrics").items():
+        metrics = _mapping(f"paper entry {condition!r}: row {label!r}", metrics, f"metrics (of {names})")
+        for key, value in metrics.items():
+            if key not in names:
+                raise ValueError(f"paper entry {condition!r}: row {label!r} has the metric {key!r}; allowed: {names}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isinf(value):
+                raise ValueError(f"paper entry {condition!r}: row {label!r}: {key}={_short(value)} must be a number")
+        out[str(label)] = metrics
     return out
 
 
@@ -343,20 +386,23 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
     check_backend(backend, address)
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"n_workers={n_workers!r} must be an integer >= 1")
-    from ..files import read_yaml
 
-    spec = read_yaml(grid_file, "grid file") or {}
+    if out is not None:  # before any work: a table that cannot be written would lose the grid's results
+        check_output_file(out, "--out")
+    spec = read_data_file(grid_file, "grid file") or {}
     if not isinstance(spec, Mapping):
         raise ValueError(f"grid file {str(grid_file)!r} must be a mapping")
     unknown = set(spec) - GRID_KEYS
     if unknown:
         raise ValueError(f"unknown keys {sorted(unknown)} in grid file; allowed: {sorted(GRID_KEYS)}")
-    models = dict(spec.get("models") or {})
+    models = _mapping("models", spec.get("models"), "row labels to models (a name, a .zip path or {model: ...})")
     conditions = _conditions(spec)
     if not models or not conditions:
         raise ValueError("a grid needs at least one entry under 'models' and one under 'conditions'")
-    trained_on = {str(k): str(v) for k, v in (spec.get("trained_on") or {}).items()}
-    paper = {str(k): dict(v or {}) for k, v in dict(spec.get("paper") or {}).items()}
+    trained_on = {str(k): str(v) for k, v in _mapping("trained_on", spec.get("trained_on"),
+                                                      "model labels to their training setting").items()}
+    paper = {str(k): _paper_entry(str(k), v)
+             for k, v in _mapping("paper", spec.get("paper"), "condition labels to quoted rows").items()}
     unknown_conditions = set(paper) - {c.name for c in conditions}
     if unknown_conditions:
         raise ValueError(f"paper entries {sorted(unknown_conditions)} are not conditions; conditions: "
@@ -372,18 +418,21 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
         episodes = int(episodes)
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} in grid file {str(grid_file)!r} must be an integer >= 1")
+    seed = _grid_int("", "seed", spec.get("seed", 1000), 0, 2**32 - 1)
     for condition in conditions:  # a bad setting fails here, before any cell runs
         try:
-            make_config(condition.env_id, **{**condition.overrides, "mode": "episode"})
+            config = make_config(condition.env_id, **{**condition.overrides, "mode": "episode"})
         except (TypeError, ValueError) as error:
             raise ValueError(f"condition {condition.name!r}: {error}") from error
+        check_memory(config, n_copies=n_workers, what=f"condition {condition.name!r}")
 
     cells = []
-    for label, train_spec in (spec.get("train") or {}).items():
+    for label, train_spec in _mapping("train", spec.get("train"), "model labels to train() arguments").items():
         if label not in models:
             raise ValueError(f"train entry {label!r} is not one of the models {sorted(models)}")
+        train_spec = _mapping(f"train entry {label!r}", train_spec, "train() arguments ({env: ..., n_timesteps: ...})")
         if not Path(_model_entry(str(label), models[label])[0]).exists():
-            cells.append(_train_cell_spec(str(label), dict(train_spec or {}), backend))
+            cells.append(_train_cell_spec(str(label), train_spec, backend))
     trains = {cell.args["label"]: cell.name for cell in cells}
     from .controllers import make_controller_factory
 
@@ -398,7 +447,7 @@ def run_grid(grid_file: Path, out: Path | None = None, n_workers: int = 1, progr
                 overrides = apply_overrides(overrides, {"robot.waypoints": True})
             controller_options = {k: v for k, v in options.items() if k not in ENV_ENTRY_KEYS}
             args = {"condition": condition.name, "label": label, "model": model, **controller_options,
-                    "env_id": condition.env_id, "episodes": episodes, "seed": int(spec.get("seed", 1000)),
+                    "env_id": condition.env_id, "episodes": episodes, "seed": seed,
                     "n_workers": n_workers, "overrides": overrides,
                     # bars drawn by Ray workers would reach this terminal as garbled log lines
                     "progress": progress and backend == "local"}

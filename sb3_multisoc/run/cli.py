@@ -188,25 +188,42 @@ def _progress(args: argparse.Namespace) -> bool:
     return sys.stderr.isatty() and not getattr(args, "no_progress", False)
 
 
+def _check_env_size(args: argparse.Namespace, n_copies: int = 1) -> None:
+    """The env of ``evaluate``/``render`` is valid and fits in memory, before any episode runs."""
+    from multicrowdnav import make_config
+
+    from .spec import check_memory
+
+    try:
+        config = make_config(_env_id(args), **_env_overrides(args))
+    except TypeError as error:
+        raise ValueError(f"--env-kwargs: {error}") from None
+    check_memory(config, n_copies=n_copies, what=f"{args.command} on {_env_id(args)}")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from ..evaluation.protocol import evaluate
+    from .spec import check_output_dir
 
     factory = _controller_factory(args)
     _check_n_head(args.model, args.n_head)
+    out_dir = results_dir(args.model, args.out_dir)
+    if not args.no_save:  # before the episodes: a folder that cannot be written would lose their results
+        check_output_dir(out_dir, "--out-dir")
+    _check_env_size(args, n_copies=args.n_workers)
     result = evaluate(factory, _env_id(args), n_episodes=args.episodes, seed=args.seed, n_workers=args.n_workers,
                       progress=_progress(args),
                       **_env_overrides(args))
     metrics = result.metrics
-    out_dir = results_dir(args.model, args.out_dir)
     # results of other scenarios and labellings do not overwrite each other
     scene = ((f"_{args.scenario}" if args.scenario else "") + ("_robots-as-humans" if args.robots_as_humans else "")
              + ("_waypoints" if args.waypoints else "") + _shield_suffix(args))
     stem = (f"eval_{Path(args.model).stem}_{_env_id(args)}{scene}_{_human_policy(args).replace('+', '-')}"
             f"_seed{args.seed}")
+    _print_metrics(args, metrics)  # first: the results stand even if writing the files fails
     if not args.no_save:
         from ..files import atomic_write, atomic_write_text
 
-        atomic_write_text(out_dir / f"{stem}.json", result.to_json() + "\n")
         rows = result.outcome_rows()
 
         def write_csv(tmp: Path) -> None:
@@ -215,7 +232,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 writer.writeheader()
                 writer.writerows(rows)
 
-        atomic_write(out_dir / f"{stem}.csv", write_csv)
+        try:
+            atomic_write_text(out_dir / f"{stem}.json", result.to_json() + "\n")
+            atomic_write(out_dir / f"{stem}.csv", write_csv)
+        except OSError as error:
+            raise ValueError(f"--out-dir {str(out_dir)!r}: the results above could not be written: {error}") from None
+    return 0
+
+
+def _print_metrics(args: argparse.Namespace, metrics: dict[str, Any]) -> None:
+    """``evaluate``'s results on stdout, in ``--format``."""
     if args.format == "json":
         clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}
         print(json.dumps(clean))
@@ -229,7 +255,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f"seed {args.seed}")
         print(table_header())
         print(format_row(metrics))
-    return 0
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -237,10 +262,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     from multicrowdnav.rendering import write_video
 
     from ..evaluation.protocol import start_episode
+    from .spec import check_output_file
 
+    # before the episode is simulated, not after: a file in the way, an unwritable or a missing folder
+    check_output_file(args.out, "--out")
     folder = Path(args.out).parent
-    if not folder.is_dir():  # before the episode is simulated, not after
+    if not folder.is_dir():
         raise ValueError(f"--out {args.out!r}: the folder {str(folder)!r} does not exist")
+    _check_env_size(args)
     controller = _controller_factory(args)()
     env = MultiCrowdNavEnv(_env_id(args), render_mode="rgb_array", **{**_env_overrides(args), "mode": "episode"})
     observations, _ = env.reset(seed=args.seed)
@@ -320,6 +349,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         update_workers=args.update_workers,
         time_limit=args.time_limit,
         stop_at=args.stop_at,
+        trust_run=args.trust_run,
         track=track,
         device=args.device,
         verbose=args.verbose,
@@ -366,7 +396,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from ..evaluation.reporting import plot_run
+    from .spec import check_output_file
 
+    check_output_file(args.out or Path(args.run) / "learning_curves.png", "--out")
     path = plot_run(Path(args.run), Path(args.out) if args.out else None)
     print(f"wrote {path}")
     return 0
@@ -425,6 +457,18 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_migrate(args: argparse.Namespace) -> int:
+    """Convert a run's pickled version-1 resumable state to data: only with --trust-pickle (unpickling runs code)."""
+    from .resume import migrate_resume_state, resume_dir
+
+    folder = resume_dir(args.run)
+    if folder is None:
+        raise ValueError(f"migrate {args.run!r}: no resumable state in it (resume/model.zip and resume/state.pkl)")
+    converted = migrate_resume_state(folder, trust_pickle=args.trust_pickle)
+    print(f"{folder}: " + ("converted to state.json and state.npz" if converted else "already data; nothing to do"))
+    return 0
+
+
 def cmd_configs(args: argparse.Namespace) -> int:
     from .zoo import list_entries
 
@@ -446,6 +490,12 @@ def build_parser() -> argparse.ArgumentParser:
     ve = sub.add_parser("verify", help="check shipped model folders (or one folder) against their cards' SHA-256s")
     ve.set_defaults(func=cmd_verify)
     ve.add_argument("target", nargs="?", default=None, help="a shipped model's name or a model folder (default: all)")
+    mi = sub.add_parser("migrate", help="convert a run's pickled (version-1) resumable state to data; it unpickles, "
+                        "so only with --trust-pickle")
+    mi.set_defaults(func=cmd_migrate)
+    mi.add_argument("run", help="the run directory (or its resume/ folder)")
+    mi.add_argument("--trust-pickle", action="store_true",
+                    help="load the pickles (this runs whatever code they name: only for a state you trust)")
     co = sub.add_parser("configs", help="list the entries of the zoo YAML file, one line each")
     co.set_defaults(func=cmd_configs)
     co.add_argument("--algo", default="recurrent_ppo")
@@ -517,6 +567,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="robots plan around the walls and observe their next waypoint (robot.waypoints)")
     tr.add_argument("-i", "--trained-agent", default=None,
                     help="a .zip to start a new run from, or a run directory to continue where it stopped")
+    tr.add_argument("--trust-run", action="store_true",
+                    help="-i RUN_DIR: you trust who wrote the run directory, so the dotted paths of its config.yml "
+                         "may name any class (default: only SB3's, sb3-contrib's and this project's)")
     tr.add_argument("--time-limit", type=_duration, default=None, metavar="DURATION",
                     help="e.g. 2h30m: before it, save the resumable state (<run>/resume/) and exit 0")
     tr.add_argument("--stop-at", type=_non_negative_int, default=None, metavar="STEPS",

@@ -15,12 +15,16 @@ the mapping it replaces, recursively. Flags the user did not give are not overri
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import copy
 import dataclasses
 import difflib
 import importlib
 import inspect
-from collections.abc import Mapping
+import math
+import reprlib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,33 +40,105 @@ ALGOS = {
     "ppo": "stable_baselines3.PPO",
 }
 
-def resolve(path: str) -> Any:
-    """Import ``"package.module.Name"`` and return ``Name`` (no ``eval``).
+#: the packages whose classes a file that is data (a run directory's ``config.yml``) may name
+TRUSTED_PACKAGES = ("stable_baselines3", "sb3_contrib", "sb3_multisoc", "multicrowdnav")
+#: the flag of ``train`` that says a run directory is trusted (its dotted paths may name any class)
+TRUST_FLAG = "--trust-run"
+#: what each kind of dotted path must name when it comes from data: the base class it must derive from, and the
+#: packages it may come from (activations and optimizers are torch's)
+_KINDS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "callback": ("callbacks", "stable_baselines3.common.callbacks:BaseCallback", TRUSTED_PACKAGES),
+    "activation_fn": ("activation modules", "torch.nn:Module", ("torch", *TRUSTED_PACKAGES)),
+    "optimizer_class": ("optimizers", "torch.optim:Optimizer", ("torch", *TRUSTED_PACKAGES)),
+    "features_extractor_class": ("features extractors", "stable_baselines3.common.torch_layers:BaseFeaturesExtractor",
+                                 TRUSTED_PACKAGES),
+}
+#: the source of the dotted paths being resolved when it is data (see :func:`untrusted`), else None
+_UNTRUSTED: contextvars.ContextVar[str | None] = contextvars.ContextVar("untrusted_source", default=None)
 
-    :raises ValueError: if the module or attribute does not exist
+
+@contextlib.contextmanager
+def untrusted(source: str) -> Iterator[None]:
+    """Within the block, :func:`resolve` treats every dotted path as coming from ``source``, a file that is data
+    (a run directory's ``config.yml``): it resolves only classes of :data:`TRUSTED_PACKAGES` (and torch's
+    activations and optimizers) of the kind the key needs, and refuses anything else naming the key, the path and
+    :data:`TRUST_FLAG`.
+
+    :param source: the file the paths come from, for the messages
     """
+    token = _UNTRUSTED.set(source)
+    try:
+        yield
+    finally:
+        _UNTRUSTED.reset(token)
+
+
+def _within(module: str, packages: tuple[str, ...]) -> bool:
+    return any(module == package or module.startswith(package + ".") for package in packages)
+
+
+def resolve(path: str, kind: str | None = None, key: str | None = None) -> Any:
+    """Import ``"package.module.Name"`` and return ``Name`` (no ``eval``): exactly one attribute of a module that
+    ``import_module`` imports, never an attribute of an attribute.
+
+    A path of a file the user wrote (``-conf``) may name any class, as in the zoo. Within :func:`untrusted` (a run
+    directory's ``config.yml``) it must name a class defined in :data:`TRUSTED_PACKAGES` that derives from the
+    base class of ``kind``.
+
+    :param path: the dotted path
+    :param kind: what it must be when it comes from data: ``callback``, ``activation_fn``, ``optimizer_class`` or
+        ``features_extractor_class`` (None: a path of the launcher's own, such as :data:`ALGOS`)
+    :param key: the key that gives it (``callback``, ``policy_kwargs.activation_fn``), for the messages
+    :raises ValueError: if the module or attribute does not exist, or (from data) it is not an allowed class
+    """
+    named = f"{key}={path!r}" if key else repr(path)
     if not isinstance(path, str) or "." not in path:
-        raise ValueError(f"{path!r} is not a dotted path such as "
+        raise ValueError(f"{named} is not a dotted path such as "
                          "'sb3_multisoc.run.callbacks.GumbelTemperatureCallback'")
+    source = _UNTRUSTED.get()
+    noun, base_path, packages = _KINDS.get(kind or "", ("classes", "", TRUSTED_PACKAGES))
     module_name, _, attribute = path.rpartition(".")
+    refused = (f"{named} is refused: {source} is in a run directory, which is data, and {key or 'its paths'} may "
+               f"only name {noun} defined in {', '.join(packages)}"
+               f"{f' (subclasses of {base_path})' if base_path else ''}; if you trust who wrote the run directory, "
+               f"continue it with {TRUST_FLAG}")
+    if source is not None and not _within(module_name, packages):  # nothing else is even imported
+        raise ValueError(refused)
     try:
         module = importlib.import_module(module_name)
     except ImportError as error:
-        raise ValueError(f"cannot import {module_name!r} for {path!r}: {error}") from error
+        raise ValueError(f"cannot import {module_name!r} for {named}: {error}") from error
     if not hasattr(module, attribute):
         hint = difflib.get_close_matches(attribute, dir(module), n=1)
         extra = f" Did you mean {module_name}.{hint[0]}?" if hint else ""
-        raise ValueError(f"{module_name!r} has no attribute {attribute!r}.{extra}")
-    return getattr(module, attribute)
+        raise ValueError(f"{module_name!r} has no attribute {attribute!r} ({named}).{extra}")
+    value = getattr(module, attribute)
+    if source is not None:
+        base = None
+        if base_path:
+            base_module, _, base_name = base_path.partition(":")
+            base = getattr(importlib.import_module(base_module), base_name)
+        if not (isinstance(value, type) and _within(getattr(value, "__module__", "") or "", packages)
+                and (base is None or issubclass(value, base))):
+            raise ValueError(refused)
+    return value
 
 
-def parse_schedule(value: Any) -> Any:
-    """``lin_3e-4`` -> linear schedule from 3e-4 to 0 (as in the zoo); numbers pass through."""
+def parse_schedule(value: Any, key: str = "schedule") -> Any:
+    """``lin_3e-4`` -> linear schedule from 3e-4 to 0 (as in the zoo); numbers pass through.
+
+    :param value: a number or a schedule string
+    :param key: the hyperparameter it is, for the message
+    :raises ValueError: for a schedule whose initial value is not a finite number > 0, naming ``key``
+    """
     if isinstance(value, str) and value.startswith("lin_"):
         try:
             initial = float(value[4:])
-        except ValueError as error:
-            raise ValueError(f"schedule {value!r} must look like 'lin_3e-4'") from error
+        except ValueError:
+            initial = math.nan
+        if not (math.isfinite(initial) and initial > 0):
+            raise ValueError(f"{key}={value!r} is not a schedule: it must look like 'lin_3e-4', a linear schedule "
+                             "from a finite initial value > 0 down to 0")
 
         def schedule(progress_remaining: float) -> float:
             return progress_remaining * initial
@@ -115,24 +191,25 @@ class EntrySpec:
     The zoo's own keys:
 
     :param env: the env id (``R5H20``) of an entry whose name is not one
-    :param n_timesteps: the budget [agent-steps] (>= 0; 0 saves the initial model)
+    :param n_timesteps: the budget [agent-steps] (in [0, 1e12]; 0 saves the initial model)
     :param policy: the policy: an alias (``MultiSocPolicy``, ``AttnGraphPolicy``, ``MultiInputLstmPolicy``...)
-    :param n_envs: simulator copies (>= 1); each adds one sub-env per robot
+    :param n_envs: simulator copies (in [1, 4096]); each adds one sub-env per robot
     :param env_kwargs: env config overrides (:func:`multicrowdnav.make_config`'s keywords)
     :param train_env_kwargs: env config overrides of the training env only, merged over ``env_kwargs``
     :param vec_env_kwargs: keywords of :func:`~sb3_multisoc.vec_env.make_vec_env` (``stagger_time_limits``,
         ``backend``)
     :param normalize: VecNormalize: a bool, or a mapping of its keywords
     :param callback: a dotted class path, a list of them, or ``{path: kwargs}`` mappings
-    :param frame_stack: frames to stack (>= 1)
-    :param policy_kwargs: keywords of the policy class (checked against its signature)
+    :param frame_stack: frames to stack (in [1, 64])
+    :param policy_kwargs: keywords of the policy class (checked against its signature; ``activation_fn``,
+        ``optimizer_class`` and ``features_extractor_class`` as dotted class paths)
 
     The hyperparameters of the PPO family, with the ranges the algorithm accepts (any other keyword of the
     algorithm's constructor is allowed as it is):
 
-    :param n_steps: rollout length per sub-env (>= 1)
-    :param batch_size: minibatch size [agent-steps] (>= 1)
-    :param n_epochs: epochs per update (>= 1)
+    :param n_steps: rollout length per sub-env (in [1, 100000])
+    :param batch_size: minibatch size [agent-steps] (in [1, 1e8])
+    :param n_epochs: epochs per update (in [1, 10000])
     :param learning_rate: > 0, or a schedule (``lin_3e-4``)
     :param gamma: discount, in [0, 1]
     :param gae_lambda: GAE's lambda, in [0, 1]
@@ -147,19 +224,19 @@ class EntrySpec:
     """
 
     env: str | None = _any("str")
-    n_timesteps: float | None = _real(0.0)
+    n_timesteps: float | None = _real(0.0, 1e12)
     policy: str | None = _any("str")
-    n_envs: int | None = _int(1)
+    n_envs: int | None = _int(1, 4096)
     env_kwargs: Mapping[str, Any] | None = _any("mapping")
     train_env_kwargs: Mapping[str, Any] | None = _any("mapping")
     vec_env_kwargs: Mapping[str, Any] | None = _any("mapping")
     normalize: bool | Mapping[str, Any] | None = _any("bool or mapping")
     callback: Any = _any("callbacks")
-    frame_stack: int | None = _int(1)
+    frame_stack: int | None = _int(1, 64)
     policy_kwargs: Mapping[str, Any] | None = _any("mapping")
-    n_steps: int | None = _int(1)
-    batch_size: int | None = _int(1)
-    n_epochs: int | None = _int(1)
+    n_steps: int | None = _int(1, 100_000)
+    batch_size: int | None = _int(1, 100_000_000)
+    n_epochs: int | None = _int(1, 10_000)
     learning_rate: float | str | None = _real(0.0, low_inclusive=False, schedule=True)
     gamma: float | None = _real(0.0, 1.0)
     gae_lambda: float | None = _real(0.0, 1.0)
@@ -178,8 +255,8 @@ class EntrySpec:
             if spec.name == "algo_kwargs" or value is None:
                 continue
             if "check" in spec.metadata:
-                if spec.metadata.get("schedule") and isinstance(value, str):
-                    parse_schedule(value)  # 'lin_3e-4' or an error naming the value
+                if spec.metadata.get("schedule") and isinstance(value, str) and value.startswith("lin_"):
+                    parse_schedule(value, spec.name)  # 'lin_3e-4' or an error naming the key and the value
                     continue
                 if isinstance(value, str) and spec.metadata["check"].kind == "real":
                     value = _yaml_number(spec.name, value)  # YAML reads 1e-4 (no dot) as a string
@@ -188,11 +265,53 @@ class EntrySpec:
                 raise ValueError(f"{spec.name}={value!r} must be a string")
             elif spec.metadata["kind"] == "mapping" and not isinstance(value, Mapping):
                 raise ValueError(f"{spec.name}={value!r} must be a mapping")
-            elif spec.metadata["kind"] == "bool or mapping" and not isinstance(value, (bool, Mapping)):
-                raise ValueError(f"{spec.name}={value!r} must be a bool or a mapping of VecNormalize's keywords")
+            elif spec.metadata["kind"] == "bool or mapping":
+                _check_normalize(value)
             elif spec.metadata["kind"] == "callbacks":
                 _check_callbacks(value)
         check_vec_env_kwargs(self.vec_env_kwargs)
+        check_class_paths(self.policy_kwargs)
+
+
+#: the keywords of VecNormalize that ``normalize`` may set, with their checks (``norm_obs_keys``: a list of names)
+NORMALIZE_KEYS: dict[str, Check | None] = {
+    "training": Check("bool"), "norm_obs": Check("bool"), "norm_reward": Check("bool"),
+    "clip_obs": Check("real", 0.0, None, low_inclusive=False), "clip_reward": Check("real", 0.0, None,
+                                                                                     low_inclusive=False),
+    "gamma": Check("real", 0.0, 1.0), "epsilon": Check("real", 0.0, 1.0, low_inclusive=False), "norm_obs_keys": None,
+}
+
+
+def _check_normalize(value: Any) -> None:
+    """The zoo's ``normalize``: a bool, or a mapping of VecNormalize's keywords (:data:`NORMALIZE_KEYS`)."""
+    if isinstance(value, bool):
+        return
+    if not isinstance(value, Mapping):
+        raise ValueError(f"normalize={value!r} must be a bool or a mapping of VecNormalize's keywords "
+                         f"{list(NORMALIZE_KEYS)}")
+    for key, item in value.items():
+        if key not in NORMALIZE_KEYS:
+            hint = difflib.get_close_matches(str(key), list(NORMALIZE_KEYS), n=1)
+            extra = f" Did you mean {hint[0]!r}?" if hint else ""
+            raise ValueError(f"normalize has the key {_short(key)}, not a keyword of VecNormalize; allowed: "
+                             f"{list(NORMALIZE_KEYS)}.{extra}")
+        check = NORMALIZE_KEYS[key]
+        if check is not None:
+            check.validate(f"normalize.{key}", item)
+        elif item is not None and not (isinstance(item, list) and all(isinstance(k, str) for k in item)):
+            raise ValueError(f"normalize.norm_obs_keys={item!r} must be a list of observation keys such as ['ego']")
+
+
+#: the keywords of ``policy_kwargs`` that name a class by its dotted path (resolved by :func:`resolve`)
+CLASS_PATH_KEYS = ("activation_fn", "optimizer_class", "features_extractor_class")
+
+
+def check_class_paths(policy_kwargs: Mapping[str, Any] | None) -> None:
+    """Each dotted class path of ``policy_kwargs`` (:data:`CLASS_PATH_KEYS`) resolves to a class of its kind."""
+    for key in CLASS_PATH_KEYS:
+        value = (policy_kwargs or {}).get(key)
+        if value is not None and not isinstance(value, type):
+            resolve(value, kind=key, key=f"policy_kwargs.{key}")
 
 
 #: keywords of make_vec_env that a zoo entry may set through ``vec_env_kwargs``
@@ -229,9 +348,14 @@ ZOO_KEYS = frozenset(
 _DECLARED = frozenset(f.name for f in dataclasses.fields(EntrySpec)) - {"algo_kwargs"}
 
 
+#: keywords of the algorithm's constructor that ``train`` passes itself, with the option that sets each
+TRAIN_SETS = {"seed": "train's --seed", "verbose": "train's --verbose", "device": "train's --device",
+              "tensorboard_log": "train's -tb"}
+
+
 def _constructor_keys(algo: str) -> set[str]:
     params = inspect.signature(algo_class(algo).__init__).parameters
-    return set(params) - {"self", "env", "policy", "kwargs", "_init_setup_model"}
+    return set(params) - {"self", "env", "policy", "kwargs", "_init_setup_model"} - set(TRAIN_SETS)
 
 
 def entry_keys(algo: str) -> set[str]:
@@ -257,8 +381,12 @@ def check_entry(algo: str, params: Mapping[str, Any], where: str = "hyperparams"
     allowed = entry_keys(algo)
     declared: dict[str, Any] = {}
     extra: dict[str, Any] = {}
+    if not isinstance(params, Mapping):
+        raise ValueError(f"{where}: an entry must be a mapping of hyperparameters, not {_short(params)}")
     for key, value in params.items():
         top = str(key).split(".")[0]
+        if top in TRAIN_SETS:
+            raise ValueError(f"{where}: {top}={_short(value)} is not a key of an entry: {TRAIN_SETS[top]} sets it")
         if top not in allowed:
             raise _unknown(top, allowed, where)
         if top == "run_callbacks" or "." in str(key):
@@ -268,6 +396,15 @@ def check_entry(algo: str, params: Mapping[str, Any], where: str = "hyperparams"
         return EntrySpec(**declared, algo_kwargs=extra)
     except ValueError as error:
         raise ValueError(f"{where}: {error}") from None
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for messages about values that may be huge."""
+    try:
+        text = reprlib.repr(value)
+    except RecursionError:
+        text = f"<a {type(value).__name__}>"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _check_callbacks(value: Any) -> None:
@@ -282,8 +419,9 @@ def _check_callbacks(value: Any) -> None:
                 raise ValueError(f"callback {path!r}: its keywords {kwargs!r} must be a mapping")
         else:
             raise ValueError(f"callback entry {item!r} must be a dotted path or a {{path: kwargs}} mapping")
-        cls = resolve(path)
-        _check_keywords(cls, kwargs, f"callback {path}")
+        cls = resolve(path, kind="callback", key="callback")
+        if isinstance(cls, type):  # (a -conf file may name a factory function, as in the zoo)
+            _check_keywords(cls, kwargs, f"callback {path}")
 
 
 def _accepted_keywords(cls: type) -> tuple[set[str], bool]:
@@ -419,3 +557,148 @@ class RunSettings:
                 continue
             spec.metadata["check"].validate(spec.name, value)
 
+
+
+#: the deepest nesting a YAML file of the launcher may have (zoo entries, grids, run directories' files nest a
+#: handful of levels; a deeper one is a mistake or an attack, which would end in a RecursionError)
+MAX_YAML_DEPTH = 32
+
+
+def read_data_file(path: Any, what: str = "YAML file") -> Any:
+    """:func:`~sb3_multisoc.files.read_yaml` (safe YAML: a ``!!python`` tag is refused), and one error line for a
+    file nested deeper than :data:`MAX_YAML_DEPTH`.
+
+    :param path: the file
+    :param what: what the file is, for the error (``"grid file"``, ``"run arguments"``)
+    :raises ValueError: naming the file
+    """
+    from ..files import read_yaml
+
+    try:
+        data = read_yaml(path, what)
+    except RecursionError:
+        data = None
+        deep = True
+    else:
+        deep = _depth(data) > MAX_YAML_DEPTH
+    if deep:
+        raise ValueError(f"{what} {str(path)!r} nests lists or mappings more than {MAX_YAML_DEPTH} levels deep")
+    return data
+
+
+def _depth(value: Any) -> int:
+    """The nesting depth of lists and mappings in ``value`` (iterative: no recursion limit)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, Mapping):
+            children: Any = item.values()
+        elif isinstance(item, (list, tuple)):
+            children = item
+        else:
+            continue
+        deepest = max(deepest, depth)
+        if deepest > MAX_YAML_DEPTH:
+            return deepest
+        stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
+def check_output_dir(path: Any, what: str, given: Any = None) -> None:
+    """That the folder ``path`` is one outputs can go to, before any work: it is a folder, or it can be made
+    (its nearest existing ancestor is a folder this process can write to).
+
+    :param path: the folder
+    :param what: the option that gives it (``--out-dir``, ``-f``), for the message
+    :param given: the value of the option, if not ``path`` (a file in the folder)
+    :raises ValueError: naming the option, the path and what is in the way
+    """
+    import os
+    from pathlib import Path
+
+    folder = Path(path)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    named = f"{what} {str(path if given is None else given)!r}"
+    if not existing.is_dir():
+        raise ValueError(f"{named}: {str(existing)!r} is a file, not a folder, so nothing can be written there")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"{named}: the folder {str(existing)!r} is not writable")
+
+
+def check_output_file(path: Any, what: str) -> None:
+    """:func:`check_output_dir` for the folder of the file ``path``, and that ``path`` is not a folder."""
+    from pathlib import Path
+
+    if Path(path).is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a folder; give a file name")
+    check_output_dir(Path(path).parent, what, given=path)
+
+
+#: the memory an observation takes in the vec env's arrays (its buffers, the copies handed to the policy and
+#: VecNormalize), in observations per sub-env; and in the rollout buffer (the buffer, the minibatches' copies)
+ENV_OBSERVATION_COPIES, BUFFER_OBSERVATION_COPIES = 4, 3
+#: the memory a process needs besides its arrays (torch, numba and the interpreter) [bytes]
+BASE_MEMORY = 500 * 2**20
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory [bytes], or None where the OS does not say."""
+    import os
+
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def memory_estimate(config: Any, n_copies: int = 1, n_steps: int = 0) -> dict[str, int]:
+    """The memory a run of ``config`` needs, estimated from its sizes before anything is allocated [bytes].
+
+    :param config: the env's :class:`~multicrowdnav.MultiCrowdNavConfig`
+    :param n_copies: simulator copies (``n_envs``; evaluation workers)
+    :param n_steps: the rollout length of a training run (0: no rollout buffer)
+    :return: ``{"observation": one sub-env's observation, "envs": the vec env, "buffer": the rollout buffer,
+        "total": both and the process}``
+    """
+    n_nodes = 1 + int(config.max_observed)
+    node_size = 16 + 2 * int(config.n_predictions)  # at least node_feature_size, obstacles included
+    observation = 4 * (n_nodes * n_nodes + n_nodes * node_size + n_nodes + 16)
+    robots = max([int(config.n_robots), *getattr(config.scenes, "robots", ())])
+    humans = int(config.n_humans)
+    if config.scenes is not None:
+        humans = max([humans, *(int(scene.n_humans[1]) for scene in config.scenes.scenes)])
+    sub_envs = n_copies * robots
+    # each copy's engine: pairwise distances of its entities and the humans' predictions
+    entities = robots + humans
+    engine = n_copies * 8 * (4 * entities * entities + entities * (int(config.n_predictions) + 1) * 4)
+    envs = sub_envs * observation * ENV_OBSERVATION_COPIES + engine
+    buffer = sub_envs * int(n_steps) * observation * BUFFER_OBSERVATION_COPIES
+    return {"observation": observation, "envs": envs, "buffer": buffer, "total": envs + buffer + BASE_MEMORY}
+
+
+def check_memory(config: Any, n_copies: int = 1, n_steps: int = 0, what: str = "the run") -> dict[str, int]:
+    """Refuse a run that cannot fit in this machine's memory, with the numbers (:func:`memory_estimate`).
+
+    :param config: the env's config
+    :param n_copies: simulator copies
+    :param n_steps: rollout length (0: none)
+    :param what: what runs, for the message (``"train's run"``, ``"evaluate"``)
+    :return: the estimate
+    :raises ValueError: when the estimate exceeds the physical memory
+    """
+    estimate = memory_estimate(config, n_copies, n_steps)
+    available = physical_memory()
+    if available is not None and estimate["total"] > available:
+        robots = max([int(config.n_robots), *getattr(config.scenes, "robots", ())])
+        gb = 2.0**30
+        rollout = (f"; rollout buffer {n_copies} copies x {robots} robots x n_steps={n_steps} x "
+                   f"{estimate['observation'] / 2**20:.3g} MB x {BUFFER_OBSERVATION_COPIES} = "
+                   f"{estimate['buffer'] / gb:.3g} GB") if n_steps else ""
+        raise ValueError(f"{what} needs about {estimate['total'] / gb:.3g} GB of memory, more than this machine's "
+                         f"{available / gb:.3g} GB (one observation: {estimate['observation'] / 2**20:.3g} MB for "
+                         f"max_observed={config.max_observed}; envs {n_copies} copies x {robots} robots: "
+                         f"{estimate['envs'] / gb:.3g} GB{rollout}): lower n_envs, n_steps, max_observed or the "
+                         "robots")
+    return estimate

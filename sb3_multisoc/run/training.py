@@ -17,6 +17,7 @@ import contextlib
 import csv
 import dataclasses
 import importlib.metadata
+import inspect
 import math
 import os
 import shlex
@@ -48,8 +49,26 @@ from ..policies.multisoc import MultiSocPolicy, RecurrentGraphPolicy
 from ..policies.parallel import ParallelUpdateCallback
 from ..vec_env import make_vec_env, make_vec_normalize
 from .callbacks import GumbelTemperatureCallback, TimeLimitBootstrapCallback, TorchThreadsCallback
-from .resume import RESUME_DIR, StopCallback, check_resumable, load_resume_state, parse_duration, resume_dir
-from .spec import RunSettings, apply_overrides, check_policy_kwargs, check_vec_env_kwargs
+from .resume import (
+    RESUME_DIR,
+    StopCallback,
+    check_resumable,
+    load_resume_state,
+    parse_duration,
+    refuse_pickled_state,
+    resume_dir,
+)
+from .spec import (
+    ALGOS,
+    RunSettings,
+    apply_overrides,
+    check_memory,
+    check_output_dir,
+    check_policy_kwargs,
+    check_vec_env_kwargs,
+    read_data_file,
+    untrusted,
+)
 from .tracking import WandbOutputFormat, check_track, start_run
 from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, resolve, validate_keys
 
@@ -304,6 +323,7 @@ def train(
     verbose: int = 1,
     track: Mapping[str, Any] | None = None,
     argv: list[str] | None = None,
+    trust_run: bool = False,
 ) -> Path:
     """Train as ``sb3-multisoc train`` does and return the run directory.
 
@@ -352,6 +372,10 @@ def train(
     :param track: log to Weights & Biases (rl-baselines3-zoo's ``--track``): ``{"project": ..., "entity": ...,
         "tags": [...]}`` (each optional; :mod:`sb3_multisoc.run.tracking`), or None
     :param argv: the command line, for ``args.yml``/``command.txt``
+    :param trust_run: ``--trust-run``: the run directory that ``trained_agent`` continues is trusted, so the dotted
+        paths of its ``config.yml`` (callbacks, ``policy_kwargs`` classes) may name any class, as a ``-conf`` file's
+        do. Without it a run directory is data: they may only name classes of SB3, sb3-contrib and this project
+        (:func:`~sb3_multisoc.run.spec.untrusted`)
     """
     options = RunSettings(seed=seed, eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
                           save_freq=save_freq, num_cpus=num_cpus, num_threads=num_threads,
@@ -363,16 +387,31 @@ def train(
         raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; device={device!r} "
                          "needs update_workers=0")
     settings = {key: value for key, value in dataclasses.asdict(options).items() if key != "stop_at"}
-    spec = _read_spec(algo, env, config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs,
-                      n_timesteps=n_timesteps, trained_agent=trained_agent, argv=argv, log_folder=log_folder,
-                      settings={**settings, "tensorboard": tensorboard})
-    if num_threads:
-        th.set_num_threads(num_threads)
-    venv = _make_env(spec, num_cpus)
-    model = _make_model(spec, venv, device=device, verbose=verbose, tensorboard=tensorboard)
-    stop, callbacks = _make_callbacks(spec, model, venv, time_limit_s=time_limit_s, stop_at=stop_at,
-                                      rollout_threads=rollout_threads, num_threads=num_threads,
-                                      update_workers=update_workers, verbose=verbose)
+    continued = trained_agent is not None and Path(trained_agent).is_dir()
+    if not continued:  # before any work: a log folder under a plain file fails here, not after the checks
+        check_output_dir(log_folder, "-f/--log-folder")
+    if isinstance(tensorboard, str):
+        check_output_dir(tensorboard, "-tb")
+    source = None if trust_run or not continued else _config_of(Path(str(trained_agent)))
+    with untrusted(source) if source is not None else contextlib.nullcontext():
+        spec = _read_spec(algo, env, config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs,
+                          n_timesteps=n_timesteps, trained_agent=trained_agent, argv=argv, log_folder=log_folder,
+                          settings={**settings, "tensorboard": tensorboard})
+        if num_threads:
+            th.set_num_threads(num_threads)
+        venv = None
+        try:
+            venv = _make_env(spec, num_cpus)
+            model = _make_model(spec, venv, device=device, verbose=verbose, tensorboard=tensorboard)
+            stop, callbacks = _make_callbacks(spec, model, venv, time_limit_s=time_limit_s, stop_at=stop_at,
+                                              rollout_threads=rollout_threads, num_threads=num_threads,
+                                              update_workers=update_workers, verbose=verbose)
+        except (ValueError, TypeError):
+            if venv is not None:
+                venv.close()
+            if not spec.continued:  # a run that never started leaves no directory behind
+                shutil.rmtree(spec.run_dir, ignore_errors=True)
+            raise
     with _tracking(spec, track, model):
         if not _learn(spec, model, venv, callbacks, stop, progress=progress):
             return spec.run_dir  # stopped at a rollout boundary, with its resumable state
@@ -419,6 +458,7 @@ def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Map
         kept["eval_seed"] = saved.get("eval_seed", 1000)  # runs started before --eval-seed evaluated on seed 1000
         if n_timesteps is not None:
             params["n_timesteps"] = n_timesteps
+        _check_run_size(saved["algo"], env_id, params, where=str(run_dir / "config.yml"))
         with open(run_dir / "command.txt", "a") as handle:
             handle.write(shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
         return _RunSpec(run_dir, env_id, params, kept, int(float(params.get("n_timesteps", 1e6))), None, resume)
@@ -427,7 +467,7 @@ def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Map
     _check_schedule_callback(algo, params)
     # fail on bad env kwargs before anything is written
     make_config(env_id, **params["env_kwargs"])
-    make_config(env_id, **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
+    _check_run_size(algo, env_id, params, where="the run")
     if trained_agent is not None and not Path(trained_agent).is_file():
         raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
     if trained_agent is not None:  # a damaged file fails here, before the run directory is made
@@ -448,6 +488,21 @@ def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Map
         print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
     kept = {key: settings[key] for key in ("seed", "eval_freq", "eval_episodes", "eval_seed", "save_freq")}
     return _RunSpec(run_dir, env_id, params, kept, total, trained_agent)
+
+
+def _check_run_size(algo: str, env_id: str, params: Mapping[str, Any], where: str) -> None:
+    """The training env's config is valid, and the run fits in this machine's memory (its vec env and rollout
+    buffer, :func:`~sb3_multisoc.run.spec.check_memory`), before anything is allocated or written."""
+    try:
+        config = make_config(env_id, **merge_env_kwargs(params.get("env_kwargs") or {},
+                                                          params.get("train_env_kwargs")))
+    except TypeError as error:
+        raise ValueError(f"{where}: env_kwargs: {error}") from None
+    n_steps = params.get("n_steps")
+    if n_steps is None:  # the algorithm's default
+        n_steps = inspect.signature(algo_class(algo).__init__).parameters["n_steps"].default
+    check_memory(config, n_copies=int(params.get("n_envs") or 1), n_steps=int(n_steps),
+                 what=f"{where} (n_envs={params.get('n_envs') or 1}, n_steps={n_steps}, {env_id})")
 
 
 def _make_env(spec: _RunSpec, num_cpus: int) -> Any:
@@ -590,6 +645,38 @@ def _write_run_files(run_dir: Path, params: Mapping[str, Any], argv: list[str] |
     atomic_write_text(run_dir / "versions.yml", yaml.safe_dump(package_versions()))
 
 
+def _config_of(path: Path) -> str:
+    """The ``config.yml`` of the run directory that ``-i path`` continues (for the messages about its paths)."""
+    resume = resume_dir(path)
+    return str((resume.parent if resume is not None else path) / "config.yml")
+
+
+def _saved_args(path: Path) -> dict[str, Any]:
+    """A run directory's ``args.yml``, checked: the algorithm, the env id and the settings the run continues with."""
+    saved = read_data_file(path, "the run's args.yml")
+    if not isinstance(saved, Mapping):
+        raise ValueError(f"{path}: the run's arguments must be a mapping, not {type(saved).__name__}")
+    saved = dict(saved)
+    for key in ("algo", "env_id", "eval_freq", "eval_episodes", "save_freq"):
+        if key not in saved:
+            raise ValueError(f"{path}: the run's arguments have no {key!r} (a run directory written by train has)")
+    if saved["algo"] not in ALGOS:
+        raise ValueError(f"{path}: algo={saved['algo']!r} is not one of {sorted(ALGOS)}")
+    env_id = saved["env_id"]
+    try:
+        from multicrowdnav.config import parse_env_id
+
+        parse_env_id(env_id if isinstance(env_id, str) else "")
+    except ValueError:
+        raise ValueError(f"{path}: env_id={env_id!r} is not an env id such as R5H20") from None
+    try:
+        RunSettings(seed=saved.get("seed"), eval_freq=saved["eval_freq"], eval_episodes=saved["eval_episodes"],
+                    eval_seed=saved.get("eval_seed", 1000), save_freq=saved["save_freq"])
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None
+    return saved
+
+
 def _continued_run(
     path: Path, *, config_file: str | None, hyperparams: Mapping[str, Any] | None,
     env_kwargs: Mapping[str, Any] | None,
@@ -599,6 +686,7 @@ def _continued_run(
     if resume is None:
         raise ValueError(f"-i {str(path)!r}: no resumable state in it (resume/model.zip and resume/state.json, "
                          "written by --time-limit or --stop-at); -i also takes a model .zip")
+    refuse_pickled_state(resume)  # before anything is built: -i never unpickles (sb3-multisoc migrate does)
     run_dir = resume.parent
     for name, value in (("-conf", config_file), ("-params", hyperparams), ("--env-kwargs", env_kwargs)):
         if value:
@@ -607,9 +695,19 @@ def _continued_run(
     for name in ("config.yml", "args.yml"):
         if not (run_dir / name).is_file():
             raise ValueError(f"-i {str(path)!r}: {run_dir / name} is missing")
-    params = yaml.safe_load((run_dir / "config.yml").read_text())
-    saved = yaml.safe_load((run_dir / "args.yml").read_text())
-    return run_dir, resume, str(saved["env_id"]), _with_schedule_callback(saved["algo"], params), saved
+    # the run directory's files are data: safe YAML, checked as a new run's entry is (its dotted paths only within
+    # train's untrusted() unless --trust-run)
+    saved = _saved_args(run_dir / "args.yml")
+    params = read_data_file(run_dir / "config.yml", "the run's config.yml")
+    where = str(run_dir / "config.yml")
+    if not isinstance(params, Mapping):
+        raise ValueError(f"{where}: the run's hyperparameters must be a mapping, not {type(params).__name__}")
+    params = dict(params)
+    checked = validate_keys(saved["algo"], params, where=where)
+    check_policy_kwargs(saved["algo"], checked.policy or "MultiSocPolicy", checked.policy_kwargs,
+                        where=f"{where}: policy_kwargs")
+    params["env_kwargs"] = dict(params.get("env_kwargs") or {})
+    return run_dir, resume, saved["env_id"], _with_schedule_callback(saved["algo"], params), saved
 
 
 def _needs_schedule_callback(algo: str, params: Mapping[str, Any]) -> bool:
@@ -624,7 +722,8 @@ def _needs_schedule_callback(algo: str, params: Mapping[str, Any]) -> bool:
 
 def _callback_classes(entry: Any) -> list[Any]:
     items = entry if isinstance(entry, list) else [] if entry is None else [entry]
-    return [resolve(item if isinstance(item, str) else next(iter(item))) for item in items]
+    return [resolve(item if isinstance(item, str) else next(iter(item)), kind="callback", key="callback")
+            for item in items]
 
 
 def _check_schedule_callback(algo: str, params: Mapping[str, Any]) -> None:
@@ -654,9 +753,9 @@ def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
         return venv
     norm_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
     if start_model and normalization_path(start_model).exists():
-        from stable_baselines3.common.vec_env import VecNormalize
+        from .safe_load import load_vec_normalize
 
-        return VecNormalize.load(str(normalization_path(start_model)), venv)
+        return load_vec_normalize(normalization_path(start_model), venv)  # as data, not a pickle that runs
     return make_vec_normalize(venv, **norm_kwargs)
 
 
@@ -672,7 +771,11 @@ def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_m
     if start_model:
         overrides = {} if params is None else {k: v for k, v in model_kwargs(params).items()
                                                if k not in ("policy_kwargs", "seed", "verbose", "device")}
-        model = cls.load(start_model, env=venv, device=device, tensorboard_log=tensorboard_log, **overrides)
+        from .safe_load import load_sb3_zip, run_schedules
+
+        # as data, not cloudpickle; a schedule saved as code is the run's (config.yml) or the entry's (overrides)
+        model = load_sb3_zip(cls, start_model, fallbacks=run_schedules(start_model), env=venv, device=device,
+                             tensorboard_log=tensorboard_log, **overrides)
         if seed is not None:
             model.set_random_seed(seed)
         return model

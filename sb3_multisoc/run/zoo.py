@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from stable_baselines3.common.callbacks import BaseCallback
 
 from . import spec
 from .spec import ALGOS, algo_class, parse_schedule, resolve
@@ -66,9 +67,9 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     if "run_callbacks" in table:  # a run directory's config.yml: the one entry that run ran, to replay it
         return _replayed_entry(algo, path, table, entry)
     if entry in table:
-        params = dict(table[entry])
+        params = _entry_mapping(table[entry], f"{path.name}:{entry}")
     elif "default" in table and _is_env_id(entry):  # a plain R<r>H<h> id takes the default; a typo does not
-        params = dict(table["default"])
+        params = _entry_mapping(table["default"], f"{path.name}:default")
     else:
         hint = difflib.get_close_matches(entry, list(table), n=1)
         extra = f" Did you mean {hint[0]!r}?" if hint else ""
@@ -77,6 +78,13 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
     _check_entry(algo, params, f"{path.name}:{entry}")
     env_id = str(params.pop("env", entry))
     return env_id, params
+
+
+def _entry_mapping(value: Any, where: str) -> dict[str, Any]:
+    """An entry of a config file as a mapping of hyperparameters (``T: 5`` is not one)."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where}: an entry must be a mapping of hyperparameters, not {spec._short(value)}")
+    return dict(value)
 
 
 def _check_entry(algo: str, params: Mapping[str, Any], where: str) -> None:
@@ -93,9 +101,13 @@ def _replayed_entry(algo: str, path: Path, table: Mapping[str, Any], entry: str)
     params = {key: value for key, value in table.items() if key != "run_callbacks"}
     args_file = path.parent / "args.yml"
     if args_file.is_file():
-        from ..files import read_yaml
-
-        env_id = str((read_yaml(args_file, "run arguments") or {}).get("env_id", entry))
+        saved = spec.read_data_file(args_file, "run arguments") or {}
+        if not isinstance(saved, Mapping):
+            raise ValueError(f"run arguments {str(args_file)!r} must be a mapping, not {spec._short(saved)}")
+        env_id = saved.get("env_id", entry)
+        if not isinstance(env_id, str) or not _is_env_id(env_id):
+            raise ValueError(f"run arguments {str(args_file)!r}: env_id={spec._short(env_id)} is not an env id such "
+                             "as R5H20")
     elif _is_env_id(entry):
         env_id = entry
     else:
@@ -114,12 +126,10 @@ def list_entries(algo: str, config_file: str | Path | None = None) -> list[tuple
 
 def _read_table(algo: str, config_file: str | Path | None) -> tuple[Path, Mapping[str, Any]]:
     """The algorithm's YAML file (``config_file``, default the shipped one) and its table of entries."""
-    from ..files import read_yaml
-
     path = Path(config_file) if config_file else CONFIG_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"config file {str(path)!r} does not exist")
-    table = read_yaml(path, "config file") or {}
+    table = spec.read_data_file(path, "config file") or {}
     if not isinstance(table, Mapping):
         raise ValueError(f"config file {str(path)!r} must map entry names to hyperparameters")
     return path, table
@@ -167,21 +177,24 @@ def build_callbacks(spec: Any) -> list[Any]:
     callbacks = []
     for item in items:
         if isinstance(item, str):
-            callbacks.append(resolve(item)())
+            callbacks.append(resolve(item, kind="callback", key="callback")())
         elif isinstance(item, Mapping) and len(item) == 1:
             (path, kwargs), = item.items()
-            callbacks.append(resolve(path)(**(kwargs or {})))
+            callbacks.append(resolve(path, kind="callback", key="callback")(**(kwargs or {})))
         else:
             raise ValueError(f"callback entry {item!r} must be a dotted path or a {{path: kwargs}} mapping")
+        if not isinstance(callbacks[-1], BaseCallback):
+            raise ValueError(f"callback entry {item!r} made a {type(callbacks[-1]).__name__}, not a callback "
+                             "(a subclass of stable_baselines3.common.callbacks.BaseCallback)")
     return callbacks
 
 
 def resolve_policy_kwargs(policy_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Dotted class paths in ``activation_fn``/``optimizer_class`` become classes."""
+    """Dotted class paths in ``activation_fn``/``optimizer_class``/``features_extractor_class`` become classes."""
     kwargs = dict(policy_kwargs or {})
-    for key in ("activation_fn", "optimizer_class", "features_extractor_class"):
+    for key in spec.CLASS_PATH_KEYS:
         if isinstance(kwargs.get(key), str):
-            kwargs[key] = resolve(kwargs[key])
+            kwargs[key] = resolve(kwargs[key], kind=key, key=f"policy_kwargs.{key}")
     return kwargs
 
 
@@ -190,7 +203,7 @@ def model_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
     kwargs = {k: v for k, v in params.items() if k not in ZOO_KEYS}
     for key in ("learning_rate", "clip_range", "clip_range_vf"):
         if key in kwargs:
-            kwargs[key] = parse_schedule(kwargs[key])
+            kwargs[key] = parse_schedule(kwargs[key], key)
     if "policy_kwargs" in kwargs:
         kwargs["policy_kwargs"] = resolve_policy_kwargs(kwargs["policy_kwargs"])
     return kwargs
