@@ -385,3 +385,21 @@ def test_the_installed_files_are_checked_by_path() -> None:
     integrity.check_package_file(path.parent / "vecnormalize.pkl")
     assert ModelController.from_path(path).normalizer is not None
 
+
+
+def test_a_lin_schedule_is_saved_as_data(tmp_path: Path) -> None:
+    """train's lin_ schedules are a class (LinearToZero), so a model trained with one loads whole through the
+    restricted unpickler, schedule included, and gives the closure's values bit for bit."""
+    import sb3_multisoc
+    from sb3_multisoc.run.spec import LinearToZero, parse_schedule
+
+    schedule = parse_schedule("lin_1e-3", "learning_rate")
+    assert isinstance(schedule, LinearToZero)
+    assert [schedule(p) for p in (1.0, 0.37, 0.0)] == [p * 1e-3 for p in (1.0, 0.37, 0.0)]
+    venv = sb3_multisoc.make_vec_env("R1H0", n_copies=1, seed=0)
+    model = RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=8, learning_rate=schedule,
+                         policy_kwargs={"architecture": "compact"}, seed=0)
+    model.save(tmp_path / "lin.zip")
+    loaded = load_sb3_zip(RecurrentPPO, tmp_path / "lin.zip")
+    assert loaded.learning_rate == schedule
+    assert [loaded.lr_schedule(p) for p in (1.0, 0.5)] == [model.lr_schedule(p) for p in (1.0, 0.5)]

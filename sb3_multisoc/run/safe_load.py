@@ -82,6 +82,8 @@ _DATA = {
     "stable_baselines3.common.utils:FloatSchedule": "stable_baselines3.common.utils:FloatSchedule",
     "stable_baselines3.common.utils:ConstantSchedule": "stable_baselines3.common.utils:ConstantSchedule",
     "stable_baselines3.common.utils:LinearSchedule": "stable_baselines3.common.utils:LinearSchedule",
+    # the zoo's lin_ schedules as train builds them (a frozen dataclass: its initial value)
+    "sb3_multisoc.run.spec:LinearToZero": "sb3_multisoc.run.spec:LinearToZero",
     # what load_model puts in place of a schedule saved as code (and a model re-saved from it pickles)
     "sb3_multisoc.run.safe_load:NotLoadedSchedule": "sb3_multisoc.run.safe_load:NotLoadedSchedule",
 }

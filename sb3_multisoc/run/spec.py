@@ -30,8 +30,8 @@ from typing import Any
 
 from multicrowdnav.schema import Check
 
-__all__ = ["ALGOS", "EntrySpec", "RunSettings", "algo_class", "apply_overrides", "check_entry", "check_policy_kwargs",
-           "entry_keys", "parse_schedule", "resolve"]
+__all__ = ["ALGOS", "EntrySpec", "LinearToZero", "RunSettings", "algo_class", "apply_overrides", "check_entry",
+           "check_policy_kwargs", "entry_keys", "parse_schedule", "resolve"]
 
 
 #: algorithms the launcher knows, by zoo name
@@ -140,12 +140,27 @@ def parse_schedule(value: Any, key: str = "schedule") -> Any:
             raise ValueError(f"{key}={value!r} is not a schedule: it must look like 'lin_3e-4', a linear schedule "
                              "from a finite initial value > 0 down to 0")
 
-        def schedule(progress_remaining: float) -> float:
-            return progress_remaining * initial
-
-        schedule.__name__ = value
-        return schedule
+        return LinearToZero(initial)
     return value
+
+
+@dataclasses.dataclass(frozen=True)
+class LinearToZero:
+    """The zoo's ``lin_<initial>`` schedule: ``initial`` at the start of training, 0 at its end.
+
+    A class, not a closure, so that a model saves it as data (its name and ``initial``), which the restricted
+    unpickler of :mod:`sb3_multisoc.run.safe_load` reads back without running code.
+
+    :param initial: the value at the start of training (progress remaining 1)
+    """
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.initial
+
+    def __repr__(self) -> str:
+        return f"lin_{self.initial!r}"
 
 
 def algo_class(algo: str) -> type:
