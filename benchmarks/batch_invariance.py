@@ -11,8 +11,13 @@ setting (the goal: 0), the episodes where PyTorch's forward ends otherwise than 
 effects on the model's figures), both success rates, and the seconds of the two 256 x 1 runs (their ratio is the
 cost of invariance; compare on an idle machine, as CPU time is shared by the worker runs).
 
+``--other-kernels`` also runs the 256 x 1 evaluation in a child process under another CPU kernel selection (the
+one of ``scripts/test_other_kernels.sh``: numba for a generic x86-64, PyTorch's default kernels, numpy without its
+dispatched SIMD), as another machine would, and counts the episodes that end otherwise and the change of each
+metric (the model's figures must stay within sampling noise).
+
     python benchmarks/batch_invariance.py [--models multisoc_r1h20 ...] [--episodes 1000] [--seed 1000]
-                                          [--with-per-episode] [--json out.json]
+                                          [--with-per-episode] [--other-kernels] [--json out.json]
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -52,13 +60,40 @@ def differing_episodes(a: Any, b: Any) -> int:
     return len({x[0] for x, y in zip(ends(a), ends(b), strict=True) if x != y})
 
 
+#: the kernel selection of scripts/test_other_kernels.sh (numpy's dispatched features are found at run time)
+OTHER_KERNELS = {"NUMBA_CPU_NAME": "generic", "ATEN_CPU_CAPABILITY": "default", "DNNL_MAX_CPU_ISA": "SSE41",
+                 "MKL_ENABLE_INSTRUCTIONS": "SSE4_2"}
+
+
+def other_kernels_run(name: str, cell: str, episodes: int, seed: int) -> dict[str, Any]:
+    """``{"ends": ..., "metrics": ...}`` of the 256 x 1 evaluation in a child process under :data:`OTHER_KERNELS`."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    env = {**os.environ, **OTHER_KERNELS,
+           "NPY_DISABLE_CPU_FEATURES": " ".join(f for f in __cpu_dispatch__ if __cpu_features__.get(f))}
+    out = subprocess.run([sys.executable, __file__, "--child", name, cell, str(episodes), str(seed)], env=env,
+                         check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def child(name: str, cell: str, episodes: int, seed: int) -> None:
+    result = evaluate(functools.partial(model_controller, str(shipped_models()[name]), True), cell,
+                      n_episodes=episodes, seed=seed, batch_size=256)
+    print(json.dumps({"ends": ends(result), "metrics": result.metrics}))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--models", nargs="+", default=None, help="shipped model names (default: all)")
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--with-per-episode", action="store_true", help="also batch size 1 (the per-episode path)")
+    parser.add_argument("--other-kernels", action="store_true", help="also under another CPU kernel selection")
     parser.add_argument("--json", default=None)
+    if sys.argv[1:2] == ["--child"]:
+        name, cell, episodes, seed = sys.argv[2:6]
+        child(name, cell, int(episodes), int(seed))
+        return
     args = parser.parse_args()
     shipped = shipped_models()
     names = args.models or sorted(shipped)
@@ -87,6 +122,14 @@ def main() -> None:
             "success_invariant": reference.metrics["success_rate"], "success_plain": plain.metrics["success_rate"],
             "seconds_invariant": round(seconds[256, 1], 1), "seconds_plain": round(plain_seconds, 1),
         }
+        if args.other_kernels:
+            other = other_kernels_run(name, cell, args.episodes, args.seed)
+            row["other_kernels_differing"] = len({x[0] for x, y in zip(ends(reference), other["ends"], strict=True)
+                                                  if tuple(x) != tuple(y)})
+            row["other_kernels_metrics"] = {k: other["metrics"][k] - reference.metrics[k] for k in
+                                            ("success_rate", "collision_rate", "timeout_rate", "intrusion_ratio")}
+            print(f"{name:24s} other kernels: {row['other_kernels_differing']} episodes differ; metric changes "
+                  + ", ".join(f"{k} {v:+.4f}" for k, v in row["other_kernels_metrics"].items()), flush=True)
         rows.append(row)
         print(f"{name:24s} {cell:6s} differing episodes vs 256x1: "
               + ", ".join(f"{k} {v}" for k, v in row["differing"].items())

@@ -46,6 +46,10 @@ from multicrowdnav import HUMAN_POLICIES, MultiCrowdNavEnv, make_config
 from multicrowdnav.config import CIRCLE_RADIUS, FINISHED_ROBOT_MOTIONS, MODES
 from multicrowdnav.observation import ObservationLayout
 
+#: the human policies the soak draws: JuPedSim's humans (an external simulator, which refuses overlapping humans and
+#: robots that humans see) are tested on their own (tests/test_jupedsim.py)
+SOAKED_POLICIES = tuple(p for p in HUMAN_POLICIES if p != "jupedsim")
+
 ACTION_KINDS = ("random", "extreme", "adversarial", "mixed")
 #: values of the extreme actions, per component (float64 actions may also use the float32-overflowing ones)
 EXTREME_VALUES_F32 = (0.0, -0.0, 1e6, -1e6, 1e30, -1e30, 1e-30, -1e-30, 3.0e38, -3.0e38)
@@ -85,7 +89,7 @@ def draw_overrides(rng: np.random.Generator) -> dict[str, Any]:
         h = rng.random()
         n_humans = (0 if h < 0.15 else int(rng.integers(1, 21)) if h < 0.65 else int(rng.integers(21, 51))
                     if h < 0.9 else int(rng.integers(51, 101)))
-    policy = str(rng.choice(list(HUMAN_POLICIES)))
+    policy = str(rng.choice(list(SOAKED_POLICIES)))
     scenario = "multi_robot" if n_humans == 0 and rng.random() < 0.7 else "circle_crossing"
     fov = 360.0 if rng.random() < 0.25 else 90.0 if rng.random() < 0.1 else float(rng.uniform(90.0, 360.0))
     robot: dict[str, Any] = {
@@ -386,7 +390,7 @@ class SoakResult:
     failure_details: list[dict[str, Any]] = field(default_factory=list)
     action_kind_steps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(ACTION_KINDS, 0))
     mode_steps: dict[str, int] = field(default_factory=lambda: {"episode": 0, "respawn": 0})
-    policy_steps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(HUMAN_POLICIES, 0))
+    policy_steps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SOAKED_POLICIES, 0))
     #: env steps by the scenario of the episode (a distribution's draw counts as the scenario it drew)
     scenario_steps: dict[str, int] = field(default_factory=dict)
     #: configurations with a scene distribution
@@ -449,7 +453,7 @@ class SoakResult:
 
 def _warm_up() -> None:
     """Compile/load every numba kernel once so that RSS at start is not JIT memory."""
-    for policy in HUMAN_POLICIES:
+    for policy in SOAKED_POLICIES:
         env = MultiCrowdNavEnv("R2H4", human={"policy": policy}, mode="respawn", max_steps=5)
         env.reset(seed=0)
         while env.agents:

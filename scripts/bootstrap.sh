@@ -13,3 +13,8 @@ PIP=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
 # the dev extra has every test dependency, pyrvo (RVO2, the ORCA oracle) included: `pip install -e '.[dev]'` in an
 # environment of your own installs the same
 "${PIP[@]}" -e ".[dev]"
+# JuPedSim (human.policy: jupedsim) without its viewer: the wheel declares PySide6 and VTK (over a gigabyte), which only
+# its visualiser imports, so it goes in without its declared dependencies, and its simulation core's runtime ones
+# (numpy is already here) after it; pinned, as the extra in setup.cfg is
+"${PIP[@]}" --no-deps "jupedsim==1.4.2"
+"${PIP[@]}" "shapely>=2.0,<3" "deprecated~=1.2.18"

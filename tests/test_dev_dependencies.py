@@ -26,7 +26,11 @@ def test_the_dev_extra_names_every_dev_dependency() -> None:
     assert set(DEV_DEPENDENCIES) <= names, sorted(names)
     assert "pyrvo==0.4.3" in _dev_extra(), "pyrvo is pinned: tests/data/rvo2_circle20.npz is its run, bit for bit"
     bootstrap = (ROOT / "scripts" / "bootstrap.sh").read_text()
-    assert '-e ".[dev]"' in bootstrap and "--no-deps" not in bootstrap
+    dev_lines = [line for line in bootstrap.splitlines() if '-e ".[dev]"' in line]
+    assert dev_lines and not any("--no-deps" in line for line in dev_lines), dev_lines
+    # the only package installed without its declared dependencies is JuPedSim (its viewer's, over a gigabyte)
+    no_deps = [line for line in bootstrap.splitlines() if "--no-deps" in line and not line.lstrip().startswith("#")]
+    assert all("jupedsim==" in line for line in no_deps), no_deps
 
 
 @pytest.mark.parametrize("ci", ["true", "TRUE", "1"])

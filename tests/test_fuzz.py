@@ -39,6 +39,10 @@ from multicrowdnav.config import (
 )
 from multicrowdnav.obstacles import Circle, Polygon, box, obstacles_from_value, wall
 
+#: the human policies the draws take: JuPedSim's humans (an external simulator with its own placement rules, which
+#: refuses overlapping humans and robots that humans see) are tested in tests/test_jupedsim.py
+FUZZED_POLICIES = tuple(p for p in HUMAN_POLICIES if p != "jupedsim")
+
 FUZZ = settings(max_examples=60, deadline=None, database=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 FUZZ_ENV = settings(FUZZ, max_examples=50)
@@ -356,7 +360,7 @@ def valid_env_overrides(draw) -> dict[str, Any]:
     robot_area = draw(_real(0.0, 50.0, False, True))
     limit = 2.0 * math.sqrt(2.0) * robot_area * 0.95
     human = {
-        "policy": draw(st.sampled_from(HUMAN_POLICIES)),
+        "policy": draw(st.sampled_from(FUZZED_POLICIES)),
         "radius": draw(_real(0.0, 2.0, False, True)),
         "v_pref": draw(_real(0.0, 10.0, False, True)),
         "randomize_attributes": draw(st.booleans()),
@@ -539,7 +543,7 @@ def _assert_batch_ok(env: MultiCrowdNavEnv, batch: dict[str, np.ndarray]) -> Non
         assert_observation_ok(_split(batch, r), space)
 
 
-scene_policy = st.sampled_from(HUMAN_POLICIES)
+scene_policy = st.sampled_from(FUZZED_POLICIES)
 coordinate = st.floats(-20.0, 20.0, allow_nan=False)
 
 

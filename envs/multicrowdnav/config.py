@@ -49,6 +49,29 @@ from .schema import config_from_dict as config_from_dict  # (as CHECK_KINDS)
 MODES = ("episode", "respawn")
 FINISHED_ROBOT_MOTIONS = ("goal_seeking", "stop", "constant_velocity")
 KINEMATICS = ("holonomic", "unicycle")
+#: JuPedSim's operational models, the values of ``human.jupedsim_model`` (:mod:`multicrowdnav.humans.jupedsim_policy`)
+JUPEDSIM_MODELS = ("collision_free_speed", "collision_free_speed_v2", "collision_free_speed_v3",
+                   "anticipation_velocity", "generalized_centrifugal_force", "social_force", "warp_driver")
+
+
+#: JuPedSim's own default iteration step [s], the longest that ``human.jupedsim_dt: null`` takes
+JUPEDSIM_DEFAULT_DT = 0.01
+
+
+def jupedsim_iterations(time_step: float, jupedsim_dt: float | None) -> int:
+    """The number of JuPedSim iterations of ``jupedsim_dt`` [s] in one step of ``time_step`` [s]; None: of the
+    longest iteration step of at most JuPedSim's default (0.01 s) that divides ``time_step``.
+
+    :raises ValueError: when ``jupedsim_dt`` does not divide ``time_step`` into whole iterations
+    """
+    if jupedsim_dt is None:
+        return max(1, math.ceil(time_step / JUPEDSIM_DEFAULT_DT - 1e-9))
+    count = round(time_step / jupedsim_dt)
+    if count < 1 or abs(count * jupedsim_dt - time_step) > 1e-9 * time_step:
+        raise ValueError(f"human.jupedsim_dt={jupedsim_dt!r} does not divide time_step={time_step!r} into whole "
+                         "JuPedSim iterations; allowed: time_step / jupedsim_dt a whole number (e.g. 0.01 or 0.05 for "
+                         "0.25)")
+    return int(count)
 
 #: Radius of the circle humans spawn on [m], as in CrowdNav++: 6 * sqrt(2).
 CIRCLE_RADIUS = 6.0 * math.sqrt(2.0)
@@ -111,7 +134,9 @@ class HumanConfig:
 
     :param policy: ``"orca"``, ``"sf"`` (social force), ``"orca+sf"`` (each human draws ORCA or SF with
         probability ``mix_orca_probability``) or ``"orca+fov"`` (ORCA whose neighbours are limited to the
-        human's own field of view ``limited_fov_deg``)
+        human's own field of view ``limited_fov_deg``), or ``"jupedsim"`` (the agents of a JuPedSim simulation, a
+        crowd our policies never trained among; needs the optional ``jupedsim`` package and ``see_robots`` False; see
+        ``docs/scenarios.md``)
     :param radius: human radius [m] (when ``randomize_attributes`` is False)
     :param v_pref: preferred speed [m/s] (when ``randomize_attributes`` is False)
     :param randomize_attributes: draw radius and v_pref per human from ``radius_range``/``v_pref_range``
@@ -137,6 +162,9 @@ class HumanConfig:
     :param goal_tolerance: a human whose centre is closer than this to its goal gets a new goal [m];
         ``None`` means its radius
     :param goal_noise: uniform noise half-width on each axis of a new goal [m]
+    :param jupedsim_model: JuPedSim's operational model of ``"jupedsim"`` humans, one of :data:`JUPEDSIM_MODELS`
+    :param jupedsim_dt: JuPedSim's iteration step [s]; it must divide ``time_step``. None (default): the longest
+        step of at most JuPedSim's own default, 0.01 s, that does (0.01 s for the default ``time_step`` of 0.25 s)
     """
 
     policy: str = _choice("orca", HUMAN_POLICIES)
@@ -162,9 +190,14 @@ class HumanConfig:
     sf_wall_b: float = _real(0.2, 0.0, 1e3, low_inclusive=False)
     goal_tolerance: float | None = _optional_real(None, 0.0, 10.0, low_inclusive=False)
     goal_noise: float = _real(1.0, 0.0, 10.0)
+    jupedsim_model: str = _choice("collision_free_speed", JUPEDSIM_MODELS)
+    jupedsim_dt: float | None = _optional_real(None, 0.0, 1.0, low_inclusive=False)
 
     def __post_init__(self) -> None:
         validate_fields(self, "human.")
+        if self.policy == "jupedsim" and self.see_robots:
+            raise ValueError("human.see_robots=True is not allowed with human.policy='jupedsim': JuPedSim's agents "
+                             "react only to each other and to walls; allowed: see_robots=False, or another policy")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -342,6 +375,9 @@ class MultiCrowdNavConfig:
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        scene_policies = {p for spec in self.scenes.scenes for p in spec.human_policies} if self.scenes else set()
+        if "jupedsim" in scene_policies | {self.human.policy}:
+            jupedsim_iterations(self.time_step, self.human.jupedsim_dt)
         if self.scenario == "multi_robot" and self.n_humans != 0:
             raise ValueError(f"n_humans={self.n_humans} is not allowed with scenario='multi_robot'; use 0")
         if self.robot_min_travel > 2.0 * math.sqrt(2.0) * self.robot_area * 0.95:

@@ -59,6 +59,7 @@ ALLOWED_CLASSES: frozenset[str] = frozenset({
     "multicrowdnav.config:SceneDistribution",
     "multicrowdnav.config:SceneSpec",
     "multicrowdnav.distribution:SceneMixtureEngine",
+    "multicrowdnav.humans.jupedsim_policy:JuPedSimPolicy",
     "multicrowdnav.humans.policies:MixedPolicy",
     "multicrowdnav.humans.policies:ORCAPolicy",
     "multicrowdnav.humans.policies:SocialForcePolicy",
@@ -244,9 +245,15 @@ def to_data(obj: Any) -> tuple[Any, dict[str, np.ndarray]]:
 
 
 def _fields(value: Any, path: str) -> dict[str, Any]:
-    """What pickle would store of ``value``: its ``__dict__`` and slots."""
+    """What pickle would store of ``value``: its ``__dict__`` and slots, or what its own ``__getstate__`` returns
+    (a dict of fields, which its ``__setstate__`` takes back on load, as with pickle)."""
     if hasattr(type(value), "__getstate__") and type(value).__getstate__ is not object.__getstate__:
-        raise TypeError(f"{path}: {_class_name(type(value))} defines __getstate__, which snapshots do not support")
+        state = value.__getstate__()
+        if not isinstance(state, dict) or not all(isinstance(k, str) for k in state) or not hasattr(
+                type(value), "__setstate__"):
+            raise TypeError(f"{path}: {_class_name(type(value))} defines __getstate__ without returning a dict of "
+                            "fields that its __setstate__ takes back, which snapshots do not support")
+        return dict(state)
     fields = dict(getattr(value, "__dict__", {}))
     for cls in type(value).__mro__:
         for slot in getattr(cls, "__slots__", ()):

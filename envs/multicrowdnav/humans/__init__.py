@@ -1,5 +1,7 @@
-"""Human motion policies: ORCA, social force, their mix, and ORCA limited to each human's field of view."""
+"""Human motion policies: ORCA, social force, their mix, ORCA limited to each human's field of view, and JuPedSim's
+agents (the optional ``jupedsim`` package, imported when such a policy is built)."""
 
+from .jupedsim_policy import JuPedSimPolicy
 from .orca import orca_velocities
 from .policies import (
     HumanPolicy,
@@ -14,6 +16,7 @@ from .social_force import social_force_velocities
 
 __all__ = [
     "HumanPolicy",
+    "JuPedSimPolicy",
     "MixedPolicy",
     "ORCAPolicy",
     "SocialForcePolicy",
