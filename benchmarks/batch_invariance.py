@@ -8,8 +8,8 @@ For each shipped model, on its first reported cell (the first key of its ``metri
 256 x 3 (``--with-per-episode`` adds 1 x 1, the per-episode path: slow), and once with PyTorch's own forward
 (``batch_invariant=False``, 256 x 1). It prints per model: the episodes that differ from 256 x 1 for each
 setting (the goal: 0), the episodes where PyTorch's forward ends otherwise than the invariant one (rounding
-effects on the model's figures), both success rates, and the seconds of the two 256 x 1 runs (their ratio is the
-cost of invariance; compare on an idle machine, as CPU time is shared by the worker runs).
+effects on the model's figures), both success rates, and the wall-clock and CPU seconds of the two 256 x 1 runs
+(their ratio is the cost of invariance; the CPU time is the one to trust on a machine shared with other work).
 
 ``--other-kernels`` also runs the 256 x 1 evaluation in a child process under another CPU kernel selection (the
 one of ``scripts/test_other_kernels.sh``: numba for a generic x86-64, PyTorch's default kernels, numpy without its
@@ -103,16 +103,18 @@ def main() -> None:
         path = str(shipped[name])
         cell = cell_of(shipped[name])
         runs, seconds = {}, {}
+        cpu = {}
         for batch_size, n_workers in settings:
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             runs[batch_size, n_workers] = evaluate(functools.partial(model_controller, path, True), cell,
                                                    n_episodes=args.episodes, seed=args.seed, batch_size=batch_size,
                                                    n_workers=n_workers)
             seconds[batch_size, n_workers] = time.perf_counter() - start
-        start = time.perf_counter()
+            cpu[batch_size, n_workers] = time.process_time() - start_cpu
+        start, start_cpu = time.perf_counter(), time.process_time()
         plain = evaluate(functools.partial(model_controller, path, False), cell, n_episodes=args.episodes,
                          seed=args.seed, batch_size=256)
-        plain_seconds = time.perf_counter() - start
+        plain_seconds, plain_cpu = time.perf_counter() - start, time.process_time() - start_cpu
         reference = runs[256, 1]
         row = {
             "model": name, "cell": cell, "episodes": args.episodes,
@@ -121,6 +123,7 @@ def main() -> None:
             "plain_vs_invariant": differing_episodes(reference, plain),
             "success_invariant": reference.metrics["success_rate"], "success_plain": plain.metrics["success_rate"],
             "seconds_invariant": round(seconds[256, 1], 1), "seconds_plain": round(plain_seconds, 1),
+            "cpu_seconds_invariant": round(cpu[256, 1], 1), "cpu_seconds_plain": round(plain_cpu, 1),
         }
         if args.other_kernels:
             other = other_kernels_run(name, cell, args.episodes, args.seed)
@@ -135,7 +138,8 @@ def main() -> None:
               + ", ".join(f"{k} {v}" for k, v in row["differing"].items())
               + f" | plain forward: {row['plain_vs_invariant']} episodes differ, success {row['success_plain']:.4f}"
               f" vs {row['success_invariant']:.4f} | 256x1 {row['seconds_invariant']} s invariant, "
-              f"{row['seconds_plain']} s plain", flush=True)
+              f"{row['seconds_plain']} s plain (CPU {row['cpu_seconds_invariant']} / {row['cpu_seconds_plain']} s)",
+              flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

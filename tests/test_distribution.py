@@ -221,3 +221,51 @@ def test_a_run_over_a_distribution_stopped_and_continued_ends_as_the_whole_run(t
         assert th.equal(value, params_b[key]), key
     assert np.array_equal(norm_a.obs_rms["ego"].mean, norm_b.obs_rms["ego"].mean)
     assert np.array_equal(norm_a.ret_rms.var, norm_b.ret_rms.var)
+
+
+# ---------------------------------------------------------------------- issue 45: the checks catch their bugs
+@pytest.mark.parametrize(("scenario", "field", "low", "high", "n_humans"), [
+    ("corridor", "corridor_width", 0.5, 4.0, 40),
+    ("corridor", "corridor_length", 2.0, 16.0, 20),
+    ("intersection", "corridor_width", 0.5, 4.0, 10),
+    ("doorway", "door_width", 0.3, 2.0, 4),
+    ("random_obstacles", "arena_size", 1.5, 10.0, 3),
+])
+def test_the_lower_end_of_every_geometry_range_is_built(scenario: str, field: str, low: float, high: float,
+                                                        n_humans: int) -> None:
+    """A range whose upper end builds but whose lower end cannot is refused, naming the lower ends (a check of
+    the upper ends alone lets ``corridor_width: [0.5, 4.0]`` with 40 humans through)."""
+    def config(bounds: list[float]):
+        return multicrowdnav.make_config("R3H10", scenes={"scenes": [
+            {"scenario": scenario, "n_humans": [0, n_humans], "geometry": {field: bounds}}]})
+
+    check_distribution(config([high, high]))  # the upper end alone builds
+    with pytest.raises(ValueError, match=rf"scenes\.scenes\[0\] \({scenario}, 3 robots, {n_humans} humans, "
+                                         rf"geometry at the lower ends of its ranges\) cannot be built: "
+                                         rf".*geometry\.{field}={low!r}"):
+        check_distribution(config([low, high]))
+
+
+def test_each_group_draws_its_scenes_from_the_documented_stream() -> None:
+    """A seeded reset gives group ``g`` the stream ``SeedSequence([seed of its first copy, SCENE_STREAM, g])``:
+    its first scene is that stream's first draw, its next scene the stream's next draw."""
+    from multicrowdnav.distribution import SCENE_STREAM
+
+    scenes = {"robots": [1, 2], "copies_per_engine": 1, "scenes": [
+        {"scenario": "circle_crossing", "n_humans": [0, 6], "human_policies": ["orca", "sf"]},
+        {"scenario": "doorway", "n_humans": [0, 3], "geometry": {"door_width": [1.2, 2.0]}}]}
+    config = multicrowdnav.make_config("R2H3", scenes=scenes, mode="respawn", max_steps=5)
+    engine = SceneMixtureEngine(config, n_copies=3)
+    assert engine.groups == [(1, 1), (1, 1), (2, 1)]
+    seeds = [11, 12, 13]
+    engine.reset(seeds=seeds)
+    streams = [np.random.default_rng(np.random.SeedSequence([seed, SCENE_STREAM, g])) for g, seed in enumerate(seeds)]
+    first = [draw_scene(config.replace(n_robots=n), rng=rng) for (n, _), rng in zip(engine.groups, streams,
+                                                                                    strict=True)]
+    assert [e.config for e in engine.engines] == first
+    for g, rng in enumerate(streams):
+        assert engine._group_rngs[g].bit_generator.state == rng.bit_generator.state
+    for _ in range(5):  # the time limit: every group draws its next scene from its stream
+        engine.step(np.zeros((engine.n_envs, 2)))
+    assert [e.config for e in engine.engines] == [draw_scene(config.replace(n_robots=n), rng=rng)
+                                                  for (n, _), rng in zip(engine.groups, streams, strict=True)]

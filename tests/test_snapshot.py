@@ -140,3 +140,61 @@ def test_files_hold_json_and_arrays_without_pickles(tmp_path: Path) -> None:
         assert arrays.files == ["a0"]
     metadata, obj = read_snapshot(tmp_path, "state")
     assert metadata == {"version": 7} and obj["n"] == 3 and np.array_equal(obj["x"], np.ones(2))
+
+
+# ---------------------------------------------------------------------- issue 45: the checks catch their bugs
+def test_an_object_whose_fields_refer_back_to_it_round_trips() -> None:
+    """An object enters the memo before its fields are decoded, so a field may refer back to it (a scenario's
+    world that holds the scenario, say); so do lists and dicts that hold themselves."""
+    from multicrowdnav.obstacles import ObstacleMap
+
+    obstacles = ObstacleMap([])
+    obstacles.itself = obstacles
+    obstacles.around = [obstacles, {"again": obstacles}]
+    ring: list = [1]
+    ring.append(ring)
+    table: dict = {"x": 1}
+    table["table"] = table
+    back = roundtrip({"map": obstacles, "ring": ring, "table": table})
+    again = back["map"]
+    assert type(again) is ObstacleMap and again.itself is again
+    assert again.around[0] is again and again.around[1]["again"] is again
+    assert back["ring"][1] is back["ring"] and back["table"]["table"] is back["table"]
+
+
+@pytest.mark.parametrize("name", [
+    "sb3_multisoc_evil.payload:X", "multicrowdnavx:Y", "multicrowdnav_evil.config:MultiCrowdNavConfig",
+    "multicrowdnav.configx:MultiCrowdNavConfig", "multicrowdnav.config:MultiCrowdNavConfigX",
+    "gymnasium.spaces.boxes:Box", "stable_baselines3x.common.running_mean_std:RunningMeanStd",
+])
+def test_look_alike_names_are_refused_before_anything_is_imported(name: str, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """A name that starts like a module of the table is not in it: refused as such, and its module (here one that
+    would import) is never imported."""
+    import sys
+
+    for package in ("sb3_multisoc_evil", "multicrowdnavx", "multicrowdnav_evil"):
+        (tmp_path / package).mkdir()
+        (tmp_path / package / "__init__.py").write_text("IMPORTED = True\n")
+    (tmp_path / "sb3_multisoc_evil" / "payload.py").write_text("class X:\n    pass\n")
+    (tmp_path / "multicrowdnav_evil" / "config.py").write_text("class MultiCrowdNavConfig:\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    tree, arrays = to_data(MultiCrowdNavConfig())
+    tree["class"] = name
+    with pytest.raises(ValueError, match=r"^tree.class: class .* is not one that a state may hold"):
+        from_data(tree, arrays)
+    for package in ("sb3_multisoc_evil", "multicrowdnavx", "multicrowdnav_evil"):
+        assert package not in sys.modules, f"{name}: {package} was imported"
+
+
+def test_a_table_name_is_taken_only_from_the_class_that_names_itself_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``multicrowdnav.distribution`` imports ``BatchedMultiCrowdNav``: a table entry under that module's name
+    finds a class whose own name differs, which is refused (the namespace is not a way to reach other classes)."""
+    name = "multicrowdnav.distribution:BatchedMultiCrowdNav"
+    monkeypatch.setattr(snapshot, "ALLOWED_CLASSES", snapshot.ALLOWED_CLASSES | {name})
+    monkeypatch.setattr(snapshot, "_resolved", {})
+    tree, arrays = to_data(MultiCrowdNavConfig())
+    tree["class"] = name
+    with pytest.raises(ValueError, match=r"tree.class: class 'multicrowdnav.distribution:BatchedMultiCrowdNav', "
+                                         "which this version does not have"):
+        from_data(tree, arrays)
