@@ -145,7 +145,9 @@ def test_controllers_without_act_batch_run_the_per_episode_path() -> None:
     assert not supports_batch(PlainORCA())
     assert not supports_batch(ShieldedController(PlainORCA()))
     assert supports_batch(ShieldedController(GoalSeekingController()))
-    assert all(supports_batch(make()) for make in BUILTIN_CONTROLLERS.values())
+    # every built-in controller is batched, but the oracle: it plans from the simulator's own episode (attach)
+    assert all(supports_batch(make()) for name, make in BUILTIN_CONTROLLERS.items() if name != "oracle")
+    assert not supports_batch(BUILTIN_CONTROLLERS["oracle"]())
     plain = evaluate(PlainORCA, "R3H5", n_episodes=4, seed=3)
     builtin = evaluate(BUILTIN_CONTROLLERS["orca"], "R3H5", n_episodes=4, seed=3)
     assert plain.outcomes == builtin.outcomes

@@ -207,6 +207,43 @@ class MultiCrowdNavEnv(ParallelEnv):
             raise RuntimeError("no observations yet; call reset() first")
         return self._observation_batch
 
+    # ------------------------------------------------------------------ privileged
+    def human_future(self, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Privileged: the humans' states over the next ``n_steps`` steps of this episode, for a clairvoyant
+        reference planner (:class:`~sb3_multisoc.baselines.oracle.OracleController`); never an input of a policy.
+
+        A deep copy of the engine is stepped forward with the robots standing still; this env is left untouched.
+        Humans that ignore robots (``human.see_robots=False``, the paper's protocol) move the same whatever the
+        robots do, so the copy's humans are this episode's, bit for bit.
+
+        :param n_steps: steps to look ahead, >= 0
+        :return: ``(position, prev_position)``, each (n_steps + 1, n_humans, 2) [m]: row ``k`` is the humans'
+            state ``k`` steps from now (row 0 the current one), ``prev_position`` as :attr:`World.prev_position`
+        :raises ValueError: when humans see robots (their future then depends on the robots), or a bad ``n_steps``
+        """
+        import copy
+
+        if self.config.human.see_robots:
+            raise ValueError("human_future: human.see_robots=True, so the humans' future depends on the robots' "
+                             "actions and cannot be read ahead; allowed: human.see_robots=False")
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 0:
+            raise ValueError(f"n_steps={n_steps!r} must be an integer >= 0")
+        if not self.engine._has_reset:
+            raise RuntimeError("human_future() called before reset()")
+        engine = copy.deepcopy(self.engine)
+        engine.render_mode = None  # no frames or trail in the copy
+        humans = engine.batch.worlds[0].humans
+        position = np.empty((n_steps + 1, self.config.n_humans, 2))
+        prev_position = np.empty_like(position)
+        position[0] = engine.batch.position[0, humans]
+        prev_position[0] = engine.batch.prev_position[0, humans]
+        still = np.zeros((1, self.config.n_robots, 2))
+        for k in range(1, n_steps + 1):
+            engine._advance(still.copy())
+            position[k] = engine.batch.position[0, humans]
+            prev_position[k] = engine.batch.prev_position[0, humans]
+        return position, prev_position
+
     # ------------------------------------------------------------------ rendering
     @property
     def visibility(self) -> np.ndarray:

@@ -18,6 +18,7 @@ from multicrowdnav.kinematics import unicycle_command
 from multicrowdnav.observation import ObservationLayout
 
 from ..baselines.classical import ORCARobotController, SocialForceRobotController, split_rows
+from ..baselines.oracle import OracleController
 from ..policies.invariant import BatchInvariantMode, batch_invariant
 from .shield import check_shield, shielded
 
@@ -312,6 +313,8 @@ BUILTIN_CONTROLLERS: dict[str, Callable[[], Any]] = {
     "orca": ORCARobotController,
     "orca-full": functools.partial(ORCARobotController, responsibility=1.0),
     "sf": SocialForceRobotController,
+    # privileged: reads the humans' future from the simulator (a cell's limit, never a policy); per-episode path
+    "oracle": OracleController,
 }
 
 

@@ -69,6 +69,11 @@ class Controller(Protocol):
     A controller may also have ``configure(config)``: :func:`start_episode` then calls it with the env's
     :class:`~multicrowdnav.MultiCrowdNavConfig` before each episode (the built-in controllers take their time
     step from it).
+
+    A privileged controller may also have ``attach(env)``: :func:`start_episode` then hands it the episode's
+    :class:`~multicrowdnav.MultiCrowdNavEnv` after ``configure`` (the clairvoyant ``oracle``,
+    :class:`~sb3_multisoc.baselines.oracle.OracleController`, reads the humans' future from it). Such a controller
+    runs on the per-episode path only: the batched evaluation has no env to hand over.
     """
 
     def reset(self, agents: Sequence[str]) -> None:
@@ -137,10 +142,14 @@ class RobotOutcome:
 
 
 def start_episode(controller: Controller, env: MultiCrowdNavEnv) -> None:
-    """Tell a controller about the episode that ``env`` just reset: its config (if it takes one), its agents."""
+    """Tell a controller about the episode that ``env`` just reset: its config (if it takes one), the env itself
+    (if it has ``attach``: privileged controllers only), its agents."""
     configure = getattr(controller, "configure", None)
     if configure is not None:
         configure(env.config)
+    attach = getattr(controller, "attach", None)
+    if attach is not None:
+        attach(env)
     controller.reset(env.possible_agents)
 
 
