@@ -503,7 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def scene(p: argparse.ArgumentParser, episodes: bool) -> None:
         p.add_argument("model", help="a .zip model, a shipped model's name (e.g. multisoc_r1h20) or a built-in "
-                       "controller (goal, orca, orca-full, sf)")
+                       "controller (goal, orca, orca-full, sf, oracle: privileged, it reads the humans' future)")
         p.add_argument("--robots", type=_positive_int, default=5)
         p.add_argument("--humans", type=_non_negative_int, default=20)
         p.add_argument("--human-policy", default=None, choices=HUMAN_POLICIES,
@@ -601,6 +601,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "--update-workers 1 --num-threads 1")
     tr.add_argument("--device", default="auto", help="auto (cuda when available), cpu or cuda[:N]")
     tr.add_argument("--verbose", type=int, default=1)
+
+    from .imitation import add_pretrain_parser  # behaviour cloning / DAgger (issue 41)
+
+    add_pretrain_parser(sub)
 
     tu = sub.add_parser("tune", help="search hyperparameters with Optuna (docs/tuning.md)")
     tu.set_defaults(func=cmd_tune)

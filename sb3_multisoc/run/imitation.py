@@ -1,0 +1,973 @@
+"""A head start from a classical robot: behaviour cloning and DAgger for the recurrent graph policies.
+
+``sb3-multisoc pretrain ENTRY`` (:func:`pretrain`) lets a built-in controller (``orca-full`` by default, any of
+:data:`~sb3_multisoc.evaluation.controllers.BUILTIN_CONTROLLERS`, optionally through the ORCA shield) drive the
+entry's training env, records what it saw and did, and fits the entry's RecurrentPPO policy to it; DAgger rounds
+(Ross, Gordon and Bagnell 2011) then let the student drive, the expert label every state the student reaches, and
+fit again on the grown data set. The output is a run directory like ``train``'s, whose ``<env>.zip`` and
+``vecnormalize.pkl`` ``sb3-multisoc train -i`` continues with PPO.
+
+The ``imitation`` library (the SB3 ecosystem's) is not used: its releases (1.0.1) require
+``stable-baselines3~=2.2.1`` and ``gymnasium~=0.29``, and this project runs gymnasium 1.x with SB3 2.9. What is
+needed here is small and sits on SB3's policy API:
+
+* **Demonstrations** (:class:`Demonstrations`): rollouts of ``n_steps`` (the entry's) by ``num_envs`` robots, as
+  RecurrentPPO's rollout buffer holds them: raw observations, the expert's action, raw rewards, episode starts,
+  dones and time-limit truncations. The expert plans from each robot's raw observation (before VecNormalize),
+  configured with the scene of its rows (:meth:`~sb3_multisoc.vec_env.MultiRobotVecEnv.scene_rows`: with a scene
+  distribution, each group's current scene and map). The expert's actions are clipped into the action space, as
+  SB3 clips the policy's before the env sees them (ORCA's velocities are within ``v_pref``, so in practice
+  nothing changes). The env is stepped through the entry's wrappers, so VecNormalize's statistics are gathered on
+  the demonstrations as PPO would gather them.
+* **Behaviour cloning** (:func:`fit`): maximise the log-likelihood of the expert's action under the policy's
+  Gaussian, through ``policy.evaluate_actions(obs, actions, lstm_states, episode_starts)`` on padded sequences cut
+  at episode starts, exactly as RecurrentPPO's update feeds it (sb3-contrib's ``create_sequencers``), the GRU state
+  reset at every episode start. The log-std takes part but is held at or above ``log_std_min`` (default: the
+  policy's initial log-std, the entry's ``log_std_init``): unbounded, the likelihood of a deterministic expert
+  drives the std to the residual error, and PPO would start without exploration; at the floor the loss is the
+  mean's squared error scaled by the variance. The value head is fitted to the demonstrations' discounted returns
+  (normalised rewards where the entry normalises them, PPO's scale) so PPO does not start from a random critic.
+  The recurrent state at the start of every stored sequence is recomputed with the current policy before each
+  epoch (one forward pass over the data), not kept from the rollout, since the policy changes a lot over BC.
+* **DAgger** (:func:`collect`): in round ``k >= 1`` each robot executes the expert's action with probability
+  ``beta_k = beta * beta_decay ** (k - 1)`` (per step, or per robot-episode with ``mixing="episode"``), else the
+  student's deterministic action; the expert labels every step either way, the data set grows, and the student
+  is fitted again on all of it (round 0 is behaviour cloning: ``beta = 1``).
+
+:class:`CriticWarmupCallback` (an entry callback) is one guard for the head start during PPO: only the critic
+learns during the first PPO updates, so that the cloned actor is not moved by advantages of an unfitted critic.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+import shlex
+import shutil
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+import yaml
+from sb3_contrib.common.recurrent.buffers import create_sequencers
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from multicrowdnav import make_config
+
+from ..baselines.classical import _ObservationController
+from ..evaluation.controllers import BUILTIN_CONTROLLERS, make_controller_factory, resolve_device
+from ..evaluation.protocol import METRIC_NAMES, evaluate
+from ..evaluation.shield import ShieldedController, check_shield, shielded
+from ..files import atomic_write_text
+from ..policies.multisoc import RecurrentGraphPolicy
+from ..vec_env import MultiRobotVecEnv, make_vec_env
+from .resume import parse_duration
+from .spec import check_output_dir, check_vec_env_kwargs
+from .training import (
+    EVAL_SEED,
+    _build_model,
+    _check_run_size,
+    _normalized,
+    _plain,
+    _run_params,
+    _write_run_files,
+    atomic_save,
+    merge_env_kwargs,
+    next_run_dir,
+    save_normalization,
+)
+from .zoo import algo_class
+
+#: how DAgger mixes the expert and the student: a coin per robot and step, or per robot-episode
+MIXING = ("step", "episode")
+
+#: the value loss leaves out steps whose discounted return is cut off (a time limit, the end of the data) before
+#: the discount falls to this share: their Monte Carlo target would be biased low
+RETURN_HORIZON_SHARE = 0.1
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name}={value!r} is not allowed; expected an integer >= {minimum}")
+    return int(value)
+
+
+def _check_float(name: str, value: Any, low: float, high: float = math.inf, *, low_open: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.floating)) and not isinstance(value, bool) and math.isfinite(float(value))
+    if ok:
+        ok = (float(value) > low if low_open else float(value) >= low) and float(value) <= high
+    if not ok:
+        bound = f"{'>' if low_open else '>='} {low}" + (f" and <= {high}" if math.isfinite(high) else "")
+        raise ValueError(f"{name}={value!r} is not allowed; expected a finite number {bound}")
+    return float(value)
+
+
+def experts() -> list[str]:
+    """The built-in controllers that plan from each robot's own observation, so that they can label any state a
+    student reaches (a privileged planner that reads the simulator, ``oracle``, cannot: it has ``attach``)."""
+    return [name for name, factory in BUILTIN_CONTROLLERS.items()
+            if not hasattr(getattr(factory, "func", factory), "attach")]
+
+
+def check_expert(expert: Any) -> str:
+    """The name of an expert (:func:`experts`).
+
+    :raises ValueError: for anything else, naming the allowed ones
+    """
+    if isinstance(expert, str) and expert in BUILTIN_CONTROLLERS and expert not in experts():
+        raise ValueError(f"expert={expert!r} reads the simulator, not the robot's observation, so it cannot label "
+                         f"the states a student reaches; allowed: {experts()}")
+    if not isinstance(expert, str) or expert not in BUILTIN_CONTROLLERS:
+        raise ValueError(f"expert={expert!r} is not a built-in controller; allowed: {experts()}")
+    return expert
+
+
+# ---------------------------------------------------------------------------------------------------- the expert
+class ExpertLabeler:
+    """The expert's actions for every robot of a :class:`~sb3_multisoc.vec_env.MultiRobotVecEnv`, from the robots'
+    raw observations, each group of rows planned with its own scene's config and map.
+
+    :param expert: a name of :data:`~sb3_multisoc.evaluation.controllers.BUILTIN_CONTROLLERS`
+    :param shield: None, or ``"orca"``: the expert's actions pass through the ORCA shield
+    :param shield_responsibility: the shield's share of the avoidance
+    """
+
+    def __init__(self, expert: str = "orca-full", shield: str | None = None,
+                 shield_responsibility: float = 1.0) -> None:
+        self.expert = check_expert(expert)
+        self.shield, self.shield_responsibility = check_shield(shield, shield_responsibility)
+        self._controllers: list[Any] = []
+        self._scenes: list[tuple[Any, Any]] = []
+
+    def _make(self) -> Any:
+        inner = BUILTIN_CONTROLLERS[self.expert]
+        if self.shield is None:
+            return inner()
+        return shielded(inner, shield=self.shield, responsibility=self.shield_responsibility)
+
+    @staticmethod
+    def _configure(controller: Any, config: Any, obstacles: Any) -> None:
+        # the engine's own map (a random_obstacles scene draws its map per episode), where the controller takes it
+        if isinstance(controller, ShieldedController):
+            ExpertLabeler._configure(controller.inner, config, obstacles)
+            controller.orca.configure(config, obstacles)
+        elif isinstance(controller, _ObservationController):
+            controller.configure(config, obstacles)
+        elif callable(getattr(controller, "configure", None)):
+            controller.configure(config)
+
+    def label(self, base: MultiRobotVecEnv, observations: Mapping[str, np.ndarray],
+              episode_starts: np.ndarray) -> np.ndarray:
+        """The expert's action of every sub-env, clipped into the action space.
+
+        :param base: the simulators (the innermost vec env)
+        :param observations: key -> (num_envs, ...) raw observations
+        :param episode_starts: (num_envs,) True on a robot's first step of its episode
+        :return: (num_envs, 2) float32 actions
+        """
+        actions = np.zeros((base.num_envs, *base.action_space.shape), dtype=np.float32)
+        for g, (rows, config, obstacles) in enumerate(base.scene_rows()):
+            if g == len(self._controllers):
+                self._controllers.append(self._make())
+                self._scenes.append((None, None))
+            controller = self._controllers[g]
+            if self._scenes[g][0] is not config or self._scenes[g][1] is not obstacles:
+                self._configure(controller, config, obstacles)
+                self._scenes[g] = (config, obstacles)
+            ids = np.arange(base.num_envs)[rows]
+            actions[rows] = controller.act_batch({k: v[rows] for k, v in observations.items()}, ids,
+                                                 np.asarray(episode_starts)[rows])
+        space = base.action_space
+        return np.clip(actions, space.low, space.high).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------------------------- demonstrations
+@dataclass
+class Chunk:
+    """``T`` consecutive steps of ``E`` robots (arrays ``(T, E, ...)``), as one rollout of RecurrentPPO."""
+
+    observations: dict[str, np.ndarray]
+    actions: np.ndarray
+    rewards: np.ndarray
+    episode_starts: np.ndarray
+    dones: np.ndarray
+    truncated: np.ndarray
+    #: where the expert's action was executed (all True in behaviour cloning)
+    expert_driven: np.ndarray
+    #: the DAgger round that collected it (0: behaviour cloning)
+    round: int
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def n_envs(self) -> int:
+        return int(self.actions.shape[1])
+
+
+@dataclass
+class Demonstrations:
+    """The data set: chunks in the order they were collected; the chunks of one round follow each other in time
+    (the env was reset at the start of the round)."""
+
+    chunks: list[Chunk] = field(default_factory=list)
+
+    @property
+    def agent_steps(self) -> int:
+        """Labelled agent-steps (one robot, one step)."""
+        return sum(c.n_steps * c.n_envs for c in self.chunks)
+
+    def rounds(self) -> list[list[int]]:
+        """The chunk indices of each round, in time order."""
+        out: dict[int, list[int]] = {}
+        for i, chunk in enumerate(self.chunks):
+            out.setdefault(chunk.round, []).append(i)
+        return [out[k] for k in sorted(out)]
+
+
+def _policy_predict(model: Any, observations: Mapping[str, np.ndarray], state: Any,
+                    episode_starts: np.ndarray) -> tuple[np.ndarray, Any]:
+    return model.policy.predict(observations, state=state, episode_start=episode_starts, deterministic=True)
+
+
+def collect(model: Any, venv: VecEnv, labeler: ExpertLabeler, agent_steps: int, *, beta: float = 1.0,
+            mixing: str = "step", rng: np.random.Generator, round_index: int = 0,
+            progress: Callable[[int], None] | None = None) -> list[Chunk]:
+    """Drive ``venv`` for at least ``agent_steps`` agent-steps (whole rollouts of the entry's ``n_steps``) and return
+    the labelled chunks.
+
+    The env is reset first. Each robot executes the expert's action with probability ``beta`` (per step, or drawn
+    once per robot-episode with ``mixing="episode"``), else the student's deterministic action; the expert labels
+    every step. With ``beta = 1`` the student is not run at all.
+
+    :param model: the RecurrentPPO student (its ``n_steps`` is the chunk length)
+    :param venv: the training env (VecNormalize, if any, outermost; it keeps gathering its statistics)
+    :param labeler: the expert
+    :param agent_steps: agent-steps to collect (rounded up to whole chunks)
+    :param beta: probability of the expert's action
+    :param mixing: one of :data:`MIXING`
+    :param rng: the mixing coins' generator
+    :param round_index: recorded in each chunk
+    :param progress: called with the agent-steps of each env step
+    """
+    if mixing not in MIXING:
+        raise ValueError(f"mixing={mixing!r} is not allowed; choose one of {list(MIXING)}")
+    base = venv.unwrapped
+    if not isinstance(base, MultiRobotVecEnv):
+        raise ValueError(f"the env's simulators are a {type(base).__name__}, not a MultiRobotVecEnv (make_vec_env)")
+    normalizer = venv if isinstance(venv, VecNormalize) else None
+    n_envs, horizon = venv.num_envs, int(model.n_steps)
+    n_chunks = max(1, math.ceil(agent_steps / (n_envs * horizon)))
+    obs = venv.reset()
+    starts = np.ones(n_envs, dtype=bool)
+    expert_episode = rng.random(n_envs) < beta
+    state = None
+    chunks: list[Chunk] = []
+    for _ in range(n_chunks):
+        raw_obs = {k: np.zeros((horizon, n_envs, *v.shape[1:]), dtype=np.float32) for k, v in obs.items()}
+        arrays = {name: np.zeros((horizon, n_envs), dtype=dtype) for name, dtype in (
+            ("rewards", np.float32), ("episode_starts", bool), ("dones", bool), ("truncated", bool),
+            ("expert_driven", bool))}
+        actions_out = np.zeros((horizon, n_envs, *venv.action_space.shape), dtype=np.float32)
+        for t in range(horizon):
+            raw = normalizer.get_original_obs() if normalizer is not None else obs
+            expert = labeler.label(base, raw, starts)
+            if mixing == "episode":
+                expert_episode = np.where(starts, rng.random(n_envs) < beta, expert_episode)
+                use_expert = expert_episode
+            else:
+                use_expert = rng.random(n_envs) < beta
+            if beta >= 1.0:
+                executed = expert
+            else:
+                student, state = _policy_predict(model, obs, state, starts)
+                executed = np.where(use_expert[:, None], expert, student).astype(np.float32)
+            for key in raw_obs:
+                raw_obs[key][t] = raw[key]
+            actions_out[t] = expert
+            arrays["episode_starts"][t] = starts
+            arrays["expert_driven"][t] = use_expert if beta < 1.0 else True
+            obs, rewards, dones, infos = venv.step(executed)
+            arrays["rewards"][t] = normalizer.get_original_reward() if normalizer is not None else rewards
+            arrays["dones"][t] = dones
+            arrays["truncated"][t] = [bool(info.get("TimeLimit.truncated", False)) for info in infos]
+            starts = np.asarray(dones, dtype=bool)
+            if progress is not None:
+                progress(n_envs)
+        chunks.append(Chunk(raw_obs, actions_out, arrays["rewards"], arrays["episode_starts"], arrays["dones"],
+                            arrays["truncated"], arrays["expert_driven"], round_index))
+    return chunks
+
+
+def discounted_returns(chunks: list[Chunk], gamma: float, reward_scale: Callable[[np.ndarray], np.ndarray]
+                       ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Monte Carlo discounted returns of consecutive chunks (one round), and where they are complete enough to fit.
+
+    A return is cut off at a time-limit truncation and at the end of the round; a step less than
+    ``log(RETURN_HORIZON_SHARE) / log(gamma)`` steps before such a cut is left out of the value loss (its target
+    misses more than that share of the discounted future). Steps before a real termination always count.
+
+    :param chunks: the chunks of one round, in time order
+    :param gamma: discount factor
+    :param reward_scale: the rewards as PPO sees them (VecNormalize's ``normalize_reward``, or identity)
+    :return: ``(returns, valid)``: one ``(T, E)`` array of each per chunk
+    """
+    rewards = np.concatenate([reward_scale(c.rewards.astype(np.float64)) for c in chunks])
+    dones = np.concatenate([c.dones for c in chunks])
+    truncated = np.concatenate([c.truncated for c in chunks])
+    n, n_envs = rewards.shape
+    if gamma <= 0.0:
+        horizon = 1.0
+    elif gamma < 1.0:
+        horizon = math.log(RETURN_HORIZON_SHARE) / math.log(gamma)
+    else:
+        horizon = math.inf
+    returns = np.zeros((n, n_envs))
+    valid = np.zeros((n, n_envs), dtype=bool)
+    running = np.zeros(n_envs)
+    to_end = np.zeros(n_envs)  # steps from t to the end of its episode (or of the data), t included
+    cut = np.ones(n_envs, dtype=bool)  # the episode of step t is cut off (the data ends inside it)
+    for t in range(n - 1, -1, -1):
+        ended = dones[t]  # step t is the last of its episode
+        running = np.where(ended, 0.0, running)
+        cut = np.where(ended, truncated[t], cut)
+        to_end = np.where(ended, 0.0, to_end)
+        running = rewards[t] + gamma * running
+        to_end = to_end + 1.0
+        returns[t] = running
+        valid[t] = ~cut | (to_end >= horizon)
+    bounds = np.cumsum([0] + [c.n_steps for c in chunks])
+    return ([returns[a:b].astype(np.float32) for a, b in zip(bounds[:-1], bounds[1:], strict=True)],
+            [valid[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)])
+
+
+# ----------------------------------------------------------------------------------------------- the BC update
+@dataclass
+class _Flat:
+    """The data set flattened as RecurrentPPO's buffer flattens a rollout (env-major within each chunk)."""
+
+    observations: dict[str, np.ndarray]
+    actions: np.ndarray
+    episode_starts: np.ndarray
+    returns: np.ndarray
+    valid: np.ndarray
+    #: the first row of each (chunk, env) segment of ``T`` rows
+    segment_rows: np.ndarray
+    #: 1 on each segment's first row (a sub-env change, in sb3-contrib's words)
+    env_change: np.ndarray
+    #: the index of each chunk's first segment, to refresh the segments' initial states round by round
+    chunk_segments: list[int]
+    #: rows of a segment (the entry's ``n_steps``)
+    segment_length: int
+
+
+def _flatten(data: Demonstrations, normalize: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
+             gamma: float, reward_scale: Callable[[np.ndarray], np.ndarray]) -> _Flat:
+    returns: dict[int, np.ndarray] = {}
+    valid: dict[int, np.ndarray] = {}
+    for chunk_ids in data.rounds():
+        r, v = discounted_returns([data.chunks[i] for i in chunk_ids], gamma, reward_scale)
+        for i, ret, ok in zip(chunk_ids, r, v, strict=True):
+            returns[i], valid[i] = ret, ok
+
+    def env_major(array: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(array.swapaxes(0, 1).reshape(-1, *array.shape[2:]))
+
+    obs_parts: dict[str, list[np.ndarray]] = {k: [] for k in data.chunks[0].observations}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("actions", "episode_starts", "returns", "valid")}
+    segment_rows, chunk_segments = [], []
+    offset = 0
+    for i, chunk in enumerate(data.chunks):
+        normalized = normalize({k: v.reshape(-1, *v.shape[2:]) for k, v in chunk.observations.items()})
+        for k, v in normalized.items():
+            obs_parts[k].append(env_major(np.asarray(v, dtype=np.float32).reshape(chunk.observations[k].shape)))
+        parts["actions"].append(env_major(chunk.actions))
+        parts["episode_starts"].append(env_major(chunk.episode_starts.astype(np.float32)))
+        parts["returns"].append(env_major(returns[i]))
+        parts["valid"].append(env_major(valid[i].astype(np.float32)))
+        chunk_segments.append(len(segment_rows))
+        segment_rows.extend(offset + e * chunk.n_steps for e in range(chunk.n_envs))
+        offset += chunk.n_steps * chunk.n_envs
+    env_change = np.zeros(offset, dtype=np.float32)
+    env_change[np.asarray(segment_rows)] = 1.0
+    return _Flat({k: np.concatenate(v) for k, v in obs_parts.items()},
+                 *(np.concatenate(parts[k]) for k in ("actions", "episode_starts", "returns", "valid")),
+                 np.asarray(segment_rows, dtype=np.int64), env_change, chunk_segments, data.chunks[0].n_steps)
+
+
+def _to_tensor(array: np.ndarray, device: th.device) -> th.Tensor:
+    return th.as_tensor(array, device=device)
+
+
+@th.no_grad()
+def _segment_states(policy: RecurrentActorCriticPolicy, data: Demonstrations, flat: _Flat,
+                    batch_rows: int = 8192) -> tuple[np.ndarray, np.ndarray]:
+    """The recurrent state of the current policy at the first row of every segment: the policy is run through
+    each round's chunks in time order from zeros (the round started with a reset), in evaluation mode as
+    RecurrentPPO's rollouts run it.
+
+    :return: ``(h, c)``, each ``(n_segments, n_layers, hidden)``
+    """
+    was_training = policy.training
+    policy.set_training_mode(False)
+    n_layers, _, hidden = policy.lstm_hidden_state_shape
+    n_segments = len(flat.segment_rows)
+    h_out = np.zeros((n_segments, n_layers, hidden), dtype=np.float32)
+    c_out = np.zeros_like(h_out)
+    device = policy.device
+    for chunk_ids in data.rounds():
+        n_envs = data.chunks[chunk_ids[0]].n_envs
+        h = th.zeros((n_layers, n_envs, hidden), device=device)
+        c = th.zeros_like(h)
+        for i in chunk_ids:
+            chunk = data.chunks[i]
+            first = flat.chunk_segments[i]
+            h_out[first:first + n_envs] = h.swapaxes(0, 1).cpu().numpy()
+            c_out[first:first + n_envs] = c.swapaxes(0, 1).cpu().numpy()
+            start = int(flat.segment_rows[first])
+            rows = slice(start, start + chunk.n_steps * n_envs)
+            obs = {k: v[rows] for k, v in flat.observations.items()}
+            features = []
+            for a in range(0, chunk.n_steps * n_envs, batch_rows):
+                features.append(policy.extract_features({k: _to_tensor(v[a:a + batch_rows], device)
+                                                         for k, v in obs.items()}))
+            _, (h, c) = policy._run_rnn(th.cat(features), (h, c), _to_tensor(flat.episode_starts[rows], device))
+    policy.set_training_mode(was_training)
+    return h_out, c_out
+
+
+def _minibatch(flat: _Flat, segments: np.ndarray, states: tuple[np.ndarray, np.ndarray], device: th.device
+               ) -> tuple[dict[str, th.Tensor], th.Tensor, RNNStates, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    """The padded sequences of ``segments`` as RecurrentPPO's minibatches are built: cut at episode starts and
+    segment starts, padded with zeros, the initial state of each from its segment (a sequence that starts an
+    episode is reset by ``evaluate_actions`` anyway)."""
+    length = flat.segment_length
+    rows_in = (flat.segment_rows[segments][:, None] + np.arange(length)[None, :]).reshape(-1)
+    seq_starts, _, _ = create_sequencers(flat.episode_starts[rows_in], flat.env_change[rows_in], device)
+    lengths = np.diff(np.append(seq_starts, len(rows_in)))
+    max_length = int(lengths.max())
+    steps = np.arange(max_length)
+    inside = steps[None, :] < lengths[:, None]
+    rows = rows_in[np.where(inside, seq_starts[:, None] + steps[None, :], 0)].reshape(-1)
+    padding = ~inside.reshape(-1)
+
+    def gather(array: np.ndarray) -> th.Tensor:
+        out = array[rows]
+        out[padding] = 0
+        return _to_tensor(out, device)
+
+    # the segment of each sequence's first row, and that row's state (zeros within a segment: an episode start)
+    first_rows = rows_in[seq_starts]
+    seg_of_row = np.repeat(segments, length)[seq_starts]
+    at_segment_start = flat.env_change[first_rows] > 0
+    h = np.where(at_segment_start[:, None, None], states[0][seg_of_row], 0.0).astype(np.float32)
+    c = np.where(at_segment_start[:, None, None], states[1][seg_of_row], 0.0).astype(np.float32)
+    h_t = _to_tensor(h.swapaxes(0, 1), device).contiguous()
+    c_t = _to_tensor(c.swapaxes(0, 1), device).contiguous()
+    observations = {k: gather(v) for k, v in flat.observations.items()}
+    mask = _to_tensor((~padding).astype(np.float32), device)
+    return (observations, gather(flat.actions), RNNStates((h_t, c_t), (h_t, c_t)), gather(flat.episode_starts),
+            gather(flat.returns), gather(flat.valid) * mask, mask)
+
+
+def fit(model: Any, data: Demonstrations, *, epochs: int, batch_size: int, learning_rate: float,
+        vf_coef: float = 0.5, max_grad_norm: float | None = 0.5, log_std_min: float | None = None,
+        gamma: float = 0.99, normalizer: VecNormalize | None = None, rng: np.random.Generator,
+        optimizer: th.optim.Optimizer | None = None, deadline: float | None = None,
+        progress: Callable[[int], None] | None = None) -> list[dict[str, float]]:
+    """Behaviour cloning of ``model.policy`` on ``data`` (see the module docstring), ``epochs`` passes.
+
+    :param model: the RecurrentPPO student
+    :param data: the demonstrations
+    :param epochs: passes over the data
+    :param batch_size: agent-steps per minibatch (whole segments of the entry's ``n_steps``; at least one)
+    :param learning_rate: Adam's step size
+    :param vf_coef: weight of the value loss
+    :param max_grad_norm: gradient clipping (None: none)
+    :param log_std_min: floor of the policy's log-std after each step (None: none)
+    :param gamma: discount of the value targets
+    :param normalizer: the VecNormalize whose current statistics normalise observations and rewards
+    :param rng: the minibatch shuffles' generator
+    :param optimizer: an Adam kept across DAgger rounds (None: a new one)
+    :param deadline: ``time.monotonic()`` after which no new epoch starts
+    :param progress: called after each minibatch with its agent-steps
+    :return: per epoch: ``nll`` (mean negative log-likelihood of the expert's actions over the epoch's
+        minibatches), ``value_loss`` (mean squared error of the values), ``log_std`` (its mean after the epoch)
+    """
+    policy = model.policy
+    device = policy.device
+    if normalizer is not None:
+        def normalize(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+            return normalizer.normalize_obs(obs)
+
+        def scale(rewards: np.ndarray) -> np.ndarray:
+            return normalizer.normalize_reward(rewards) if normalizer.norm_reward else rewards
+    else:
+        def normalize(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+            return obs
+
+        def scale(rewards: np.ndarray) -> np.ndarray:
+            return rewards
+    flat = _flatten(data, normalize, gamma, scale)
+    length = data.chunks[0].n_steps
+    per_batch = max(1, batch_size // length)
+    if optimizer is None:
+        optimizer = th.optim.Adam(policy.parameters(), lr=learning_rate)
+    history = []
+    for _ in range(epochs):
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        states = _segment_states(policy, data, flat)
+        policy.set_training_mode(True)
+        order = rng.permutation(len(flat.segment_rows))
+        totals = {"nll": 0.0, "value_loss": 0.0}
+        weight = {"nll": 0.0, "value_loss": 0.0}
+        for a in range(0, len(order), per_batch):
+            segments = order[a:a + per_batch]
+            obs, actions, lstm_states, starts, returns, valid, mask = _minibatch(flat, segments, states, device)
+            values, log_prob, _ = policy.evaluate_actions(obs, actions, lstm_states, starts)
+            n = mask.sum()
+            nll = -(log_prob * mask).sum() / n
+            n_valid = valid.sum()
+            value_loss = (((values.flatten() - returns) ** 2) * valid).sum() / th.clamp(n_valid, min=1.0)
+            loss = nll + vf_coef * value_loss
+            optimizer.zero_grad()
+            loss.backward()
+            if max_grad_norm is not None:
+                th.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+            optimizer.step()
+            if log_std_min is not None and hasattr(policy, "log_std"):
+                with th.no_grad():
+                    policy.log_std.clamp_(min=log_std_min)
+            totals["nll"] += float(nll.detach()) * float(n)
+            weight["nll"] += float(n)
+            totals["value_loss"] += float(value_loss.detach()) * float(n_valid)
+            weight["value_loss"] += float(n_valid)
+            if progress is not None:
+                progress(int(n))
+        row = {k: totals[k] / weight[k] if weight[k] else math.nan for k in totals}
+        row["log_std"] = float(policy.log_std.detach().mean()) if hasattr(policy, "log_std") else math.nan
+        history.append(row)
+    policy.set_training_mode(False)
+    return history
+
+
+def _edges(policy: Any) -> Any:
+    """The argmax edges of a MultiSoc policy's Edge-Selector (its deterministic actions take them), else nothing."""
+    extractor = getattr(policy, "features_extractor", None)
+    if callable(getattr(extractor, "deterministic_edges", None)):
+        return extractor.deterministic_edges()
+    return contextlib.nullcontext()
+
+
+@th.no_grad()
+def action_error(model: Any, data: Demonstrations, normalizer: VecNormalize | None = None) -> float:
+    """Mean absolute difference (per action component) between the policy's mean actions and the expert's on
+    ``data`` (e.g. held-out demonstrations), the policy run through each round from zeros as it would drive
+    (evaluation mode: a MultiSoc policy takes its argmax edges, as its deterministic actions do)."""
+    policy = model.policy
+    flat = _flatten(data, (lambda o: normalizer.normalize_obs(o)) if normalizer is not None else (lambda o: o),
+                    0.99, lambda r: r)
+    states = _segment_states(policy, data, flat)
+    policy.set_training_mode(False)
+    segments = np.arange(len(flat.segment_rows))
+    errors, count = 0.0, 0.0
+    for a in range(0, len(segments), 64):
+        obs, actions, lstm_states, starts, _, _, mask = _minibatch(flat, segments[a:a + 64], states, policy.device)
+        with _edges(policy):
+            distribution, _ = policy.get_distribution(obs, lstm_states.pi, starts)
+        mean = distribution.distribution.mean
+        errors += float(((mean - actions).abs().mean(dim=1) * mask).sum())
+        count += float(mask.sum())
+    return errors / max(count, 1.0)
+
+
+# ------------------------------------------------------------------------------------------ keeping the head start
+class CriticWarmupCallback(BaseCallback):
+    """For the first ``n_updates`` PPO updates only the critic learns (the value MLP and head): the extractor, the
+    shared RNN and the actor are frozen, so that the advantages of a critic still fitting the new returns do not
+    move a cloned actor. An entry callback (``callback: [{sb3_multisoc.run.imitation.CriticWarmupCallback:
+    {n_updates: 5}}]``); a run continued past them trains everything.
+
+    :param n_updates: PPO updates (rollouts) with the actor frozen
+    """
+
+    def __init__(self, n_updates: int = 5, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.n_updates = _check_int("n_updates", n_updates, 0)
+        self._frozen: list[th.nn.Parameter] = []
+
+    def _critic_parameters(self) -> set[int]:
+        policy = self.model.policy
+        critic = list(policy.value_net.parameters()) + list(policy.mlp_extractor.value_net.parameters())
+        return {id(p) for p in critic}
+
+    def _on_rollout_end(self) -> None:
+        # runs just before the update of this rollout: the update count so far says whether it is a warm-up one
+        updates = self.model.num_timesteps // max(1, self.model.n_steps * self.model.n_envs) - 1
+        critic = self._critic_parameters()
+        if updates < self.n_updates and not self._frozen:
+            self._frozen = [p for p in self.model.policy.parameters() if id(p) not in critic and p.requires_grad]
+            for p in self._frozen:
+                p.requires_grad_(False)
+        elif updates >= self.n_updates and self._frozen:
+            self._thaw()
+
+    def _thaw(self) -> None:
+        for p in self._frozen:
+            p.requires_grad_(True)
+        self._frozen = []
+
+    def _on_training_end(self) -> None:
+        self._thaw()
+
+    def _on_step(self) -> bool:
+        return True
+
+
+# ------------------------------------------------------------------------------------------------ the command
+@dataclass
+class PretrainSettings:
+    """The numbers of a pretraining run, checked (``ValueError`` naming the option)."""
+
+    expert: str = "orca-full"
+    demo_steps: int = 20_000
+    epochs: int = 10
+    dagger_rounds: int = 0
+    dagger_steps: int = 10_000
+    dagger_epochs: int | None = None
+    beta: float = 0.5
+    beta_decay: float = 0.5
+    mixing: str = "step"
+    learning_rate: float = 1e-3
+    batch_size: int | None = None
+    vf_coef: float | None = None
+    log_std_min: float | None = None
+    shield: str | None = None
+    shield_responsibility: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_expert(self.expert)
+        _check_int("demo_steps", self.demo_steps, 1)
+        _check_int("epochs", self.epochs, 0)
+        _check_int("dagger_rounds", self.dagger_rounds, 0)
+        _check_int("dagger_steps", self.dagger_steps, 1)
+        if self.dagger_epochs is not None:
+            _check_int("dagger_epochs", self.dagger_epochs, 0)
+        _check_float("beta", self.beta, 0.0, 1.0)
+        _check_float("beta_decay", self.beta_decay, 0.0, 1.0)
+        if self.mixing not in MIXING:
+            raise ValueError(f"mixing={self.mixing!r} is not allowed; choose one of {list(MIXING)}")
+        _check_float("learning_rate", self.learning_rate, 0.0, low_open=True)
+        if self.batch_size is not None:
+            _check_int("batch_size", self.batch_size, 1)
+        if self.vf_coef is not None:
+            _check_float("vf_coef", self.vf_coef, 0.0)
+        if self.log_std_min is not None:
+            _check_float("log_std_min", self.log_std_min, -20.0, 5.0)
+        self.shield, self.shield_responsibility = check_shield(self.shield, self.shield_responsibility)
+
+    def round_beta(self, k: int) -> float:
+        """The expert's share in round ``k`` (0: behaviour cloning)."""
+        return 1.0 if k == 0 else self.beta * self.beta_decay ** (k - 1)
+
+
+def pretrain(
+    algo: str = "recurrent_ppo",
+    env: str = "R5H20",
+    *,
+    config_file: str | None = None,
+    hyperparams: Mapping[str, Any] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    settings: PretrainSettings | None = None,
+    seed: int = 0,
+    eval_episodes: int = 20,
+    eval_seed: int = EVAL_SEED,
+    log_folder: str = "logs",
+    time_limit: float | str | None = None,
+    progress: bool = False,
+    device: str = "cpu",
+    verbose: int = 1,
+    argv: list[str] | None = None,
+) -> Path:
+    """Behaviour cloning (and DAgger) of the entry's policy from a built-in controller; returns the run directory.
+
+    The run directory (``<log_folder>/<algo>/<env>_pretrain_<id>``) holds ``config.yml`` (the entry, as ``train``
+    writes it), ``args.yml``, ``command.txt``, ``versions.yml``, ``pretrain.yml`` (the record: expert, seed,
+    demonstration agent-steps per round, the losses of every epoch, wall-clock), ``evaluations.csv`` (the paper's
+    metrics after every round, on validation seeds; ``timesteps`` counts labelled agent-steps), a checkpoint per
+    round in ``checkpoints/``, ``best_model.zip`` and the final ``<env_id>.zip`` with ``vecnormalize.pkl``:
+    ``sb3-multisoc train <entry> -i <that .zip>`` continues it with PPO.
+
+    :param algo: zoo algorithm name (``recurrent_ppo``: the student must be recurrent)
+    :param env: env id or entry name
+    :param config_file: YAML file (default ``zoo_configs/<algo>.yml``)
+    :param hyperparams: overrides of the entry (``-params``)
+    :param env_kwargs: overrides of the env config (``--env-kwargs``)
+    :param settings: the pretraining's own numbers (:class:`PretrainSettings`)
+    :param seed: seed of the model, the env and the shuffles
+    :param eval_episodes: episodes of each evaluation (0: none)
+    :param eval_seed: seed of the evaluations' first episode
+    :param log_folder: root of the run directories
+    :param time_limit: wall-clock limit (seconds or ``"2h30m"``): no new round or epoch starts after it, and the
+        model so far is saved (not resumable: a new ``pretrain`` starts over)
+    :param progress: progress bars (collection and epochs)
+    :param device: ``cpu``, ``cuda``, ``auto``
+    :param verbose: verbosity
+    :param argv: the command line, for the record
+    """
+    started = time.monotonic()
+    settings = settings or PretrainSettings()
+    _check_int("seed", seed, 0)
+    _check_int("eval_episodes", eval_episodes, 0)
+    _check_int("eval_seed", eval_seed, 0)
+    deadline = None if time_limit is None else started + parse_duration(time_limit)
+    device = resolve_device(device)
+    check_output_dir(log_folder, "-f/--log-folder")
+    env_id, params = read_entry(algo, env, config_file, hyperparams, env_kwargs)
+    run_dir = next_run_dir(Path(log_folder), algo, f"{env.replace('/', '_')}_pretrain")
+    args = {"algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "seed": seed,
+            "eval_episodes": eval_episodes, "eval_seed": eval_seed, "time_limit": time_limit,
+            **{k: getattr(settings, k) for k in settings.__dataclass_fields__}}
+    _write_run_files(run_dir, params, argv, args)
+    try:
+        venv, model = make_student(algo, env_id, params, seed=seed, device=device)
+    except (ValueError, TypeError):
+        shutil.rmtree(run_dir, ignore_errors=True)
+        raise
+    record: dict[str, Any] = {
+        "command": shlex.join(["sb3-multisoc", *(argv or [])]), "entry": env, "env_id": env_id, "seed": seed,
+        "expert": settings.expert, "shield": settings.shield, "rounds": [],
+    }
+    try:
+        _pretrain_rounds(model, venv, settings, params, run_dir, env_id, record, seed=seed,
+                         eval_episodes=eval_episodes, eval_seed=eval_seed, deadline=deadline, progress=progress,
+                         verbose=verbose, started=started)
+    finally:
+        venv.close()
+    return run_dir
+
+
+def read_entry(algo: str, env: str, config_file: str | None = None, hyperparams: Mapping[str, Any] | None = None,
+               env_kwargs: Mapping[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+    """The entry's env id and hyperparameters (overrides applied, as ``train`` reads them), checked: a recurrent
+    graph policy, a valid env config that fits in memory.
+
+    :raises ValueError: for an entry that is not recurrent, naming its policy
+    """
+    if algo != "recurrent_ppo":
+        raise ValueError(f"algo={algo!r} is not allowed: pretrain clones a recurrent policy; use recurrent_ppo")
+    env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, None)
+    policy = params.get("policy", "MultiSocPolicy")
+    policy_class = algo_class(algo).policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+    if not (isinstance(policy_class, type) and issubclass(policy_class, RecurrentGraphPolicy)):
+        raise ValueError(f"policy={policy!r} of entry {env!r} is not a recurrent graph policy; pretrain clones "
+                         "MultiSocPolicy or AttnGraphPolicy (a recurrent entry of recurrent_ppo.yml)")
+    make_config(env_id, **params["env_kwargs"])
+    _check_run_size(algo, env_id, params, where="the run")
+    return env_id, params
+
+
+def make_student(algo: str, env_id: str, params: Mapping[str, Any], *, seed: int, device: str = "cpu"
+                 ) -> tuple[VecEnv, Any]:
+    """The entry's training env (VecNormalize as the entry asks) and a new model on it, as ``train`` builds them.
+
+    :return: ``(venv, model)``
+    """
+    venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), seed=seed,
+                        **check_vec_env_kwargs(params.get("vec_env_kwargs")),
+                        **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
+    venv = _normalized(venv, params.get("normalize", False), None)
+    model = _build_model(algo, dict(params), venv, None, seed=seed, verbose=0, tensorboard_log=None,
+                         device=resolve_device(device))
+    return venv, model
+
+
+@contextlib.contextmanager
+def _bar(enabled: bool, total: int, desc: str) -> Iterator[Callable[[int], None] | None]:
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, desc=desc, unit="step", file=sys.stderr) as bar:
+        yield bar.update
+
+
+def _pretrain_rounds(model: Any, venv: VecEnv, settings: PretrainSettings, params: Mapping[str, Any], run_dir: Path,
+                     env_id: str, record: dict[str, Any], *, seed: int, eval_episodes: int, eval_seed: int,
+                     deadline: float | None, progress: bool, verbose: int, started: float) -> None:
+    rng = np.random.default_rng([seed, 41])
+    labeler = ExpertLabeler(settings.expert, settings.shield, settings.shield_responsibility)
+    normalizer = venv if isinstance(venv, VecNormalize) else None
+    batch_size = settings.batch_size or int(params.get("batch_size", 64))
+    vf_coef = settings.vf_coef if settings.vf_coef is not None else float(params.get("vf_coef", 0.5))
+    max_grad_norm = float(params.get("max_grad_norm", 0.5))
+    gamma = float(params.get("gamma", 0.99))
+    log_std_min = settings.log_std_min
+    if log_std_min is None and hasattr(model.policy, "log_std"):
+        log_std_min = float(model.policy.log_std.detach().min())  # the entry's log_std_init
+    record["log_std_min"] = log_std_min
+    optimizer = th.optim.Adam(model.policy.parameters(), lr=settings.learning_rate)
+    data = Demonstrations()
+    eval_kwargs = {k: v for k, v in params["env_kwargs"].items() if k != "mode"}
+    best = -math.inf
+    stopped = None
+    final_path = run_dir / f"{env_id}.zip"
+    for k in range(settings.dagger_rounds + 1):
+        if deadline is not None and time.monotonic() > deadline:
+            stopped = "time limit"
+            break
+        beta = settings.round_beta(k)
+        steps = settings.demo_steps if k == 0 else settings.dagger_steps
+        t0 = time.monotonic()
+        with _bar(progress, steps, f"round {k}: collect (beta {beta:.2f})") as bar:
+            chunks = collect(model, venv, labeler, steps, beta=beta, mixing=settings.mixing, rng=rng,
+                             round_index=k, progress=bar)
+        data.chunks.extend(chunks)
+        collected = sum(c.n_steps * c.n_envs for c in chunks)
+        student_share = float(np.mean(np.concatenate([~c.expert_driven.ravel() for c in chunks])))
+        t1 = time.monotonic()
+        epochs = settings.epochs if k == 0 or settings.dagger_epochs is None else settings.dagger_epochs
+        with _bar(progress, epochs * data.agent_steps, f"round {k}: fit") as bar:
+            history = fit(model, data, epochs=epochs, batch_size=batch_size, learning_rate=settings.learning_rate,
+                          vf_coef=vf_coef, max_grad_norm=max_grad_norm, log_std_min=log_std_min, gamma=gamma,
+                          normalizer=normalizer, rng=rng, optimizer=optimizer, deadline=deadline, progress=bar)
+        mae = action_error(model, Demonstrations(chunks), normalizer)
+        t2 = time.monotonic()
+        if deadline is not None and time.monotonic() > deadline:
+            stopped = "time limit"
+        checkpoint = run_dir / "checkpoints" / f"model_{data.agent_steps}_steps.zip"
+        checkpoint.parent.mkdir(exist_ok=True)
+        atomic_save(model, checkpoint)
+        save_normalization(venv, checkpoint.parent / f"{checkpoint.stem}_vecnormalize.pkl")
+        entry: dict[str, Any] = {
+            "round": k, "beta": beta, "agent_steps": collected, "student_share": student_share,
+            "data_set_agent_steps": data.agent_steps, "epochs": history, "action_mae": mae,
+            "collect_s": round(t1 - t0, 2), "fit_s": round(t2 - t1, 2),
+        }
+        if eval_episodes > 0:
+            result = evaluate(make_controller_factory(str(checkpoint)), env_id, n_episodes=eval_episodes,
+                              seed=eval_seed, **eval_kwargs)
+            row = {"timesteps": data.agent_steps, **{m: result.metrics[m] for m in METRIC_NAMES}}
+            path = run_dir / "evaluations.csv"
+            new = not path.exists()
+            with open(path, "a", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=list(row))
+                if new:
+                    writer.writeheader()
+                writer.writerow(row)
+            entry["evaluation"] = {m: row[m] for m in ("success_rate", "collision_rate", "timeout_rate")}
+            if row["success_rate"] > best:
+                best = row["success_rate"]
+                atomic_save(model, run_dir / "best_model.zip")
+                save_normalization(venv, run_dir / "best_vecnormalize.pkl")
+        entry["eval_s"] = round(time.monotonic() - t2, 2)
+        record["rounds"].append(entry)
+        if verbose:
+            last = history[-1] if history else {}
+            evaluation = entry.get("evaluation", {})
+            print(f"round {k} (beta {beta:.2f}): {data.agent_steps} labelled agent-steps, "
+                  f"nll {last.get('nll', math.nan):.3f}, value loss {last.get('value_loss', math.nan):.3f}, "
+                  f"mean-action error on this round's states {mae:.3f}"
+                  + (f", validation success {evaluation['success_rate']:.3f}" if evaluation else ""))
+        _write_record(run_dir, record, data, started, stopped)
+        if stopped is not None:
+            break
+    atomic_save(model, final_path)
+    save_normalization(venv, run_dir / "vecnormalize.pkl")
+    _write_record(run_dir, record, data, started, stopped)
+    if verbose:
+        print(f"saved {final_path} (continue with PPO: sb3-multisoc train --env {record['entry']} -i {final_path})")
+
+
+def _write_record(run_dir: Path, record: dict[str, Any], data: Demonstrations, started: float,
+                  stopped: str | None) -> None:
+    out = {**record, "demonstration_agent_steps": data.agent_steps,
+           "wall_clock_s": round(time.monotonic() - started, 2), "stopped": stopped}
+    atomic_write_text(run_dir / "pretrain.yml", yaml.safe_dump(_plain(out), sort_keys=False))
+
+
+# ------------------------------------------------------------------------------------------------------- the CLI
+#: the command line's flag of each :class:`PretrainSettings` field
+_FLAGS = {name: "--" + name.replace("_", "-") for name in PretrainSettings.__dataclass_fields__}
+
+
+def add_pretrain_parser(sub: Any) -> None:
+    """Add ``sb3-multisoc pretrain`` to the CLI's subparsers."""
+    pr = sub.add_parser("pretrain", help="behaviour cloning (and DAgger) from a built-in controller; a .zip that "
+                                         "train -i continues with PPO (docs/guide.md)")
+    pr.set_defaults(func=cmd_pretrain)
+    pr.add_argument("--algo", default="recurrent_ppo")
+    pr.add_argument("--env", default="R5H20", help="env id or entry of the YAML file (a recurrent entry)")
+    pr.add_argument("-conf", "--conf-file", dest="conf", default=None,
+                    help="YAML file (default zoo_configs/<algo>.yml)")
+    pr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V")
+    pr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V")
+    pr.add_argument("--waypoints", action="store_true",
+                    help="robots (expert and student) plan around the walls and observe their next waypoint "
+                         "(robot.waypoints)")
+    pr.add_argument("--expert", default="orca-full", help=f"built-in controller: {', '.join(experts())}")
+    pr.add_argument("--shield", default=None, help="orca: the expert's actions pass through the ORCA shield")
+    pr.add_argument("--shield-responsibility", type=float, default=1.0, help="the shield's share of the avoidance")
+    pr.add_argument("--demo-steps", type=int, default=20_000, help="agent-steps of the expert's demonstrations")
+    pr.add_argument("--epochs", type=int, default=10, help="passes over the data set after each round")
+    pr.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after behaviour cloning")
+    pr.add_argument("--dagger-steps", type=int, default=10_000, help="agent-steps the student drives per round")
+    pr.add_argument("--dagger-epochs", type=int, default=None, help="epochs after a DAgger round (default --epochs)")
+    pr.add_argument("--beta", type=float, default=0.5,
+                    help="the expert's share in DAgger round 1 (round k: beta * beta_decay^(k-1))")
+    pr.add_argument("--beta-decay", type=float, default=0.5)
+    pr.add_argument("--mixing", default="step", help="step: a coin per robot and step; episode: per robot-episode")
+    pr.add_argument("--learning-rate", type=float, default=1e-3, help="Adam's step size of the cloning")
+    pr.add_argument("--batch-size", type=int, default=None, help="agent-steps per minibatch (default the entry's)")
+    pr.add_argument("--vf-coef", type=float, default=None, help="weight of the value loss (default the entry's)")
+    pr.add_argument("--log-std-min", type=float, default=None,
+                    help="floor of the policy's log-std (default its initial one, the entry's log_std_init)")
+    pr.add_argument("--seed", type=int, default=0)
+    pr.add_argument("--eval-episodes", type=int, default=20, help="validation episodes after each round (0: none)")
+    pr.add_argument("--eval-seed", type=int, default=EVAL_SEED)
+    pr.add_argument("--time-limit", default=None, metavar="DURATION",
+                    help="e.g. 2h: no new round or epoch after it; the model so far is saved (not resumable)")
+    pr.add_argument("-f", "--log-folder", default="logs")
+    pr.add_argument("-P", "--progress", action="store_true", help="show progress bars")
+    pr.add_argument("--device", default="cpu", help="cpu, auto or cuda[:N]")
+    pr.add_argument("--verbose", type=int, default=1)
+
+
+def cmd_pretrain(args: Any) -> int:
+    """``sb3-multisoc pretrain``: :func:`pretrain` from the parsed command line."""
+    from .zoo import parse_pairs
+
+    fields = {name: getattr(args, name) for name in PretrainSettings.__dataclass_fields__}
+    try:
+        settings = PretrainSettings(**fields)
+    except ValueError as error:  # name the flag, not the field
+        text = str(error)
+        for name, flag in _FLAGS.items():
+            if text.startswith(f"{name}="):
+                text = flag + text[len(name):]
+                break
+        raise ValueError(text) from None
+    env_kwargs = parse_pairs(args.env_kwargs, "--env-kwargs")
+    if args.waypoints:
+        env_kwargs["robot.waypoints"] = True
+    for flag, value, minimum in (("--seed", args.seed, 0), ("--eval-episodes", args.eval_episodes, 0),
+                                 ("--eval-seed", args.eval_seed, 0)):
+        if value < minimum:
+            raise ValueError(f"{flag}={value} is not allowed; expected an integer >= {minimum}")
+    pretrain(args.algo, args.env, config_file=args.conf, hyperparams=parse_pairs(args.params, "-params"),
+             env_kwargs=env_kwargs, settings=settings, seed=args.seed, eval_episodes=args.eval_episodes,
+             eval_seed=args.eval_seed, log_folder=args.log_folder, time_limit=args.time_limit,
+             progress=args.progress, device=args.device, verbose=args.verbose, argv=list(args.argv))
+    return 0
