@@ -25,10 +25,13 @@ def _observations(model, n: int, rng: np.random.Generator) -> dict[str, np.ndarr
     return obs
 
 
+@pytest.mark.parametrize("kernels", ["on", "off"])
 @pytest.mark.parametrize("name", SHIPPED)
-def test_a_rows_action_does_not_depend_on_the_batch(name):
+def test_a_rows_action_does_not_depend_on_the_batch(name, kernels, monkeypatch):
     """Every shipped model: the actions and recurrent states of a row are the same bit for bit in batches of 1,
-    2, 7, 33 and 200 rows, at any position, beside any other rows, and with one or two threads."""
+    2, 7, 33 and 200 rows, at any position, beside any other rows, and with one or two threads; with the fused
+    kernels and with their PyTorch formulation (``SB3_MULTISOC_KERNELS=0``, the CUDA one)."""
+    monkeypatch.setenv("SB3_MULTISOC_KERNELS", "1" if kernels == "on" else "0")
     model = load_model(shipped_models()[name])
     controller = ModelController(model)
     rng = np.random.default_rng(7)
@@ -100,6 +103,9 @@ def test_each_kernel_computes_what_pytorch_computes(dtype):
         "tanh": lambda: th.tanh(x),
         "sigmoid": lambda: x.sigmoid(),
         "exp": lambda: x.exp(),
+        "einsum contraction": lambda: th.einsum("hrbc,bjc->brhj", randn(2, 3, 4, 5), randn(4, 6, 5)),
+        "einsum batched": lambda: th.einsum("brhj,bjc->hrbc", randn(4, 3, 2, 6), randn(4, 6, 5)),
+        "einsum outer": lambda: th.einsum("i,j->ij", randn(3), randn(4)),
     }
     for name, case in cases.items():
         gen.manual_seed(1)
@@ -131,8 +137,10 @@ def test_the_recurrent_layers_compute_what_pytorch_computes(rnn):
 
 
 def test_an_operation_without_a_kernel_is_refused_by_name():
-    with batch_invariant(), pytest.raises(NotImplementedError, match="einsum has no batch-invariant kernel"):
-        th.einsum("ij,jk->ik", th.ones(2, 3), th.ones(3, 4))
+    with batch_invariant(), pytest.raises(NotImplementedError, match="baddbmm has no batch-invariant kernel"):
+        th.baddbmm(th.ones(2, 2, 4), th.ones(2, 2, 3), th.ones(2, 3, 4))
+    with batch_invariant(), pytest.raises(NotImplementedError, match="needs an explicit output"):
+        th.einsum("ij,jk", th.ones(2, 3), th.ones(3, 4))
     with batch_invariant(), pytest.raises(NotImplementedError, match="layer_norm"):
         F.layer_norm(th.ones(2, 3), (3,))
 

@@ -94,7 +94,7 @@ def test_every_fast_path_has_its_cases_and_its_reference_beside_it() -> None:
         public = {n for n, f in vars(module).items() if inspect.isfunction(f) and not n.startswith("_")
                   and f.__module__ == module.__name__}
         covered = {p.name for p in FAST_PATHS} | {p.reference.__name__ for p in FAST_PATHS}
-        assert public - covered <= {"kernels_enabled", "gru_sequence_applies"}, public - covered
+        assert public - covered <= {"kernels_enabled", "serial_kernels", "gru_sequence_applies"}, public - covered
 
 
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])

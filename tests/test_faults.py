@@ -238,7 +238,8 @@ def test_corrupt_model_files_give_a_clear_error(tmp_path: Path, make_file) -> No
     assert "Traceback" not in result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     error = lines[-1]
-    assert error.startswith("sb3-multisoc evaluate: error: model=")
+    # the parameter (model=...) or the file itself (the restricted loader's refusals) starts the line
+    assert error.startswith(("sb3-multisoc evaluate: error: model=", f"sb3-multisoc evaluate: error: {path}")), error
     assert path.name in error
     assert sum("error" in line for line in lines) == 1, result.stderr
     assert not result.stdout.strip()

@@ -177,6 +177,38 @@ def _matmul(a: th.Tensor, b: th.Tensor) -> th.Tensor:
     return out
 
 
+def _einsum(equation: str, *operands: Any) -> th.Tensor:
+    """``torch.einsum`` without ellipses: the operands broadcast to one product (exact, one rounding per factor
+    pair), summed row by row over the contracted letters in a fixed order."""
+    if len(operands) == 1 and isinstance(operands[0], (list, tuple)):
+        operands = tuple(operands[0])
+    equation = equation.replace(" ", "")
+    if "..." in equation or "->" not in equation:
+        raise NotImplementedError(f"einsum {equation!r}: the batch-invariant einsum needs an explicit output and no "
+                                  "ellipsis")
+    inputs, output = equation.split("->")
+    terms = inputs.split(",")
+    if len(terms) != len(operands) or any(len(t) != o.dim() or len(set(t)) != len(t) for t, o in
+                                          zip(terms, operands, strict=False)):
+        raise NotImplementedError(f"einsum {equation!r}: repeated letters or operands of other ranks")
+    contracted = sorted(set("".join(terms)) - set(output))
+    order = list(output) + contracted
+    product = None
+    for term, operand in zip(terms, operands, strict=True):
+        aligned = operand.permute(*[term.index(c) for c in order if c in term])
+        shape = [operand.shape[term.index(c)] if c in term else 1 for c in order]
+        aligned = aligned.reshape(shape)
+        product = aligned if product is None else product * aligned
+    assert product is not None
+    sizes = {c: max(operand.shape[t.index(c)] for t, operand in zip(terms, operands, strict=True) if c in t)
+             for c in order}
+    product = product.expand(*[sizes[c] for c in order])
+    if not contracted:
+        return product.clone()
+    flat = product.reshape(*[sizes[c] for c in output], -1)
+    return _reduce_sum(flat, dim=-1)
+
+
 def _dims(x: th.Tensor, dim: int | Sequence[int] | None) -> list[int]:
     if dim is None:
         return list(range(x.dim()))
@@ -244,7 +276,7 @@ class BatchInvariantMode(TorchFunctionMode):
 
     #: operations refused for want of a batch-invariant kernel (their rounding may depend on the batch)
     REFUSED = frozenset(f for f in (
-        getattr(th, "einsum", None), getattr(th, "baddbmm", None), getattr(th, "addmm", None),
+        getattr(th, "baddbmm", None), getattr(th, "addmm", None),
         getattr(th, "addbmm", None), getattr(th, "logsumexp", None), getattr(th, "log_softmax", None),
         getattr(th.Tensor, "log_softmax", None), F.log_softmax, getattr(th, "cumsum", None),
         getattr(th.Tensor, "cumsum", None), getattr(th, "prod", None), getattr(th.Tensor, "prod", None),
@@ -272,6 +304,7 @@ class BatchInvariantMode(TorchFunctionMode):
             **dict.fromkeys((th.tanh, th.Tensor.tanh, F.tanh), lambda x: self._pointwise(x, _TANH)),
             **dict.fromkeys((th.sigmoid, th.Tensor.sigmoid, F.sigmoid), lambda x: self._pointwise(x, _SIGMOID)),
             **dict.fromkeys((th.exp, th.Tensor.exp), lambda x: self._pointwise(x, _EXP)),
+            th.einsum: _einsum,
             th.gru: self._gru,
             th.lstm: self._lstm,
         }
