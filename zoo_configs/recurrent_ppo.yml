@@ -345,9 +345,17 @@ walls-quick: &walls_quick
         - {scenario: intersection, n_humans: [0, 0], geometry: {corridor_width: [3.0, 5.0]}}
         - {scenario: random_obstacles, n_humans: [0, 0]}
 
-walls-quick-rays:
+walls-quick-rays: &walls_quick_rays
   <<: *walls_quick
   env_kwargs:
     mode: respawn
     robot: {waypoints: true, wall_rays: 72, waypoint_look_ahead: 1.5}
     scenes: *walls_quick_scenes
+
+# PPO after a head start by imitation (sb3-multisoc pretrain --env walls-quick-rays, docs/guide.md): the critic
+# learns alone for the first 10 updates, so that PPO's first steps do not erase the cloned policy
+walls-quick-rays-ft:
+  <<: *walls_quick_rays
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
