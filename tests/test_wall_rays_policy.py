@@ -78,3 +78,17 @@ def test_wall_nodes_false_without_rays_is_refused():
     venv = sb3_multisoc.make_vec_env("R1H0", n_copies=1, seed=0, scenario="doorway")
     with pytest.raises(ValueError, match="wall_nodes=False is not allowed here"):
         RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact", "wall_nodes": False})
+
+
+def test_a_model_with_rays_is_evaluated_only_where_the_robots_observe_them(tmp_path):
+    from sb3_multisoc.evaluation import evaluate
+
+    model = _model()
+    path = tmp_path / "rays.zip"
+    model.save(path)
+    factory = lambda: ModelController(RecurrentPPO.load(path))  # noqa: E731
+    with pytest.raises(ValueError, match=r"reads 36 wall rays .* robot.wall_rays=0; evaluate it with "
+                                         r"robot.wall_rays=36"):
+        evaluate(factory, "R1H0", n_episodes=1, seed=0, scenario="doorway")
+    result = evaluate(factory, "R1H0", n_episodes=2, seed=0, **DOORWAY)
+    assert len(result.outcomes) == 2

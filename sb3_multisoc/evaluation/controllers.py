@@ -127,11 +127,19 @@ class ModelController:
         """Match the model's actions to the env's robots (called by the evaluation before each episode).
 
         :param config: the env's config
-        :raises ValueError: a model trained on unicycle robots, on holonomic ones
+        :raises ValueError: a model trained on unicycle robots, on holonomic ones; a model that reads another number
+            of wall rays than the env's robots observe
         """
         space = getattr(self.model, "action_space", None)
         robot = config.robot
         self.unicycle = None
+        model_rays = 0 if self.model_layout is None else self.model_layout.n_wall_rays
+        if model_rays != robot.wall_rays:
+            raise ValueError(
+                f"the model reads {model_rays} wall rays (its observation space's wall_rays key), but this scene's "
+                f"robots observe robot.wall_rays={robot.wall_rays}; evaluate it with robot.wall_rays={model_rays} "
+                f"(--env-kwargs robot.wall_rays:{model_rays}, and the waypoint options it was trained with)"
+            )
         if space is None or getattr(space, "shape", None) != (2,):
             return
         low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
