@@ -410,6 +410,8 @@ class OracleController:
         self.continuous = bool(continuous)
         self.max_expansions = max_expansions
         self.config: MultiCrowdNavConfig | None = None
+        #: the env's time step [s] (from :meth:`configure`), the step of its plans
+        self.time_step: float | None = None
         self.env: Any = None
         #: per robot: (positions at steps t0.., velocities) of its plan, from :meth:`_plan`
         self._plans: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
@@ -432,6 +434,7 @@ class OracleController:
             raise ValueError(f"the oracle plans holonomic velocities; robot.kinematics={config.robot.kinematics!r} "
                              "is not supported; allowed: 'holonomic'")
         self.config = config
+        self.time_step = config.time_step
 
     def attach(self, env: Any) -> None:
         """Take the episode's env, whose future it reads (called by the evaluation after each reset)."""
