@@ -79,7 +79,8 @@ def test_soak_draws_are_valid_and_cover_the_ranges() -> None:
     from multicrowdnav import HUMAN_POLICIES, make_config
 
     configs = [make_config(None, **d) for d in draws]  # every draw is valid
-    assert {c.human.policy for c in configs} == set(HUMAN_POLICIES)
+    # every human policy but JuPedSim's (an external simulator, tested on its own)
+    assert {c.human.policy for c in configs} == set(soak_module.SOAKED_POLICIES) == set(HUMAN_POLICIES) - {"jupedsim"}
     assert {c.mode for c in configs} == {"episode", "respawn"}
     assert min(c.n_robots for c in configs) == 1 and max(c.n_robots for c in configs) == 30
     assert min(c.n_humans for c in configs) == 0 and max(c.n_humans for c in configs) == 100
