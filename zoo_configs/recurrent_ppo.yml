@@ -359,3 +359,23 @@ walls-quick-rays-ft:
   callback:
     - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
     - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
+
+# Ablations of walls-quick-rays (docs/GENERALIST.md, "Perception"): the rays without the look-ahead, and the rays
+# with the obstacle nodes kept as Edge-Selector candidates
+walls-quick-rays-only: &walls_quick_rays_only
+  <<: *walls_quick
+  env_kwargs:
+    mode: respawn
+    robot: {waypoints: true, wall_rays: 72}
+    scenes: *walls_quick_scenes
+
+walls-quick-rays-nodes:
+  <<: *walls_quick_rays_only
+  policy_kwargs:
+    architecture: compact
+    log_std_init: -0.5
+    gumbel_schedule:
+      start: 0.05
+    edge_sampling: argmax
+    ego_position: false
+    wall_nodes: true
