@@ -792,7 +792,7 @@ def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_m
 def _run_callbacks(
     model: Any, params: Mapping[str, Any], run_dir: Path, env_id: str, *, stop: StopCallback | None,
     rollout_threads: int, num_threads: int, update_workers: int, save_freq: int, eval_freq: int,
-    eval_episodes: int, verbose: int, eval_seed: int = 1000,
+    eval_episodes: int, verbose: int, eval_seed: int = EVAL_SEED,
 ) -> tuple[list[BaseCallback], list[Any]]:
     """The entry's callbacks, then the infrastructure that ``train`` adds, in the order they must run: faster
     equivalents of SB3's own steps (batched minibatch sequences, batched time-limit bootstraps), threads, update
