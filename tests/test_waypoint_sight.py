@@ -10,10 +10,13 @@ put within the clearance band of the obstacles of random layouts, and the test a
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import multicrowdnav
 from multicrowdnav.planning import WaypointPlanner
 from multicrowdnav.scenarios import make_scenario
+from sb3_multisoc.evaluation import evaluate
+from sb3_multisoc.evaluation.controllers import make_controller_factory
 
 #: the clearance of the planner (a robot's radius 0.3 plus a margin) [m]
 CLEARANCE = 0.5
@@ -47,3 +50,15 @@ def test_waypoints_stay_in_sight_of_robots_in_the_clearance_band_of_random_layou
             moved = (free != points).any(axis=1)
             fallbacks += int(((waypoint == free).all(axis=1) & moved & reachable).sum())
     assert fallbacks > 0  # the robots that head for their free point first were among them
+
+
+@pytest.mark.parametrize("scenario", ["corridor", "doorway", "intersection", "random_obstacles"])
+def test_heading_for_the_look_ahead_point_never_touches_a_wall(scenario: str) -> None:
+    """A robot that only heads for its look-ahead point (1.5 m along the path) reaches its goal without touching a
+    wall: the point keeps the path's clearance, so the straight line to it does not cut a corner (with the robot's
+    radius alone as the sight clearance, this controller hit a wall in about half of the intersection episodes)."""
+    result = evaluate(make_controller_factory("goal"), "R1H0", n_episodes=12, seed=1_000_000, scenario=scenario,
+                      robot={"waypoints": True, "waypoint_look_ahead": 1.5})
+    statuses = [outcome.collision if outcome.status == "collided" else outcome.status for outcome in result.outcomes]
+    assert statuses.count("obstacle") == 0, statuses
+    assert result.metrics["success_rate"] == 1.0

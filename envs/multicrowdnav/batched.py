@@ -158,8 +158,8 @@ class BatchedMultiCrowdNav:
         #: the map planner of ``robot.waypoints`` (None: no waypoints, or a scene without obstacles)
         self.planner: WaypointPlanner | None = None
         if config.robot.waypoints and not self.batch.obstacles.empty:
-            self.planner = WaypointPlanner(self.batch.obstacles, config.robot.radius + config.robot.waypoint_margin,
-                                           sight_clearance=config.robot.radius)
+            # the look-ahead point keeps the path's clearance: with the radius alone, heading for it cut corners
+            self.planner = WaypointPlanner(self.batch.obstacles, config.robot.radius + config.robot.waypoint_margin)
             shape = (n_copies, config.n_robots)
             #: (n_copies, n_robots, n_nodes) distance from each graph node to each robot's goal [m]
             self.node_distance = np.zeros(shape + (self.planner.n_nodes,))
@@ -188,8 +188,7 @@ class BatchedMultiCrowdNav:
             self.scenario.obstacles = self.batch.obstacles
         planner = state.get("planner")
         if planner is not None and not hasattr(planner, "real"):  # pickled before free points: the same graph, rebuilt
-            robot = self.config.robot
-            self.planner = WaypointPlanner(self.batch.obstacles, planner.clearance, sight_clearance=robot.radius)
+            self.planner = WaypointPlanner(self.batch.obstacles, planner.clearance)
 
     @property
     def layout(self) -> ObservationLayout:

@@ -25,8 +25,8 @@ thin wall with its goal straight behind it once observed the goal through the wa
 With a look-ahead distance ``L`` (``robot.waypoint_look_ahead``), the robot also gets the point at arc length
 ``L`` along that path (pure pursuit's look-ahead point; the goal when the path is shorter), pulled back along the
 path to the farthest point in sight (its segment from the robot crosses no real obstacle, and its segment from the
-robot's free point none of the shapes inflated by the *sight clearance*, the robot's radius in the engine), so that
-it never cuts a corner through a wall either.
+robot's free point none of the shapes inflated by the *sight clearance*, in the engine the path's own clearance),
+so that heading for it never cuts a corner closer than the path does.
 
 Without obstacles the planner is never built: the waypoint is the goal and every episode is unchanged.
 """
