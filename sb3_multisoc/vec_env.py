@@ -41,7 +41,7 @@ from multicrowdnav.batched import BatchedMultiCrowdNav
 from multicrowdnav.distribution import SceneMixtureEngine
 from multicrowdnav.obstacles import ObstacleMap
 
-from .evaluation.shield import ShieldedController, check_responsibility, check_shield
+from .baselines.shield import ShieldedController, check_responsibility, check_shield
 
 #: seeds sent through SuperSuit are multiplied by this, so that its small per-copy offsets can be removed
 SEED_STRIDE = 2**20
@@ -381,7 +381,7 @@ def make_vec_env(
 
 class ShieldedVecEnv(VecEnvWrapper):
     """Training with the ORCA safety shield: every action of the rollout passes through the shield
-    (:class:`~sb3_multisoc.evaluation.shield.ShieldedController`'s step) before the simulator executes it.
+    (:class:`~sb3_multisoc.baselines.shield.ShieldedController`'s step) before the simulator executes it.
 
     The shield is part of the environment's dynamics: PPO learns from the policy's own actions (their
     log-probabilities and advantages), the simulator moves the robots by the shielded ones. Each action is shielded
@@ -393,7 +393,7 @@ class ShieldedVecEnv(VecEnvWrapper):
     :param venv: the simulators (batched backend)
     :param responsibility: the shield's share of the avoidance, in [0, 1]; 0 executes the policy's actions as they
         are
-    :param orca_options: the shield's other parameters (see :class:`~sb3_multisoc.evaluation.shield.ShieldedController`)
+    :param orca_options: the shield's other parameters (see :class:`~sb3_multisoc.baselines.shield.ShieldedController`)
     """
 
     def __init__(self, venv: MultiRobotVecEnv, responsibility: float = 1.0, **orca_options: Any) -> None:

@@ -37,7 +37,7 @@ DISTRIBUTION = "envs/multicrowdnav/distribution.py"
 SNAPSHOT = "sb3_multisoc/run/snapshot.py"
 SPEC = "sb3_multisoc/run/spec.py"
 PROTOCOL = "sb3_multisoc/evaluation/protocol.py"
-SHIELD = "sb3_multisoc/evaluation/shield.py"
+SHIELD = "sb3_multisoc/baselines/shield.py"
 
 LAYOUT_TESTS = ("tests/test_scenario_random.py", "tests/test_random_layouts.py")
 PLANNING_TESTS = ("tests/test_waypoints.py", "tests/test_waypoint_sight.py")

@@ -20,10 +20,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_multisoc import reporting
 from sb3_multisoc.evaluation import evaluate
 from sb3_multisoc.evaluation.controllers import make_controller_factory
 from sb3_multisoc.evaluation.reporting import FAILED, PENDING, GridFailed, run_grid
+from sb3_multisoc.experiments import grid as reporting
 from sb3_multisoc.run.distributed import MAX_ATTEMPTS, Cell, run_cells
 
 from .conftest import require_dev

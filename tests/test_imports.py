@@ -95,4 +95,4 @@ def test_the_package_shows_its_architecture() -> None:
     top = sorted(p.name for p in (ROOT / "sb3_multisoc").glob("*.py"))
     assert top == ["__init__.py", "__main__.py", "files.py", "vec_env.py"]
     subpackages = sorted(p.parent.name for p in (ROOT / "sb3_multisoc").glob("*/__init__.py"))
-    assert subpackages == ["baselines", "evaluation", "policies", "run"]
+    assert subpackages == ["baselines", "evaluation", "experiments", "policies", "run"]

@@ -405,7 +405,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_grid(args: argparse.Namespace) -> int:
-    from ..evaluation.reporting import GridFailed, run_grid
+    from ..experiments.grid import GridFailed, run_grid
 
     try:
         table = run_grid(Path(args.grid), out=Path(args.out) if args.out else None, n_workers=args.n_workers,
@@ -419,7 +419,7 @@ def cmd_grid(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from ..evaluation.reporting import demo
+    from ..experiments.grid import demo
 
     demo(out=Path(args.out), seed=args.seed, episodes=args.episodes, progress=_progress(args))
     return 0

@@ -71,21 +71,19 @@ from ..files import atomic_write_text
 from ..policies.multisoc import RecurrentGraphPolicy
 from ..vec_env import MultiRobotVecEnv, make_vec_env
 from .resume import parse_duration
-from .spec import check_output_dir, check_vec_env_kwargs
+from .spec import EVAL_SEED, check_output_dir, check_vec_env_kwargs, policy_class
 from .training import (
-    EVAL_SEED,
-    _build_model,
-    _check_run_size,
-    _normalized,
-    _plain,
-    _run_params,
-    _write_run_files,
     atomic_save,
+    build_model,
+    check_run_size,
     merge_env_kwargs,
     next_run_dir,
+    plain,
+    run_params,
     save_normalization,
+    with_normalization,
+    write_run_files,
 )
-from .zoo import algo_class
 
 #: how DAgger mixes the expert and the student: a coin per robot and step, or per robot-episode
 MIXING = ("step", "episode")
@@ -739,7 +737,7 @@ def pretrain(
     args = {"algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "seed": seed,
             "eval_episodes": eval_episodes, "eval_seed": eval_seed, "time_limit": time_limit,
             **{k: getattr(settings, k) for k in settings.__dataclass_fields__}}
-    _write_run_files(run_dir, params, argv, args)
+    write_run_files(run_dir, params, argv, args)
     try:
         venv, model = make_student(algo, env_id, params, seed=seed, device=device)
     except (ValueError, TypeError):
@@ -767,14 +765,14 @@ def read_entry(algo: str, env: str, config_file: str | None = None, hyperparams:
     """
     if algo != "recurrent_ppo":
         raise ValueError(f"algo={algo!r} is not allowed: pretrain clones a recurrent policy; use recurrent_ppo")
-    env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, None)
+    env_id, params = run_params(algo, env, config_file, hyperparams, env_kwargs, None)
     policy = params.get("policy", "MultiSocPolicy")
-    policy_class = algo_class(algo).policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
-    if not (isinstance(policy_class, type) and issubclass(policy_class, RecurrentGraphPolicy)):
+    resolved = policy_class(algo, policy)
+    if not (isinstance(resolved, type) and issubclass(resolved, RecurrentGraphPolicy)):
         raise ValueError(f"policy={policy!r} of entry {env!r} is not a recurrent graph policy; pretrain clones "
                          "MultiSocPolicy or AttnGraphPolicy (a recurrent entry of recurrent_ppo.yml)")
     make_config(env_id, **params["env_kwargs"])
-    _check_run_size(algo, env_id, params, where="the run")
+    check_run_size(algo, env_id, params, where="the run")
     return env_id, params
 
 
@@ -787,8 +785,8 @@ def make_student(algo: str, env_id: str, params: Mapping[str, Any], *, seed: int
     venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), seed=seed,
                         **check_vec_env_kwargs(params.get("vec_env_kwargs")),
                         **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
-    venv = _normalized(venv, params.get("normalize", False), None)
-    model = _build_model(algo, dict(params), venv, None, seed=seed, verbose=0, tensorboard_log=None,
+    venv = with_normalization(venv, params.get("normalize", False), None)
+    model = build_model(algo, dict(params), venv, None, seed=seed, verbose=0, tensorboard_log=None,
                          device=resolve_device(device))
     return venv, model
 
@@ -895,7 +893,7 @@ def _write_record(run_dir: Path, record: dict[str, Any], data: Demonstrations, s
                   stopped: str | None) -> None:
     out = {**record, "demonstration_agent_steps": data.agent_steps,
            "wall_clock_s": round(time.monotonic() - started, 2), "stopped": stopped}
-    atomic_write_text(run_dir / "pretrain.yml", yaml.safe_dump(_plain(out), sort_keys=False))
+    atomic_write_text(run_dir / "pretrain.yml", yaml.safe_dump(plain(out), sort_keys=False))
 
 
 # ------------------------------------------------------------------------------------------------------- the CLI

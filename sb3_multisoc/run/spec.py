@@ -24,14 +24,15 @@ import importlib
 import inspect
 import math
 import reprlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from multicrowdnav.schema import Check
 
-__all__ = ["ALGOS", "EntrySpec", "LinearToZero", "RunSettings", "algo_class", "apply_overrides", "check_entry",
-           "check_policy_kwargs", "entry_keys", "parse_schedule", "resolve"]
+__all__ = ["ALGOS", "EVAL_SEED", "EntrySpec", "LinearToZero", "RunSettings", "accepts", "algo_class", "apply_overrides",
+           "callback_items", "check_entry", "check_policy_kwargs", "did_you_mean", "entry_keys", "parse_schedule",
+           "policy_class", "resolve"]
 
 
 #: algorithms the launcher knows, by zoo name
@@ -39,6 +40,12 @@ ALGOS = {
     "recurrent_ppo": "sb3_contrib.RecurrentPPO",
     "ppo": "stable_baselines3.PPO",
 }
+
+#: the default seed of a run's periodic evaluations: disjoint from every test set of the docs (seeds 1000 and 100000
+#: and the 1000 episodes after each), so that the best checkpoint is chosen on validation episodes only
+EVAL_SEED = 1_000_000
+#: the evaluation seed of a run directory whose ``args.yml`` has none (written before ``--eval-seed`` existed)
+LEGACY_EVAL_SEED = 1000
 
 #: the packages whose classes a file that is data (a run directory's ``config.yml``) may name
 TRUSTED_PACKAGES = ("stable_baselines3", "sb3_contrib", "sb3_multisoc", "multicrowdnav")
@@ -71,6 +78,30 @@ def untrusted(source: str) -> Iterator[None]:
         yield
     finally:
         _UNTRUSTED.reset(token)
+
+
+def did_you_mean(word: Any, choices: Any) -> str:
+    """`` Did you mean 'x'?`` for the closest of ``choices`` to ``word``, or ``""`` when none is close: the tail
+    of every "unknown key" message of the launcher.
+
+    :param word: what was given
+    :param choices: what is allowed (strings)
+    """
+    hint = difflib.get_close_matches(str(word), [str(choice) for choice in choices], n=1)
+    return f" Did you mean {hint[0]!r}?" if hint else ""
+
+
+def accepts(check: Callable[..., Any], *args: Any) -> bool:
+    """Whether ``check(*args)`` passes: False where it raises ``ValueError`` (the launcher's checks do).
+
+    :param check: a check that raises ``ValueError`` for a bad value
+    :param args: what it checks
+    """
+    try:
+        check(*args)
+    except ValueError:
+        return False
+    return True
 
 
 def _within(module: str, packages: tuple[str, ...]) -> bool:
@@ -109,7 +140,7 @@ def resolve(path: str, kind: str | None = None, key: str | None = None) -> Any:
     except ImportError as error:
         raise ValueError(f"cannot import {module_name!r} for {named}: {error}") from error
     if not hasattr(module, attribute):
-        hint = difflib.get_close_matches(attribute, dir(module), n=1)
+        hint = difflib.get_close_matches(attribute, dir(module), n=1)  # (the hint names the whole path)
         extra = f" Did you mean {module_name}.{hint[0]}?" if hint else ""
         raise ValueError(f"{module_name!r} has no attribute {attribute!r} ({named}).{extra}")
     value = getattr(module, attribute)
@@ -164,13 +195,33 @@ class LinearToZero:
 
 
 def algo_class(algo: str) -> type:
-    if algo not in ALGOS:
-        hint = difflib.get_close_matches(algo, list(ALGOS), n=1)
-        extra = f" Did you mean {hint[0]!r}?" if hint else ""
-        raise ValueError(f"--algo={algo!r} is not supported; choose one of {sorted(ALGOS)}.{extra}")
-    import sb3_multisoc  # noqa: F401  (registers the policy aliases)
+    """The algorithm class of a zoo name (:data:`ALGOS`), with the policy aliases of this package registered
+    (importing any module of the package imports its root, which registers them).
 
+    :raises ValueError: for an unknown name, with a suggestion
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"--algo={algo!r} is not supported; choose one of {sorted(ALGOS)}.{did_you_mean(algo, ALGOS)}")
     return resolve(ALGOS[algo])
+
+
+def policy_class(algo: str, policy: Any) -> Any:
+    """The class a zoo entry's ``policy`` names: an alias of the algorithm (``MultiSocPolicy``) or a class as it is;
+    any other string is returned as it is (a dotted path the algorithm resolves itself).
+
+    :param algo: zoo algorithm name
+    :param policy: the entry's ``policy``
+    """
+    return algo_class(algo).policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+
+
+def callback_items(entry: Any) -> list[Any]:
+    """The zoo's ``callback`` value as a list of its items (each a dotted path or a ``{path: kwargs}`` mapping):
+    None is no callback, a single item a list of one.
+
+    :param entry: the entry's ``callback``
+    """
+    return list(entry) if isinstance(entry, list) else [] if entry is None else [entry]
 
 
 def _check(kind: str, low: Any = None, high: Any = None, *, low_inclusive: bool = True) -> dict[str, Check]:
@@ -178,76 +229,76 @@ def _check(kind: str, low: Any = None, high: Any = None, *, low_inclusive: bool 
 
 
 def _real(low: float | None, high: float | None = None, *, low_inclusive: bool = True, schedule: bool = False,
-          optional: bool = False) -> Any:
+          optional: bool = False, zoo: bool = False) -> Any:
     """A real hyperparameter; ``schedule``: also a zoo schedule string such as ``lin_3e-4``; ``optional``: None
-    allowed (the algorithm's "off")."""
+    allowed (the algorithm's "off"); ``zoo``: a key of the zoo's own, not a keyword of the algorithm."""
     return field(default=None, metadata={**_check("real", low, high, low_inclusive=low_inclusive),
-                                         "schedule": schedule, "optional": optional})
+                                         "schedule": schedule, "optional": optional, "zoo": zoo})
 
 
-def _int(low: int, high: int | None = None, *, optional: bool = False) -> Any:
-    return field(default=None, metadata={**_check("int", low, high), "optional": optional})
+def _int(low: int, high: int | None = None, *, optional: bool = False, zoo: bool = False) -> Any:
+    return field(default=None, metadata={**_check("int", low, high), "optional": optional, "zoo": zoo})
 
 
 def _bool() -> Any:
     return field(default=None, metadata={**_check("bool"), "optional": False})
 
 
-def _any(doc_kind: str) -> Any:
+def _any(doc_kind: str, *, zoo: bool = False) -> Any:
     """A field checked by its own function in :meth:`EntrySpec.__post_init__` (``doc_kind`` names its type)."""
-    return field(default=None, metadata={"kind": doc_kind})
+    return field(default=None, metadata={"kind": doc_kind, "zoo": zoo})
 
 
 @dataclass(frozen=True, kw_only=True)
 class EntrySpec:
     """One zoo entry (rl-baselines3-zoo format): everything that shapes a run's learning. A field left at None
-    is not in the entry (the algorithm's or the launcher's default applies).
+    is not in the entry (the algorithm's or the launcher's default applies). Each field's allowed values are
+    declared once, in its metadata (``Check``); a bad value is one error naming the key, the value and the range.
 
-    The zoo's own keys:
+    The zoo's own keys (:data:`ZOO_KEYS`):
 
     :param env: the env id (``R5H20``) of an entry whose name is not one
-    :param n_timesteps: the budget [agent-steps] (in [0, 1e12]; 0 saves the initial model)
+    :param n_timesteps: the budget [agent-steps] (0 saves the initial model)
     :param policy: the policy: an alias (``MultiSocPolicy``, ``AttnGraphPolicy``, ``MultiInputLstmPolicy``...)
-    :param n_envs: simulator copies (in [1, 4096]); each adds one sub-env per robot
+    :param n_envs: simulator copies; each adds one sub-env per robot
     :param env_kwargs: env config overrides (:func:`multicrowdnav.make_config`'s keywords)
     :param train_env_kwargs: env config overrides of the training env only, merged over ``env_kwargs``
-    :param vec_env_kwargs: keywords of :func:`~sb3_multisoc.vec_env.make_vec_env` (``stagger_time_limits``,
-        ``backend``)
-    :param normalize: VecNormalize: a bool, or a mapping of its keywords
+    :param vec_env_kwargs: keywords of :func:`~sb3_multisoc.vec_env.make_vec_env`, those of :data:`VEC_ENV_KEYS`
+    :param normalize: VecNormalize: a bool, or a mapping of its keywords (:data:`NORMALIZE_KEYS`)
     :param callback: a dotted class path, a list of them, or ``{path: kwargs}`` mappings
-    :param frame_stack: frames to stack (in [1, 64])
+    :param frame_stack: frames to stack
     :param policy_kwargs: keywords of the policy class (checked against its signature; ``activation_fn``,
         ``optimizer_class`` and ``features_extractor_class`` as dotted class paths)
 
-    The hyperparameters of the PPO family, with the ranges the algorithm accepts (any other keyword of the
-    algorithm's constructor is allowed as it is):
+    The hyperparameters of the PPO family, declared for their ranges (any other keyword of the algorithm's
+    constructor is allowed as it is):
 
-    :param n_steps: rollout length per sub-env (in [1, 100000])
-    :param batch_size: minibatch size [agent-steps] (in [1, 1e8])
-    :param n_epochs: epochs per update (in [1, 10000])
-    :param learning_rate: > 0, or a schedule (``lin_3e-4``)
-    :param gamma: discount, in [0, 1]
-    :param gae_lambda: GAE's lambda, in [0, 1]
-    :param clip_range: > 0, or a schedule
-    :param clip_range_vf: > 0, a schedule, or None (no value clipping)
-    :param ent_coef: entropy coefficient (>= 0)
-    :param vf_coef: value loss coefficient (>= 0)
-    :param max_grad_norm: gradient clipping norm (> 0)
-    :param target_kl: early-stopping KL (> 0), or None
+    :param n_steps: rollout length per sub-env
+    :param batch_size: minibatch size [agent-steps]
+    :param n_epochs: epochs per update
+    :param learning_rate: a number, or a schedule (``lin_3e-4``)
+    :param gamma: discount
+    :param gae_lambda: GAE's lambda
+    :param clip_range: a number, or a schedule
+    :param clip_range_vf: a number, a schedule, or None (no value clipping)
+    :param ent_coef: entropy coefficient
+    :param vf_coef: value loss coefficient
+    :param max_grad_norm: gradient clipping norm
+    :param target_kl: early-stopping KL, or None
     :param normalize_advantage: normalise the advantages per minibatch
     :param algo_kwargs: the entry's other keywords of the algorithm's constructor
     """
 
-    env: str | None = _any("str")
-    n_timesteps: float | None = _real(0.0, 1e12)
-    policy: str | None = _any("str")
-    n_envs: int | None = _int(1, 4096)
-    env_kwargs: Mapping[str, Any] | None = _any("mapping")
-    train_env_kwargs: Mapping[str, Any] | None = _any("mapping")
-    vec_env_kwargs: Mapping[str, Any] | None = _any("mapping")
-    normalize: bool | Mapping[str, Any] | None = _any("bool or mapping")
-    callback: Any = _any("callbacks")
-    frame_stack: int | None = _int(1, 64)
+    env: str | None = _any("str", zoo=True)
+    n_timesteps: float | None = _real(0.0, 1e12, zoo=True)
+    policy: str | None = _any("str", zoo=True)
+    n_envs: int | None = _int(1, 4096, zoo=True)
+    env_kwargs: Mapping[str, Any] | None = _any("mapping", zoo=True)
+    train_env_kwargs: Mapping[str, Any] | None = _any("mapping", zoo=True)
+    vec_env_kwargs: Mapping[str, Any] | None = _any("mapping", zoo=True)
+    normalize: bool | Mapping[str, Any] | None = _any("bool or mapping", zoo=True)
+    callback: Any = _any("callbacks", zoo=True)
+    frame_stack: int | None = _int(1, 64, zoo=True)
     policy_kwargs: Mapping[str, Any] | None = _any("mapping")
     n_steps: int | None = _int(1, 100_000)
     batch_size: int | None = _int(1, 100_000_000)
@@ -306,10 +357,8 @@ def _check_normalize(value: Any) -> None:
                          f"{list(NORMALIZE_KEYS)}")
     for key, item in value.items():
         if key not in NORMALIZE_KEYS:
-            hint = difflib.get_close_matches(str(key), list(NORMALIZE_KEYS), n=1)
-            extra = f" Did you mean {hint[0]!r}?" if hint else ""
             raise ValueError(f"normalize has the key {_short(key)}, not a keyword of VecNormalize; allowed: "
-                             f"{list(NORMALIZE_KEYS)}.{extra}")
+                             f"{list(NORMALIZE_KEYS)}.{did_you_mean(key, NORMALIZE_KEYS)}")
         check = NORMALIZE_KEYS[key]
         if check is not None:
             check.validate(f"normalize.{key}", item)
@@ -341,9 +390,8 @@ def check_vec_env_kwargs(value: Mapping[str, Any] | None) -> dict[str, Any]:
         raise ValueError(f"vec_env_kwargs={value!r} must be a mapping; allowed keys: {list(VEC_ENV_KEYS)}")
     for key in value:
         if key not in VEC_ENV_KEYS:
-            hint = difflib.get_close_matches(str(key), VEC_ENV_KEYS, n=1)
-            extra = f" Did you mean {hint[0]!r}?" if hint else ""
-            raise ValueError(f"unknown vec_env_kwargs key {key!r}; allowed: {list(VEC_ENV_KEYS)}.{extra}")
+            raise ValueError(f"unknown vec_env_kwargs key {key!r}; allowed: {list(VEC_ENV_KEYS)}."
+                             f"{did_you_mean(key, VEC_ENV_KEYS)}")
     return dict(value)
 
 
@@ -354,13 +402,11 @@ def _yaml_number(name: str, value: str) -> float:
         raise ValueError(f"{name}={value!r} must be a real number") from None
 
 
-#: the keys of a zoo entry that are not keywords of the algorithm's constructor (derived from EntrySpec)
-ZOO_KEYS = frozenset(
-    {"env", "n_timesteps", "policy", "n_envs", "env_kwargs", "train_env_kwargs", "vec_env_kwargs", "normalize",
-     "callback", "frame_stack"}
-    | {"run_callbacks"}  # written by train into a run's config.yml: the callbacks it ran (a record, not read back)
-)
 _DECLARED = frozenset(f.name for f in dataclasses.fields(EntrySpec)) - {"algo_kwargs"}
+#: the keys of a zoo entry that are not keywords of the algorithm's constructor: the fields of :class:`EntrySpec`
+#: marked as the zoo's own, and ``run_callbacks``, which train writes into a run's ``config.yml`` (the callbacks it
+#: ran: a record, not read back)
+ZOO_KEYS = frozenset(f.name for f in dataclasses.fields(EntrySpec) if f.metadata.get("zoo")) | {"run_callbacks"}
 
 
 #: keywords of the algorithm's constructor that ``train`` passes itself, with the option that sets each
@@ -379,9 +425,7 @@ def entry_keys(algo: str) -> set[str]:
 
 
 def _unknown(key: str, allowed: set[str], where: str, what: str = "hyperparameter") -> ValueError:
-    hint = difflib.get_close_matches(key, sorted(allowed), n=1)
-    extra = f" Did you mean {hint[0]!r}?" if hint else ""
-    return ValueError(f"unknown {what} {key!r} in {where}.{extra}")
+    return ValueError(f"unknown {what} {key!r} in {where}.{did_you_mean(key, sorted(allowed))}")
 
 
 def check_entry(algo: str, params: Mapping[str, Any], where: str = "hyperparams") -> EntrySpec:
@@ -413,7 +457,7 @@ def check_entry(algo: str, params: Mapping[str, Any], where: str = "hyperparams"
         raise ValueError(f"{where}: {error}") from None
 
 
-def _short(value: Any, limit: int = 60) -> str:
+def short_repr(value: Any, limit: int = 60) -> str:
     """``repr(value)`` cut to ``limit`` characters, for messages about values that may be huge."""
     try:
         text = reprlib.repr(value)
@@ -422,9 +466,12 @@ def _short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+_short = short_repr
+
+
 def _check_callbacks(value: Any) -> None:
     """The zoo's ``callback``: each dotted path imports, and its keywords are the class's."""
-    for item in value if isinstance(value, list) else [value]:
+    for item in callback_items(value):
         if isinstance(item, str):
             path, kwargs = item, {}
         elif isinstance(item, Mapping) and len(item) == 1:
@@ -485,11 +532,10 @@ def check_policy_kwargs(algo: str, policy: Any, policy_kwargs: Mapping[str, Any]
     """
     if not policy_kwargs:
         return
-    cls = algo_class(algo)
-    policy_class = cls.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
-    if not isinstance(policy_class, type):
+    cls = policy_class(algo, policy)
+    if not isinstance(cls, type):
         return  # a dotted path the algorithm resolves itself
-    _check_keywords(policy_class, policy_kwargs, where, skip=_POLICY_POSITIONAL)
+    _check_keywords(cls, policy_kwargs, where, skip=_POLICY_POSITIONAL)
 
 
 def apply_overrides(base: Mapping[str, Any], overrides: Mapping[str, Any], where: str = "overrides") -> dict[str, Any]:
@@ -557,7 +603,7 @@ class RunSettings:
     seed: int | None = field(default=None, metadata={**_check("int", 0), "optional": True})
     eval_freq: int = field(default=0, metadata=_check("int", 0))
     eval_episodes: int = field(default=20, metadata=_check("int", 1))
-    eval_seed: int = field(default=1_000_000, metadata=_check("int", 0))
+    eval_seed: int = field(default=EVAL_SEED, metadata=_check("int", 0))
     save_freq: int = field(default=0, metadata=_check("int", 0))
     num_cpus: int = field(default=0, metadata=_check("int", 0))
     num_threads: int = field(default=0, metadata=_check("int", 0))

@@ -60,17 +60,22 @@ from .resume import (
 )
 from .spec import (
     ALGOS,
+    EVAL_SEED,
+    LEGACY_EVAL_SEED,
     RunSettings,
+    accepts,
     apply_overrides,
+    callback_items,
     check_memory,
     check_output_dir,
     check_policy_kwargs,
     check_vec_env_kwargs,
+    policy_class,
     read_data_file,
     untrusted,
 )
 from .tracking import WandbOutputFormat, check_track, start_run
-from .zoo import algo_class, build_callbacks, load_hyperparams, model_kwargs, resolve, validate_keys
+from .zoo import algo_class, build_callbacks, is_env_id, load_hyperparams, model_kwargs, resolve, validate_keys
 
 VERSION_PACKAGES = (
     "sb3-multisoc", "stable_baselines3", "sb3_contrib", "torch", "numpy", "numba", "gymnasium", "pettingzoo",
@@ -85,10 +90,13 @@ class TrainingTerminated(KeyboardInterrupt):
 
 
 @contextlib.contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
+def sigterm_interrupts() -> Iterator[None]:
     """Within the block SIGTERM raises :class:`TrainingTerminated` (main thread only; restored afterwards)."""
     with _graceful_signals(None):
         yield
+
+
+_sigterm_interrupts = sigterm_interrupts  # the name before it was public
 
 
 @contextlib.contextmanager
@@ -266,10 +274,6 @@ class PaperEvalCallback(BaseCallback):
         return True
 
 
-#: the default seed of the periodic evaluations: disjoint from every test set of the docs
-EVAL_SEED = 1_000_000
-
-
 def next_run_dir(log_folder: Path, algo: str, env_name: str) -> Path:
     """``logs/<algo>/<env>_<id>`` with the next free id (1, 2, ...), created."""
     base = Path(log_folder) / algo
@@ -356,11 +360,9 @@ def train(
         the PPO updates only (``benchmarks/train_throughput.py`` compares settings)
     :param rollout_threads: torch intra-op threads while collecting rollouts, ``num_threads`` (or torch's
         default) during the PPO updates (:class:`~sb3_multisoc.run.callbacks.TorchThreadsCallback`); 0: one count
-        for both. Without update workers the compact preset trains fastest on 2 cores with
-        ``num_threads=2, rollout_threads=1``
+        for both (docs/benchmarks.md measures the settings)
     :param update_workers: worker processes that evaluate a share of every PPO minibatch
-        (:class:`~sb3_multisoc.policies.parallel.ParallelUpdateCallback`; graph policies only); 0: none. On 2 cores
-        ``update_workers=1, num_threads=1`` is the fastest setting for the compact preset
+        (:class:`~sb3_multisoc.policies.parallel.ParallelUpdateCallback`; graph policies only; CPU only); 0: none
     :param time_limit: wall-clock limit of this process (seconds, or a duration such as ``"2h30m"``): before it,
         at a rollout boundary, the run saves its resumable state to ``<run>/resume/`` and returns
         (:class:`~sb3_multisoc.run.resume.StopCallback`); ``-i <run>`` continues it
@@ -377,16 +379,16 @@ def train(
         do. Without it a run directory is data: they may only name classes of SB3, sb3-contrib and this project
         (:func:`~sb3_multisoc.run.spec.untrusted`)
     """
-    options = RunSettings(seed=seed, eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
-                          save_freq=save_freq, num_cpus=num_cpus, num_threads=num_threads,
-                          rollout_threads=rollout_threads, update_workers=update_workers, stop_at=stop_at)
+    settings = RunSettings(seed=seed, eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
+                           save_freq=save_freq, num_cpus=num_cpus, num_threads=num_threads,
+                           rollout_threads=rollout_threads, update_workers=update_workers, stop_at=stop_at)
     time_limit_s = None if time_limit is None else parse_duration(time_limit)
     track = check_track(track)
-    device = resolve_device(device)
-    if update_workers and device != "cpu":
-        raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; device={device!r} "
-                         "needs update_workers=0")
-    settings = {key: value for key, value in dataclasses.asdict(options).items() if key != "stop_at"}
+    options = TrainOptions(algo=algo, settings=settings, device=resolve_device(device), verbose=verbose,
+                           tensorboard=tensorboard, progress=progress, time_limit_s=time_limit_s, track=track)
+    if update_workers and options.device != "cpu":
+        raise ValueError(f"update_workers={update_workers} shares the update with CPU processes; "
+                         f"device={options.device!r} needs update_workers=0")
     continued = trained_agent is not None and Path(trained_agent).is_dir()
     if not continued:  # before any work: a log folder under a plain file fails here, not after the checks
         check_output_dir(log_folder, "-f/--log-folder")
@@ -394,32 +396,61 @@ def train(
         check_output_dir(tensorboard, "-tb")
     source = None if trust_run or not continued else _config_of(Path(str(trained_agent)))
     with untrusted(source) if source is not None else contextlib.nullcontext():
-        spec = _read_spec(algo, env, config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs,
-                          n_timesteps=n_timesteps, trained_agent=trained_agent, argv=argv, log_folder=log_folder,
-                          settings={**settings, "tensorboard": tensorboard})
+        spec = _read_spec(options, env, config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs,
+                          n_timesteps=n_timesteps, trained_agent=trained_agent, argv=argv, log_folder=log_folder)
         if num_threads:
             th.set_num_threads(num_threads)
         venv = None
         try:
-            venv = _make_env(spec, num_cpus)
-            model = _make_model(spec, venv, device=device, verbose=verbose, tensorboard=tensorboard)
-            stop, callbacks = _make_callbacks(spec, model, venv, time_limit_s=time_limit_s, stop_at=stop_at,
-                                              rollout_threads=rollout_threads, num_threads=num_threads,
-                                              update_workers=update_workers, verbose=verbose)
+            venv = _make_env(spec)
+            model = _make_model(spec, venv)
+            stop, callbacks = _make_callbacks(spec, model, venv)
         except (ValueError, TypeError):
             if venv is not None:
                 venv.close()
             if not spec.continued:  # a run that never started leaves no directory behind
                 shutil.rmtree(spec.run_dir, ignore_errors=True)
             raise
-    with _tracking(spec, track, model):
-        if not _learn(spec, model, venv, callbacks, stop, progress=progress):
+    with _tracking(spec, model):
+        if not _learn(spec, model, venv, callbacks, stop):
             return spec.run_dir  # stopped at a rollout boundary, with its resumable state
-        _save(spec, model, venv, verbose=verbose)
+        _save(spec, model, venv)
     return spec.run_dir
 
 
-@dataclass
+@dataclass(frozen=True, kw_only=True)
+class TrainOptions:
+    """What :func:`train` was asked for, once checked: the algorithm, the run's infrastructure and this process's
+    options. The run's spec carries it through every step; nothing is read back from the run directory.
+
+    :param algo: zoo algorithm name (a continued run's own, from its ``args.yml``)
+    :param settings: the run's infrastructure (seed, evaluations, checkpoints, threads, ``stop_at``)
+    :param device: the torch device, resolved (``cpu``, ``cuda``, ``cuda:N``)
+    :param verbose: verbosity
+    :param tensorboard: log to TensorBoard: False, True (the run directory) or a folder
+    :param progress: show a progress bar
+    :param time_limit_s: wall-clock limit of this process [s], or None
+    :param track: Weights & Biases options (checked), or None
+    """
+
+    algo: str
+    settings: RunSettings
+    device: str = "cpu"
+    verbose: int = 1
+    tensorboard: bool | str = False
+    progress: bool = False
+    time_limit_s: float | None = None
+    track: Mapping[str, Any] | None = None
+
+
+#: the settings of :class:`~sb3_multisoc.run.spec.RunSettings` that a continued run keeps from its ``args.yml`` (the
+#: others are the continuing process's: its workers, threads and ``stop_at``)
+KEPT_SETTINGS = ("seed", "eval_freq", "eval_episodes", "eval_seed", "save_freq")
+#: the settings of :class:`~sb3_multisoc.run.spec.RunSettings` that ``args.yml`` does not record (this process's)
+UNRECORDED_SETTINGS = ("stop_at",)
+
+
+@dataclass(frozen=True, kw_only=True)
 class _RunSpec:
     """What a run is, once read: a new run from the zoo entry and the overrides, or a continued run from its
     directory (whose ``config.yml`` and ``args.yml`` give the settings)."""
@@ -428,14 +459,18 @@ class _RunSpec:
     env_id: str
     #: the entry's hyperparameters, overrides applied (``config.yml`` without ``run_callbacks``)
     params: dict[str, Any]
-    #: seed, eval_freq, eval_episodes, eval_seed, save_freq (those of ``args.yml`` for a continued run)
-    settings: dict[str, Any]
+    #: train's options; for a continued run, its algorithm and :data:`KEPT_SETTINGS` are those of ``args.yml``
+    options: TrainOptions
     #: the run's total budget [agent-steps]
     total: int
     #: ``-i``: the model a new run starts from (None: a new model), or None for a continued run
     trained_agent: str | None
     #: the ``resume`` folder of a continued run, else None
     resume: Path | None = None
+
+    @property
+    def settings(self) -> RunSettings:
+        return self.options.settings
 
     @property
     def continued(self) -> bool:
@@ -446,28 +481,30 @@ class _RunSpec:
         return merge_env_kwargs(self.params["env_kwargs"], self.params.get("train_env_kwargs"))
 
 
-def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Mapping[str, Any] | None,
+def _read_spec(options: TrainOptions, env: str, *, config_file: str | None, hyperparams: Mapping[str, Any] | None,
                env_kwargs: Mapping[str, Any] | None, n_timesteps: int | None, trained_agent: str | None,
-               argv: list[str] | None, log_folder: str, settings: dict[str, Any]) -> _RunSpec:
+               argv: list[str] | None, log_folder: str) -> _RunSpec:
     """Step 1: the run's settings, checked; a new run's directory and its files (nothing is written before every
     check passed)."""
     if trained_agent is not None and Path(trained_agent).is_dir():
         run_dir, resume, env_id, params, saved = _continued_run(
             Path(trained_agent), config_file=config_file, hyperparams=hyperparams, env_kwargs=env_kwargs)
-        kept = {key: saved[key] for key in ("seed", "eval_freq", "eval_episodes", "save_freq")}
-        kept["eval_seed"] = saved.get("eval_seed", 1000)  # runs started before --eval-seed evaluated on seed 1000
+        options = dataclasses.replace(options, algo=saved["algo"], settings=dataclasses.replace(
+            options.settings, **{key: saved[key] for key in KEPT_SETTINGS}))
         if n_timesteps is not None:
             params["n_timesteps"] = n_timesteps
-        _check_run_size(saved["algo"], env_id, params, where=str(run_dir / "config.yml"))
+        check_run_size(options.algo, env_id, params, where=str(run_dir / "config.yml"))
         with open(run_dir / "command.txt", "a") as handle:
             handle.write(shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
-        return _RunSpec(run_dir, env_id, params, kept, int(float(params.get("n_timesteps", 1e6))), None, resume)
-    env_id, params = _run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
+        return _RunSpec(run_dir=run_dir, env_id=env_id, params=params, options=options,
+                        total=int(float(params.get("n_timesteps", 1e6))), trained_agent=None, resume=resume)
+    algo = options.algo
+    env_id, params = run_params(algo, env, config_file, hyperparams, env_kwargs, n_timesteps)
     total = int(float(params.get("n_timesteps", 1e6)))
     _check_schedule_callback(algo, params)
     # fail on bad env kwargs before anything is written
     make_config(env_id, **params["env_kwargs"])
-    _check_run_size(algo, env_id, params, where="the run")
+    check_run_size(algo, env_id, params, where="the run")
     if trained_agent is not None and not Path(trained_agent).is_file():
         raise ValueError(f"-i {trained_agent!r}: no such model file or run directory")
     if trained_agent is not None:  # a damaged file fails here, before the run directory is made
@@ -476,21 +513,19 @@ def _read_spec(algo: str, env: str, *, config_file: str | None, hyperparams: Map
         except ValueError as error:
             raise ValueError(f"-i {trained_agent!r}: {error}") from None
     run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
-    _write_run_files(run_dir, params, argv, {
+    recorded = {key: value for key, value in dataclasses.asdict(options.settings).items()
+                if key not in UNRECORDED_SETTINGS}
+    write_run_files(run_dir, params, argv, {
         "algo": algo, "env": env, "env_id": env_id, "config_file": config_file, "n_timesteps": total,
-        "seed": settings["seed"], "trained_agent": trained_agent, "eval_freq": settings["eval_freq"],
-        "eval_episodes": settings["eval_episodes"], "eval_seed": settings["eval_seed"],
-        "save_freq": settings["save_freq"], "tensorboard": settings["tensorboard"], "num_cpus": settings["num_cpus"],
-        "num_threads": settings["num_threads"], "rollout_threads": settings["rollout_threads"],
-        "update_workers": settings["update_workers"],
+        "trained_agent": trained_agent, "tensorboard": options.tensorboard, **recorded,
     })
-    if settings["eval_freq"] == 0:
+    if options.settings.eval_freq == 0:
         print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
-    kept = {key: settings[key] for key in ("seed", "eval_freq", "eval_episodes", "eval_seed", "save_freq")}
-    return _RunSpec(run_dir, env_id, params, kept, total, trained_agent)
+    return _RunSpec(run_dir=run_dir, env_id=env_id, params=params, options=options, total=total,
+                    trained_agent=trained_agent)
 
 
-def _check_run_size(algo: str, env_id: str, params: Mapping[str, Any], where: str) -> None:
+def check_run_size(algo: str, env_id: str, params: Mapping[str, Any], where: str) -> None:
     """The training env's config is valid, and the run fits in this machine's memory (its vec env and rollout
     buffer, :func:`~sb3_multisoc.run.spec.check_memory`), before anything is allocated or written."""
     try:
@@ -505,65 +540,61 @@ def _check_run_size(algo: str, env_id: str, params: Mapping[str, Any], where: st
                  what=f"{where} (n_envs={params.get('n_envs') or 1}, n_steps={n_steps}, {env_id})")
 
 
-def _make_env(spec: _RunSpec, num_cpus: int) -> Any:
+def _make_env(spec: _RunSpec) -> Any:
     """Step 2: the training vec env (the copies, VecNormalize with the statistics the run starts from)."""
-    venv = make_vec_env(spec.env_id, n_copies=int(spec.params.get("n_envs", 1)), num_cpus=num_cpus,
-                        seed=spec.settings["seed"], **check_vec_env_kwargs(spec.params.get("vec_env_kwargs")),
+    venv = make_vec_env(spec.env_id, n_copies=int(spec.params.get("n_envs", 1)), num_cpus=spec.settings.num_cpus,
+                        seed=spec.settings.seed, **check_vec_env_kwargs(spec.params.get("vec_env_kwargs")),
                         **spec.train_env_kwargs)
-    return _normalized(venv, spec.params.get("normalize", False), _start_model(spec))
+    return with_normalization(venv, spec.params.get("normalize", False), _start_model(spec))
 
 
 def _start_model(spec: _RunSpec) -> str | None:
     return str(spec.resume / "model.zip") if spec.resume is not None else spec.trained_agent
 
 
-def _make_model(spec: _RunSpec, venv: Any, *, device: str, verbose: int, tensorboard: bool | str) -> Any:
+def _make_model(spec: _RunSpec, venv: Any) -> Any:
     """Step 3: the model (new, loaded from ``-i``, or continued with its resumable state) and its logger."""
-    algo = yaml.safe_load((spec.run_dir / "args.yml").read_text())["algo"]
-    model = _build_model(algo, None if spec.continued else spec.params, venv, _start_model(spec),
-                         seed=None if spec.continued else spec.settings["seed"], verbose=verbose,
-                         tensorboard_log=str(spec.run_dir) if tensorboard else None, device=device)
+    options = spec.options
+    tensorboard = options.tensorboard
+    model = build_model(options.algo, None if spec.continued else spec.params, venv, _start_model(spec),
+                        seed=None if spec.continued else spec.settings.seed, verbose=options.verbose,
+                        tensorboard_log=str(spec.run_dir) if tensorboard else None, device=options.device)
     if spec.resume is not None:
         load_resume_state(model, spec.resume)
     formats = ["stdout", "csv"] + (["tensorboard"] if tensorboard else [])
     tensorboard_dir = Path(tensorboard) / spec.run_dir.name if isinstance(tensorboard, str) else spec.run_dir
-    model.set_logger(_logger(spec.run_dir, formats if verbose else [f for f in formats if f != "stdout"],
+    model.set_logger(_logger(spec.run_dir, formats if options.verbose else [f for f in formats if f != "stdout"],
                              tensorboard_dir))
     return model
 
 
-def _make_callbacks(spec: _RunSpec, model: Any, venv: Any, *, time_limit_s: float | None, stop_at: int | None,
-                    rollout_threads: int, num_threads: int, update_workers: int,
-                    verbose: int) -> tuple[StopCallback | None, list[BaseCallback]]:
+def _make_callbacks(spec: _RunSpec, model: Any, venv: Any) -> tuple[StopCallback | None, list[BaseCallback]]:
     """Step 4: the run's callbacks (the entry's and train's infrastructure), recorded in ``config.yml``."""
     stop = None
+    time_limit_s, stop_at = spec.options.time_limit_s, spec.settings.stop_at
     if time_limit_s is not None or stop_at is not None:
         check_resumable(venv)
     if _resumable(venv):
         # also without a limit: SIGTERM and Ctrl-C then stop the run at a rollout boundary, resumable exactly;
         # the time limit counts from the start of the process, as a scheduler's does
-        stop = StopCallback(spec.run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=verbose,
+        stop = StopCallback(spec.run_dir, time_limit=time_limit_s, stop_at=stop_at, verbose=spec.options.verbose,
                             started=time.monotonic() - _process_age())
-    settings = spec.settings
-    callbacks, record = _run_callbacks(
-        model, spec.params, spec.run_dir, spec.env_id, stop=stop, rollout_threads=rollout_threads,
-        num_threads=num_threads, update_workers=update_workers, save_freq=settings["save_freq"],
-        eval_freq=settings["eval_freq"], eval_episodes=settings["eval_episodes"], eval_seed=settings["eval_seed"],
-        verbose=verbose)
+    callbacks, record = _run_callbacks(model, spec.params, spec.run_dir, spec.env_id, stop=stop,
+                                       settings=spec.settings, verbose=spec.options.verbose)
     # config.yml describes the whole run: the callbacks train adds (which also install the rollout buffer) too
     atomic_write_text(spec.run_dir / "config.yml",
-                      yaml.safe_dump(_plain({**spec.params, "run_callbacks": record}), sort_keys=True))
+                      yaml.safe_dump(plain({**spec.params, "run_callbacks": record}), sort_keys=True))
     return stop, callbacks
 
 
 @contextlib.contextmanager
-def _tracking(spec: _RunSpec, track: Mapping[str, Any] | None, model: Any) -> Iterator[None]:
+def _tracking(spec: _RunSpec, model: Any) -> Iterator[None]:
     """Around steps 5 and 6: the run's Weights & Biases run, fed by the model's logger (``--track``)."""
-    if track is None:
+    if spec.options.track is None:
         yield
         return
-    tracked = start_run(spec.run_dir, track, {**spec.params, "env_id": spec.env_id, "seed": spec.settings["seed"],
-                                              "n_timesteps": spec.total})
+    tracked = start_run(spec.run_dir, spec.options.track, {**spec.params, "env_id": spec.env_id,
+                                                           "seed": spec.settings.seed, "n_timesteps": spec.total})
     model.logger.output_formats.append(WandbOutputFormat(tracked))
     try:
         yield
@@ -571,8 +602,7 @@ def _tracking(spec: _RunSpec, track: Mapping[str, Any] | None, model: Any) -> It
         tracked.finish()
 
 
-def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback], stop: StopCallback | None, *,
-           progress: bool) -> bool:
+def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback], stop: StopCallback | None) -> bool:
     """Step 5: learn to the budget; False when the run stopped at a rollout boundary with its resumable state."""
     # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
     remaining = spec.total - model.num_timesteps if spec.continued else spec.total
@@ -581,7 +611,8 @@ def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback],
         # signal acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
         with _graceful_signals(stop):
             if remaining > 0:
-                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=progress,
+                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
+                            progress_bar=spec.options.progress,
                             reset_num_timesteps=spec.trained_agent is None and not spec.continued)
     except KeyboardInterrupt:
         path = atomic_save(model, spec.run_dir / "interrupted.zip")
@@ -598,7 +629,7 @@ def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback],
     return True
 
 
-def _save(spec: _RunSpec, model: Any, venv: Any, *, verbose: int) -> None:
+def _save(spec: _RunSpec, model: Any, venv: Any) -> None:
     """Step 6: the final model and its statistics; a finished run keeps no resumable state."""
     final_path = spec.run_dir / f"{spec.env_id}.zip"
     atomic_save(model, final_path)
@@ -606,24 +637,29 @@ def _save(spec: _RunSpec, model: Any, venv: Any, *, verbose: int) -> None:
     if (spec.run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
         shutil.rmtree(spec.run_dir / RESUME_DIR)
     venv.close()
-    if verbose:
+    if spec.options.verbose:
         print(f"saved {final_path}")
 
 
 def _resumable(venv: Any) -> bool:
     """Whether the resumable state of ``venv`` can be saved (see :func:`~sb3_multisoc.run.resume.check_resumable`)."""
-    try:
-        check_resumable(venv)
-    except ValueError:
-        return False
-    return True
+    return accepts(check_resumable, venv)
 
 
-def _run_params(
+def run_params(
     algo: str, env: str, config_file: str | None, hyperparams: Mapping[str, Any] | None,
     env_kwargs: Mapping[str, Any] | None, n_timesteps: int | None,
 ) -> tuple[str, dict[str, Any]]:
-    """The entry's hyperparameters with the command line's overrides."""
+    """The entry's hyperparameters with the command line's overrides, checked.
+
+    :param algo: zoo algorithm name
+    :param env: env id or entry name
+    :param config_file: the YAML file (None: the shipped one)
+    :param hyperparams: ``-params`` overrides
+    :param env_kwargs: ``--env-kwargs`` overrides
+    :param n_timesteps: the budget, if given
+    :return: ``(env_id, hyperparams)``
+    """
     env_id, params = load_hyperparams(algo, env, config_file)
     overrides = dict(hyperparams or {})
     validate_keys(algo, overrides, where="-params")
@@ -637,10 +673,12 @@ def _run_params(
     return env_id, params
 
 
-def _write_run_files(run_dir: Path, params: Mapping[str, Any], argv: list[str] | None,
-                     args: Mapping[str, Any]) -> None:
-    atomic_write_text(run_dir / "config.yml", yaml.safe_dump(_plain(params), sort_keys=True))
-    atomic_write_text(run_dir / "args.yml", yaml.safe_dump(_plain(args)))
+def write_run_files(run_dir: Path, params: Mapping[str, Any], argv: list[str] | None,
+                    args: Mapping[str, Any]) -> None:
+    """A new run directory's ``config.yml`` (``params``), ``args.yml`` (``args``), ``command.txt`` and
+    ``versions.yml``, each written atomically."""
+    atomic_write_text(run_dir / "config.yml", yaml.safe_dump(plain(params), sort_keys=True))
+    atomic_write_text(run_dir / "args.yml", yaml.safe_dump(plain(args)))
     atomic_write_text(run_dir / "command.txt", shlex.join(["sb3-multisoc", *(argv or [])]) + "\n")
     atomic_write_text(run_dir / "versions.yml", yaml.safe_dump(package_versions()))
 
@@ -663,15 +701,12 @@ def _saved_args(path: Path) -> dict[str, Any]:
     if saved["algo"] not in ALGOS:
         raise ValueError(f"{path}: algo={saved['algo']!r} is not one of {sorted(ALGOS)}")
     env_id = saved["env_id"]
+    if not (isinstance(env_id, str) and is_env_id(env_id)):
+        raise ValueError(f"{path}: env_id={env_id!r} is not an env id such as R5H20")
+    saved.setdefault("seed", None)
+    saved.setdefault("eval_seed", LEGACY_EVAL_SEED)  # runs started before --eval-seed evaluated on seed 1000
     try:
-        from multicrowdnav.config import parse_env_id
-
-        parse_env_id(env_id if isinstance(env_id, str) else "")
-    except ValueError:
-        raise ValueError(f"{path}: env_id={env_id!r} is not an env id such as R5H20") from None
-    try:
-        RunSettings(seed=saved.get("seed"), eval_freq=saved["eval_freq"], eval_episodes=saved["eval_episodes"],
-                    eval_seed=saved.get("eval_seed", 1000), save_freq=saved["save_freq"])
+        RunSettings(**{key: saved[key] for key in KEPT_SETTINGS})
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
     return saved
@@ -712,18 +747,16 @@ def _continued_run(
 
 def _needs_schedule_callback(algo: str, params: Mapping[str, Any]) -> bool:
     """Whether the entry's policy anneals a Gumbel temperature and its callbacks do not apply it."""
-    policy = params.get("policy", "MultiSocPolicy")
-    policy_class = algo_class(algo).policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
-    if not (isinstance(policy_class, type) and issubclass(policy_class, MultiSocPolicy)):
+    cls = policy_class(algo, params.get("policy", "MultiSocPolicy"))
+    if not (isinstance(cls, type) and issubclass(cls, MultiSocPolicy)):
         return False
     return not any(isinstance(c, type) and issubclass(c, GumbelTemperatureCallback)
                    for c in _callback_classes(params.get("callback")))
 
 
 def _callback_classes(entry: Any) -> list[Any]:
-    items = entry if isinstance(entry, list) else [] if entry is None else [entry]
     return [resolve(item if isinstance(item, str) else next(iter(item)), kind="callback", key="callback")
-            for item in items]
+            for item in callback_items(entry)]
 
 
 def _check_schedule_callback(algo: str, params: Mapping[str, Any]) -> None:
@@ -741,14 +774,17 @@ def _with_schedule_callback(algo: str, params: dict[str, Any]) -> dict[str, Any]
     entry's callbacks) continues with it in the same place."""
     if not _needs_schedule_callback(algo, params):
         return params
-    entry = params.get("callback")
-    items = entry if isinstance(entry, list) else [] if entry is None else [entry]
     path = f"{GumbelTemperatureCallback.__module__}.{GumbelTemperatureCallback.__qualname__}"
-    return {**params, "callback": [*items, path]}
+    return {**params, "callback": [*callback_items(params.get("callback")), path]}
 
 
-def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
-    """VecNormalize as the entry asks, with the statistics saved beside ``start_model`` if there are any."""
+def with_normalization(venv: Any, normalize: Any, start_model: str | None) -> Any:
+    """VecNormalize as the entry asks, with the statistics saved beside ``start_model`` if there are any.
+
+    :param venv: the vec env
+    :param normalize: the entry's ``normalize`` (a bool or VecNormalize's keywords)
+    :param start_model: the ``.zip`` the run starts from, or None
+    """
     if not normalize:
         return venv
     norm_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
@@ -759,8 +795,8 @@ def _normalized(venv: Any, normalize: Any, start_model: str | None) -> Any:
     return make_vec_normalize(venv, **norm_kwargs)
 
 
-def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_model: str | None, *, seed: int | None,
-                 verbose: int, tensorboard_log: str | None, device: str = "cpu") -> Any:
+def build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_model: str | None, *, seed: int | None,
+                verbose: int, tensorboard_log: str | None, device: str = "cpu") -> Any:
     """A new model from the hyperparameters, or ``start_model`` loaded onto ``venv``.
 
     A model loaded for a new run (``-i model.zip``) trains with the entry's hyperparameters, as in the zoo:
@@ -782,17 +818,16 @@ def _build_model(algo: str, params: Mapping[str, Any] | None, venv: Any, start_m
     assert params is not None
     kwargs = model_kwargs(params)
     policy = params.get("policy", "MultiSocPolicy")
-    policy_class = cls.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
-    if isinstance(policy_class, type) and issubclass(policy_class, RecurrentGraphPolicy):
+    graph_policy = policy_class(algo, policy)
+    if isinstance(graph_policy, type) and issubclass(graph_policy, RecurrentGraphPolicy):
         # the saved model then records its sizes, not just a preset's name (see explicit_sizes)
-        kwargs["policy_kwargs"] = policy_class.explicit_sizes(kwargs.get("policy_kwargs"))
+        kwargs["policy_kwargs"] = graph_policy.explicit_sizes(kwargs.get("policy_kwargs"))
     return cls(policy, venv, seed=seed, verbose=verbose, device=device, tensorboard_log=tensorboard_log, **kwargs)
 
 
 def _run_callbacks(
     model: Any, params: Mapping[str, Any], run_dir: Path, env_id: str, *, stop: StopCallback | None,
-    rollout_threads: int, num_threads: int, update_workers: int, save_freq: int, eval_freq: int,
-    eval_episodes: int, verbose: int, eval_seed: int = EVAL_SEED,
+    settings: RunSettings, verbose: int,
 ) -> tuple[list[BaseCallback], list[Any]]:
     """The entry's callbacks, then the infrastructure that ``train`` adds, in the order they must run: faster
     equivalents of SB3's own steps (batched minibatch sequences, batched time-limit bootstraps), threads, update
@@ -803,7 +838,11 @@ def _run_callbacks(
     """
     entry = params.get("callback")
     callbacks = build_callbacks(entry)
-    record: list[Any] = list(entry if isinstance(entry, list) else [] if entry is None else [entry])
+    record: list[Any] = callback_items(entry)
+    rollout_threads, num_threads, update_workers = settings.rollout_threads, settings.num_threads, \
+        settings.update_workers
+    save_freq, eval_freq, eval_episodes, eval_seed = settings.save_freq, settings.eval_freq, \
+        settings.eval_episodes, settings.eval_seed
 
     def add(callback: BaseCallback, **kwargs: Any) -> None:
         callbacks.append(callback)
@@ -886,14 +925,19 @@ def merge_env_kwargs(base: Mapping[str, Any], extra: Mapping[str, Any] | None) -
     return apply_overrides(base, extra, where="train_env_kwargs")
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """YAML-safe copy (callables by name, numpy scalars as Python numbers)."""
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()
     if callable(value):
         return getattr(value, "__name__", repr(value))
     return value
+
+
+# the names before they were public (sb3_multisoc.run.imitation imports them)
+_build_model, _check_run_size, _normalized = build_model, check_run_size, with_normalization
+_plain, _run_params, _write_run_files = plain, run_params, write_run_files

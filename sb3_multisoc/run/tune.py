@@ -22,7 +22,6 @@ and ``history.png``.
 from __future__ import annotations
 
 import csv
-import difflib
 import json
 import math
 import os
@@ -40,8 +39,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from ..evaluation.controllers import resolve_device
 from ..files import atomic_write, atomic_write_text
-from .spec import apply_overrides
-from .training import _sigterm_interrupts, train
+from .spec import apply_overrides, did_you_mean
+from .training import sigterm_interrupts, train
 from .zoo import CONFIG_DIR, load_hyperparams, validate_keys
 
 try:
@@ -139,9 +138,7 @@ def load_search_space(algo: str, entry: str, search_file: str | Path | None = No
         raise ValueError(f"search space file {str(path)!r} must map entry names to search spaces")
     key = entry if entry in table else "default" if "default" in table else None
     if key is None:
-        hint = difflib.get_close_matches(entry, [str(k) for k in table], n=1)
-        extra = f" Did you mean {hint[0]!r}?" if hint else ""
-        raise ValueError(f"no search space {entry!r} (and no 'default') in {str(path)!r}.{extra}")
+        raise ValueError(f"no search space {entry!r} (and no 'default') in {str(path)!r}.{did_you_mean(entry, table)}")
     return parse_search_space(table[key], algo, where=f"{path.name}:{key}", base=base)
 
 
@@ -208,9 +205,7 @@ def _distribution(name: str, spec: Any, where: str) -> Distribution:
                          "{type: float, low: 1.0e-5, high: 1.0e-3, log: true}")
     kind = spec["type"]
     if kind not in PARAM_KEYS:
-        hint = difflib.get_close_matches(str(kind), kinds, n=1)
-        extra = f" Did you mean {hint[0]!r}?" if hint else ""
-        raise ValueError(f"{where}: {name}: type={kind!r} is not one of {kinds}.{extra}")
+        raise ValueError(f"{where}: {name}: type={kind!r} is not one of {kinds}.{did_you_mean(kind, kinds)}")
     for key in spec:
         if key not in PARAM_KEYS[kind]:
             raise ValueError(f"{where}: {name}: unknown key {key!r} for type {kind!r}; allowed: "
@@ -579,7 +574,7 @@ def tune(
     try:
         # SIGTERM acts like Ctrl-C in the whole loop, not only inside learn() (where train handles it): Optuna
         # then marks the running trial FAIL instead of leaving it RUNNING, and the reports below are written
-        with _sigterm_interrupts():
+        with sigterm_interrupts():
             # errors of a trial's training (a diverged policy, a sampled combination that SB3 rejects) fail that
             # trial, recorded in its user attribute "error", and the study goes on
             study.optimize(objective, n_trials=n_trials, n_jobs=n_jobs, callbacks=[write],

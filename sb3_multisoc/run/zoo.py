@@ -14,7 +14,6 @@ constructor. Classes are given as dotted paths and resolved by import, never ``e
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -23,10 +22,10 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 from . import spec
-from .spec import ALGOS, algo_class, parse_schedule, resolve
+from .spec import ALGOS, algo_class, callback_items, did_you_mean, parse_schedule, resolve
 
 __all__ = ["ALGOS", "CONFIG_DIR", "ZOO_KEYS", "algo_class", "allowed_keys", "build_callbacks", "deep_merge",
-           "list_entries", "load_hyperparams", "model_kwargs", "parse_pairs", "parse_schedule", "resolve",
+           "is_env_id", "list_entries", "load_hyperparams", "model_kwargs", "parse_pairs", "parse_schedule", "resolve",
            "validate_keys"]
 
 #: keys of a zoo entry that are not constructor arguments of the algorithm (declared by the run spec)
@@ -46,14 +45,11 @@ def allowed_keys(algo: str) -> set[str]:
     return spec.entry_keys(algo)
 
 
-def _is_env_id(name: str) -> bool:
+def is_env_id(name: str) -> bool:
+    """Whether ``name`` is an env id such as ``R5H20`` (:func:`multicrowdnav.config.parse_env_id` reads it)."""
     from multicrowdnav.config import parse_env_id
 
-    try:
-        parse_env_id(name)
-    except ValueError:
-        return False
-    return True
+    return spec.accepts(parse_env_id, name)
 
 
 def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = None) -> tuple[str, dict[str, Any]]:
@@ -68,13 +64,11 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
         return _replayed_entry(algo, path, table, entry)
     if entry in table:
         params = _entry_mapping(table[entry], f"{path.name}:{entry}")
-    elif "default" in table and _is_env_id(entry):  # a plain R<r>H<h> id takes the default; a typo does not
+    elif "default" in table and is_env_id(entry):  # a plain R<r>H<h> id takes the default; a typo does not
         params = _entry_mapping(table["default"], f"{path.name}:default")
     else:
-        hint = difflib.get_close_matches(entry, list(table), n=1)
-        extra = f" Did you mean {hint[0]!r}?" if hint else ""
         fallback = " (a plain R<robots>H<humans> id takes its 'default')" if "default" in table else ""
-        raise ValueError(f"no entry {entry!r} in {str(path)!r}{fallback}.{extra}")
+        raise ValueError(f"no entry {entry!r} in {str(path)!r}{fallback}.{did_you_mean(entry, table)}")
     _check_entry(algo, params, f"{path.name}:{entry}")
     env_id = str(params.pop("env", entry))
     return env_id, params
@@ -83,7 +77,7 @@ def load_hyperparams(algo: str, entry: str, config_file: str | Path | None = Non
 def _entry_mapping(value: Any, where: str) -> dict[str, Any]:
     """An entry of a config file as a mapping of hyperparameters (``T: 5`` is not one)."""
     if not isinstance(value, Mapping):
-        raise ValueError(f"{where}: an entry must be a mapping of hyperparameters, not {spec._short(value)}")
+        raise ValueError(f"{where}: an entry must be a mapping of hyperparameters, not {spec.short_repr(value)}")
     return dict(value)
 
 
@@ -103,12 +97,12 @@ def _replayed_entry(algo: str, path: Path, table: Mapping[str, Any], entry: str)
     if args_file.is_file():
         saved = spec.read_data_file(args_file, "run arguments") or {}
         if not isinstance(saved, Mapping):
-            raise ValueError(f"run arguments {str(args_file)!r} must be a mapping, not {spec._short(saved)}")
+            raise ValueError(f"run arguments {str(args_file)!r} must be a mapping, not {spec.short_repr(saved)}")
         env_id = saved.get("env_id", entry)
-        if not isinstance(env_id, str) or not _is_env_id(env_id):
-            raise ValueError(f"run arguments {str(args_file)!r}: env_id={spec._short(env_id)} is not an env id such "
-                             "as R5H20")
-    elif _is_env_id(entry):
+        if not isinstance(env_id, str) or not is_env_id(env_id):
+            raise ValueError(f"run arguments {str(args_file)!r}: env_id={spec.short_repr(env_id)} is not an env id "
+                             "such as R5H20")
+    elif is_env_id(entry):
         env_id = entry
     else:
         raise ValueError(f"{str(path)!r} is a run's config.yml without its args.yml: give its env id with --env "
@@ -171,11 +165,8 @@ def deep_merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[st
 
 def build_callbacks(spec: Any) -> list[Any]:
     """Callbacks from the zoo's ``callback`` value (path, list of paths, or ``{path: kwargs}``)."""
-    if spec is None:
-        return []
-    items = spec if isinstance(spec, list) else [spec]
     callbacks = []
-    for item in items:
+    for item in callback_items(spec):
         if isinstance(item, str):
             callbacks.append(resolve(item, kind="callback", key="callback")())
         elif isinstance(item, Mapping) and len(item) == 1:
@@ -211,3 +202,6 @@ def model_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
 
 def make_callable(value: Any) -> Callable[[float], float]:
     return value if callable(value) else (lambda _: float(value))
+
+
+_is_env_id = is_env_id  # the name before it was public

@@ -95,22 +95,34 @@ def _free_space(obstacles: ObstacleMap, radius: float) -> FreeSpace:
     return FreeSpace(obstacles, radius, (x0 - pad, y0 - pad, x1 + pad, y1 + pad), cell)
 
 
+# The grid cell of a point, and its component label, are looked up here only: :func:`_cell_index` (arrays of points),
+# :func:`_grid_label` (one point, from the grid's arrays, also inside the compiled spawning loop) and what is built
+# on them.
+
+
+def _outside_label(space: FreeSpace) -> int:
+    """The label :meth:`FreeSpace.label` gives a point outside the grid (the component of its free border)."""
+    return int(space._outside)
+
+
+def _cell_index(space: FreeSpace, points: np.ndarray) -> np.ndarray:
+    """(m, 2) int64 grid cells ``(u, v)`` of the points ``(m, 2)`` [m] (outside the grid where out of its shape)."""
+    return np.floor((np.asarray(points, dtype=np.float64) - space.origin) / space.cell).astype(np.int64)
+
+
 def _labels(space: FreeSpace, points: np.ndarray) -> np.ndarray:
     """(m,) :meth:`FreeSpace.label` of many points at once."""
-    index = np.floor((np.asarray(points, dtype=np.float64) - space.origin) / space.cell).astype(np.int64)
+    index = _cell_index(space, points)
     inside = (index >= 0).all(axis=1) & (index[:, 0] < space.shape[0]) & (index[:, 1] < space.shape[1])
-    out = np.full(len(index), space._outside, dtype=np.int64)
+    out = np.full(len(index), _outside_label(space), dtype=np.int64)
     out[inside] = space.labels[index[inside, 0], index[inside, 1]]
     return out
 
 
 def _label_of(space: FreeSpace, x: float, y: float) -> int:
-    """:meth:`FreeSpace.label` of the point ``(x, y)`` [m], in plain floats (it runs once per draw)."""
-    u = math.floor((x - space.origin[0]) / space.cell)
-    v = math.floor((y - space.origin[1]) / space.cell)
-    if u < 0 or v < 0 or u >= space.shape[0] or v >= space.shape[1]:
-        return space._outside
-    return int(space.labels[u, v])
+    """:meth:`FreeSpace.label` of the point ``(x, y)`` [m] (it runs once per draw)."""
+    return int(_grid_label(space.labels, float(space.origin[0]), float(space.origin[1]), space.cell,
+                           _outside_label(space), float(x), float(y)))
 
 
 @numba.njit(cache=True)
@@ -186,7 +198,7 @@ def _label_near(space: FreeSpace, point: np.ndarray, reach: int = 3) -> int:
     label = space.label(point)
     if label >= 0:
         return label
-    index = np.floor((np.asarray(point, dtype=np.float64) - space.origin) / space.cell).astype(np.int64)
+    index = _cell_index(space, np.asarray(point)[None])[0]
     best, best_distance = -1, math.inf
     for du in range(-reach, reach + 1):
         for dv in range(-reach, reach + 1):
@@ -348,11 +360,41 @@ class Scenario(ABC):
     # ------------------------------------------------------------------ spawning
     @abstractmethod
     def reset_world(self, world: World, rng: np.random.Generator) -> None:
-        """Draw attributes, starts and goals of every entity; zero velocities, step count and robot odometry."""
+        """Draw attributes, starts and goals of every entity; zero velocities, step count and robot odometry.
+
+        The engine calls it on every reset of a copy, with the copy's own stream.
+
+        :param world: the copy's world, written in place (entities ``0 .. n_robots - 1`` are the robots)
+        :param rng: the copy's random stream: draw from it only
+
+        Examples:
+            >>> import numpy as np
+            >>> from multicrowdnav import MultiCrowdNavEnv
+            >>> env = MultiCrowdNavEnv("R2H3")
+            >>> _ = env.reset(seed=0)
+            >>> env.scenario.reset_world(env.world, np.random.default_rng(0))
+            >>> env.world.position.shape  # 2 robots, then 3 humans
+            (5, 2)
+        """
 
     @abstractmethod
     def respawn_robot(self, world: World, j: int, rng: np.random.Generator) -> None:
-        """Give robot ``j`` a new start and goal (``respawn`` mode), clear of every other entity."""
+        """Give robot ``j`` a new start and goal (``respawn`` mode), clear of every other entity.
+
+        :param world: the copy's world, written in place
+        :param j: the robot's entity index
+        :param rng: the copy's random stream: draw from it only
+
+        Examples:
+            >>> import numpy as np
+            >>> from multicrowdnav import MultiCrowdNavEnv
+            >>> env = MultiCrowdNavEnv("R2H3", mode="respawn")
+            >>> _ = env.reset(seed=0)
+            >>> others = env.world.position[[0, 2, 3, 4]].copy()
+            >>> env.scenario.respawn_robot(env.world, 1, np.random.default_rng(1))
+            >>> bool((env.world.position[[0, 2, 3, 4]] == others).all())  # robot 1 only: the others stay
+            True
+        """
 
     def update_human_goals(self, world: World, rng: np.random.Generator) -> np.ndarray:
         """Give new goals to the humans that reached theirs (called for copies where
@@ -393,10 +435,26 @@ class Scenario(ABC):
     ) -> RewardTerms:
         """Reward of every robot on the state after the action (the paper's reward).
 
+        The engine calls :meth:`reward_batch` over every copy at once; override both (or :meth:`_reward_terms`) for
+        another reward.
+
         :param world: state after the step
         :param prev_goal_distance: (n_robots,) distance to the goal before the step [m]
         :param predictions: (n, K, 2) constant-velocity predictions from the state after the step [m]
         :param sees: (n, n) visibility after the step; the prediction penalty only uses what a robot sees
+        :return: the terms, each of shape (n_robots,)
+
+        Examples:
+            >>> import numpy as np
+            >>> from multicrowdnav import MultiCrowdNavEnv
+            >>> env = MultiCrowdNavEnv("R5H20")
+            >>> observations, infos = env.reset(seed=3)
+            >>> world = env.world
+            >>> distance = np.hypot(*(world.goal[:2] - world.position[:2]).T)  # no progress: no potential term
+            >>> sees = np.ones((world.n_entities, world.n_entities), dtype=bool)
+            >>> terms = env.scenario.reward(world, distance, world.predict(env.config.n_predictions), sees)
+            >>> terms.reward.shape, env.scenario.new_status(terms).tolist()  # every robot still active
+            ((5,), [0, 0, 0, 0, 0])
         """
         terms = self._reward_terms(
             world.n_robots, world.position[None], world.radius[None], world.goal[None], world.kind,

@@ -1,0 +1,122 @@
+"""No module imports from a layer above its own (shared/LAYOUT.md), counting imports inside functions too.
+
+From the bottom: the simulator; the model library, the classical robots and the file helpers; the run
+directories' files read as data (the run spec, safe loading, digests); the VecEnv bridge; the paper's evaluation
+protocol; one training run; the experiments that run many trainings or evaluations; the command line and the package
+root (the public API, which registers the policy aliases). A module may import its own layer and those below.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = {"sb3_multisoc": ROOT / "sb3_multisoc", "multicrowdnav": ROOT / "envs" / "multicrowdnav"}
+
+#: the layers, bottom first: each a name and the modules in it (a package stands for its modules; the most specific
+#: entry wins, and the package root ``sb3_multisoc`` stands for its ``__init__`` only)
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("simulator", ("multicrowdnav",)),
+    ("model library and classical robots", ("sb3_multisoc.policies", "sb3_multisoc.baselines", "sb3_multisoc.files")),
+    ("run files as data", ("sb3_multisoc.run.spec", "sb3_multisoc.run.safe_load", "sb3_multisoc.run.integrity")),
+    ("vec env", ("sb3_multisoc.vec_env",)),
+    ("evaluation", ("sb3_multisoc.evaluation",)),
+    ("training", ("sb3_multisoc.run",)),
+    ("experiments", ("sb3_multisoc.experiments", "sb3_multisoc.run.tune")),
+    ("command line and public API", ("sb3_multisoc.run.cli", "sb3_multisoc.__main__", "sb3_multisoc")),
+)
+
+#: imports of a higher layer that are known and why; the list may only shrink
+ALLOWED_UPWARD = {
+    # imports the package root so that RecurrentPPO knows the policy aliases before it loads a model; registering
+    # the aliases where the policies are defined removes it
+    ("sb3_multisoc.evaluation.controllers", "sb3_multisoc"),
+}
+
+
+def module_name(package: str, root: Path, path: Path) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
+    parts = parts[:-1] if parts[-1] == "__init__" else parts
+    return ".".join((package, *parts))
+
+
+def all_modules() -> dict[str, Path]:
+    return {module_name(package, root, path): path for package, root in PACKAGES.items() for path in root.rglob("*.py")}
+
+
+def imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The modules of :data:`PACKAGES` that ``name`` imports, relative or absolute, anywhere in its file."""
+    base = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                anchor = base[: len(base) - node.level + 1]
+                target = ".".join([*anchor, *(node.module.split(".") if node.module else [])])
+            else:
+                target = node.module or ""
+            candidates = [f"{target}.{alias.name}" for alias in node.names]
+            found.update(c for c in candidates if c in modules)
+            if target in modules and not any(c in modules for c in candidates):
+                found.add(target)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names if alias.name in modules)
+    return found - {name}
+
+
+def layer_of(module: str) -> int:
+    best, best_length = None, -1
+    for index, (_, members) in enumerate(LAYERS):
+        for member in members:
+            matches = module == member if member == "sb3_multisoc" else (
+                module == member or module.startswith(member + "."))
+            if matches and len(member) > best_length:
+                best, best_length = index, len(member)
+    assert best is not None, f"{module} is in no layer of LAYERS"
+    return best
+
+
+def upward_imports() -> list[tuple[str, str]]:
+    modules = all_modules()
+    found = []
+    for name, path in sorted(modules.items()):
+        for target in sorted(imports(name, path, modules)):
+            if layer_of(target) > layer_of(name) and (name, target) not in ALLOWED_UPWARD:
+                found.append((name, target))
+    return found
+
+
+def test_every_module_is_in_a_layer() -> None:
+    for name in all_modules():
+        layer_of(name)
+
+
+def test_no_module_imports_from_a_higher_layer() -> None:
+    found = upward_imports()
+    assert not found, "imports from a higher layer:\n" + "\n".join(
+        f"  {name} ({LAYERS[layer_of(name)][0]}) imports {target} ({LAYERS[layer_of(target)][0]})"
+        for name, target in found)
+
+
+def test_the_allowed_upward_imports_still_exist() -> None:
+    """An exception that is gone is removed from :data:`ALLOWED_UPWARD`, so that it cannot come back unseen."""
+    modules = all_modules()
+    for name, target in ALLOWED_UPWARD:
+        assert target in imports(name, modules[name], modules), f"{name} no longer imports {target}: drop it"
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("from .training import train", {"sb3_multisoc.run.training"}),
+    ("from ..experiments.grid import run_grid", {"sb3_multisoc.experiments.grid"}),
+    ("def f():\n    from sb3_multisoc.experiments import grid", {"sb3_multisoc.experiments.grid"}),
+    ("import sb3_multisoc", {"sb3_multisoc"}),
+])
+def test_the_scan_sees_imports_of_every_form(tmp_path: Path, source: str, expected: set[str]) -> None:
+    path = tmp_path / "probe.py"
+    path.write_text(source + "\n")
+    found = imports("sb3_multisoc.run.probe", path, all_modules())
+    assert found == expected
+    assert any(layer_of(target) > layer_of("sb3_multisoc.evaluation.protocol") for target in found)
