@@ -196,13 +196,36 @@ def test_critic_warmup_freezes_everything_but_the_critic(conf: str) -> None:
     venv.close()
 
 
+def test_noisy_demonstrations_keep_clean_labels_and_leave_the_expert_path(conf: str) -> None:
+    """DART: the executed action is the expert's plus noise, the label the expert's clean action at every state."""
+    venv, model = _student(conf)
+    clean = collect(model, venv, ExpertLabeler("orca-full"), 128, rng=np.random.default_rng(2))
+    venv.close()
+    venv, model = _student(conf)
+    noisy = collect(model, venv, ExpertLabeler("orca-full"), 128, rng=np.random.default_rng(2), noise=0.5)
+    fresh = ExpertLabeler("orca-full")
+    for chunk in noisy:
+        for t in range(chunk.n_steps):
+            obs = {k: v[t] for k, v in chunk.observations.items()}
+            assert np.array_equal(fresh.label(venv.unwrapped, obs, chunk.episode_starts[t]), chunk.actions[t])
+        # the robot's velocity is what it executed, no longer the label it was given one step before
+        velocity = chunk.observations["ego"][1:, :, 2:4]
+        assert np.abs(velocity - chunk.actions[:-1]).max() > 0.1
+    venv.close()
+    assert not np.allclose(noisy[0].observations["ego"], clean[0].observations["ego"])
+    for chunk in clean:  # without noise the expert's velocity is its last label (holonomic, unit speed limit)
+        velocity = chunk.observations["ego"][1:, :, 2:4]
+        same = ~chunk.episode_starts[1:]
+        assert np.allclose(velocity[same], chunk.actions[:-1][same], atol=1e-5)
+
+
 def test_bad_input_fails_early_naming_the_option(conf: str, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"expert='nope' is not a built-in controller; allowed: .*orca-full"):
         PretrainSettings(expert="nope")
     with pytest.raises(ValueError, match="expert='oracle' reads the simulator"):
         PretrainSettings(expert="oracle")
     for field, value in (("demo_steps", 0), ("epochs", -1), ("beta", 1.5), ("beta_decay", -0.1),
-                         ("learning_rate", 0.0), ("batch_size", 0), ("mixing", "sometimes")):
+                         ("learning_rate", 0.0), ("batch_size", 0), ("mixing", "sometimes"), ("demo_noise", -0.1)):
         with pytest.raises(ValueError, match=f"^{field}="):
             PretrainSettings(**{field: value})
     with pytest.raises(ValueError, match="policy='MlpLstmPolicy' of entry 'not-recurrent' is not a recurrent graph"):

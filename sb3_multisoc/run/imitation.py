@@ -239,14 +239,18 @@ def _policy_predict(model: Any, observations: Mapping[str, np.ndarray], state: A
 
 
 def collect(model: Any, venv: VecEnv, labeler: ExpertLabeler, agent_steps: int, *, beta: float = 1.0,
-            mixing: str = "step", rng: np.random.Generator, round_index: int = 0,
+            mixing: str = "step", rng: np.random.Generator, round_index: int = 0, noise: float = 0.0,
             progress: Callable[[int], None] | None = None) -> list[Chunk]:
     """Drive ``venv`` for at least ``agent_steps`` agent-steps (whole rollouts of the entry's ``n_steps``) and return
     the labelled chunks.
 
     The env is reset first. Each robot executes the expert's action with probability ``beta`` (per step, or drawn
     once per robot-episode with ``mixing="episode"``), else the student's deterministic action; the expert labels
-    every step. With ``beta = 1`` the student is not run at all.
+    every step. With ``beta = 1`` the student is not run at all. With ``noise > 0`` the expert's executed action
+    gets Gaussian noise of that standard deviation (clipped into the action space), while its label stays the
+    clean action (DART, Laskey et al. 2017): the demonstrations then visit states off the expert's path with the
+    expert's correction, and the robot's own velocity no longer predicts the label (a clone that copies its
+    velocity stands still once slowed down).
 
     :param model: the RecurrentPPO student (its ``n_steps`` is the chunk length)
     :param venv: the training env (VecNormalize, if any, outermost; it keeps gathering its statistics)
@@ -256,6 +260,7 @@ def collect(model: Any, venv: VecEnv, labeler: ExpertLabeler, agent_steps: int, 
     :param mixing: one of :data:`MIXING`
     :param rng: the mixing coins' generator
     :param round_index: recorded in each chunk
+    :param noise: standard deviation of the noise on the expert's executed actions (action units); 0: none
     :param progress: called with the agent-steps of each env step
     """
     if mixing not in MIXING:
@@ -285,11 +290,16 @@ def collect(model: Any, venv: VecEnv, labeler: ExpertLabeler, agent_steps: int, 
                 use_expert = expert_episode
             else:
                 use_expert = rng.random(n_envs) < beta
+            driven = expert
+            if noise > 0.0:
+                space = venv.action_space
+                driven = np.clip(expert + rng.normal(0.0, noise, expert.shape), space.low, space.high)
+                driven = driven.astype(np.float32)
             if beta >= 1.0:
-                executed = expert
+                executed = driven
             else:
                 student, state = _policy_predict(model, obs, state, starts)
-                executed = np.where(use_expert[:, None], expert, student).astype(np.float32)
+                executed = np.where(use_expert[:, None], driven, student).astype(np.float32)
             for key in raw_obs:
                 raw_obs[key][t] = raw[key]
             actions_out[t] = expert
@@ -653,6 +663,7 @@ class PretrainSettings:
     log_std_min: float | None = None
     shield: str | None = None
     shield_responsibility: float = 1.0
+    demo_noise: float = 0.0
 
     def __post_init__(self) -> None:
         check_expert(self.expert)
@@ -674,6 +685,7 @@ class PretrainSettings:
         if self.log_std_min is not None:
             _check_float("log_std_min", self.log_std_min, -20.0, 5.0)
         self.shield, self.shield_responsibility = check_shield(self.shield, self.shield_responsibility)
+        _check_float("demo_noise", self.demo_noise, 0.0, 2.0)
 
     def round_beta(self, k: int) -> float:
         """The expert's share in round ``k`` (0: behaviour cloning)."""
@@ -831,7 +843,7 @@ def _pretrain_rounds(model: Any, venv: VecEnv, settings: PretrainSettings, param
         t0 = time.monotonic()
         with _bar(progress, steps, f"round {k}: collect (beta {beta:.2f})") as bar:
             chunks = collect(model, venv, labeler, steps, beta=beta, mixing=settings.mixing, rng=rng,
-                             round_index=k, progress=bar)
+                             round_index=k, noise=settings.demo_noise, progress=bar)
         data.chunks.extend(chunks)
         collected = sum(c.n_steps * c.n_envs for c in chunks)
         student_share = float(np.mean(np.concatenate([~c.expert_driven.ravel() for c in chunks])))
@@ -927,6 +939,8 @@ def add_pretrain_parser(sub: Any) -> None:
                     help="the expert's share in DAgger round 1 (round k: beta * beta_decay^(k-1))")
     pr.add_argument("--beta-decay", type=float, default=0.5)
     pr.add_argument("--mixing", default="step", help="step: a coin per robot and step; episode: per robot-episode")
+    pr.add_argument("--demo-noise", type=float, default=0.0,
+                    help="std of Gaussian noise on the expert's executed actions, labels clean (DART); 0: none")
     pr.add_argument("--learning-rate", type=float, default=1e-3, help="Adam's step size of the cloning")
     pr.add_argument("--batch-size", type=int, default=None, help="agent-steps per minibatch (default the entry's)")
     pr.add_argument("--vf-coef", type=float, default=None, help="weight of the value loss (default the entry's)")
