@@ -379,3 +379,31 @@ walls-quick-rays-nodes:
     edge_sampling: argmax
     ego_position: false
     wall_nodes: true
+
+# The second general policy (issue 42): generalist-cpu's distribution with issue 40's perception (the wall rays,
+# obstacle nodes hidden, the 1.5 m look-ahead), lr 3e-4 as the quick loop, to be started from a clone of orca-full
+# (`sb3-multisoc pretrain --env generalist-v2 --demo-noise 0.4 ...`, docs/GENERALIST.md); the critic learns alone for
+# the first 10 PPO updates
+generalist-v2:
+  <<: *generalist_cpu
+  learning_rate: !!float 3e-4
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
+  env_kwargs:
+    mode: respawn
+    robot: {waypoints: true, wall_rays: 72, waypoint_look_ahead: 1.5}
+    scenes:
+      robots: [1, 3, 5, 10]
+      copies_per_engine: 2
+      scenes:
+        - {scenario: circle_crossing, weight: 3, n_humans: [5, 25], human_policies: [orca, sf, orca+sf, orca+fov]}
+        - {scenario: square_crossing, weight: 1, n_humans: [5, 15], human_policies: [orca, sf, orca+sf, orca+fov]}
+        - {scenario: multi_robot, weight: 1, n_humans: [0, 0]}
+        - {scenario: corridor, weight: 1, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
+           geometry: {corridor_width: [3.0, 5.0]}}
+        - {scenario: doorway, weight: 1.5, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
+           geometry: {door_width: [1.2, 2.0]}}
+        - {scenario: intersection, weight: 1.5, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
+           geometry: {corridor_width: [3.0, 5.0]}}
+        - {scenario: random_obstacles, weight: 2, n_humans: [0, 9], human_policies: [orca, sf, orca+sf]}
