@@ -19,6 +19,7 @@ from sb3_multisoc.run.imitation import (
     PretrainSettings,
     action_error,
     collect,
+    continue_pretrain,
     discounted_returns,
     fit,
     make_student,
@@ -184,6 +185,131 @@ def test_pretrain_is_deterministic_and_train_continues_it(conf: str, tmp_path: P
                                                   ppo.policy.state_dict().values(), strict=True))
 
 
+def _record(run: Path) -> dict:
+    """A run's pretrain.yml without what depends on the clock or on how many processes ran it."""
+    record = yaml.safe_load((run / "pretrain.yml").read_text())
+    for key in ("wall_clock_s", "continued", "command"):
+        record.pop(key, None)
+    for entry in record["rounds"]:
+        for key in ("collect_s", "fit_s", "eval_s"):
+            entry.pop(key)
+    return record
+
+
+@pytest.mark.exact
+@pytest.mark.parametrize("stops", [(3,), (2, 4)], ids=["mid-round", "between-rounds-then-mid-round"])
+def test_a_stopped_run_continues_to_the_same_model(conf: str, tmp_path: Path, stops: tuple[int, ...]) -> None:
+    """Stopped and continued (``pretrain -i``), a run ends with the same parameters, bit for bit, as the run that
+    was not interrupted, and with the same record and evaluations.
+
+    Round 0 fits 2 epochs and round 1 (DAgger) 2: a stop after 3 epochs falls inside round 1's fit (the state holds
+    the data set, Adam's moments, the generator and the epochs so far); a stop after 2 falls between the rounds,
+    before round 1's collection (the simulators are restored, so that its reset draws the same episodes as the
+    uninterrupted run's). The stops are ``stop_after_epochs``, which does not depend on the clock, as train's
+    ``stop_at``."""
+    settings = PretrainSettings(demo_steps=128, epochs=2, dagger_rounds=2, dagger_steps=64, dagger_epochs=2,
+                                batch_size=64, beta=0.5, demo_noise=0.2)
+    kwargs = {"config_file": conf, "settings": settings, "seed": 5, "eval_episodes": 1, "verbose": 0}
+    whole = pretrain("recurrent_ppo", "tiny", log_folder=str(tmp_path / "whole"), **kwargs)
+    split = pretrain("recurrent_ppo", "tiny", log_folder=str(tmp_path / "split"), stop_after_epochs=stops[0],
+                     **kwargs)
+    stopped = yaml.safe_load((split / "pretrain.yml").read_text())
+    assert stopped["stopped"] == f"stop_after_epochs={stops[0]}"
+    assert stopped["resume"]["continue_with"] == f"sb3-multisoc pretrain -i {split}"
+    assert (split / "resume" / "demonstrations.npz").is_file() and (split / "R1H0.zip").is_file()
+    for stop in stops[1:]:
+        continue_pretrain(split, stop_after_epochs=stop, verbose=0)
+        assert (split / "resume").is_dir()
+    continue_pretrain(split, verbose=0)
+    assert not (split / "resume").exists()  # finished: the resumable state is spent
+    models = [load_model(run / "R1H0.zip") for run in (whole, split)]
+    for a, b in zip(models[0].policy.state_dict().values(), models[1].policy.state_dict().values(), strict=True):
+        assert th.equal(a, b)
+    assert _record(split) == _record(whole)
+    assert _record(split)["stopped"] is None
+    assert (split / "evaluations.csv").read_text() == (whole / "evaluations.csv").read_text()
+    assert len(yaml.safe_load((split / "pretrain.yml").read_text())["continued"]) == len(stops)
+
+
+@pytest.mark.exact
+def test_sigterm_and_the_time_limit_stop_with_the_resumable_state(conf: str, tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGTERM during a collection stops the run before the first epoch that follows (as train stops at its next
+    rollout), with the resumable state, and the continued run ends as the uninterrupted one; a time limit that has
+    passed stops it before its first round."""
+    import os
+    import signal
+
+    from sb3_multisoc.run import imitation
+
+    settings = PretrainSettings(demo_steps=64, epochs=2, dagger_rounds=1, dagger_steps=64, batch_size=64)
+    kwargs = {"config_file": conf, "settings": settings, "seed": 2, "eval_episodes": 0, "verbose": 0}
+    handler = signal.getsignal(signal.SIGTERM)
+    whole = pretrain("recurrent_ppo", "tiny", log_folder=str(tmp_path / "whole"), **kwargs)
+    collect_now = imitation.collect
+
+    def terminated(*args, **kw):
+        chunks = collect_now(*args, **kw)
+        if kw["round_index"] == 1:
+            os.kill(os.getpid(), signal.SIGTERM)  # lands in the handler pretrain installs: no exit
+        return chunks
+
+    monkeypatch.setattr(imitation, "collect", terminated)
+    split = pretrain("recurrent_ppo", "tiny", log_folder=str(tmp_path / "split"), **kwargs)
+    monkeypatch.undo()
+    record = yaml.safe_load((split / "pretrain.yml").read_text())
+    assert record["stopped"] == "SIGTERM" and record["resume"]["round"] == 1 and record["resume"]["epochs_done"] == 0
+    assert signal.getsignal(signal.SIGTERM) is handler  # restored
+    continue_pretrain(split, verbose=0)
+    models = [load_model(run / "R1H0.zip") for run in (whole, split)]
+    for a, b in zip(models[0].policy.state_dict().values(), models[1].policy.state_dict().values(), strict=True):
+        assert th.equal(a, b)
+    assert _record(split) == _record(whole)
+    late = pretrain("recurrent_ppo", "tiny", log_folder=str(tmp_path / "late"), time_limit=1e-9, **kwargs)
+    record = yaml.safe_load((late / "pretrain.yml").read_text())
+    assert record["stopped"] == "time limit" and record["rounds"] == [] and (late / "resume" / "model.zip").is_file()
+
+
+def test_continuing_refuses_what_is_not_a_stopped_pretraining_run(conf: str, tmp_path: Path) -> None:
+    settings = PretrainSettings(demo_steps=64, epochs=1, batch_size=64)
+    with pytest.raises(ValueError, match=r"^-i '.*nowhere': no such directory"):
+        continue_pretrain(tmp_path / "nowhere")
+    (tmp_path / "model.zip").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"^-i '.*model.zip': a file; pretrain -i continues a pretraining run"):
+        continue_pretrain(tmp_path / "model.zip")
+    with pytest.raises(ValueError, match=r"^-i '.*': not a pretraining run directory \(it has no args.yml\)$"):
+        continue_pretrain(tmp_path)
+    trained = train("recurrent_ppo", "tiny", config_file=conf, n_timesteps=64, seed=0, log_folder=str(tmp_path / "ppo"),
+                    verbose=0, stop_at=0)
+    with pytest.raises(ValueError, match=r"not a pretraining run directory \(its args.yml has no 'expert'; "
+                                         r"sb3-multisoc train -i continues a train run\)$"):
+        continue_pretrain(trained)
+    finished = pretrain("recurrent_ppo", "tiny", config_file=conf, settings=settings, eval_episodes=0,
+                        log_folder=str(tmp_path / "done"), verbose=0)
+    with pytest.raises(ValueError, match=r"no resumable state in it .*a finished run has none\)$"):
+        continue_pretrain(finished)
+    stopped = pretrain("recurrent_ppo", "tiny", config_file=conf, settings=settings, eval_episodes=0,
+                       log_folder=str(tmp_path / "stopped"), verbose=0, stop_after_epochs=0)
+    (stopped / "resume" / "demonstrations.npz").unlink()
+    with pytest.raises(ValueError, match=r"the resumable state in .* is incomplete \(no demonstrations.npz\)$"):
+        continue_pretrain(stopped)
+    # a state that is not this run's: a data set of another shape, a tree that is not a pretraining state
+    stopped = pretrain("recurrent_ppo", "tiny", config_file=conf, settings=PretrainSettings(
+        demo_steps=64, epochs=2, batch_size=64), eval_episodes=0, log_folder=str(tmp_path / "tampered"), verbose=0,
+                       stop_after_epochs=1)
+    demonstrations = stopped / "resume" / "demonstrations.npz"
+    arrays = dict(np.load(demonstrations))
+    arrays["c0.actions"] = arrays["c0.actions"][:, :2]
+    with open(demonstrations, "wb") as handle:
+        np.savez(handle, **arrays)
+    with pytest.raises(ValueError, match=r"demonstrations.npz: c0.actions: member 'c0.actions' has shape \(16, 2, 2\)"):
+        continue_pretrain(stopped)
+    state = stopped / "resume" / "pretrain.json"
+    state.write_text(state.read_text().replace('"round"', '"rounds"', 1))
+    with pytest.raises(ValueError, match=r"pretrain.json: the state is not a dict of"):
+        continue_pretrain(stopped)
+
+
 def test_critic_warmup_freezes_everything_but_the_critic(conf: str) -> None:
     venv, model = _student(conf)
     actor = {k: v.clone() for k, v in model.policy.state_dict().items()}
@@ -247,6 +373,32 @@ def test_cli_errors_name_the_flag(conf: str, tmp_path: Path) -> None:
                                                       "expected an integer >= 1")
     result = _cli("--env", "tiny", "-conf", conf, "--expert", "robot", cwd=tmp_path)
     assert result.returncode == 2 and "--expert='robot' is not a built-in controller" in result.stderr
+
+
+def test_cli_continues_a_run_and_refuses_other_settings(conf: str, tmp_path: Path) -> None:
+    settings = PretrainSettings(demo_steps=64, epochs=2, batch_size=64)
+    run = pretrain("recurrent_ppo", "tiny", config_file=conf, settings=settings, eval_episodes=0,
+                   log_folder=str(tmp_path / "logs"), verbose=0, stop_after_epochs=1)
+    result = _cli("-i", str(run), "--epochs", "3", cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == (
+        f"sb3-multisoc pretrain: error: --epochs 3 cannot change the run that -i {str(run)!r} continues: it has "
+        f"epochs=2 ({run / 'args.yml'})")
+    result = _cli("-i", str(run), "--waypoints", cwd=tmp_path)
+    assert result.returncode == 2 and "error: --waypoints cannot change the run that -i" in result.stderr
+    result = _cli("-i", str(tmp_path / "missing"), cwd=tmp_path)
+    assert result.returncode == 2 and result.stderr.strip().splitlines()[-1].endswith(
+        "no such directory (pretrain -i continues a pretraining run directory, logs/<algo>/<entry>_pretrain_<id>)")
+    # the run's own settings may be repeated; this process's options (--time-limit, --verbose) are its own
+    result = _cli("-i", str(run), "--epochs", "2", "--env", "tiny", "--verbose", "1", "--time-limit", "1h",
+                  cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert f"continuing {run} at round 0, after 1 epochs" in result.stdout
+    record = yaml.safe_load((run / "pretrain.yml").read_text())
+    assert record["stopped"] is None and len(record["rounds"][0]["epochs"]) == 2
+    assert record["continued"] == [f"sb3-multisoc pretrain -i {run} --epochs 2 --env tiny --verbose 1 "
+                                   "--time-limit 1h"]
+    assert (run / "command.txt").read_text().count("\n") == 2
 
 
 @pytest.mark.slow

@@ -33,6 +33,12 @@ needed here is small and sits on SB3's policy API:
   ``beta_k = beta * beta_decay ** (k - 1)`` (per step, or per robot-episode with ``mixing="episode"``), else the
   student's deterministic action; the expert labels every step either way, the data set grows, and the student
   is fitted again on all of it (round 0 is behaviour cloning: ``beta = 1``).
+* **Stopping and continuing** (:func:`continue_pretrain`, ``pretrain -i RUN``): at ``--time-limit``, at SIGTERM
+  or Ctrl-C (``train``'s handler), or at the test hook ``stop_after_epochs``, a run stops before its next round
+  or epoch and writes ``<run>/resume/``: ``train``'s resumable state (:mod:`~sb3_multisoc.run.resume`: the model,
+  the simulators, VecNormalize, the global generators) plus the data set, Adam's state, the generator of the coins
+  and shuffles, the round and epoch reached and the record so far, all as data. Continued, the run ends with the
+  same parameters, bit for bit, as a run that was not interrupted.
 
 :class:`CriticWarmupCallback` (an entry callback) is one guard for the head start during PPO: only the critic
 learns during the first PPO updates, so that the cloned actor is not moved by advantages of an unfitted critic.
@@ -40,9 +46,11 @@ learns during the first PPO updates, so that the cloned actor is not moved by ad
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import csv
 import math
+import os
 import shlex
 import shutil
 import sys
@@ -70,9 +78,11 @@ from ..evaluation.shield import ShieldedController, check_shield, shielded
 from ..files import atomic_write_text
 from ..policies.multisoc import RecurrentGraphPolicy
 from ..vec_env import MultiRobotVecEnv, make_vec_env
-from .resume import parse_duration
-from .spec import EVAL_SEED, check_output_dir, check_vec_env_kwargs, policy_class
+from .resume import RESUME_DIR, check_resumable, load_resume_state, parse_duration, save_resume_state
+from .snapshot import read_arrays, read_snapshot, write_snapshot
+from .spec import EVAL_SEED, check_output_dir, check_vec_env_kwargs, policy_class, read_data_file
 from .training import (
+    _graceful_signals,
     atomic_save,
     build_model,
     check_run_size,
@@ -84,6 +94,7 @@ from .training import (
     with_normalization,
     write_run_files,
 )
+from .zoo import validate_keys
 
 #: how DAgger mixes the expert and the student: a coin per robot and step, or per robot-episode
 MIXING = ("step", "episode")
@@ -492,7 +503,8 @@ def fit(model: Any, data: Demonstrations, *, epochs: int, batch_size: int, learn
         vf_coef: float = 0.5, max_grad_norm: float | None = 0.5, log_std_min: float | None = None,
         gamma: float = 0.99, normalizer: VecNormalize | None = None, rng: np.random.Generator,
         optimizer: th.optim.Optimizer | None = None, deadline: float | None = None,
-        progress: Callable[[int], None] | None = None) -> list[dict[str, float]]:
+        progress: Callable[[int], None] | None = None,
+        should_stop: Callable[[int], bool] | None = None) -> list[dict[str, float]]:
     """Behaviour cloning of ``model.policy`` on ``data`` (see the module docstring), ``epochs`` passes.
 
     :param model: the RecurrentPPO student
@@ -509,6 +521,8 @@ def fit(model: Any, data: Demonstrations, *, epochs: int, batch_size: int, learn
     :param optimizer: an Adam kept across DAgger rounds (None: a new one)
     :param deadline: ``time.monotonic()`` after which no new epoch starts
     :param progress: called after each minibatch with its agent-steps
+    :param should_stop: called before each epoch with the number of epochs this call has run; True: no new epoch
+        (``pretrain``'s time limit, signals and test hook)
     :return: per epoch: ``nll`` (mean negative log-likelihood of the expert's actions over the epoch's
         minibatches), ``value_loss`` (mean squared error of the values), ``log_std`` (its mean after the epoch)
     """
@@ -532,8 +546,10 @@ def fit(model: Any, data: Demonstrations, *, epochs: int, batch_size: int, learn
     if optimizer is None:
         optimizer = th.optim.Adam(policy.parameters(), lr=learning_rate)
     history = []
-    for _ in range(epochs):
+    for done in range(epochs):
         if deadline is not None and time.monotonic() > deadline:
+            break
+        if should_stop is not None and should_stop(done):
             break
         states = _segment_states(policy, data, flat)
         policy.set_training_mode(True)
@@ -709,6 +725,7 @@ def pretrain(
     device: str = "cpu",
     verbose: int = 1,
     argv: list[str] | None = None,
+    stop_after_epochs: int | None = None,
 ) -> Path:
     """Behaviour cloning (and DAgger) of the entry's policy from a built-in controller; returns the run directory.
 
@@ -718,6 +735,10 @@ def pretrain(
     metrics after every round, on validation seeds; ``timesteps`` counts labelled agent-steps), a checkpoint per
     round in ``checkpoints/``, ``best_model.zip`` and the final ``<env_id>.zip`` with ``vecnormalize.pkl``:
     ``sb3-multisoc train <entry> -i <that .zip>`` continues it with PPO.
+
+    A run that stops early (``time_limit``, SIGTERM or Ctrl-C, ``stop_after_epochs``) saves the model so far as
+    ``<env_id>.zip`` and its resumable state in ``<run>/resume/``; :func:`continue_pretrain` (``pretrain -i RUN``)
+    continues it where it stopped, to the same model as a run that was not interrupted.
 
     :param algo: zoo algorithm name (``recurrent_ppo``: the student must be recurrent)
     :param env: env id or entry name
@@ -729,18 +750,22 @@ def pretrain(
     :param eval_episodes: episodes of each evaluation (0: none)
     :param eval_seed: seed of the evaluations' first episode
     :param log_folder: root of the run directories
-    :param time_limit: wall-clock limit (seconds or ``"2h30m"``): no new round or epoch starts after it, and the
-        model so far is saved (not resumable: a new ``pretrain`` starts over)
+    :param time_limit: wall-clock limit (seconds or ``"2h30m"``) counted from the call: no new round or epoch
+        starts after it; the model so far and the resumable state are saved
     :param progress: progress bars (collection and epochs)
     :param device: ``cpu``, ``cuda``, ``auto``
     :param verbose: verbosity
     :param argv: the command line, for the record
+    :param stop_after_epochs: stop the same way before the first round or epoch at which this many epochs have been
+        fitted in all (a stop point that does not depend on the clock, as ``train``'s ``stop_at``)
     """
     started = time.monotonic()
     settings = settings or PretrainSettings()
     _check_int("seed", seed, 0)
     _check_int("eval_episodes", eval_episodes, 0)
     _check_int("eval_seed", eval_seed, 0)
+    if stop_after_epochs is not None:
+        _check_int("stop_after_epochs", stop_after_epochs, 0)
     deadline = None if time_limit is None else started + parse_duration(time_limit)
     device = resolve_device(device)
     check_output_dir(log_folder, "-f/--log-folder")
@@ -755,17 +780,99 @@ def pretrain(
     except (ValueError, TypeError):
         shutil.rmtree(run_dir, ignore_errors=True)
         raise
-    record: dict[str, Any] = {
-        "command": shlex.join(["sb3-multisoc", *(argv or [])]), "entry": env, "env_id": env_id, "seed": seed,
-        "expert": settings.expert, "shield": settings.shield, "rounds": [],
-    }
     try:
-        _pretrain_rounds(model, venv, settings, params, run_dir, env_id, record, seed=seed,
-                         eval_episodes=eval_episodes, eval_seed=eval_seed, deadline=deadline, progress=progress,
-                         verbose=verbose, started=started)
+        check_resumable(venv)  # the labeler needs the batched simulators too: this only says it early
+        record: dict[str, Any] = {
+            "command": shlex.join(["sb3-multisoc", *(argv or [])]), "entry": env, "env_id": env_id, "seed": seed,
+            "expert": settings.expert, "shield": settings.shield, "rounds": [],
+        }
+        log_std_min = settings.log_std_min
+        if log_std_min is None and hasattr(model.policy, "log_std"):
+            log_std_min = float(model.policy.log_std.detach().min())  # the entry's log_std_init
+        record["log_std_min"] = log_std_min
+        state = _Progress(Demonstrations(), record, np.random.default_rng([seed, 41]),
+                          th.optim.Adam(model.policy.parameters(), lr=settings.learning_rate))
+        _run(model, venv, settings, params, run_dir, env_id, state, eval_episodes=eval_episodes,
+             eval_seed=eval_seed, stopper=_Stopper(deadline, stop_after_epochs), progress=progress, verbose=verbose,
+             started=started)
     finally:
         venv.close()
     return run_dir
+
+
+def continue_pretrain(
+    run: str | Path,
+    *,
+    time_limit: float | str | None = None,
+    progress: bool = False,
+    device: str = "cpu",
+    verbose: int = 1,
+    argv: list[str] | None = None,
+    stop_after_epochs: int | None = None,
+) -> Path:
+    """Continue a pretraining run that stopped early (``sb3-multisoc pretrain -i RUN``): the rest of the round it
+    stopped in (its remaining epochs, or its collection), then the remaining rounds, with the settings of the run's
+    ``args.yml`` and ``config.yml``. ``pretrain.yml``, ``evaluations.csv`` and ``command.txt`` are continued; the
+    final model is the one a run that was not interrupted ends with (``tests/test_imitation.py``).
+
+    The resumable state (``<run>/resume/``) is read as data, never as code: ``model.zip`` through the safe loader
+    (:func:`~sb3_multisoc.run.safe_load.load_sb3_zip`); ``state.json``/``state.npz`` (the simulators, VecNormalize,
+    the global random generators) as ``train -i`` reads them (:func:`~sb3_multisoc.run.resume.load_resume_state`);
+    ``pretrain.json``/``pretrain.npz`` (round and epoch reached, the record so far, Adam's state, the shuffles'
+    generator) through :func:`~sb3_multisoc.run.snapshot.read_snapshot`; ``demonstrations.npz`` (the data set) as
+    numeric arrays of the shapes this run collects, each checked in its header before it is read.
+
+    :param run: the run directory (or its ``resume`` folder)
+    :param time_limit: this process's wall-clock limit, as :func:`pretrain`'s (the run's recorded one is not
+        applied again)
+    :param progress: progress bars
+    :param device: ``cpu``, ``cuda``, ``auto``
+    :param verbose: verbosity
+    :param argv: the command line, for ``command.txt`` and the record
+    :param stop_after_epochs: as :func:`pretrain`'s (epochs of the whole run, those before the stop included)
+    :return: the run directory
+    :raises ValueError: one line, for a directory that is not a pretraining run, a missing or invalid resumable
+        state, or a state that is not this run's
+    """
+    started = time.monotonic()
+    if stop_after_epochs is not None:
+        _check_int("stop_after_epochs", stop_after_epochs, 0)
+    deadline = None if time_limit is None else started + parse_duration(time_limit)
+    device = resolve_device(device)
+    run_dir, resume, saved, settings, env_id, params = read_pretrain_run(run)
+    venv = _student_env(env_id, params, seed=int(saved["seed"]))
+    try:
+        check_resumable(venv)
+        # as data (the safe loader); the global generators that loading draws on are then set from the state
+        model = build_model(saved["algo"], None, venv, str(resume / "model.zip"), seed=None, verbose=0,
+                            tensorboard_log=None, device=device)
+        load_resume_state(model, resume)
+        state = _read_progress(resume, model, venv, settings)
+        # loading the model seeded the env's next reset; the run being continued seeded only its first one
+        venv.unwrapped.seed(int(saved["seed"]) if state.round == 0 and state.entry is None else None)
+        _keep_evaluations(run_dir / "evaluations.csv", state.evaluations)
+        command = shlex.join(["sb3-multisoc", *(argv or [])])
+        with open(run_dir / "command.txt", "a") as handle:
+            handle.write(command + "\n")
+        state.record.setdefault("continued", []).append(command)
+        if verbose:
+            where = (f"round {state.round}, after {len(state.history)} epochs" if state.entry is not None
+                     else f"round {state.round}, before its collection")
+            print(f"continuing {run_dir} at {where}")
+        _run(model, venv, settings, params, run_dir, env_id, state, eval_episodes=int(saved["eval_episodes"]),
+             eval_seed=int(saved["eval_seed"]), stopper=_Stopper(deadline, stop_after_epochs), progress=progress,
+             verbose=verbose, started=started - state.wall_clock_s)
+    finally:
+        venv.close()
+    return run_dir
+
+
+def _check_student(algo: str, params: Mapping[str, Any], what: str) -> None:
+    policy = params.get("policy", "MultiSocPolicy")
+    resolved = policy_class(algo, policy)
+    if not (isinstance(resolved, type) and issubclass(resolved, RecurrentGraphPolicy)):
+        raise ValueError(f"policy={policy!r} of {what} is not a recurrent graph policy; pretrain clones "
+                         "MultiSocPolicy or AttnGraphPolicy (a recurrent entry of recurrent_ppo.yml)")
 
 
 def read_entry(algo: str, env: str, config_file: str | None = None, hyperparams: Mapping[str, Any] | None = None,
@@ -778,14 +885,84 @@ def read_entry(algo: str, env: str, config_file: str | None = None, hyperparams:
     if algo != "recurrent_ppo":
         raise ValueError(f"algo={algo!r} is not allowed: pretrain clones a recurrent policy; use recurrent_ppo")
     env_id, params = run_params(algo, env, config_file, hyperparams, env_kwargs, None)
-    policy = params.get("policy", "MultiSocPolicy")
-    resolved = policy_class(algo, policy)
-    if not (isinstance(resolved, type) and issubclass(resolved, RecurrentGraphPolicy)):
-        raise ValueError(f"policy={policy!r} of entry {env!r} is not a recurrent graph policy; pretrain clones "
-                         "MultiSocPolicy or AttnGraphPolicy (a recurrent entry of recurrent_ppo.yml)")
+    _check_student(algo, params, f"entry {env!r}")
     make_config(env_id, **params["env_kwargs"])
     check_run_size(algo, env_id, params, where="the run")
     return env_id, params
+
+
+#: what a pretraining run's ``args.yml`` holds besides the :class:`PretrainSettings`
+_RUN_ARGS = ("algo", "env", "env_id", "seed", "eval_episodes", "eval_seed")
+
+
+def read_pretrain_run(path: str | Path) -> tuple[Path, Path, dict[str, Any], PretrainSettings, str, dict[str, Any]]:
+    """What ``pretrain -i path`` continues, checked before anything is built: ``(run_dir, resume folder, args.yml,
+    settings, env id, hyperparameters of config.yml)``.
+
+    :raises ValueError: one line, for a path that is not a pretraining run directory, or has no complete resumable
+        state
+    """
+    shown = str(path)
+    run_dir = Path(path)
+    if run_dir.name == RESUME_DIR and (run_dir.parent / "args.yml").is_file():
+        run_dir = run_dir.parent
+    if run_dir.is_file():
+        raise ValueError(f"-i {shown!r}: a file; pretrain -i continues a pretraining run directory (PPO starts from "
+                         "a model with train -i MODEL.zip)")
+    if not run_dir.is_dir():
+        raise ValueError(f"-i {shown!r}: no such directory (pretrain -i continues a pretraining run directory, "
+                         "logs/<algo>/<entry>_pretrain_<id>)")
+    args_path = run_dir / "args.yml"
+    if not args_path.is_file():
+        raise ValueError(f"-i {shown!r}: not a pretraining run directory (it has no args.yml)")
+    saved = read_data_file(args_path, "the run's args.yml")
+    if not isinstance(saved, Mapping):
+        raise ValueError(f"{args_path}: the run's arguments must be a mapping, not {type(saved).__name__}")
+    fields = list(PretrainSettings.__dataclass_fields__)
+    missing = [key for key in (*_RUN_ARGS, *fields) if key not in saved]
+    if missing:
+        raise ValueError(f"-i {shown!r}: not a pretraining run directory (its args.yml has no {missing[0]!r}; "
+                         "sb3-multisoc train -i continues a train run)")
+    saved = dict(saved)
+    try:
+        settings = PretrainSettings(**{key: saved[key] for key in fields})
+        for key in ("seed", "eval_episodes", "eval_seed"):
+            _check_int(key, saved[key], 0)
+        if saved["algo"] != "recurrent_ppo":
+            raise ValueError(f"algo={saved['algo']!r} is not recurrent_ppo")
+        if not isinstance(saved["env_id"], str):
+            raise ValueError(f"env_id={saved['env_id']!r} is not an env id")
+    except ValueError as error:
+        raise ValueError(f"{args_path}: {error}") from None
+    resume = run_dir / RESUME_DIR
+    absent = [name for name in _RESUME_FILES if not (resume / name).is_file()]
+    if not resume.is_dir():
+        raise ValueError(f"-i {shown!r}: no resumable state in it ({resume} is written when pretrain stops at "
+                         "--time-limit, SIGTERM or Ctrl-C; a finished run has none)")
+    if absent:
+        raise ValueError(f"-i {shown!r}: the resumable state in {resume} is incomplete (no {absent[0]})")
+    config_path = run_dir / "config.yml"
+    params = read_data_file(config_path, "the run's config.yml")
+    if not isinstance(params, Mapping):
+        raise ValueError(f"{config_path}: the run's hyperparameters must be a mapping, not {type(params).__name__}")
+    params = dict(params)
+    params["env_kwargs"] = dict(params.get("env_kwargs") or {})
+    try:
+        validate_keys(saved["algo"], params, where=str(config_path))
+        _check_student(saved["algo"], params, str(config_path))
+        make_config(saved["env_id"], **params["env_kwargs"])
+    except (ValueError, TypeError, KeyError) as error:
+        text = " ".join(str(error).split())
+        raise ValueError(text if text.startswith(str(config_path)) else f"{config_path}: {text}") from None
+    check_run_size(saved["algo"], saved["env_id"], params, where=str(config_path))
+    return run_dir, resume, saved, settings, saved["env_id"], params
+
+
+def _student_env(env_id: str, params: Mapping[str, Any], *, seed: int) -> VecEnv:
+    venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), seed=seed,
+                        **check_vec_env_kwargs(params.get("vec_env_kwargs")),
+                        **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
+    return with_normalization(venv, params.get("normalize", False), None)
 
 
 def make_student(algo: str, env_id: str, params: Mapping[str, Any], *, seed: int, device: str = "cpu"
@@ -794,12 +971,9 @@ def make_student(algo: str, env_id: str, params: Mapping[str, Any], *, seed: int
 
     :return: ``(venv, model)``
     """
-    venv = make_vec_env(env_id, n_copies=int(params.get("n_envs", 1)), seed=seed,
-                        **check_vec_env_kwargs(params.get("vec_env_kwargs")),
-                        **merge_env_kwargs(params["env_kwargs"], params.get("train_env_kwargs")))
-    venv = with_normalization(venv, params.get("normalize", False), None)
+    venv = _student_env(env_id, params, seed=seed)
     model = build_model(algo, dict(params), venv, None, seed=seed, verbose=0, tensorboard_log=None,
-                         device=resolve_device(device))
+                        device=resolve_device(device))
     return venv, model
 
 
@@ -814,57 +988,192 @@ def _bar(enabled: bool, total: int, desc: str) -> Iterator[Callable[[int], None]
         yield bar.update
 
 
+
+# ------------------------------------------------------------------------------------------ stopping and resuming
+#: the files of a pretraining run's resumable state, besides those of ``train``'s (``model.zip``, ``state.json``
+#: and ``state.npz``: the simulators, VecNormalize and the global random generators, :mod:`~sb3_multisoc.run.resume`)
+PRETRAIN_STATE = "pretrain"
+#: the data set of the resumable state (numeric arrays, ``c<i>.<field>`` and ``c<i>.obs.<key>`` of chunk ``i``)
+DEMONSTRATIONS_FILE = "demonstrations.npz"
+#: the ``format`` and ``version`` of ``pretrain.json``
+PRETRAIN_STATE_FORMAT = "sb3-multisoc pretraining state"
+PRETRAIN_STATE_VERSION = 1
+
+_RESUME_FILES = ("model.zip", "state.json", "state.npz", f"{PRETRAIN_STATE}.json", f"{PRETRAIN_STATE}.npz",
+                 DEMONSTRATIONS_FILE)
+
+#: the arrays of a :class:`Chunk` besides its observations, with their dtypes
+_CHUNK_ARRAYS = (("actions", np.float32), ("rewards", np.float32), ("episode_starts", np.bool_),
+                 ("dones", np.bool_), ("truncated", np.bool_), ("expert_driven", np.bool_))
+
+#: what a round's record holds once its demonstrations are collected (its epochs, evaluation and the rest come after)
+_ENTRY_KEYS = ("round", "beta", "agent_steps", "student_share", "data_set_agent_steps", "collect_s", "fit_s")
+
+#: the parts of ``pretrain.json``'s tree
+_PROGRESS_KEYS = ("round", "entry", "history", "rng", "optimizer", "record", "best", "evaluations", "wall_clock_s",
+                  "chunks")
+
+
+@dataclass
+class _Progress:
+    """Where a pretraining run is, and what it carries from one round or epoch to the next: what its resumable
+    state holds besides the model, VecNormalize, the simulators and the global generators."""
+
+    data: Demonstrations
+    record: dict[str, Any]
+    #: the DAgger coins', the DART noise's and the minibatch shuffles' generator
+    rng: np.random.Generator
+    #: Adam of the cloning, kept across rounds
+    optimizer: th.optim.Optimizer
+    #: the round in progress, or the next one
+    round: int = 0
+    #: round ``round``'s record so far (:data:`_ENTRY_KEYS`) once its demonstrations are in ``data``, else None
+    entry: dict[str, Any] | None = None
+    #: the epochs of round ``round`` fitted so far
+    history: list[dict[str, float]] = field(default_factory=list)
+    #: the best validation success so far (``best_model.zip``)
+    best: float = -math.inf
+    #: rows of ``evaluations.csv``
+    evaluations: int = 0
+    #: wall-clock seconds of the processes before this one
+    wall_clock_s: float = 0.0
+
+    @property
+    def epochs_done(self) -> int:
+        """Epochs fitted in the whole run."""
+        return sum(len(r["epochs"]) for r in self.record["rounds"]) + len(self.history)
+
+
+class _Stopper:
+    """When a pretraining run stops, checked before each round's collection and before each epoch: past the
+    deadline, once ``stop_after_epochs`` epochs are fitted in all, or at the first SIGTERM or Ctrl-C
+    (:meth:`request`, which ``train``'s signal handler calls)."""
+
+    def __init__(self, deadline: float | None, stop_after_epochs: int | None) -> None:
+        self.deadline = deadline
+        self.stop_after_epochs = stop_after_epochs
+        #: why a stop was requested (the signal's name), or None
+        self.requested: str | None = None
+
+    def request(self, reason: str = "requested") -> None:
+        """Stop before the next epoch or round, saving the resumable state (safe to call from a signal handler)."""
+        self.requested = reason
+        message = (f"{reason}: pretrain stops before its next epoch or round, with its resumable state (send it "
+                   "again to stop at once)\n")
+        try:
+            os.write(2, message.encode())
+        except OSError:
+            pass
+
+    def reason(self, epochs_done: int) -> str | None:
+        """Why the run stops now (None: it goes on)."""
+        if self.requested is not None:
+            return self.requested
+        if self.stop_after_epochs is not None and epochs_done >= self.stop_after_epochs:
+            return f"stop_after_epochs={self.stop_after_epochs}"
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            return "time limit"
+        return None
+
+
+def _run(model: Any, venv: VecEnv, settings: PretrainSettings, params: Mapping[str, Any], run_dir: Path,
+         env_id: str, state: _Progress, *, eval_episodes: int, eval_seed: int, stopper: _Stopper, progress: bool,
+         verbose: int, started: float) -> None:
+    """The rounds from where ``state`` is: SIGTERM and Ctrl-C stop the run before its next epoch or round (a second
+    one at once), as ``train``'s stop at its next rollout."""
+    try:
+        with _graceful_signals(stopper):
+            _pretrain_rounds(model, venv, settings, params, run_dir, env_id, state, eval_episodes=eval_episodes,
+                             eval_seed=eval_seed, stopper=stopper, progress=progress, verbose=verbose,
+                             started=started)
+    except KeyboardInterrupt:
+        if verbose:
+            kept = (f"; the last resumable state is in {run_dir / RESUME_DIR}" if (run_dir / RESUME_DIR).is_dir()
+                    else "")
+            print(f"interrupted in round {state.round}{kept}")
+        raise
+
+
 def _pretrain_rounds(model: Any, venv: VecEnv, settings: PretrainSettings, params: Mapping[str, Any], run_dir: Path,
-                     env_id: str, record: dict[str, Any], *, seed: int, eval_episodes: int, eval_seed: int,
-                     deadline: float | None, progress: bool, verbose: int, started: float) -> None:
-    rng = np.random.default_rng([seed, 41])
+                     env_id: str, state: _Progress, *, eval_episodes: int, eval_seed: int, stopper: _Stopper,
+                     progress: bool, verbose: int, started: float) -> None:
     labeler = ExpertLabeler(settings.expert, settings.shield, settings.shield_responsibility)
     normalizer = venv if isinstance(venv, VecNormalize) else None
     batch_size = settings.batch_size or int(params.get("batch_size", 64))
     vf_coef = settings.vf_coef if settings.vf_coef is not None else float(params.get("vf_coef", 0.5))
     max_grad_norm = float(params.get("max_grad_norm", 0.5))
     gamma = float(params.get("gamma", 0.99))
-    log_std_min = settings.log_std_min
-    if log_std_min is None and hasattr(model.policy, "log_std"):
-        log_std_min = float(model.policy.log_std.detach().min())  # the entry's log_std_init
-    record["log_std_min"] = log_std_min
-    optimizer = th.optim.Adam(model.policy.parameters(), lr=settings.learning_rate)
-    data = Demonstrations()
+    data, record = state.data, state.record
+    log_std_min = record["log_std_min"]
     eval_kwargs = {k: v for k, v in params["env_kwargs"].items() if k != "mode"}
-    best = -math.inf
-    stopped = None
     final_path = run_dir / f"{env_id}.zip"
-    for k in range(settings.dagger_rounds + 1):
-        if deadline is not None and time.monotonic() > deadline:
-            stopped = "time limit"
-            break
+
+    def stop(reason: str) -> None:
+        wall_clock = time.monotonic() - started
+        save_resume_state(model, run_dir, extra=lambda folder: _write_progress(folder, state, wall_clock))
+        atomic_save(model, final_path)
+        save_normalization(venv, run_dir / "vecnormalize.pkl")
+        _write_record(run_dir, state, started, reason)
+        if verbose:
+            where = (f"after {len(state.history)} epochs of round {state.round}" if state.entry is not None
+                     else f"before round {state.round}")
+            print(f"stopped ({reason}) {where}; saved {final_path} and the resumable state "
+                  f"{run_dir / RESUME_DIR}; continue with: sb3-multisoc pretrain -i {run_dir}")
+
+    while state.round <= settings.dagger_rounds:
+        k = state.round
         beta = settings.round_beta(k)
-        steps = settings.demo_steps if k == 0 else settings.dagger_steps
-        t0 = time.monotonic()
-        with _bar(progress, steps, f"round {k}: collect (beta {beta:.2f})") as bar:
-            chunks = collect(model, venv, labeler, steps, beta=beta, mixing=settings.mixing, rng=rng,
-                             round_index=k, noise=settings.demo_noise, progress=bar)
-        data.chunks.extend(chunks)
-        collected = sum(c.n_steps * c.n_envs for c in chunks)
-        student_share = float(np.mean(np.concatenate([~c.expert_driven.ravel() for c in chunks])))
-        t1 = time.monotonic()
+        if state.entry is None:
+            reason = stopper.reason(state.epochs_done)
+            if reason is not None:
+                stop(reason)
+                return
+            steps = settings.demo_steps if k == 0 else settings.dagger_steps
+            t0 = time.monotonic()
+            with _bar(progress, steps, f"round {k}: collect (beta {beta:.2f})") as bar:
+                chunks = collect(model, venv, labeler, steps, beta=beta, mixing=settings.mixing, rng=state.rng,
+                                 round_index=k, noise=settings.demo_noise, progress=bar)
+            data.chunks.extend(chunks)
+            state.entry = {
+                "round": k, "beta": beta, "agent_steps": sum(c.n_steps * c.n_envs for c in chunks),
+                "student_share": float(np.mean(np.concatenate([~c.expert_driven.ravel() for c in chunks]))),
+                "data_set_agent_steps": data.agent_steps, "collect_s": round(time.monotonic() - t0, 2), "fit_s": 0.0,
+            }
+            state.history = []
         epochs = settings.epochs if k == 0 or settings.dagger_epochs is None else settings.dagger_epochs
-        with _bar(progress, epochs * data.agent_steps, f"round {k}: fit") as bar:
-            history = fit(model, data, epochs=epochs, batch_size=batch_size, learning_rate=settings.learning_rate,
-                          vf_coef=vf_coef, max_grad_norm=max_grad_norm, log_std_min=log_std_min, gamma=gamma,
-                          normalizer=normalizer, rng=rng, optimizer=optimizer, deadline=deadline, progress=bar)
-        mae = action_error(model, Demonstrations(chunks), normalizer)
+        t1 = time.monotonic()
+        remaining = epochs - len(state.history)
+        why: list[str] = []
+        if remaining > 0:
+            before = state.epochs_done
+
+            def should_stop(done: int, before: int = before, why: list[str] = why) -> bool:
+                reason = stopper.reason(before + done)
+                if reason is not None:
+                    why.append(reason)
+                return reason is not None
+
+            with _bar(progress, remaining * data.agent_steps, f"round {k}: fit") as bar:
+                state.history.extend(fit(
+                    model, data, epochs=remaining, batch_size=batch_size, learning_rate=settings.learning_rate,
+                    vf_coef=vf_coef, max_grad_norm=max_grad_norm, log_std_min=log_std_min, gamma=gamma,
+                    normalizer=normalizer, rng=state.rng, optimizer=state.optimizer, progress=bar,
+                    should_stop=should_stop))
+        if len(state.history) < epochs:
+            state.entry["fit_s"] = round(state.entry["fit_s"] + time.monotonic() - t1, 2)
+            stop(why[0] if why else "stopped")
+            return
+        mae = action_error(model, Demonstrations([c for c in data.chunks if c.round == k]), normalizer)
         t2 = time.monotonic()
-        if deadline is not None and time.monotonic() > deadline:
-            stopped = "time limit"
         checkpoint = run_dir / "checkpoints" / f"model_{data.agent_steps}_steps.zip"
         checkpoint.parent.mkdir(exist_ok=True)
         atomic_save(model, checkpoint)
         save_normalization(venv, checkpoint.parent / f"{checkpoint.stem}_vecnormalize.pkl")
+        partial = state.entry
         entry: dict[str, Any] = {
-            "round": k, "beta": beta, "agent_steps": collected, "student_share": student_share,
-            "data_set_agent_steps": data.agent_steps, "epochs": history, "action_mae": mae,
-            "collect_s": round(t1 - t0, 2), "fit_s": round(t2 - t1, 2),
+            **{key: partial[key] for key in ("round", "beta", "agent_steps", "student_share", "data_set_agent_steps")},
+            "epochs": state.history, "action_mae": mae, "collect_s": partial["collect_s"],
+            "fit_s": round(partial["fit_s"] + t2 - t1, 2),
         }
         if eval_episodes > 0:
             result = evaluate(make_controller_factory(str(checkpoint)), env_id, n_episodes=eval_episodes,
@@ -877,40 +1186,261 @@ def _pretrain_rounds(model: Any, venv: VecEnv, settings: PretrainSettings, param
                 if new:
                     writer.writeheader()
                 writer.writerow(row)
+            state.evaluations += 1
             entry["evaluation"] = {m: row[m] for m in ("success_rate", "collision_rate", "timeout_rate")}
-            if row["success_rate"] > best:
-                best = row["success_rate"]
+            if row["success_rate"] > state.best:
+                state.best = float(row["success_rate"])
                 atomic_save(model, run_dir / "best_model.zip")
                 save_normalization(venv, run_dir / "best_vecnormalize.pkl")
         entry["eval_s"] = round(time.monotonic() - t2, 2)
         record["rounds"].append(entry)
+        state.round, state.entry, state.history = k + 1, None, []
         if verbose:
-            last = history[-1] if history else {}
+            last = entry["epochs"][-1] if entry["epochs"] else {}
             evaluation = entry.get("evaluation", {})
             print(f"round {k} (beta {beta:.2f}): {data.agent_steps} labelled agent-steps, "
                   f"nll {last.get('nll', math.nan):.3f}, value loss {last.get('value_loss', math.nan):.3f}, "
                   f"mean-action error on this round's states {mae:.3f}"
                   + (f", validation success {evaluation['success_rate']:.3f}" if evaluation else ""))
-        _write_record(run_dir, record, data, started, stopped)
-        if stopped is not None:
-            break
+        _write_record(run_dir, state, started, None)
     atomic_save(model, final_path)
     save_normalization(venv, run_dir / "vecnormalize.pkl")
-    _write_record(run_dir, record, data, started, stopped)
+    _write_record(run_dir, state, started, None)
+    if (run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
+        shutil.rmtree(run_dir / RESUME_DIR)
     if verbose:
         print(f"saved {final_path} (continue with PPO: sb3-multisoc train --env {record['entry']} -i {final_path})")
 
 
-def _write_record(run_dir: Path, record: dict[str, Any], data: Demonstrations, started: float,
-                  stopped: str | None) -> None:
-    out = {**record, "demonstration_agent_steps": data.agent_steps,
+def _write_record(run_dir: Path, state: _Progress, started: float, stopped: str | None) -> None:
+    out = {**state.record, "demonstration_agent_steps": state.data.agent_steps,
            "wall_clock_s": round(time.monotonic() - started, 2), "stopped": stopped}
+    if stopped is not None:
+        out["resume"] = {"round": state.round, "epochs_done": len(state.history) if state.entry is not None else None,
+                         "continue_with": f"sb3-multisoc pretrain -i {run_dir}"}
     atomic_write_text(run_dir / "pretrain.yml", yaml.safe_dump(plain(out), sort_keys=False))
+
+
+def _write_progress(folder: Path, state: _Progress, wall_clock_s: float) -> None:
+    """``pretrain.json``/``pretrain.npz`` and ``demonstrations.npz`` of the resumable state, into ``folder`` (the one
+    :func:`~sb3_multisoc.run.resume.save_resume_state` builds)."""
+    tree = {"round": state.round, "entry": state.entry, "history": state.history, "rng": state.rng,
+            "optimizer": state.optimizer.state_dict(), "record": state.record, "best": state.best,
+            "evaluations": state.evaluations, "wall_clock_s": float(wall_clock_s),
+            "chunks": [chunk.round for chunk in state.data.chunks]}
+    write_snapshot(tree, folder, PRETRAIN_STATE, {"format": PRETRAIN_STATE_FORMAT, "version": PRETRAIN_STATE_VERSION})
+    arrays: dict[str, np.ndarray] = {}
+    for i, chunk in enumerate(state.data.chunks):
+        for key, value in chunk.observations.items():
+            arrays[f"c{i}.obs.{key}"] = value
+        for name, _ in _CHUNK_ARRAYS:
+            arrays[f"c{i}.{name}"] = getattr(chunk, name)
+    with open(folder / DEMONSTRATIONS_FILE, "wb") as handle:
+        np.savez(handle, **arrays)  # stored, not compressed; no pickles (every array is numeric)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_plain(value: Any, where: str) -> None:
+    """Refuse anything in a record but YAML's data (mappings with string keys, lists, strings, numbers, bools)."""
+    stack = [(value, where)]
+    while stack:
+        item, place = stack.pop()
+        if isinstance(item, dict):
+            for key, child in item.items():
+                if not isinstance(key, str):
+                    raise ValueError(f"{place} has the key {key!r}, not a string")
+                stack.append((child, f"{place}[{key!r}]"))
+        elif isinstance(item, list):
+            stack.extend((child, f"{place}[{i}]") for i, child in enumerate(item))
+        elif not (item is None or isinstance(item, (str, bool, int, float, np.bool_, np.integer, np.floating))):
+            raise ValueError(f"{place} is a {type(item).__name__}, not a value of a record")
+
+
+def _chunks_of_round(settings: PretrainSettings, k: int, n_envs: int, horizon: int) -> int:
+    """How many chunks :func:`collect` gathers in round ``k``."""
+    steps = settings.demo_steps if k == 0 else settings.dagger_steps
+    return max(1, math.ceil(steps / (n_envs * horizon)))
+
+
+def _load_optimizer(optimizer: th.optim.Optimizer, saved: Any, parameters: list[th.Tensor]) -> None:
+    """Adam's saved state into ``optimizer``, once it is checked to be Adam's state of these parameters."""
+    fresh = optimizer.state_dict()
+    if not (isinstance(saved, dict) and set(saved) == {"state", "param_groups"}):
+        raise ValueError("'optimizer' is not an optimiser's state (state and param_groups)")
+    groups = saved["param_groups"]
+    if not (isinstance(groups, list) and len(groups) == len(fresh["param_groups"])):
+        raise ValueError("'optimizer' does not have Adam's parameter group of this policy")
+    for group, expected in zip(groups, fresh["param_groups"], strict=True):
+        if not (isinstance(group, dict) and set(group) == set(expected) and group["params"] == expected["params"]):
+            raise ValueError("'optimizer' does not have Adam's parameter group of this policy")
+        for key, value in group.items():
+            items = value if isinstance(value, tuple) and key != "params" else [value]
+            if key != "params" and not all(v is None or isinstance(v, bool) or (_is_real(v) and math.isfinite(v))
+                                           for v in items):
+                raise ValueError(f"'optimizer' has {key}={value!r}, not a setting of Adam")
+    moments = saved["state"]
+    if not (isinstance(moments, dict) and all(_is_int(i) and 0 <= i < len(parameters) for i in moments)):
+        raise ValueError("'optimizer' has a state that is not by parameter index")
+    for i, values in moments.items():
+        if not (isinstance(values, dict) and set(values) == {"step", "exp_avg", "exp_avg_sq"}):
+            raise ValueError(f"'optimizer' has a state of parameter {i} other than Adam's (step, exp_avg, exp_avg_sq)")
+        for key, shape in (("step", ()), ("exp_avg", tuple(parameters[i].shape)),
+                           ("exp_avg_sq", tuple(parameters[i].shape))):
+            value = values[key]
+            if not (isinstance(value, th.Tensor) and value.is_floating_point() and tuple(value.shape) == shape):
+                raise ValueError(f"'optimizer' has {key} of parameter {i} that is not a float tensor of shape {shape}")
+    optimizer.load_state_dict(saved)
+
+
+def _read_progress(folder: Path, model: Any, venv: VecEnv, settings: PretrainSettings) -> _Progress:
+    """The state of :func:`_write_progress` in ``folder``, read as untrusted input and checked against this run
+    (its settings, its model's parameters and observation space); the data set is read last, each array checked in
+    its header against the shape this run collects before it is read."""
+    metadata, tree = read_snapshot(folder, PRETRAIN_STATE)
+    path = folder / f"{PRETRAIN_STATE}.json"
+    if metadata.get("format") != PRETRAIN_STATE_FORMAT or metadata.get("version") != PRETRAIN_STATE_VERSION:
+        raise ValueError(f"{path} has format {metadata.get('format')!r} version {metadata.get('version')!r}; this "
+                         f"version of sb3-multisoc reads {PRETRAIN_STATE_FORMAT!r} version {PRETRAIN_STATE_VERSION}")
+    n_envs, horizon = venv.num_envs, int(model.n_steps)
+    try:
+        if not (isinstance(tree, dict) and set(tree) == set(_PROGRESS_KEYS)):
+            raise ValueError(f"the state is not a dict of {list(_PROGRESS_KEYS)}")
+        k = tree["round"]
+        if not (_is_int(k) and 0 <= k <= settings.dagger_rounds + 1):
+            raise ValueError(f"'round' is {k!r}, not a round of this run (0 to {settings.dagger_rounds})")
+        record, entry, history = tree["record"], tree["entry"], tree["history"]
+        _check_plain(record, "'record'")
+        _check_plain(entry, "'entry'")
+        _check_plain(history, "'history'")
+        if not (isinstance(record, dict) and isinstance(record.get("rounds"), list) and len(record["rounds"]) == k
+                and all(isinstance(r, dict) and isinstance(r.get("epochs"), list) for r in record["rounds"])):
+            raise ValueError(f"'record' does not hold the {k} rounds before round {k}")
+        if "log_std_min" not in record or not (record["log_std_min"] is None or _is_real(record["log_std_min"])):
+            raise ValueError("'record' has no log_std_min (a number or null)")
+        epochs = settings.epochs if k == 0 or settings.dagger_epochs is None else settings.dagger_epochs
+        if entry is not None and not (isinstance(entry, dict) and set(entry) == set(_ENTRY_KEYS)
+                                      and entry["round"] == k and all(_is_real(entry[key]) for key in _ENTRY_KEYS)):
+            raise ValueError(f"'entry' is not the record of round {k} so far ({list(_ENTRY_KEYS)})")
+        if not (isinstance(history, list) and all(isinstance(h, dict) for h in history)
+                and len(history) <= (epochs if entry is not None else 0)):
+            raise ValueError(f"'history' is not the epochs of round {k} so far (at most {epochs})")
+        if k > settings.dagger_rounds and entry is not None:
+            raise ValueError(f"'round' is {k}, past the run's last round {settings.dagger_rounds}")
+        if not isinstance(tree["rng"], np.random.Generator):
+            raise ValueError("'rng' is not a numpy Generator")
+        if not (_is_real(tree["best"]) and not math.isnan(tree["best"])):
+            raise ValueError(f"'best' is {tree['best']!r}, not a success rate")
+        if not (_is_int(tree["evaluations"]) and 0 <= tree["evaluations"] <= k):
+            raise ValueError(f"'evaluations' is {tree['evaluations']!r}, not a row count of the {k} rounds done")
+        if not (_is_real(tree["wall_clock_s"]) and 0 <= tree["wall_clock_s"] < math.inf):
+            raise ValueError(f"'wall_clock_s' is {tree['wall_clock_s']!r}, not a duration")
+        expected_rounds = [r for r in range(k + (entry is not None))
+                           for _ in range(_chunks_of_round(settings, r, n_envs, horizon))]
+        if tree["chunks"] != expected_rounds:
+            raise ValueError(f"'chunks' lists the rounds {_short(tree['chunks'])}, not the {len(expected_rounds)} "
+                             f"chunks that this run collects before round {k}"
+                             + (" and in it" if entry is not None else ""))
+        optimizer = th.optim.Adam(model.policy.parameters(), lr=settings.learning_rate)
+        _load_optimizer(optimizer, tree["optimizer"], list(model.policy.parameters()))
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None
+    space = model.observation_space
+    shapes: dict[str, tuple[tuple[int, ...], Any]] = {}
+    for i in range(len(expected_rounds)):
+        for key, sub in space.spaces.items():
+            shapes[f"c{i}.obs.{key}"] = ((horizon, n_envs, *sub.shape), np.float32)
+        shapes[f"c{i}.actions"] = ((horizon, n_envs, *venv.action_space.shape), np.float32)
+        for name, dtype in _CHUNK_ARRAYS[1:]:
+            shapes[f"c{i}.{name}"] = ((horizon, n_envs), dtype)
+    arrays = read_arrays(folder / DEMONSTRATIONS_FILE, shapes)
+    chunks = [Chunk({key: arrays[f"c{i}.obs.{key}"] for key in space.spaces},
+                    *(arrays[f"c{i}.{name}"] for name, _ in _CHUNK_ARRAYS), r)
+              for i, r in enumerate(expected_rounds)]
+    return _Progress(Demonstrations(chunks), record, tree["rng"], optimizer, round=k, entry=entry,
+                     history=history, best=float(tree["best"]), evaluations=int(tree["evaluations"]),
+                     wall_clock_s=float(tree["wall_clock_s"]))
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _keep_evaluations(path: Path, rows: int) -> None:
+    """Keep the header and the first ``rows`` rows of ``evaluations.csv``: rows that a run continued from an older
+    state wrote past it are written again as the run goes on."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    if len(lines) > rows + 1:
+        atomic_write_text(path, "".join(lines[:rows + 1]))
 
 
 # ------------------------------------------------------------------------------------------------------- the CLI
 #: the command line's flag of each :class:`PretrainSettings` field
 _FLAGS = {name: "--" + name.replace("_", "-") for name in PretrainSettings.__dataclass_fields__}
+
+#: the options that ``pretrain -i`` takes for this process (the others are the run's, from its args.yml)
+_PROCESS_OPTIONS = ("resume", "time_limit", "progress", "device", "verbose")
+
+
+def _add_pretrain_arguments(pr: Any) -> list[argparse.Action]:
+    actions = [
+        pr.add_argument("-i", "--resume", default=None, metavar="RUN_DIR",
+                        help="continue a pretraining run that stopped (--time-limit, SIGTERM, Ctrl-C) where it "
+                             "stopped, with its settings"),
+        pr.add_argument("--algo", default="recurrent_ppo"),
+        pr.add_argument("--env", default="R5H20", help="env id or entry of the YAML file (a recurrent entry)"),
+        pr.add_argument("-conf", "--conf-file", dest="conf", default=None,
+                        help="YAML file (default zoo_configs/<algo>.yml)"),
+        pr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V"),
+        pr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V"),
+        pr.add_argument("--waypoints", action="store_true",
+                        help="robots (expert and student) plan around the walls and observe their next waypoint "
+                             "(robot.waypoints)"),
+        pr.add_argument("--expert", default="orca-full", help=f"built-in controller: {', '.join(experts())}"),
+        pr.add_argument("--shield", default=None, help="orca: the expert's actions pass through the ORCA shield"),
+        pr.add_argument("--shield-responsibility", type=float, default=1.0,
+                        help="the shield's share of the avoidance"),
+        pr.add_argument("--demo-steps", type=int, default=20_000, help="agent-steps of the expert's demonstrations"),
+        pr.add_argument("--epochs", type=int, default=10, help="passes over the data set after each round"),
+        pr.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after behaviour cloning"),
+        pr.add_argument("--dagger-steps", type=int, default=10_000, help="agent-steps the student drives per round"),
+        pr.add_argument("--dagger-epochs", type=int, default=None,
+                        help="epochs after a DAgger round (default --epochs)"),
+        pr.add_argument("--beta", type=float, default=0.5,
+                        help="the expert's share in DAgger round 1 (round k: beta * beta_decay^(k-1))"),
+        pr.add_argument("--beta-decay", type=float, default=0.5),
+        pr.add_argument("--mixing", default="step",
+                        help="step: a coin per robot and step; episode: per robot-episode"),
+        pr.add_argument("--demo-noise", type=float, default=0.0,
+                        help="std of Gaussian noise on the expert's executed actions, labels clean (DART); 0: none"),
+        pr.add_argument("--learning-rate", type=float, default=1e-3, help="Adam's step size of the cloning"),
+        pr.add_argument("--batch-size", type=int, default=None,
+                        help="agent-steps per minibatch (default the entry's)"),
+        pr.add_argument("--vf-coef", type=float, default=None, help="weight of the value loss (default the entry's)"),
+        pr.add_argument("--log-std-min", type=float, default=None,
+                        help="floor of the policy's log-std (default its initial one, the entry's log_std_init)"),
+        pr.add_argument("--seed", type=int, default=0),
+        pr.add_argument("--eval-episodes", type=int, default=20,
+                        help="validation episodes after each round (0: none)"),
+        pr.add_argument("--eval-seed", type=int, default=EVAL_SEED),
+        pr.add_argument("--time-limit", default=None, metavar="DURATION",
+                        help="e.g. 2h: no new round or epoch after it; the model so far and the resumable state "
+                             "(<run>/resume/) are saved, and -i RUN_DIR continues it"),
+        pr.add_argument("-f", "--log-folder", default="logs"),
+        pr.add_argument("-P", "--progress", action="store_true", help="show progress bars"),
+        pr.add_argument("--device", default="cpu", help="cpu, auto or cuda[:N]"),
+        pr.add_argument("--verbose", type=int, default=1),
+    ]
+    return actions
 
 
 def add_pretrain_parser(sub: Any) -> None:
@@ -918,49 +1448,53 @@ def add_pretrain_parser(sub: Any) -> None:
     pr = sub.add_parser("pretrain", help="behaviour cloning (and DAgger) from a built-in controller; a .zip that "
                                          "train -i continues with PPO (docs/guide.md)")
     pr.set_defaults(func=cmd_pretrain)
-    pr.add_argument("--algo", default="recurrent_ppo")
-    pr.add_argument("--env", default="R5H20", help="env id or entry of the YAML file (a recurrent entry)")
-    pr.add_argument("-conf", "--conf-file", dest="conf", default=None,
-                    help="YAML file (default zoo_configs/<algo>.yml)")
-    pr.add_argument("-params", "--hyperparams", dest="params", nargs="*", default=None, metavar="K:V")
-    pr.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V")
-    pr.add_argument("--waypoints", action="store_true",
-                    help="robots (expert and student) plan around the walls and observe their next waypoint "
-                         "(robot.waypoints)")
-    pr.add_argument("--expert", default="orca-full", help=f"built-in controller: {', '.join(experts())}")
-    pr.add_argument("--shield", default=None, help="orca: the expert's actions pass through the ORCA shield")
-    pr.add_argument("--shield-responsibility", type=float, default=1.0, help="the shield's share of the avoidance")
-    pr.add_argument("--demo-steps", type=int, default=20_000, help="agent-steps of the expert's demonstrations")
-    pr.add_argument("--epochs", type=int, default=10, help="passes over the data set after each round")
-    pr.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after behaviour cloning")
-    pr.add_argument("--dagger-steps", type=int, default=10_000, help="agent-steps the student drives per round")
-    pr.add_argument("--dagger-epochs", type=int, default=None, help="epochs after a DAgger round (default --epochs)")
-    pr.add_argument("--beta", type=float, default=0.5,
-                    help="the expert's share in DAgger round 1 (round k: beta * beta_decay^(k-1))")
-    pr.add_argument("--beta-decay", type=float, default=0.5)
-    pr.add_argument("--mixing", default="step", help="step: a coin per robot and step; episode: per robot-episode")
-    pr.add_argument("--demo-noise", type=float, default=0.0,
-                    help="std of Gaussian noise on the expert's executed actions, labels clean (DART); 0: none")
-    pr.add_argument("--learning-rate", type=float, default=1e-3, help="Adam's step size of the cloning")
-    pr.add_argument("--batch-size", type=int, default=None, help="agent-steps per minibatch (default the entry's)")
-    pr.add_argument("--vf-coef", type=float, default=None, help="weight of the value loss (default the entry's)")
-    pr.add_argument("--log-std-min", type=float, default=None,
-                    help="floor of the policy's log-std (default its initial one, the entry's log_std_init)")
-    pr.add_argument("--seed", type=int, default=0)
-    pr.add_argument("--eval-episodes", type=int, default=20, help="validation episodes after each round (0: none)")
-    pr.add_argument("--eval-seed", type=int, default=EVAL_SEED)
-    pr.add_argument("--time-limit", default=None, metavar="DURATION",
-                    help="e.g. 2h: no new round or epoch after it; the model so far is saved (not resumable)")
-    pr.add_argument("-f", "--log-folder", default="logs")
-    pr.add_argument("-P", "--progress", action="store_true", help="show progress bars")
-    pr.add_argument("--device", default="cpu", help="cpu, auto or cuda[:N]")
-    pr.add_argument("--verbose", type=int, default=1)
+    _add_pretrain_arguments(pr)
+
+
+def _given_options(argv: list[str]) -> dict[str, tuple[str, Any]]:
+    """The options that the command line ``pretrain ARGS...`` gives explicitly: dest -> (flag, value)."""
+    probe = argparse.ArgumentParser(add_help=False)
+    actions = _add_pretrain_arguments(probe)
+    for action in actions:
+        action.default = argparse.SUPPRESS
+    rest = argv[argv.index("pretrain") + 1:] if "pretrain" in argv else argv
+    parsed, _ = probe.parse_known_args(rest)
+    flags = {action.dest: "/".join(action.option_strings) for action in actions}
+    return {dest: (flags[dest], value) for dest, value in vars(parsed).items()}
+
+
+def _refuse_run_options(args: Any) -> None:
+    """``pretrain -i RUN``: every option that is the run's must be left out or equal the run's (args.yml)."""
+    run_dir, _, saved, _, _, _ = read_pretrain_run(args.resume)
+    argv = getattr(args, "argv", None)
+    if argv is not None:
+        given = _given_options(list(argv))
+    else:  # no command line: what differs from the defaults
+        defaults = {a.dest: ("/".join(a.option_strings), a.default)
+                    for a in _add_pretrain_arguments(argparse.ArgumentParser(add_help=False))}
+        given = {dest: (flag, getattr(args, dest)) for dest, (flag, default) in defaults.items()
+                 if hasattr(args, dest) and getattr(args, dest) != default}
+    for dest, (flag, value) in given.items():
+        if dest in _PROCESS_OPTIONS:
+            continue
+        if dest in ("conf", "params", "env_kwargs", "waypoints", "log_folder"):
+            raise ValueError(f"{flag} cannot change the run that -i {args.resume!r} continues: its settings are in "
+                             f"{run_dir / 'config.yml'} and {run_dir / 'args.yml'}")
+        if dest in saved and value != saved[dest]:
+            raise ValueError(f"{flag} {value!r} cannot change the run that -i {args.resume!r} continues: it has "
+                             f"{dest}={saved[dest]!r} ({run_dir / 'args.yml'})")
 
 
 def cmd_pretrain(args: Any) -> int:
-    """``sb3-multisoc pretrain``: :func:`pretrain` from the parsed command line."""
+    """``sb3-multisoc pretrain``: :func:`pretrain` from the parsed command line (``-i RUN``:
+    :func:`continue_pretrain`)."""
     from .zoo import parse_pairs
 
+    if args.resume is not None:
+        _refuse_run_options(args)
+        continue_pretrain(args.resume, time_limit=args.time_limit, progress=args.progress, device=args.device,
+                          verbose=args.verbose, argv=list(getattr(args, "argv", None) or []))
+        return 0
     fields = {name: getattr(args, name) for name in PretrainSettings.__dataclass_fields__}
     try:
         settings = PretrainSettings(**fields)

@@ -32,6 +32,7 @@ import signal
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -145,7 +146,7 @@ def _write_state(state: dict[str, Any], folder: Path) -> None:
     write_snapshot(state, folder, "state", {"format": STATE_FORMAT, "version": STATE_VERSION})
 
 
-def save_resume_state(model: Any, run_dir: str | Path) -> Path:
+def save_resume_state(model: Any, run_dir: str | Path, extra: Callable[[Path], None] | None = None) -> Path:
     """Write ``<run_dir>/resume/`` (``model.zip``, ``state.json`` and ``state.npz``).
 
     Call it between a PPO update and the next rollout. The folder is built beside the old one and swapped in,
@@ -153,6 +154,8 @@ def save_resume_state(model: Any, run_dir: str | Path) -> Path:
 
     :param model: the algorithm (RecurrentPPO or PPO) being trained
     :param run_dir: the run directory
+    :param extra: writes more files of the state into the folder it is given (the folder being built, swapped in
+        with the rest: ``sb3-multisoc pretrain`` adds its data set and optimiser), or None
     :return: the ``resume`` folder
     """
     run_dir = Path(run_dir)
@@ -165,6 +168,8 @@ def save_resume_state(model: Any, run_dir: str | Path) -> Path:
     try:
         model.save(str(building / "model.zip"))
         _write_state(state, building)
+        if extra is not None:
+            extra(building)
         _swap_in(building, final)
     finally:
         if building.exists():

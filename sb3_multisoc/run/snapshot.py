@@ -40,7 +40,7 @@ import torch as th
 from numpy.lib import format as npy_format
 
 __all__ = ["ALLOWED_CLASSES", "ARRAY_KINDS", "CLASS_ALIASES", "MAX_ARRAY_BYTES", "MAX_DEPTH", "MAX_JSON_BYTES",
-           "from_data", "read_snapshot", "to_data", "write_snapshot"]
+           "from_data", "read_arrays", "read_snapshot", "to_data", "write_snapshot"]
 
 #: every class a snapshot may hold, as ``module:qualname`` (``cls.__module__`` and ``cls.__qualname__``): what the
 #: resumable state of a run is made of (the batched simulators and the scene mixture of every scenario and human
@@ -566,6 +566,35 @@ def read_snapshot(folder: str | Path, name: str) -> tuple[dict[str, Any], Any]:
         raise ValueError(f"{json_path}: {_one_line(error)}") from None
     finally:
         arrays.close()
+
+
+def read_arrays(path: str | Path, expected: Mapping[str, tuple[tuple[int, ...], Any]]) -> dict[str, np.ndarray]:
+    """The arrays of a ``.npz`` file (``np.savez``'s: plain ``.npy`` members, no pickles), read as untrusted input:
+    exactly the members that ``expected`` names, each of the shape and dtype given there (numeric kinds only),
+    checked in its ``.npy`` header before anything is allocated.
+
+    :param path: the ``.npz`` file
+    :param expected: member name (without ``.npy``) -> ``(shape, dtype)``
+    :raises ValueError: one line naming the file: not a readable archive, a member missing, not expected, or of
+        another shape or dtype
+    """
+    path = Path(path)
+    try:
+        reader = _NpzReader(path)
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+        raise ValueError(f"{path}: not a readable .npz archive ({_one_line(error)})") from None
+    try:
+        unexpected = sorted(set(reader.members) - set(expected))
+        if unexpected:
+            raise ValueError(f"arrays {[_short(k, 40) for k in unexpected[:5]]} are not expected here")
+        budget = _Budget()  # not drawn on: every shape and dtype is given
+        return {key: reader.read(key, key, _checked_shape(list(shape), key),
+                                 _numeric_dtype(np.dtype(dtype).str, key), budget)
+                for key, (shape, dtype) in expected.items()}
+    except (zipfile.BadZipFile, EOFError, OSError, zlib_error, ValueError) as error:
+        raise ValueError(f"{path}: {_one_line(error)}") from None
+    finally:
+        reader.close()
 
 
 def _one_line(error: BaseException) -> str:
