@@ -360,6 +360,15 @@ walls-quick-rays-ft:
     - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
     - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
 
+# a gentler PPO after the clone: a third of the learning rate, the critic alone for 20 updates (docs/GENERALIST.md:
+# with walls-quick-rays-ft the first 200k agent-steps of PPO lost 15 points of a DAgger clone's 91-92%)
+walls-quick-rays-ft-gentle:
+  <<: *walls_quick_rays
+  learning_rate: !!float 1e-4
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 20}
+
 # Ablations of walls-quick-rays (docs/GENERALIST.md, "Perception"): the rays without the look-ahead, and the rays
 # with the obstacle nodes kept as Edge-Selector candidates
 walls-quick-rays-only: &walls_quick_rays_only
