@@ -120,3 +120,37 @@ def test_the_scan_sees_imports_of_every_form(tmp_path: Path, source: str, expect
     found = imports("sb3_multisoc.run.probe", path, all_modules())
     assert found == expected
     assert any(layer_of(target) > layer_of("sb3_multisoc.evaluation.protocol") for target in found)
+
+
+#: private functions or constants imported across modules that are known; the list may only shrink (issue 46)
+ALLOWED_PRIVATE: set[tuple[str, str]] = set()
+
+
+def _is_private_class_name(name: str) -> bool:
+    """``_EndToEnd``: a private class, whose name committed resumable states record (importing it may stay)."""
+    rest = name.lstrip("_")
+    return rest[:1].isupper() and not rest.isupper()
+
+
+def private_imports() -> list[tuple[str, str]]:
+    """``(module, name)`` for each ``from x import _name`` of a function or constant (not a class), anywhere."""
+    found = []
+    for name, path in sorted(all_modules().items()):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+                found.extend((name, alias.name) for alias in node.names
+                             if alias.name.startswith("_") and not alias.name.startswith("__")
+                             and not _is_private_class_name(alias.name))
+    return found
+
+
+def test_no_private_function_or_constant_is_imported_across_modules() -> None:
+    found = [item for item in private_imports() if item not in ALLOWED_PRIVATE]
+    assert not found, "private names imported across modules (give them a public name in the owner):\n" + "\n".join(
+        f"  {name} imports {imported}" for name, imported in found)
+
+
+def test_the_allowed_private_imports_still_exist() -> None:
+    found = set(private_imports())
+    for item in ALLOWED_PRIVATE:
+        assert item in found, f"{item[0]} no longer imports {item[1]}: drop it from ALLOWED_PRIVATE"

@@ -199,6 +199,17 @@ class BatchedMultiCrowdNav:
         return ObservationLayout.for_scene(1 + self.config.max_observed, self.config.n_predictions, obstacles,
                                            _wall_rays(self.config))
 
+    @property
+    def rngs(self) -> list[np.random.Generator]:
+        """One random stream per copy (``rngs[c]`` draws copy ``c``'s scenes): reseeded by :meth:`reset` with a
+        seed, and carried on when an unseeded reset continues the episode stream (a new scene's engine can take
+        the old engine's list). Stored as ``_rngs``, the attribute pickled and snapshotted states hold."""
+        return self._rngs
+
+    @rngs.setter
+    def rngs(self, value: list[np.random.Generator]) -> None:
+        self._rngs = value
+
     # ------------------------------------------------------------------ API
     def reset(self, seeds: Sequence[int | None] | None = None) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
         """Reset every copy; copy ``c`` is reseeded with ``seeds[c]`` unless that is None.

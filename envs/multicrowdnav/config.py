@@ -30,18 +30,18 @@ from .scenarios import (
 from .schema import CHECK_KINDS as CHECK_KINDS  # declared here before multicrowdnav.schema: still imports from here
 from .schema import (
     Check,
-    _bool,
-    _check_int,
-    _choice,
-    _field,
-    _int,
-    _nested,
-    _obstacles,
-    _optional_real,
-    _pair,
-    _real,
-    _suggest_unknown,
+    bool_field,
+    check_int,
+    checked_field,
+    choice_field,
     config_schema,
+    int_field,
+    nested_field,
+    obstacles_field,
+    optional_real_field,
+    pair_field,
+    real_field,
+    suggest_unknown,
     validate_fields,
 )
 from .schema import config_from_dict as config_from_dict  # (as CHECK_KINDS)
@@ -113,16 +113,16 @@ class RobotConfig:
         nothing within reach). 0 (default): no such key, the observation of today
     """
 
-    radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
-    v_pref: float = _real(1.0, 0.0, 10.0, low_inclusive=False)
-    fov_deg: float = _real(360.0, 0.0, 360.0, low_inclusive=False)
-    sensor_range: float = _real(5.0, 0.0, 1e3)
-    kinematics: str = _choice("holonomic", KINEMATICS)
-    max_rotation: float = _real(0.1, 0.0, math.pi, low_inclusive=False)
-    waypoints: bool = _bool(False)
-    waypoint_margin: float = _real(0.15, 0.0, 5.0)
-    waypoint_look_ahead: float = _real(0.0, 0.0, 100.0)
-    wall_rays: int = _int(0, 0, 1440)
+    radius: float = real_field(0.3, 0.0, 5.0, low_inclusive=False)
+    v_pref: float = real_field(1.0, 0.0, 10.0, low_inclusive=False)
+    fov_deg: float = real_field(360.0, 0.0, 360.0, low_inclusive=False)
+    sensor_range: float = real_field(5.0, 0.0, 1e3)
+    kinematics: str = choice_field("holonomic", KINEMATICS)
+    max_rotation: float = real_field(0.1, 0.0, math.pi, low_inclusive=False)
+    waypoints: bool = bool_field(False)
+    waypoint_margin: float = real_field(0.15, 0.0, 5.0)
+    waypoint_look_ahead: float = real_field(0.0, 0.0, 100.0)
+    wall_rays: int = int_field(0, 0, 1440)
 
     def __post_init__(self) -> None:
         validate_fields(self, "robot.")
@@ -167,31 +167,31 @@ class HumanConfig:
         step of at most JuPedSim's own default, 0.01 s, that does (0.01 s for the default ``time_step`` of 0.25 s)
     """
 
-    policy: str = _choice("orca", HUMAN_POLICIES)
-    radius: float = _real(0.3, 0.0, 5.0, low_inclusive=False)
-    v_pref: float = _real(1.0, 0.0, 10.0, low_inclusive=False)
-    randomize_attributes: bool = _bool(False)
-    radius_range: tuple[float, float] = _pair((0.3, 0.5), 1e-3, 5.0)
-    v_pref_range: tuple[float, float] = _pair((0.5, 1.5), 1e-3, 10.0)
-    sensor_range: float = _real(7.0, 0.0, 1e3)
-    fov_deg: float = _real(360.0, 0.0, 360.0, low_inclusive=False)
-    limited_fov_deg: float = _real(180.0, 0.0, 360.0, low_inclusive=False)
-    see_robots: bool = _bool(False)
-    mix_orca_probability: float = _real(0.5, 0.0, 1.0)
-    neighbor_dist: float = _real(10.0, 0.0, 1e3)
-    max_neighbors: int = _int(10, 0, 1000)
-    time_horizon: float = _real(5.0, 0.0, 1e3, low_inclusive=False)
-    time_horizon_obst: float = _real(5.0, 0.0, 1e3, low_inclusive=False)
-    safety_space: float = _real(0.15, 0.0, 5.0)
-    sf_a: float = _real(2.0, 0.0, 1e3)
-    sf_b: float = _real(1.0, 0.0, 1e3, low_inclusive=False)
-    sf_ki: float = _real(1.0, 0.0, 1e3)
-    sf_wall_a: float = _real(10.0, 0.0, 1e3)
-    sf_wall_b: float = _real(0.2, 0.0, 1e3, low_inclusive=False)
-    goal_tolerance: float | None = _optional_real(None, 0.0, 10.0, low_inclusive=False)
-    goal_noise: float = _real(1.0, 0.0, 10.0)
-    jupedsim_model: str = _choice("collision_free_speed", JUPEDSIM_MODELS)
-    jupedsim_dt: float | None = _optional_real(None, 0.0, 1.0, low_inclusive=False)
+    policy: str = choice_field("orca", HUMAN_POLICIES)
+    radius: float = real_field(0.3, 0.0, 5.0, low_inclusive=False)
+    v_pref: float = real_field(1.0, 0.0, 10.0, low_inclusive=False)
+    randomize_attributes: bool = bool_field(False)
+    radius_range: tuple[float, float] = pair_field((0.3, 0.5), 1e-3, 5.0)
+    v_pref_range: tuple[float, float] = pair_field((0.5, 1.5), 1e-3, 10.0)
+    sensor_range: float = real_field(7.0, 0.0, 1e3)
+    fov_deg: float = real_field(360.0, 0.0, 360.0, low_inclusive=False)
+    limited_fov_deg: float = real_field(180.0, 0.0, 360.0, low_inclusive=False)
+    see_robots: bool = bool_field(False)
+    mix_orca_probability: float = real_field(0.5, 0.0, 1.0)
+    neighbor_dist: float = real_field(10.0, 0.0, 1e3)
+    max_neighbors: int = int_field(10, 0, 1000)
+    time_horizon: float = real_field(5.0, 0.0, 1e3, low_inclusive=False)
+    time_horizon_obst: float = real_field(5.0, 0.0, 1e3, low_inclusive=False)
+    safety_space: float = real_field(0.15, 0.0, 5.0)
+    sf_a: float = real_field(2.0, 0.0, 1e3)
+    sf_b: float = real_field(1.0, 0.0, 1e3, low_inclusive=False)
+    sf_ki: float = real_field(1.0, 0.0, 1e3)
+    sf_wall_a: float = real_field(10.0, 0.0, 1e3)
+    sf_wall_b: float = real_field(0.2, 0.0, 1e3, low_inclusive=False)
+    goal_tolerance: float | None = optional_real_field(None, 0.0, 10.0, low_inclusive=False)
+    goal_noise: float = real_field(1.0, 0.0, 10.0)
+    jupedsim_model: str = choice_field("collision_free_speed", JUPEDSIM_MODELS)
+    jupedsim_dt: float | None = optional_real_field(None, 0.0, 1.0, low_inclusive=False)
 
     def __post_init__(self) -> None:
         validate_fields(self, "human.")
@@ -217,14 +217,14 @@ class RewardConfig:
         obstacle_discomfort_factor``, added like the humans' discomfort term (not on a collision step)
     """
 
-    collision_penalty: float = _real(-20.0, -1e4, 0.0)
-    potential_factor: float = _real(2.0, 0.0, 1e4)
-    discomfort_dist: float = _real(0.25, 0.0, 10.0)
-    discomfort_factor: float = _real(2.5, 0.0, 1e4)
-    prediction_penalty: bool = _bool(True)
-    goal_reward: float = _real(0.0, -1e4, 1e4)
-    obstacle_discomfort_dist: float = _real(0.0, 0.0, 10.0)
-    obstacle_discomfort_factor: float = _real(2.5, 0.0, 1e4)
+    collision_penalty: float = real_field(-20.0, -1e4, 0.0)
+    potential_factor: float = real_field(2.0, 0.0, 1e4)
+    discomfort_dist: float = real_field(0.25, 0.0, 10.0)
+    discomfort_factor: float = real_field(2.5, 0.0, 1e4)
+    prediction_penalty: bool = bool_field(True)
+    goal_reward: float = real_field(0.0, -1e4, 1e4)
+    obstacle_discomfort_dist: float = real_field(0.0, 0.0, 10.0)
+    obstacle_discomfort_factor: float = real_field(2.5, 0.0, 1e4)
 
     def __post_init__(self) -> None:
         validate_fields(self, "reward.")
@@ -278,11 +278,11 @@ class SceneSpec:
         scene also draws a new ``layout_seed`` every episode
     """
 
-    scenario: str = _choice("circle_crossing", SCENARIOS)
-    weight: float = _real(1.0, 0.0, 1e6, low_inclusive=False)
-    n_humans: tuple[int, int] = _field((0, 20), "int_pair", 0, 5000)
-    human_policies: tuple[str, ...] = _field(("orca",), "choices", HUMAN_POLICIES)
-    geometry: tuple[tuple[str, tuple[float, float]], ...] = _field((), "ranges", GeometryConfig)
+    scenario: str = choice_field("circle_crossing", SCENARIOS)
+    weight: float = real_field(1.0, 0.0, 1e6, low_inclusive=False)
+    n_humans: tuple[int, int] = checked_field((0, 20), "int_pair", 0, 5000)
+    human_policies: tuple[str, ...] = checked_field(("orca",), "choices", HUMAN_POLICIES)
+    geometry: tuple[tuple[str, tuple[float, float]], ...] = checked_field((), "ranges", GeometryConfig)
 
     def __post_init__(self) -> None:
         validate_fields(self, "scene.")
@@ -308,8 +308,8 @@ class SceneDistribution:
 
     scenes: tuple[SceneSpec, ...] = field(default_factory=lambda: (SceneSpec(),),
                                           metadata={"check": Check("specs", SceneSpec)})
-    robots: tuple[int, ...] = _field((), "ints", 1, 1000)
-    copies_per_engine: int = _int(2, 1, 1000)
+    robots: tuple[int, ...] = checked_field((), "ints", 1, 1000)
+    copies_per_engine: int = int_field(2, 1, 1000)
 
     def __post_init__(self) -> None:
         validate_fields(self, "scenes.")
@@ -352,26 +352,26 @@ class MultiCrowdNavConfig:
         draws its scenario, humans and geometry (see ``docs/scenarios.md``)
     """
 
-    n_robots: int = _int(1, 1, 1000)
-    n_humans: int = _int(20, 0, 5000)
-    scenario: str = _choice("circle_crossing", SCENARIOS)
-    mode: str = _choice("episode", MODES)
-    time_step: float = _real(0.25, 0.0, 10.0, low_inclusive=False)
-    max_steps: int = _int(150, 1, 10**9)  # bounded: an int beyond C's reaches numpy and fails there
-    max_observed: int = _int(20, 0, 1000)  # each robot's visibility is (1 + max_observed)^2: 4 MB at 1000
-    n_predictions: int = _int(5, 0, 100)
-    circle_radius: float = _real(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
-    spawn_noise: float = _real(1.0, 0.0, 1e2)
-    spawn_margin: float = _real(0.25, 0.0, 10.0)
-    robot_area: float = _real(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
-    robot_min_travel: float = _real(6.0, 0.0, 1e3)
-    finished_robot_motion: str = _choice("goal_seeking", FINISHED_ROBOT_MOTIONS)
-    obstacles: tuple[Obstacle, ...] = _obstacles()
-    robot: RobotConfig = _nested(RobotConfig)
-    human: HumanConfig = _nested(HumanConfig)
-    reward: RewardConfig = _nested(RewardConfig)
-    geometry: GeometryConfig = _nested(GeometryConfig)
-    scenes: SceneDistribution | None = _field(None, "optional_nested", SceneDistribution)
+    n_robots: int = int_field(1, 1, 1000)
+    n_humans: int = int_field(20, 0, 5000)
+    scenario: str = choice_field("circle_crossing", SCENARIOS)
+    mode: str = choice_field("episode", MODES)
+    time_step: float = real_field(0.25, 0.0, 10.0, low_inclusive=False)
+    max_steps: int = int_field(150, 1, 10**9)  # bounded: an int beyond C's reaches numpy and fails there
+    max_observed: int = int_field(20, 0, 1000)  # each robot's visibility is (1 + max_observed)^2: 4 MB at 1000
+    n_predictions: int = int_field(5, 0, 100)
+    circle_radius: float = real_field(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
+    spawn_noise: float = real_field(1.0, 0.0, 1e2)
+    spawn_margin: float = real_field(0.25, 0.0, 10.0)
+    robot_area: float = real_field(CIRCLE_RADIUS, 0.0, 1e3, low_inclusive=False)
+    robot_min_travel: float = real_field(6.0, 0.0, 1e3)
+    finished_robot_motion: str = choice_field("goal_seeking", FINISHED_ROBOT_MOTIONS)
+    obstacles: tuple[Obstacle, ...] = obstacles_field()
+    robot: RobotConfig = nested_field(RobotConfig)
+    human: HumanConfig = nested_field(HumanConfig)
+    reward: RewardConfig = nested_field(RewardConfig)
+    geometry: GeometryConfig = nested_field(GeometryConfig)
+    scenes: SceneDistribution | None = checked_field(None, "optional_nested", SceneDistribution)
 
     def __post_init__(self) -> None:
         validate_fields(self)
@@ -449,7 +449,7 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
             top[key] = value
     unknown = (set(top) | set(nested)) - {f.name for f in dataclasses.fields(MultiCrowdNavConfig)}
     if unknown:
-        _suggest_unknown(MultiCrowdNavConfig, unknown, "")
+        suggest_unknown(MultiCrowdNavConfig, unknown, "")
     nested_classes = [(name, check.low) for name, check in config_schema(MultiCrowdNavConfig) if check.kind == "nested"]
     for name, cls in nested_classes:
         current = fields.get(name)
@@ -464,15 +464,15 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
             start = dataclasses.asdict(current) if isinstance(current, cls) else {}
             unknown_nested = set(update) - {f.name for f in dataclasses.fields(cls)}
             if unknown_nested:
-                _suggest_unknown(cls, unknown_nested, f"{name}.")
+                suggest_unknown(cls, unknown_nested, f"{name}.")
             fields[name] = cls(**{**start, **update})
         elif current is not None:
             fields[name] = current
     if nested:
-        _suggest_unknown(MultiCrowdNavConfig, set(nested), "")
+        suggest_unknown(MultiCrowdNavConfig, set(nested), "")
     fields.update(top)
     if "n_humans" in top:
-        _check_int("n_humans", top["n_humans"], 0, 5000)
+        check_int("n_humans", top["n_humans"], 0, 5000)
     if "n_humans" in top and top["n_humans"] > 0 and "scenario" not in top:
         if fields.get("scenario") == "multi_robot":
             fields["scenario"] = "circle_crossing"

@@ -171,7 +171,7 @@ class SceneMixtureEngine:
         old = self.engines[g]
         engine = scene_engine(draw_scene(self.config.replace(n_robots=n_robots), rng=self._group_rngs[g]), copies,
                               old.render_mode)
-        engine._rngs = old._rngs  # the copies keep their streams across scenes
+        engine.rngs = old.rngs  # the copies keep their streams across scenes
         self.engines[g] = engine
         return engine.reset(seeds=seeds)
 

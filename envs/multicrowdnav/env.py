@@ -128,10 +128,10 @@ class MultiCrowdNavEnv(ParallelEnv):
             rng = self._scene_rng if seed is None else None
             config = draw_scene(self.scene_config, seed=seed, rng=rng)
             if config != self.config:
-                rngs = self.engine._rngs  # an unseeded reset continues the episode stream across scenes
+                rngs = self.engine.rngs  # an unseeded reset continues the episode stream across scenes
                 self.config = config
                 self.engine = self._make_engine(config, self.render_mode)
-                self.engine._rngs = rngs
+                self.engine.rngs = rngs
                 self.world = self.engine.batch.worlds[0]
         obs, infos = self.engine.reset(seeds=[seed])
         self.agents = list(self.possible_agents)

@@ -309,7 +309,7 @@ class ObstacleMap:
         b = np.ascontiguousarray(end.reshape(-1, 2))
         out = np.empty(len(a), dtype=np.bool_)
         for m in range(len(a)):
-            out[m] = _segment_blocked(a[m, 0], a[m, 1], b[m, 0], b[m, 1], *self.kernel_arrays())
+            out[m] = segment_blocked(a[m, 0], a[m, 1], b[m, 0], b[m, 1], *self.kernel_arrays())
         return out.reshape(shape)
 
     def bounds(self) -> tuple[float, float, float, float]:
@@ -420,12 +420,12 @@ def _clearance(
 
 
 @numba.njit(cache=True, inline="always")
-def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
+def orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
 @numba.njit(cache=True, inline="always")
-def _crosses_edge(ax: float, ay: float, bx: float, by: float, vertex: np.ndarray, next_vertex: np.ndarray,
+def crosses_edge(ax: float, ay: float, bx: float, by: float, vertex: np.ndarray, next_vertex: np.ndarray,
                   e: int) -> bool:
     """True when the segment ``a``-``b`` properly crosses polygon edge ``e`` (from ``vertex[e]`` to
     ``vertex[next_vertex[e]]``): each segment's ends lie strictly on the two sides of the other's line, so touching
@@ -435,17 +435,17 @@ def _crosses_edge(ax: float, ay: float, bx: float, by: float, vertex: np.ndarray
     """
     n = next_vertex[e]
     cx, cy, dx, dy = vertex[e, 0], vertex[e, 1], vertex[n, 0], vertex[n, 1]
-    d1 = _orient(cx, cy, dx, dy, ax, ay)
-    d2 = _orient(cx, cy, dx, dy, bx, by)
+    d1 = orient(cx, cy, dx, dy, ax, ay)
+    d2 = orient(cx, cy, dx, dy, bx, by)
     if d1 * d2 >= 0.0:
         return False
-    d3 = _orient(ax, ay, bx, by, cx, cy)
-    d4 = _orient(ax, ay, bx, by, dx, dy)
+    d3 = orient(ax, ay, bx, by, cx, cy)
+    d4 = orient(ax, ay, bx, by, dx, dy)
     return d3 * d4 < 0.0
 
 
 @numba.njit(cache=True)
-def _segment_blocked(
+def segment_blocked(
     ax: float,
     ay: float,
     bx: float,
@@ -462,7 +462,7 @@ def _segment_blocked(
     boundary (an obstacle node) is blocked only by the obstacles in front of it.
     """
     for e in range(vertex.shape[0]):
-        if _crosses_edge(ax, ay, bx, by, vertex, next_vertex, e):
+        if crosses_edge(ax, ay, bx, by, vertex, next_vertex, e):
             return True
     for c in range(circle_radius.shape[0]):
         qx, qy = closest_on_segment(circle_center[c, 0], circle_center[c, 1], ax, ay, bx, by)
@@ -500,7 +500,7 @@ class FreeSpace:
         #: (nx, ny) bool, free cells
         self.free = obstacles.clearance(centres) >= self.clearance
         #: (nx, ny) int64 component label of each free cell (-1 on occupied cells)
-        self.labels = _label_components(self.free)
+        self.labels = label_components(self.free)
         border = np.concatenate([self.labels[0], self.labels[-1], self.labels[:, 0], self.labels[:, -1]])
         border = border[border >= 0]
         self._outside = int(np.bincount(border).argmax()) if border.size else -1
@@ -519,7 +519,7 @@ class FreeSpace:
 
 
 @numba.njit(cache=True)
-def _label_components(free: np.ndarray) -> np.ndarray:
+def label_components(free: np.ndarray) -> np.ndarray:
     nx, ny = free.shape
     labels = np.full((nx, ny), -1, dtype=np.int64)
     stack = np.empty((nx * ny, 2), dtype=np.int64)
@@ -547,3 +547,10 @@ def _label_components(free: np.ndarray) -> np.ndarray:
                         top += 1
             n_labels += 1
     return labels
+
+
+# the old private names, kept for code that still imports them
+_orient = orient
+_crosses_edge = crosses_edge
+_segment_blocked = segment_blocked
+_label_components = label_components

@@ -38,7 +38,9 @@ import math
 import numba
 import numpy as np
 
-from .obstacles import Circle, ObstacleMap, Polygon, _crosses_edge, _segment_blocked, closest_on_segment, inside_polygon
+from .obstacles import Circle, ObstacleMap, Polygon, closest_on_segment, inside_polygon
+from .obstacles import crosses_edge as _crosses_edge  # the kernels below call them by these local names
+from .obstacles import segment_blocked as _segment_blocked
 
 #: sides of the octagon that stands for an inflated circle, and the widest arc piece of an inflated corner [rad]
 _CIRCLE_SIDES = 8

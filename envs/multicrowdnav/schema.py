@@ -1,9 +1,9 @@
 """The schema of the config dataclasses: each field's allowed values, declared once in its metadata.
 
-A config class declares each field with a helper of this module (``_real``, ``_int``, ``_pair``...), which keeps a
-:class:`Check` in the field's metadata; its ``__post_init__`` calls :func:`validate_fields`, which applies them and
-raises :class:`ValueError` naming the parameter, the value and what is allowed. :func:`config_from_dict` builds a
-(nested) config from plain mappings and rejects unknown keys with a suggestion.
+A config class declares each field with a helper of this module (``real_field``, ``int_field``, ``pair_field``...),
+which keeps a :class:`Check` in the field's metadata; its ``__post_init__`` calls :func:`validate_fields`, which
+applies them and raises :class:`ValueError` naming the parameter, the value and what is allowed.
+:func:`config_from_dict` builds a (nested) config from plain mappings and rejects unknown keys with a suggestion.
 
 It imports no config class, so that the modules that declare config fields of their own (the scenarios' geometry,
 :mod:`multicrowdnav.scenarios`) and :mod:`multicrowdnav.config`, which gathers them, can all use it.
@@ -47,7 +47,7 @@ def _check_range(
         raise ValueError(f"{name}={value!r} is out of range; allowed: {left}, {right}")
 
 
-def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
+def check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"{name}={value!r} must be an integer")
     if value < low or (high is not None and value > high):
@@ -106,7 +106,7 @@ class Check:
             _check_range(name, value, self.low, self.high, low_inclusive=self.low_inclusive,
                          high_inclusive=self.high_inclusive)
         elif self.kind == "int":
-            _check_int(name, value, self.low, self.high)
+            check_int(name, value, self.low, self.high)
         elif self.kind == "bool":
             _check_bool(name, value)
         elif self.kind == "choice":
@@ -124,8 +124,8 @@ class Check:
         elif self.kind == "int_pair":
             if not isinstance(value, (tuple, list)) or len(value) != 2:
                 raise ValueError(f"{name}={value!r} must be a pair of integers (min, max)")
-            _check_int(f"{name}[0]", value[0], self.low, self.high)
-            _check_int(f"{name}[1]", value[1], self.low, self.high)
+            check_int(f"{name}[0]", value[0], self.low, self.high)
+            check_int(f"{name}[1]", value[1], self.low, self.high)
             if value[0] > value[1]:
                 raise ValueError(f"{name}={value!r} is an empty range; it must satisfy min <= max")
             return (int(value[0]), int(value[1]))
@@ -141,7 +141,7 @@ class Check:
             if not isinstance(value, (tuple, list)):
                 raise ValueError(f"{name}={value!r} must be a list of integers")
             for i, item in enumerate(value):
-                _check_int(f"{name}[{i}]", item, self.low, self.high)
+                check_int(f"{name}[{i}]", item, self.low, self.high)
             return tuple(int(v) for v in value)
         elif self.kind == "ranges":  # {field of self.low: [min, max]}: ranges of a config's real fields
             items = value.items() if isinstance(value, Mapping) else value
@@ -181,39 +181,39 @@ class Check:
         return value
 
 
-def _real(default: float, low: float | None, high: float | None, *, low_inclusive: bool = True) -> Any:
+def real_field(default: float, low: float | None, high: float | None, *, low_inclusive: bool = True) -> Any:
     return field(default=default, metadata={"check": Check("real", low, high, low_inclusive)})
 
 
-def _optional_real(default: float | None, low: float, high: float, *, low_inclusive: bool = True) -> Any:
+def optional_real_field(default: float | None, low: float, high: float, *, low_inclusive: bool = True) -> Any:
     return field(default=default, metadata={"check": Check("optional_real", low, high, low_inclusive)})
 
 
-def _int(default: int, low: int, high: int | None = None) -> Any:
+def int_field(default: int, low: int, high: int | None = None) -> Any:
     return field(default=default, metadata={"check": Check("int", low, high)})
 
 
-def _bool(default: bool) -> Any:
+def bool_field(default: bool) -> Any:
     return field(default=default, metadata={"check": Check("bool")})
 
 
-def _choice(default: str, choices: Sequence[str]) -> Any:
+def choice_field(default: str, choices: Sequence[str]) -> Any:
     return field(default=default, metadata={"check": Check("choice", choices)})
 
 
-def _pair(default: tuple[float, float], low: float, high: float) -> Any:
+def pair_field(default: tuple[float, float], low: float, high: float) -> Any:
     return field(default=default, metadata={"check": Check("pair", low, high)})
 
 
-def _nested(cls: type) -> Any:
+def nested_field(cls: type) -> Any:
     return field(default_factory=cls, metadata={"check": Check("nested", cls)})
 
 
-def _obstacles() -> Any:
+def obstacles_field() -> Any:
     return field(default=(), metadata={"check": Check("obstacles")})
 
 
-def _field(default: Any, kind: str, low: Any = None, high: Any = None) -> Any:
+def checked_field(default: Any, kind: str, low: Any = None, high: Any = None) -> Any:
     return field(default=default, metadata={"check": Check(kind, low, high)})
 
 
@@ -231,7 +231,7 @@ def validate_fields(config: Any, prefix: str = "") -> None:
             object.__setattr__(config, name, normalised)
 
 
-def _suggest_unknown(cls: type, keys: set[str], prefix: str) -> None:
+def suggest_unknown(cls: type, keys: set[str], prefix: str) -> None:
     names = [f.name for f in dataclasses.fields(cls)]
     for key in sorted(keys):
         hint = difflib.get_close_matches(key, names, n=1)
@@ -251,6 +251,19 @@ def config_from_dict(cls: type, values: Mapping[str, Any], prefix: str = "") -> 
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(values) - names
     if unknown:
-        _suggest_unknown(cls, unknown, prefix)
+        suggest_unknown(cls, unknown, prefix)
     return cls(**dict(values))
 
+
+# the old private names, kept for code that still imports them
+_real = real_field
+_optional_real = optional_real_field
+_int = int_field
+_bool = bool_field
+_choice = choice_field
+_pair = pair_field
+_nested = nested_field
+_obstacles = obstacles_field
+_field = checked_field
+_check_int = check_int
+_suggest_unknown = suggest_unknown

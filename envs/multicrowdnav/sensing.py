@@ -4,7 +4,7 @@ Entity ``i`` *sees* entity ``k`` when the surface-to-surface distance ``|p_i - p
 most ``i``'s sensor range, the direction from ``i`` to ``k``'s centre lies within ``i``'s field of
 view, an angle centred on ``i``'s heading, and (in a scene with obstacles) no obstacle blocks the line of
 sight: the segment between the two centres crosses no polygon edge and passes through no circle
-(:func:`~multicrowdnav.obstacles._segment_blocked`; touching or grazing does not block). Lines of sight are
+(:func:`~multicrowdnav.obstacles.segment_blocked`; touching or grazing does not block). Lines of sight are
 symmetric, so a wall hides ``i`` and ``k`` from each other. Every entity sees itself. For robot ``j`` the
 paper's visibility matrix is ``M^j[i, k] = sees[i, k] and sees[j, i]``.
 
@@ -28,11 +28,11 @@ import numpy as np
 
 from .config import MultiCrowdNavConfig
 from .humans import human_fov_deg
-from .obstacles import ObstacleArrays, ObstacleMap, _orient, _segment_blocked, closest_on_segment, inside_polygon
+from .obstacles import ObstacleArrays, ObstacleMap, closest_on_segment, inside_polygon, orient, segment_blocked
 
-#: :func:`~multicrowdnav.obstacles._segment_blocked` compiled to be inlined in the sensing loops: as a call, its
+#: :func:`~multicrowdnav.obstacles.segment_blocked` compiled to be inlined in the sensing loops: as a call, its
 #: array arguments cost several times the test itself
-_blocked = numba.njit(cache=True, inline="always")(_segment_blocked.py_func)
+_blocked = numba.njit(cache=True, inline="always")(segment_blocked.py_func)
 
 #: a sight line to an obstacle point stops this short of it [m], so that the point's own edge (or circle),
 #: which the point lies on up to rounding, cannot block it
@@ -104,7 +104,7 @@ def _block_lines_of_sight(
 ) -> None:
     """Clear ``out[i, k]`` and ``out[k, i]`` where an obstacle blocks the segment between the centres.
 
-    The test is :func:`~multicrowdnav.obstacles._segment_blocked`'s, term for term, with the side of every edge's
+    The test is :func:`~multicrowdnav.obstacles.segment_blocked`'s, term for term, with the side of every edge's
     line each entity is on computed once per entity (into the (n, n_vertices) scratch ``side``), not per pair.
     """
     n = position.shape[0]
@@ -112,7 +112,7 @@ def _block_lines_of_sight(
     for i in range(n):
         for e in range(n_edges):
             m = next_vertex[e]
-            side[i, e] = _orient(vertex[e, 0], vertex[e, 1], vertex[m, 0], vertex[m, 1], position[i, 0], position[i, 1])
+            side[i, e] = orient(vertex[e, 0], vertex[e, 1], vertex[m, 0], vertex[m, 1], position[i, 0], position[i, 1])
     for i in range(n):
         ax = position[i, 0]
         ay = position[i, 1]
@@ -127,8 +127,8 @@ def _block_lines_of_sight(
                 if side[i, e] * side[k, e] >= 0.0:  # both on one side of the edge's line
                     continue
                 m = next_vertex[e]
-                d3 = _orient(ax, ay, bx, by, vertex[e, 0], vertex[e, 1])
-                d4 = _orient(ax, ay, bx, by, vertex[m, 0], vertex[m, 1])
+                d3 = orient(ax, ay, bx, by, vertex[e, 0], vertex[e, 1])
+                d4 = orient(ax, ay, bx, by, vertex[m, 0], vertex[m, 1])
                 if d3 * d4 < 0.0:
                     blocked = True
                     break

@@ -55,7 +55,7 @@ from multicrowdnav.config import HumanConfig, MultiCrowdNavConfig, RobotConfig
 from multicrowdnav.controllers import robot_action
 from multicrowdnav.humans import orca_velocities, social_force_velocities
 from multicrowdnav.humans.agents import AgentArrays
-from multicrowdnav.humans.orca import _orca_kernel, orca_obstacles
+from multicrowdnav.humans.orca import orca_kernel, orca_obstacles
 from multicrowdnav.observation import ObservationLayout
 from multicrowdnav.obstacles import ObstacleMap
 from multicrowdnav.scenarios import make_scenario
@@ -239,7 +239,7 @@ def _orca_observed_batch(
         candidate = np.ones((n, n), dtype=np.bool_)
         update = np.zeros(n, dtype=np.bool_)
         update[0] = True
-        planned = _orca_kernel((position, velocity, preferences, radius, max_speed, candidate, update), params,
+        planned = orca_kernel((position, velocity, preferences, radius, max_speed, candidate, update), params,
                                obstacles)
         out[r, 0] = planned[0, 0]
         out[r, 1] = planned[0, 1]

@@ -17,7 +17,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from .layers import MASKED_LOGIT, forward_in_size_buckets, mlp
-from .multisoc import RecurrentGraphPolicy, _check_observation_space
+from .multisoc import RecurrentGraphPolicy, check_observation_space
 
 #: size presets; ``paper`` follows CrowdNav++'s AttnGraph (embeddings 64, attention 64, GRU 128, heads 256)
 ATTNGRAPH_ARCHITECTURES: dict[str, dict[str, int]] = {
@@ -53,7 +53,7 @@ class AttnGraphExtractor(BaseFeaturesExtractor):
         ego_hidden: int = 256,
         embed_size: int = 64,
     ) -> None:
-        layout = _check_observation_space(observation_space)
+        layout = check_observation_space(observation_space)
         super().__init__(observation_space, features_dim=2 * embed_size)
         if node_size % hh_heads:
             raise ValueError(f"node_size={node_size} must be divisible by hh_heads={hh_heads}")

@@ -69,7 +69,7 @@ DEFAULT_GUMBEL_SCHEDULE = {"start": 5.0, "base": 0.05, "min": 0.03}
 EGO_ROW = slice(0, 1)
 
 
-def _check_observation_space(observation_space: spaces.Space) -> ObservationLayout:
+def check_observation_space(observation_space: spaces.Space) -> ObservationLayout:
     """The layout of a MultiCrowdNav observation space; ValueError naming what is wrong for another space."""
     return ObservationLayout.from_space(observation_space)
 
@@ -124,7 +124,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         ego_position: bool = True,
         wall_nodes: bool | None = None,
     ) -> None:
-        layout = _check_observation_space(observation_space)
+        layout = check_observation_space(observation_space)
         kernels_enabled()  # a bad SB3_MULTISOC_KERNELS value fails here, not in the middle of a rollout
         super().__init__(observation_space, features_dim=2 * embed_size)
         node_features = observation_space["nodes"].shape[-1]
@@ -292,7 +292,7 @@ class RecurrentGraphPolicy(RecurrentActorCriticPolicy):
         activation_fn: type[nn.Module] = nn.Tanh,
         **kwargs: Any,
     ) -> None:
-        _check_observation_space(observation_space)
+        check_observation_space(observation_space)
         preset = self._preset(architecture)
         if rnn_type not in ("gru", "lstm"):
             raise ValueError(f"rnn_type={rnn_type!r} is not allowed; choose 'gru' or 'lstm'")
@@ -591,3 +591,7 @@ class MultiSocPolicy(RecurrentGraphPolicy):
 def count_parameters(module: nn.Module) -> int:
     """Number of trainable parameters."""
     return int(sum(np.prod(p.shape) for p in module.parameters() if p.requires_grad))
+
+
+# the old private names, kept for code that still imports them
+_check_observation_space = check_observation_space

@@ -82,10 +82,10 @@ from .resume import RESUME_DIR, check_resumable, load_resume_state, parse_durati
 from .snapshot import read_arrays, read_snapshot, write_snapshot
 from .spec import EVAL_SEED, check_output_dir, check_vec_env_kwargs, policy_class, read_data_file
 from .training import (
-    _graceful_signals,
     atomic_save,
     build_model,
     check_run_size,
+    graceful_signals,
     merge_env_kwargs,
     next_run_dir,
     plain,
@@ -1082,7 +1082,7 @@ def _run(model: Any, venv: VecEnv, settings: PretrainSettings, params: Mapping[s
     """The rounds from where ``state`` is: SIGTERM and Ctrl-C stop the run before its next epoch or round (a second
     one at once), as ``train``'s stop at its next rollout."""
     try:
-        with _graceful_signals(stopper):
+        with graceful_signals(stopper):
             _pretrain_rounds(model, venv, settings, params, run_dir, env_id, state, eval_episodes=eval_episodes,
                              eval_seed=eval_seed, stopper=stopper, progress=progress, verbose=verbose,
                              started=started)

@@ -92,7 +92,7 @@ class TrainingTerminated(KeyboardInterrupt):
 @contextlib.contextmanager
 def sigterm_interrupts() -> Iterator[None]:
     """Within the block SIGTERM raises :class:`TrainingTerminated` (main thread only; restored afterwards)."""
-    with _graceful_signals(None):
+    with graceful_signals(None):
         yield
 
 
@@ -100,7 +100,7 @@ _sigterm_interrupts = sigterm_interrupts  # the name before it was public
 
 
 @contextlib.contextmanager
-def _graceful_signals(stop: StopCallback | None) -> Iterator[None]:
+def graceful_signals(stop: StopCallback | None) -> Iterator[None]:
     """Within the block, SIGTERM and SIGINT (Ctrl-C) ask ``stop`` to stop the run at the next rollout boundary,
     where it writes the resumable state as a time limit does; a second signal interrupts at once
     (:class:`TrainingTerminated`, or ``KeyboardInterrupt`` for SIGINT), and the previous resumable state stays
@@ -609,7 +609,7 @@ def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback],
     try:
         # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a
         # signal acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
-        with _graceful_signals(stop):
+        with graceful_signals(stop):
             if remaining > 0:
                 model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
                             progress_bar=spec.options.progress,

@@ -978,7 +978,7 @@ def _build_obstacle_lines(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _orca_kernel(agents: AgentArrays, params: OrcaParams, obstacles: OrcaObstacles | None) -> np.ndarray:
+def orca_kernel(agents: AgentArrays, params: OrcaParams, obstacles: OrcaObstacles | None) -> np.ndarray:
     """Core of :func:`orca_velocities` on validated, C-contiguous arrays (same parameters and result).
 
     Per agent: obstacle neighbours within ``time_horizon_obst * max_speed + radius``, their lines first, then
@@ -1137,9 +1137,13 @@ def orca_velocities(
     ):
         raise ValueError(f"time_horizon_obst={time_horizon_obst!r} is not allowed; expected a finite number > 0")
 
-    return _orca_kernel(
+    return orca_kernel(
         (position, velocity, pref_velocity, radius, max_speed, candidate, update),
         (float(neighbor_dist), int(max_neighbors), float(time_horizon), float(time_step), float(responsibility),
          float(time_horizon_obst)),
         None if obstacles.empty else orca_obstacles(obstacles).kernel_arrays(),
     )
+
+
+# the old private names, kept for code that still imports them
+_orca_kernel = orca_kernel

@@ -19,8 +19,8 @@ from ..obstacles import ObstacleArrays
 from ..registry import HUMAN_POLICY_CLASSES, register_human_policy
 from ..world import World, WorldBatch
 from .agents import AgentArrays, copy_arrays
-from .orca import OrcaObstacles, OrcaParams, _orca_kernel, orca_obstacles
-from .social_force import SocialForceParams, _social_force
+from .orca import OrcaObstacles, OrcaParams, orca_kernel, orca_obstacles
+from .social_force import SocialForceParams, social_force_kernel
 
 #: extra radius CrowdNav adds on top of the safety space when it feeds humans to RVO2 [m]
 ORCA_RADIUS_EPSILON = 0.01
@@ -66,7 +66,7 @@ def _orca_batch(agents: AgentArrays, params: OrcaParams, obstacles: OrcaObstacle
     """The ORCA kernel on each copy among shared static obstacles or none (the kernel's arguments, plain tuples,
     with a leading copy axis on ``agents``), into ``out`` (n_copies, n, 2) [m/s]."""
     for c in range(AgentArrays(*agents).position.shape[0]):
-        out[c] = _orca_kernel(copy_arrays(agents, c), params, obstacles)
+        out[c] = orca_kernel(copy_arrays(agents, c), params, obstacles)
 
 
 @numba.njit(cache=True)
@@ -74,7 +74,7 @@ def _social_force_batch(agents: AgentArrays, params: SocialForceParams, walls: O
     """The social force kernel on each copy among shared static obstacles (the kernel's arguments, plain tuples,
     with a leading copy axis on ``agents``), into ``out`` (n_copies, n, 2) [m/s]."""
     for c in range(AgentArrays(*agents).position.shape[0]):
-        _social_force(copy_arrays(agents, c), params, walls, out[c])
+        social_force_kernel(copy_arrays(agents, c), params, walls, out[c])
 
 
 class HumanPolicy(ABC):

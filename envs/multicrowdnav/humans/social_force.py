@@ -94,7 +94,7 @@ def _wall_force(px: float, py: float, radius: float, a: float, b: float, walls: 
 
 
 @numba.njit(cache=True)
-def _social_force(agents: AgentArrays, params: SocialForceParams, walls: ObstacleArrays, out: np.ndarray) -> None:
+def social_force_kernel(agents: AgentArrays, params: SocialForceParams, walls: ObstacleArrays, out: np.ndarray) -> None:
     """Core of :func:`social_force_velocities` (same parameters and result), into ``out``.
 
     :param agents: the agents' arrays, (n, ...), in :class:`~.agents.AgentArrays`' order
@@ -184,10 +184,14 @@ def social_force_velocities(
     if not 0.0 < wall_b < math.inf:
         raise ValueError(f"wall_b={wall_b!r} is not allowed; expected a finite number > 0")
     out = np.empty_like(velocity)
-    _social_force(
+    social_force_kernel(
         (position, velocity, pref_velocity, radius, max_speed, candidate, update),
         (float(a), float(b), float(ki), float(time_step), float(wall_a), float(wall_b)),
         obstacles.kernel_arrays(),
         out,
     )
     return out
+
+
+# the old private names, kept for code that still imports them
+_social_force = social_force_kernel

@@ -43,13 +43,16 @@ from .random_obstacles import RandomObstacles, RandomObstaclesGeometry
 
 from ..registry import SCENARIO_CLASSES
 
-# private names that modules imported from the single-module ``multicrowdnav.scenarios``
-from .base import _BATCH as _BATCH
-from .base import _FREE_CELL as _FREE_CELL
-from .base import _PACKING as _PACKING
-from .base import _TRIES_WITH_OBSTACLES as _TRIES_WITH_OBSTACLES
-from .base import _first_clear as _first_clear
-from .zones import _walls_around as _walls_around
+# the private names that modules imported from the single-module ``multicrowdnav.scenarios``, kept under those names
+from .base import FREE_CELL, PACKING, SPAWN_BATCH, TRIES_WITH_OBSTACLES, first_clear
+from .zones import walls_around
+
+_BATCH = SPAWN_BATCH
+_FREE_CELL = FREE_CELL
+_PACKING = PACKING
+_TRIES_WITH_OBSTACLES = TRIES_WITH_OBSTACLES
+_first_clear = first_clear
+_walls_around = walls_around
 
 __all__ = [
     "CircleCrossing",

@@ -26,26 +26,26 @@ import numpy as np
 from ..obstacles import FreeSpace, Obstacle, ObstacleMap, point_clearance
 from ..schema import validate_fields
 from ..world import ACTIVE, COLLIDED, HUMAN, REACHED_GOAL, World, WorldBatch
-from .reward import RewardTerms, _any_arrived, _reward_batch
+from .reward import RewardTerms, any_arrived, reward_kernel
 
 #: rejection-sampling tries per entity before the spawn region is widened
-_TRIES_BEFORE_WIDENING = 200
+TRIES_BEFORE_WIDENING = 200
 #: how much the spawn noise (or robot area) grows each time it is widened [m]
-_WIDENING_STEP = 0.5
+WIDENING_STEP = 0.5
 #: with obstacles, tries per entity before giving up (walls bound the widening: a full scene must end)
-_TRIES_WITH_OBSTACLES = 20_000
+TRIES_WITH_OBSTACLES = 20_000
 #: with obstacles, draws of a new human goal before the human keeps its goal until the next step
-_GOAL_TRIES = 100
+GOAL_TRIES = 100
 #: a spawn area with a smaller free fraction than this (at radius + spawn_margin) is refused at construction
 _MIN_FREE_FRACTION = 0.05
 #: zone scenarios draw their candidate starts and goals this many at a time
-_BATCH = 64
+SPAWN_BATCH = 64
 #: free-space grid: cell size [m], and the most cells along an axis (larger scenes get coarser cells)
-_FREE_CELL = 0.1
+FREE_CELL = 0.1
 _MAX_FREE_CELLS = 600
 #: a zone scenario refuses more entities than fill this fraction of its floor with discs of radius
 #: ``radius + spawn_margin / 2`` (random packing jams near 0.55; the draws get slow well before)
-_PACKING = 0.4
+PACKING = 0.4
 
 #: The config a scenario is built from: a :class:`~multicrowdnav.config.MultiCrowdNavConfig`. Named here rather
 #: than imported, even for typing: :mod:`multicrowdnav.config` builds its
@@ -90,7 +90,7 @@ class SpawnArea:
 def _free_space(obstacles: ObstacleMap, radius: float) -> FreeSpace:
     """The free-space grid of ``obstacles`` for discs of ``radius`` [m], over their bounds plus a free border."""
     x0, y0, x1, y1 = obstacles.bounds()
-    cell = max(_FREE_CELL, max(x1 - x0, y1 - y0) / _MAX_FREE_CELLS)
+    cell = max(FREE_CELL, max(x1 - x0, y1 - y0) / _MAX_FREE_CELLS)
     pad = radius + 2.0 * cell  # a ring of free cells around everything: the outside is one component
     return FreeSpace(obstacles, radius, (x0 - pad, y0 - pad, x1 + pad, y1 + pad), cell)
 
@@ -139,7 +139,7 @@ def _keeps_clear(point: np.ndarray, radius: float, others: np.ndarray, of: np.nd
 
 
 @numba.njit(cache=True)
-def _first_clear(
+def first_clear(
     start: np.ndarray,
     goal: np.ndarray,
     radius: float,
@@ -416,7 +416,7 @@ class Scenario(ABC):
 
     def copies_with_arrivals(self, batch: WorldBatch) -> np.ndarray:
         """(n_copies,) bool: the copies in which :meth:`update_human_goals` has a human to give a new goal."""
-        return _any_arrived(batch.position, batch.goal, batch.radius, batch.n_robots, self._goal_tolerance)
+        return any_arrived(batch.position, batch.goal, batch.radius, batch.n_robots, self._goal_tolerance)
 
     @property
     def _goal_tolerance(self) -> float:
@@ -506,7 +506,7 @@ class Scenario(ABC):
         reached_goal = np.empty(shape, dtype=np.bool_)
         reward = np.empty(shape)
         # plain tuples in the orders of RewardScene, RewardParams and RewardGeometry
-        _reward_batch(
+        reward_kernel(
             n_robots, (position, radius, goal, kind, predictions, sees, weights),
             (rcfg.collision_penalty, rcfg.potential_factor, rcfg.discomfort_dist, rcfg.discomfort_factor,
              rcfg.prediction_penalty, rcfg.goal_reward),
@@ -554,3 +554,13 @@ class Scenario(ABC):
         status[terms.collided] = COLLIDED
         return status
 
+
+# the old private names, kept for code that still imports them
+_first_clear = first_clear
+_BATCH = SPAWN_BATCH
+_FREE_CELL = FREE_CELL
+_PACKING = PACKING
+_TRIES_WITH_OBSTACLES = TRIES_WITH_OBSTACLES
+_WIDENING_STEP = WIDENING_STEP
+_GOAL_TRIES = GOAL_TRIES
+_TRIES_BEFORE_WIDENING = TRIES_BEFORE_WIDENING

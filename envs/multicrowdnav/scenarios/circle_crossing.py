@@ -15,14 +15,14 @@ import numpy as np
 from ..registry import register_scenario
 from ..world import ACTIVE, HUMAN, World
 from .base import (
-    _GOAL_TRIES,
-    _TRIES_BEFORE_WIDENING,
-    _TRIES_WITH_OBSTACLES,
-    _WIDENING_STEP,
+    GOAL_TRIES,
+    TRIES_BEFORE_WIDENING,
+    TRIES_WITH_OBSTACLES,
+    WIDENING_STEP,
     Scenario,
     SpawnArea,
 )
-from .reward import _arrived
+from .reward import arrivals
 
 
 @register_scenario("circle_crossing")
@@ -74,15 +74,15 @@ class CircleCrossing(Scenario):
 
         :param placed: (n,) bool, entities whose starts the new start must keep clear of
         :param placed_goals: (n,) bool, entities whose goals the new goal must keep clear of
-        :param spread: the spread ``draw`` starts with [m]; it grows every ``_TRIES_BEFORE_WIDENING`` tries so that
+        :param spread: the spread ``draw`` starts with [m]; it grows every ``TRIES_BEFORE_WIDENING`` tries so that
             a crowded scene always ends
         :param draw: ``spread -> (start, goal)``, or None to reject the draw at once
-        :raises RuntimeError: with obstacles, when ``_TRIES_WITH_OBSTACLES`` draws all fail (walls bound the room)
+        :raises RuntimeError: with obstacles, when ``TRIES_WITH_OBSTACLES`` draws all fail (walls bound the room)
         """
         obstacle_check = self.spawn_check(world, i)  # None without obstacles: the draws stay the same
-        for attempt in range(10**6 if obstacle_check is None else _TRIES_WITH_OBSTACLES):
-            if attempt and attempt % _TRIES_BEFORE_WIDENING == 0:
-                spread += _WIDENING_STEP
+        for attempt in range(10**6 if obstacle_check is None else TRIES_WITH_OBSTACLES):
+            if attempt and attempt % TRIES_BEFORE_WIDENING == 0:
+                spread += WIDENING_STEP
             drawn = draw(spread)
             if drawn is None:
                 continue
@@ -97,7 +97,7 @@ class CircleCrossing(Scenario):
                 return
         if obstacle_check is None:
             raise RuntimeError(f"could not place entity {i}")  # unreachable: the spread keeps growing
-        raise self._placement_error(world, i, _TRIES_WITH_OBSTACLES)
+        raise self._placement_error(world, i, TRIES_WITH_OBSTACLES)
 
     def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
         """Random start and goal in the square, ``robot_min_travel`` apart, clear of placed entities."""
@@ -143,7 +143,7 @@ class CircleCrossing(Scenario):
         :return: indices of the humans (entity indices) that got a new goal
         """
         cfg = self.config
-        arrived = _arrived(world.position, world.goal, world.radius, world.n_robots, self._goal_tolerance)
+        arrived = arrivals(world.position, world.goal, world.radius, world.n_robots, self._goal_tolerance)
         if self.obstacles.empty:
             for i in arrived:
                 angle = rng.uniform(0.0, 2.0 * math.pi)
@@ -159,7 +159,7 @@ class CircleCrossing(Scenario):
         return self._new_goals(world, arrived, draw)
 
     def _new_goals(self, world: World, arrived: np.ndarray, draw: Callable[[], np.ndarray]) -> np.ndarray:
-        """With obstacles: give each arrived human the first of ``_GOAL_TRIES`` draws that :meth:`goal_check`
+        """With obstacles: give each arrived human the first of ``GOAL_TRIES`` draws that :meth:`goal_check`
         accepts; a human whose draws all fail keeps its goal and tries again next step.
 
         :return: indices of the humans that got a new goal
@@ -167,7 +167,7 @@ class CircleCrossing(Scenario):
         changed = []
         for i in arrived.tolist():
             check = self.goal_check(world, i)
-            for _ in range(_GOAL_TRIES):
+            for _ in range(GOAL_TRIES):
                 goal = draw()
                 if check is None or check(goal):
                     world.goal[i] = goal

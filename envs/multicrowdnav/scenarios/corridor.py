@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 from ..obstacles import Obstacle
 from ..registry import register_scenario
-from ..schema import _real
+from ..schema import real_field
 from .base import ScenarioGeometry
-from .zones import Zone, ZoneGeometry, _EndToEnd, _walls_around
+from .zones import Zone, ZoneGeometry, _EndToEnd, walls_around
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -17,8 +17,8 @@ class _CorridorSizes(ScenarioGeometry):
     :class:`~multicrowdnav.scenarios.zones.ZoneGeometry` among the bases there: a dataclass puts the fields of its last
     base first, so they come before the walls' in :class:`~multicrowdnav.config.GeometryConfig`, as they always did."""
 
-    corridor_length: float = _real(16.0, 0.0, 1e3, low_inclusive=False)
-    corridor_width: float = _real(4.0, 0.0, 1e3, low_inclusive=False)
+    corridor_length: float = real_field(16.0, 0.0, 1e3, low_inclusive=False)
+    corridor_width: float = real_field(4.0, 0.0, 1e3, low_inclusive=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,7 +53,7 @@ class Corridor(_EndToEnd):
 
     def build_obstacles(self) -> tuple[Obstacle, ...]:
         g = self.config.geometry
-        return _walls_around(g.corridor_length, g.corridor_width, g.wall_thickness)
+        return walls_around(g.corridor_length, g.corridor_width, g.wall_thickness)
 
     def floor_area(self) -> float:
         g = self.config.geometry

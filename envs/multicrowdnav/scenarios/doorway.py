@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 from ..obstacles import Obstacle, box
 from ..registry import register_scenario
-from ..schema import _real
-from .base import _FREE_CELL, ScenarioGeometry
-from .zones import Zone, ZoneGeometry, _EndToEnd, _walls_around
+from ..schema import real_field
+from .base import FREE_CELL, ScenarioGeometry
+from .zones import Zone, ZoneGeometry, _EndToEnd, walls_around
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -16,9 +16,9 @@ class _DoorwaySizes(ScenarioGeometry):
     """The room's and the door's own sizes [m] (see :class:`DoorwayGeometry`; apart from the walls' for the order
     of :class:`~multicrowdnav.config.GeometryConfig`'s fields, as ``corridor``'s)."""
 
-    room_length: float = _real(12.0, 0.0, 1e3, low_inclusive=False)
-    room_width: float = _real(8.0, 0.0, 1e3, low_inclusive=False)
-    door_width: float = _real(1.2, 0.0, 1e3, low_inclusive=False)
+    room_length: float = real_field(12.0, 0.0, 1e3, low_inclusive=False)
+    room_width: float = real_field(8.0, 0.0, 1e3, low_inclusive=False)
+    door_width: float = real_field(1.2, 0.0, 1e3, low_inclusive=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,7 +58,7 @@ class Doorway(_EndToEnd):
         g = self.config.geometry
         t, y, door = g.wall_thickness, 0.5 * g.room_width, 0.5 * g.door_width
         side = y - door  # length of the wall on either side of the door
-        return _walls_around(g.room_length, g.room_width, t) + (
+        return walls_around(g.room_length, g.room_width, t) + (
             box((0.0, -0.5 * (y + door)), (t, side)),
             box((0.0, 0.5 * (y + door)), (t, side)),
         )
@@ -75,7 +75,7 @@ class Doorway(_EndToEnd):
         self._require_fit("room_length", "(room_length - wall_thickness) / 2", 0.5 * (g.room_length - g.wall_thickness),
                           "a zone must fit in each half of the room, beside the middle wall")
         # more than one free-space cell (0.1 m) beside the largest entity: a row of free cells runs through the door
-        self._require("door_width", g.door_width, 2.0 * self._largest_radius + _FREE_CELL,
+        self._require("door_width", g.door_width, 2.0 * self._largest_radius + FREE_CELL,
                       "the largest entity must fit through the door")
         if g.door_width >= g.room_width:
             raise ValueError(f"geometry.door_width={g.door_width!r} is too large for scenario 'doorway': the door "

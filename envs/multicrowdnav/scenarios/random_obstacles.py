@@ -23,12 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..obstacles import Circle, Obstacle, ObstacleMap, _label_components, box, wall
+from ..obstacles import Circle, Obstacle, ObstacleMap, box, label_components, wall
 from ..registry import register_scenario
-from ..schema import _int, _pair, _real
+from ..schema import int_field, pair_field, real_field
 from ..world import ROBOT, World
-from .base import _BATCH, _FREE_CELL, _TRIES_WITH_OBSTACLES, SpawnArea, _first_clear
-from .zones import WallGeometry, Zone, ZoneScenario, _walls_around
+from .base import FREE_CELL, SPAWN_BATCH, TRIES_WITH_OBSTACLES, SpawnArea, first_clear
+from .zones import WallGeometry, Zone, ZoneScenario, walls_around
 
 #: the kinds of obstacle a layout draws, each with probability 1/3
 OBSTACLE_KINDS = ("box", "pillar", "wall")
@@ -53,15 +53,15 @@ class RandomObstaclesGeometry(WallGeometry):
         engine, the classical robots' map and the renderer see the same one
     """
 
-    arena_size: float = _real(10.0, 0.0, 1e3, low_inclusive=False)
-    n_obstacles: int = _int(8, 0, 50)
-    obstacle_size: tuple[float, float] = _pair((0.3, 1.5), 0.01, 1e3)
-    layout_seed: int = _int(0, 0)
+    arena_size: float = real_field(10.0, 0.0, 1e3, low_inclusive=False)
+    n_obstacles: int = int_field(8, 0, 50)
+    obstacle_size: tuple[float, float] = pair_field((0.3, 1.5), 0.01, 1e3)
+    layout_seed: int = int_field(0, 0)
 
 
 def _label_count(free: np.ndarray) -> int:
     """Number of 4-connected components of the free cells of ``free`` (nx, ny)."""
-    return int(_label_components(free).max()) + 1
+    return int(label_components(free).max()) + 1
 
 
 @register_scenario("random_obstacles")
@@ -117,7 +117,7 @@ class RandomObstacles(ZoneScenario):
 
     def check_geometry(self) -> None:
         """Refuse a room too small for a robot, obstacles larger than half the room, more obstacles than leave
-        ``_MIN_FREE_FLOOR`` of the room free on average, and more entities than fill ``_PACKING`` of the free floor
+        ``_MIN_FREE_FLOOR`` of the room free on average, and more entities than fill ``PACKING`` of the free floor
         (:meth:`floor_area`) with discs of ``radius + spawn_margin / 2`` (the largest radius), as the zone scenarios.
 
         :raises ValueError: naming ``geometry.arena_size``, ``geometry.obstacle_size``, ``geometry.n_obstacles`` or
@@ -172,7 +172,7 @@ class RandomObstacles(ZoneScenario):
     def build_obstacles(self) -> tuple[Obstacle, ...]:
         """The four walls of the room, then the random obstacles (:attr:`layout`)."""
         g = self.config.geometry
-        walls = _walls_around(g.arena_size, g.arena_size, g.wall_thickness)
+        walls = walls_around(g.arena_size, g.arena_size, g.wall_thickness)
         #: the random obstacles, in the order drawn
         self.layout = self._draw_layout(walls)
         return walls + self.layout
@@ -183,7 +183,7 @@ class RandomObstacles(ZoneScenario):
         ``_MIN_FREE_FLOOR`` of it free is redrawn. Obstacle ``k`` depends only on the ones before it, so a layout with
         more obstacles extends the one with fewer.
 
-        The checks run on a grid of the room (``_FREE_CELL`` cells, at most ``_LAYOUT_CELLS`` a side): a cell is free
+        The checks run on a grid of the room (``FREE_CELL`` cells, at most ``_LAYOUT_CELLS`` a side): a cell is free
         when its centre keeps :attr:`layout_clearance` from every obstacle.
 
         :raises ValueError: naming ``obstacles`` when the extra shapes of ``config.obstacles`` already break those
@@ -191,7 +191,7 @@ class RandomObstacles(ZoneScenario):
         """
         cfg, g = self.config, self.config.geometry
         h = 0.5 * g.arena_size
-        cell = max(_FREE_CELL, g.arena_size / _LAYOUT_CELLS)
+        cell = max(FREE_CELL, g.arena_size / _LAYOUT_CELLS)
         axis = -h + (np.arange(math.ceil(g.arena_size / cell)) + 0.5) * cell
         centres = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1)  # (n, n, 2) [m]
         need = self.layout_clearance
@@ -267,7 +267,7 @@ class RandomObstacles(ZoneScenario):
         placed starts and the goal of the placed robots' goals (as :meth:`ZoneScenario._place_on_route`, which the
         humans use).
 
-        :raises RuntimeError: when ``_TRIES_WITH_OBSTACLES`` candidates all fail (a scene too crowded)
+        :raises RuntimeError: when ``TRIES_WITH_OBSTACLES`` candidates all fail (a scene too crowded)
         """
         cfg = self.config
         radius = float(world.radius[j])
@@ -276,14 +276,14 @@ class RandomObstacles(ZoneScenario):
         space = self.free_space(radius)
         arrays = self.obstacles.kernel_arrays()
         placed_goals = placed & (world.kind == ROBOT)
-        n_batches = _TRIES_WITH_OBSTACLES // _BATCH
+        n_batches = TRIES_WITH_OBSTACLES // SPAWN_BATCH
         for _ in range(n_batches):
-            u = rng.random((_BATCH, 4))
+            u = rng.random((SPAWN_BATCH, 4))
             start = low + (high - low) * u[:, :2]
             goal = low + (high - low) * u[:, 2:]
             far = np.hypot(goal[:, 0] - start[:, 0], goal[:, 1] - start[:, 1]) >= self.robot_travel
             start, goal = start[far], goal[far]
-            m = _first_clear(
+            m = first_clear(
                 start, goal, radius, need, cfg.spawn_margin, placed, world.position, placed_goals, world.goal,
                 world.radius, True, *arrays, space.labels, float(space.origin[0]), float(space.origin[1]),
                 float(space.cell), int(space._outside),
@@ -294,7 +294,7 @@ class RandomObstacles(ZoneScenario):
                 return
         raise RuntimeError(
             f"could not place robot {j} of scenario {cfg.scenario!r} clear of the obstacles and of the others in "
-            f"{n_batches * _BATCH} draws: the scene is too crowded; use fewer robots or humans, a smaller "
+            f"{n_batches * SPAWN_BATCH} draws: the scene is too crowded; use fewer robots or humans, a smaller "
             "spawn_margin, or more room (config.geometry)"
         )
 

@@ -1,8 +1,8 @@
 """The paper's reward and the arrival tests, as numba kernels over every copy of a batch.
 
-:meth:`~multicrowdnav.scenarios.base.Scenario.reward_batch` fills :class:`RewardTerms` with :func:`_reward_batch`
+:meth:`~multicrowdnav.scenarios.base.Scenario.reward_batch` fills :class:`RewardTerms` with :func:`reward_kernel`
 (the distances and prediction hits of :func:`_reward_geometry`, combined by :func:`_combine_reward`); the scenarios
-find the humans at their goals with :func:`_arrived` and :func:`_any_arrived`.
+find the humans at their goals with :func:`arrivals` and :func:`any_arrived`.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class RewardScene(NamedTuple):
 
     From Python the kernels get a plain tuple in this order and name it inside (numba types a plain tuple faster
     than a NamedTuple; see :mod:`multicrowdnav.humans.agents`). The shapes are those of one scene of ``n``
-    entities; :func:`_reward_batch` takes them with a leading copy axis ``(n_copies, ...)`` but ``kind`` and
+    entities; :func:`reward_kernel` takes them with a leading copy axis ``(n_copies, ...)`` but ``kind`` and
     ``weights``.
 
     :param position: (n, 2) positions [m]
@@ -72,7 +72,7 @@ class RewardScene(NamedTuple):
 class RewardGeometry(NamedTuple):
     """The per-robot distances and prediction hits :func:`_reward_geometry` fills, as one argument (a plain tuple
     in this order from Python, as :class:`RewardScene`); (n_robots,) arrays, a leading copy axis in
-    :func:`_reward_batch`.
+    :func:`reward_kernel`.
 
     :param min_distance: surface distance to the nearest other entity [m] (inf if alone)
     :param nearest: int64 index of that entity (-1 if alone)
@@ -195,7 +195,7 @@ def _combine_reward(
 
 
 @numba.njit(cache=True)
-def _reward_batch(
+def reward_kernel(
     n_robots: int,
     scene: RewardScene,
     params: RewardParams,
@@ -231,7 +231,7 @@ def _reward_batch(
 
 
 @numba.njit(cache=True)
-def _arrived(position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: int, tolerance: float) -> np.ndarray:
+def arrivals(position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: int, tolerance: float) -> np.ndarray:
     """Indices ``i >= start`` closer to their goal than ``tolerance`` (their radius if negative)."""
     out = np.empty(position.shape[0] - start, dtype=np.int64)
     count = 0
@@ -246,11 +246,17 @@ def _arrived(position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: 
 
 
 @numba.njit(cache=True)
-def _any_arrived(
+def any_arrived(
     position: np.ndarray, goal: np.ndarray, radius: np.ndarray, start: int, tolerance: float
 ) -> np.ndarray:
-    """(n_copies,) bool: some entity ``i >= start`` of the copy is at its goal (as :func:`_arrived`)."""
+    """(n_copies,) bool: some entity ``i >= start`` of the copy is at its goal (as :func:`arrivals`)."""
     out = np.zeros(position.shape[0], dtype=np.bool_)
     for c in range(position.shape[0]):
-        out[c] = _arrived(position[c], goal[c], radius[c], start, tolerance).shape[0] > 0
+        out[c] = arrivals(position[c], goal[c], radius[c], start, tolerance).shape[0] > 0
     return out
+
+
+# the old private names, kept for code that still imports them
+_reward_batch = reward_kernel
+_arrived = arrivals
+_any_arrived = any_arrived

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from ..registry import register_scenario
-from ..schema import _real
+from ..schema import real_field
 from .base import ScenarioGeometry, SpawnArea
 from .zones import Zone, ZoneScenario
 
@@ -18,7 +18,7 @@ class SquareCrossingGeometry(ScenarioGeometry):
     :param square_width: side of the square [m] (CrowdNav's 10 m)
     """
 
-    square_width: float = _real(10.0, 0.0, 1e3, low_inclusive=False)
+    square_width: float = real_field(10.0, 0.0, 1e3, low_inclusive=False)
 
 
 @register_scenario("square_crossing")

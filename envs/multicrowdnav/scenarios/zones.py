@@ -4,7 +4,7 @@
 each zone, clear of the placed entities (and of the obstacles, with a path between them); ``corridor``,
 ``doorway``, ``intersection``, ``square_crossing`` and ``random_obstacles`` are zone scenarios. The walled ones
 share :class:`WallGeometry` (``geometry.wall_thickness``), :class:`ZoneGeometry` (``geometry.zone_depth``),
-:func:`_walls_around` (a closed rectangle) and :class:`_EndToEnd` (a zone at either end of the scene).
+:func:`walls_around` (a closed rectangle) and :class:`_EndToEnd` (a zone at either end of the scene).
 """
 
 from __future__ import annotations
@@ -16,20 +16,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..obstacles import Obstacle, ObstacleMap, box
-from ..schema import _real
+from ..schema import real_field
 from ..world import HUMAN, ROBOT, World
 from .base import (
-    _BATCH,
-    _PACKING,
-    _TRIES_WITH_OBSTACLES,
-    _WIDENING_STEP,
+    PACKING,
+    SPAWN_BATCH,
+    TRIES_WITH_OBSTACLES,
+    WIDENING_STEP,
     ScenarioConfig,
     ScenarioGeometry,
     SpawnArea,
-    _first_clear,
+    first_clear,
 )
 from .circle_crossing import CircleCrossing
-from .reward import _arrived
+from .reward import arrivals
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,7 +39,7 @@ class WallGeometry(ScenarioGeometry):
     :param wall_thickness: thickness of every wall [m]
     """
 
-    wall_thickness: float = _real(0.2, 0.0, 10.0, low_inclusive=False)
+    wall_thickness: float = real_field(0.2, 0.0, 10.0, low_inclusive=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,7 +49,7 @@ class ZoneGeometry(WallGeometry):
     :param zone_depth: depth of the start and goal zones [m]
     """
 
-    zone_depth: float = _real(3.0, 0.0, 1e3, low_inclusive=False)
+    zone_depth: float = real_field(3.0, 0.0, 1e3, low_inclusive=False)
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,7 @@ class ZoneScenario(CircleCrossing):
                          f"(or a larger {name})")
 
     def _check_capacity(self, floor: str | None = None, remedy: str = "a larger geometry") -> None:
-        """Refuse more entities than fill ``_PACKING`` of the floor (a scene that full would spawn forever).
+        """Refuse more entities than fill ``PACKING`` of the floor (a scene that full would spawn forever).
 
         :param floor: the error's words for the floor of :meth:`floor_area` (None: "<area> m^2 inside the walls")
         :param remedy: the error's words for what else makes room
@@ -191,7 +191,7 @@ class ZoneScenario(CircleCrossing):
         """
         cfg = self.config
         disc = math.pi * (self._largest_radius + 0.5 * cfg.spawn_margin) ** 2
-        capacity = int(_PACKING * self.floor_area() / disc)
+        capacity = int(PACKING * self.floor_area() / disc)
         if cfg.n_entities > capacity:
             name = "n_humans" if cfg.n_humans else "n_robots"
             floor = f"{self.floor_area():.3g} m^2 inside the walls" if floor is None else floor
@@ -245,10 +245,10 @@ class ZoneScenario(CircleCrossing):
         """Entity ``i`` along a random route of its kind: its start clear of every placed start, its goal of the
         placed goals of its own kind (as in :class:`CircleCrossing`: robots' goals of robots', humans' of humans').
 
-        Candidates are drawn ``_BATCH`` at a time and tested in one compiled call, the first that passes wins; the
-        zones grow by ``_WIDENING_STEP`` after each batch.
+        Candidates are drawn ``SPAWN_BATCH`` at a time and tested in one compiled call, the first that passes wins; the
+        zones grow by ``WIDENING_STEP`` after each batch.
 
-        :raises RuntimeError: when ``_TRIES_WITH_OBSTACLES`` candidates all fail (a scene too crowded)
+        :raises RuntimeError: when ``TRIES_WITH_OBSTACLES`` candidates all fail (a scene too crowded)
         """
         cfg = self.config
         radius = float(world.radius[i])
@@ -263,14 +263,14 @@ class ZoneScenario(CircleCrossing):
             space = self.free_space(self._grid_radius(world, i))
             labels, origin, cell, outside = space.labels, space.origin, space.cell, space._outside
         spread = 0.0
-        n_batches = (10**6 if self.obstacles.empty else _TRIES_WITH_OBSTACLES) // _BATCH
+        n_batches = (10**6 if self.obstacles.empty else TRIES_WITH_OBSTACLES) // SPAWN_BATCH
         for _ in range(n_batches):
-            k = rng.integers(len(routes), size=_BATCH)
-            u = rng.random((_BATCH, 4))
+            k = rng.integers(len(routes), size=SPAWN_BATCH)
+            u = rng.random((SPAWN_BATCH, 4))
             start_low, start_size, goal_low, goal_size = self._route_bounds(int(world.kind[i]), inset, spread)
             start = start_low[k] + start_size[k] * u[:, :2]
             goal = goal_low[k] + goal_size[k] * u[:, 2:]
-            m = _first_clear(
+            m = first_clear(
                 start, goal, radius, radius + cfg.spawn_margin, cfg.spawn_margin, placed, world.position,
                 placed_goals, world.goal, world.radius, not self.obstacles.empty, *arrays,
                 labels, float(origin[0]), float(origin[1]), float(cell), int(outside),
@@ -279,8 +279,8 @@ class ZoneScenario(CircleCrossing):
                 world.position[i] = start[m]
                 world.goal[i] = goal[m]
                 return
-            spread += _WIDENING_STEP
-        raise self._placement_error(world, i, n_batches * _BATCH)
+            spread += WIDENING_STEP
+        raise self._placement_error(world, i, n_batches * SPAWN_BATCH)
 
     def _place_robot(self, world: World, j: int, rng: np.random.Generator, placed: np.ndarray) -> None:
         self._place_on_route(world, j, rng, placed)
@@ -298,7 +298,7 @@ class ZoneScenario(CircleCrossing):
 
         :return: indices of the humans (entity indices) that got a new goal
         """
-        arrived = _arrived(world.position, world.goal, world.radius, world.n_robots, self._goal_tolerance)
+        arrived = arrivals(world.position, world.goal, world.radius, world.n_robots, self._goal_tolerance)
         changed = []
         for i in arrived.tolist():
             options = self.next_zones(self._zone_of(world.goal[i]))
@@ -311,7 +311,7 @@ class ZoneScenario(CircleCrossing):
         return np.array(changed, dtype=np.int64)
 
 
-def _walls_around(length: float, width: float, thickness: float) -> tuple[Obstacle, ...]:
+def walls_around(length: float, width: float, thickness: float) -> tuple[Obstacle, ...]:
     """Four walls of ``thickness`` [m] outside the rectangle ``[-length/2, length/2] x [-width/2, width/2]`` [m]: the
     long ones run past the corners, the end caps fit between them."""
     t = thickness
@@ -343,3 +343,7 @@ class _EndToEnd(ZoneScenario):
 
     def next_zones(self, zone: str) -> tuple[str, ...]:
         return ("east",) if zone == "west" else ("west",)
+
+
+# the old private names, kept for code that still imports them
+_walls_around = walls_around
