@@ -1,0 +1,16 @@
+algo: recurrent_ppo
+config_file: null
+env: generalist-v2
+env_id: R3H10
+eval_episodes: 100
+eval_freq: 250000
+eval_seed: 1000000
+n_timesteps: 30000000
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 0
+seed: 0
+tensorboard: false
+trained_agent: /tmp/runs/gv2/recurrent_ppo/generalist-v2_pretrain_1/R3H10.zip
+update_workers: 0

@@ -1,0 +1,10 @@
+SuperSuit: 3.11.0
+gymnasium: 1.4.0
+numba: 0.68.1
+numpy: 2.4.6
+pettingzoo: 1.28.0
+python: 3.11.7
+sb3-multisoc: 0.1.0
+sb3_contrib: 2.9.2
+stable_baselines3: 2.9.2
+torch: 2.13.0+cpu

@@ -1,0 +1,16 @@
+algo: recurrent_ppo
+config_file: null
+env: walls-quick-rays-ft
+env_id: R3H10
+eval_episodes: 60
+eval_freq: 200000
+eval_seed: 1000000
+n_timesteps: 20000000
+num_cpus: 0
+num_threads: 1
+rollout_threads: 0
+save_freq: 0
+seed: 0
+tensorboard: false
+trained_agent: /tmp/runs/dart_s0/recurrent_ppo/walls-quick-rays_pretrain_1/R3H10.zip
+update_workers: 0
