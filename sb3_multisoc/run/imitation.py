@@ -50,7 +50,6 @@ import argparse
 import contextlib
 import csv
 import math
-import os
 import shlex
 import shutil
 import sys
@@ -78,7 +77,14 @@ from ..evaluation.shield import ShieldedController, check_shield, shielded
 from ..files import atomic_write_text
 from ..policies.multisoc import RecurrentGraphPolicy
 from ..vec_env import MultiRobotVecEnv, make_vec_env
-from .resume import RESUME_DIR, check_resumable, load_resume_state, parse_duration, save_resume_state
+from .resume import (
+    RESUME_DIR,
+    check_resumable,
+    load_resume_state,
+    parse_duration,
+    save_resume_state,
+    write_from_handler,
+)
 from .snapshot import read_arrays, read_snapshot, write_snapshot
 from .spec import EVAL_SEED, check_output_dir, check_vec_env_kwargs, policy_class, read_data_file
 from .training import (
@@ -1058,12 +1064,8 @@ class _Stopper:
     def request(self, reason: str = "requested") -> None:
         """Stop before the next epoch or round, saving the resumable state (safe to call from a signal handler)."""
         self.requested = reason
-        message = (f"{reason}: pretrain stops before its next epoch or round, with its resumable state (send it "
-                   "again to stop at once)\n")
-        try:
-            os.write(2, message.encode())
-        except OSError:
-            pass
+        write_from_handler(f"{reason}: pretrain stops before its next epoch or round, with its resumable state "
+                           "(send it again to stop at once)")
 
     def reason(self, epochs_done: int) -> str | None:
         """Why the run stops now (None: it goes on)."""

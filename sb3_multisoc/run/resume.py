@@ -146,6 +146,15 @@ def _write_state(state: dict[str, Any], folder: Path) -> None:
     write_snapshot(state, folder, "state", {"format": STATE_FORMAT, "version": STATE_VERSION})
 
 
+def write_from_handler(message: str) -> None:
+    """Write one line to stderr from a signal handler: a raw write, since print() there can land inside another
+    write to the same stream (errors are ignored: a closed stream must not stop the run)."""
+    try:
+        os.write(2, (message + "\n").encode())
+    except OSError:
+        pass
+
+
 def save_resume_state(model: Any, run_dir: str | Path, extra: Callable[[Path], None] | None = None) -> Path:
     """Write ``<run_dir>/resume/`` (``model.zip``, ``state.json`` and ``state.npz``).
 
@@ -539,13 +548,8 @@ class StopCallback(BaseCallback):
     def request(self, reason: str = "requested") -> None:
         """Stop at the next rollout boundary, saving the resumable state (safe to call from a signal handler)."""
         self.requested = reason
-        # a raw write: print() from a signal handler can land inside another write to the same stream
-        message = (f"{reason}: the run stops at the end of this rollout and update, with its resumable state "
-                   "(send it again to stop at once)\n")
-        try:
-            os.write(2, message.encode())
-        except OSError:
-            pass
+        write_from_handler(f"{reason}: the run stops at the end of this rollout and update, with its resumable "
+                           "state (send it again to stop at once)")
 
     def _init_callback(self) -> None:
         check_resumable(self.model.get_env())
