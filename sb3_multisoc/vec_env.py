@@ -258,7 +258,7 @@ class MultiRobotVecEnv(VecEnv):
         """
         if isinstance(self.venv, SceneMixtureEngine):
             return [(rows, engine.config, engine.batch.obstacles)
-                    for rows, engine in zip(self.venv._rows, self.venv.engines, strict=True)]
+                    for rows, engine in zip(self.venv.rows, self.venv.engines, strict=True)]
         if isinstance(self.venv, BatchedMultiCrowdNav):
             return [(slice(0, self.num_envs), self.config, self.venv.batch.obstacles)]
         raise RuntimeError(f"backend={self.backend!r}: the copies' scenes are not reachable here (use 'batched')")
@@ -266,9 +266,7 @@ class MultiRobotVecEnv(VecEnv):
     def observe(self) -> dict[str, np.ndarray]:
         """Every sub-env's observation of the current state, as the last reset or step returned it (the batched
         backend; after the state was replaced, e.g. by a resume)."""
-        if isinstance(self.venv, SceneMixtureEngine):
-            return SceneMixtureEngine._concat([engine.observe()[0] for engine in self.venv.engines])
-        if isinstance(self.venv, BatchedMultiCrowdNav):
+        if isinstance(self.venv, (SceneMixtureEngine, BatchedMultiCrowdNav)):
             return self.venv.observe()[0]
         raise RuntimeError(f"backend={self.backend!r}: the copies' states are not reachable here (use 'batched')")
 

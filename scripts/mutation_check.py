@@ -31,6 +31,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from compare import check_imports  # noqa: E402  (the check benchmarks/compare.py makes of its reference tree)
+
 LAYOUT = "envs/multicrowdnav/scenarios/random_obstacles.py"
 PLANNING = "envs/multicrowdnav/planning.py"
 DISTRIBUTION = "envs/multicrowdnav/distribution.py"
@@ -191,12 +194,10 @@ def _pytest(copy: Path, tests: tuple[str, ...], slow: bool, timeout: float, dese
 
 def _check_imports(copy: Path) -> None:
     """Refuse to go on when the copy's packages would not be the ones imported (the editable install wins)."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(copy), str(copy / "envs")]))
-    code = "import multicrowdnav, sb3_multisoc; print(multicrowdnav.__file__); print(sb3_multisoc.__file__)"
-    out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env, capture_output=True, text=True, check=True)
-    for path in out.stdout.split():
-        if not Path(path).resolve().is_relative_to(copy.resolve()):
-            raise SystemExit(f"mutation_check: {path} is imported instead of the copy's package; cannot go on")
+    try:
+        check_imports(copy)
+    except RuntimeError as error:
+        raise SystemExit(f"mutation_check: {error}; cannot go on") from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,6 +16,7 @@ from sb3_multisoc.run.imitation import (
     CriticWarmupCallback,
     Demonstrations,
     ExpertLabeler,
+    ImitationTermCallback,
     PretrainSettings,
     action_error,
     collect,
@@ -320,6 +321,101 @@ def test_critic_warmup_freezes_everything_but_the_critic(conf: str) -> None:
     assert all(th.equal(actor[k], after[k]) for k in after if k not in critic)
     assert all(p.requires_grad for p in model.policy.parameters())  # thawed at the end
     venv.close()
+    # beside the cloning term, in either order: the frozen actor stays frozen
+    for callbacks in ([CriticWarmupCallback(n_updates=2), ImitationTermCallback()],
+                      [ImitationTermCallback(), CriticWarmupCallback(n_updates=2)]):
+        venv, model = _student(conf)
+        model.learn(64 * 2, callback=callbacks)
+        after = model.policy.state_dict()
+        assert all(th.equal(actor[k], after[k]) for k in after if k not in critic)
+        venv.close()
+
+
+class _Recording(ImitationTermCallback):
+    """Records the rollout buffer's actions around the cloning pass, and the labels of each rollout."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.around: list[tuple[np.ndarray, np.ndarray]] = []
+        self.labels: list[np.ndarray] = []
+
+    def _on_rollout_end(self) -> None:
+        before = self.model.rollout_buffer.actions.copy()
+        if self._active:
+            self.labels.append(self._labels.copy())
+        super()._on_rollout_end()
+        self.around.append((before, self.model.rollout_buffer.actions.copy()))
+
+
+def test_imitation_term_labels_the_rollout_and_leaves_ppo_the_executed_actions(conf: str) -> None:
+    venv, model = _student(conf)
+    callback = _Recording(coef=2.0, anneal_updates=2)
+    model.learn(64 * 3, callback=callback)
+    # on for 2 updates (weights 2 and 1), then off: the expert no longer runs
+    assert [h["weight"] for h in callback.history] == [2.0, 1.0] and len(callback.labels) == 2
+    for before, after in callback.around[:2]:
+        # PPO's update reads the executed actions (in get()'s flat layout), not the expert's
+        assert np.array_equal(after, model.rollout_buffer.swap_and_flatten(before))
+    assert np.array_equal(callback.around[2][0], callback.around[2][1])  # off: untouched, not flattened
+    venv.close()
+    # the labels are the expert's at the states of the rollout: relabel the first rollout's states afresh
+    venv, model = _student(conf)
+    states = []
+
+    class _States(_Recording):
+        def _on_rollout_start(self) -> None:
+            super()._on_rollout_start()
+            states.append(self._raw_obs())
+
+        def _on_step(self) -> bool:
+            out = super()._on_step()
+            if self._t < 16:
+                states.append(self._raw_obs())
+            return out
+
+    callback = _States(coef=1.0, anneal_updates=1)
+    model.learn(64, callback=callback)
+    fresh = ExpertLabeler("orca-full")
+    expected = np.stack([fresh.label(venv.unwrapped, obs, np.zeros(4, bool)) for obs in states[:16]])
+    assert np.array_equal(callback.labels[0], expected)
+    venv.close()
+
+
+def test_imitation_term_pulls_ppo_toward_the_expert(conf: str) -> None:
+    """Same seed, same PPO: with the term, the policy's mean actions are nearer the expert's on held-out states."""
+    venv, _ = _student(conf, seed=7)
+    held_out = Demonstrations(collect(_student(conf, seed=7)[1], venv, ExpertLabeler("orca-full"), 256,
+                                      rng=np.random.default_rng(7)))
+    venv.close()
+    errors = []
+    for callback in (None, ImitationTermCallback(coef=5.0, anneal_updates=None, n_epochs=4)):
+        venv, model = _student(conf)
+        model.learn(64 * 6, callback=callback)
+        errors.append(action_error(model, held_out, venv))
+        venv.close()
+    assert errors[1] < 0.8 * errors[0], errors
+
+
+@pytest.mark.exact
+def test_imitation_term_is_deterministic(conf: str) -> None:
+    models = []
+    for _ in range(2):
+        venv, model = _student(conf)
+        model.learn(64 * 2, callback=ImitationTermCallback(coef=1.0, anneal_updates=4))
+        models.append(model)
+        venv.close()
+    for a, b in zip(models[0].policy.state_dict().values(), models[1].policy.state_dict().values(), strict=True):
+        assert th.equal(a, b)
+
+
+def test_imitation_term_refuses_bad_settings(conf: str) -> None:
+    for kwargs, message in (({"coef": 0.0}, r"coef=0.0 is not allowed; expected a finite number > 0.0"),
+                            ({"anneal_updates": 0}, r"anneal_updates=0 is not allowed; expected an integer >= 1"),
+                            ({"n_epochs": 1.5}, r"n_epochs=1.5 is not allowed"),
+                            ({"expert": "oracle"}, r"expert='oracle' reads the simulator"),
+                            ({"expert": "nope"}, r"expert='nope' is not a built-in controller")):
+        with pytest.raises(ValueError, match=message):
+            ImitationTermCallback(**kwargs)
 
 
 def test_noisy_demonstrations_keep_clean_labels_and_leave_the_expert_path(conf: str) -> None:

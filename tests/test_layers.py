@@ -154,3 +154,58 @@ def test_the_allowed_private_imports_still_exist() -> None:
     found = set(private_imports())
     for item in ALLOWED_PRIVATE:
         assert item in found, f"{item[0]} no longer imports {item[1]}: drop it from ALLOWED_PRIVATE"
+
+
+#: the engine classes, by module: their private methods and attributes are used by their own module only (issue 46)
+ENGINES: dict[str, tuple[str, ...]] = {
+    "multicrowdnav.batched": ("BatchedMultiCrowdNav",),
+    "multicrowdnav.distribution": ("SceneMixtureEngine",),
+}
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def engine_private_names() -> set[str]:
+    """The private names the engine classes define: ``def _name`` and ``self._name = ...`` in their bodies."""
+    modules = all_modules()
+    names: set[str] = set()
+    for module, classes in ENGINES.items():
+        for node in ast.walk(ast.parse(modules[module].read_text())):
+            if not (isinstance(node, ast.ClassDef) and node.name in classes):
+                continue
+            for item in ast.walk(node):
+                if isinstance(item, ast.FunctionDef) and _is_private(item.name):
+                    names.add(item.name)
+                elif (isinstance(item, ast.Attribute) and isinstance(item.ctx, ast.Store)
+                      and isinstance(item.value, ast.Name) and item.value.id == "self" and _is_private(item.attr)):
+                    names.add(item.attr)
+    return names
+
+
+def private_uses(source: str, names: set[str]) -> list[str]:
+    """The expressions ``x._name`` of ``source`` with ``_name`` in ``names``, on anything but ``self`` or ``cls``
+    (a module's own classes reach their own private names through those)."""
+    return [ast.unparse(node) for node in ast.walk(ast.parse(source))
+            if isinstance(node, ast.Attribute) and node.attr in names
+            and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))]
+
+
+def test_no_private_engine_name_is_used_across_modules() -> None:
+    names = engine_private_names()
+    assert {"_advance", "_reset_world", "_has_reset"} <= names  # the scan still finds the engine's private names
+    found = [(module, use) for module, path in sorted(all_modules().items()) if module not in ENGINES
+             for use in private_uses(path.read_text(), names)]
+    assert not found, "private engine names used outside the engine (give them a public name on the engine):\n" + (
+        "\n".join(f"  {module}: {use}" for module, use in found))
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("engine._advance(v)", ["engine._advance"]),
+    ("self.engine._has_reset", ["self.engine._has_reset"]),
+    ("self._advance(v)", []),
+    ("engine.advance(v, copy=False)", []),
+])
+def test_the_scan_sees_private_engine_uses(source: str, expected: list[str]) -> None:
+    assert private_uses(source, {"_advance", "_has_reset"}) == expected

@@ -63,6 +63,12 @@ ENTRY["resume-test-shield"] = {
     "env_kwargs": {**ENTRY["resume-test"]["env_kwargs"], "obstacles": [{"center": [0.0, 0.0], "radius": 0.4}]},
     "vec_env_kwargs": {"stagger_time_limits": True, "shield": "orca"},
 }
+# PPO with a cloning term (its expert labels every rollout; the term fades over the run)
+ENTRY["resume-test-imitation"] = {
+    **ENTRY["resume-test"],
+    "callback": ["sb3_multisoc.run.callbacks.GumbelTemperatureCallback",
+                 {"sb3_multisoc.run.imitation.ImitationTermCallback": {"coef": 2.0, "anneal_updates": 8}}],
+}
 COMMON = {"seed": 3, "eval_freq": 256, "eval_episodes": 2, "verbose": 0, "num_threads": 1}
 
 
@@ -135,6 +141,22 @@ def test_a_shielded_run_split_at_a_boundary_ends_where_the_uninterrupted_run_end
     unshielded = train(env="resume-test-shield", config_file=config_file, log_folder=str(tmp_path / "c"),
                        hyperparams={"vec_env_kwargs.shield": None}, **COMMON)
     params_a, params_c = _final(whole)[0], _final(unshielded)[0]
+    assert any(not th.equal(params_a[key], params_c[key]) for key in params_a)
+
+
+@pytest.mark.slow
+def test_a_run_with_the_imitation_term_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(
+        tmp_path: Path, config_file: str, whole_run: Path) -> None:
+    whole = train(env="resume-test-imitation", config_file=config_file, log_folder=str(tmp_path / "a"), **COMMON)
+    split = train(env="resume-test-imitation", config_file=config_file, log_folder=str(tmp_path / "b"),
+                  stop_at=300, **COMMON)
+    assert train(trained_agent=str(split), verbose=0, num_threads=1) == split
+    assert_same_end(whole, split)
+    with open(split / "progress.csv") as handle:
+        weights = [float(r["imitation/weight"]) for r in csv.DictReader(handle)]
+    assert weights == [2.0 * (1 - k / 8) for k in range(5)]
+    # and the term changed the run
+    params_a, params_c = _final(whole)[0], _final(whole_run)[0]
     assert any(not th.equal(params_a[key], params_c[key]) for key in params_a)
 
 

@@ -65,6 +65,20 @@ def test_algorithm_state_that_resume_saves() -> None:
     _check("force_reset" in _parameters(BaseAlgorithm.load), "BaseAlgorithm.load(force_reset=...)")
 
 
+def test_rollout_order_that_the_imitation_term_relies_on() -> None:
+    """imitation.ImitationTermCallback labels the observation after each step in on_step (before the buffer adds
+    the one before it), swaps the buffer's actions around get() at on_rollout_end (after the returns, before
+    train) and restores them in get()'s flat layout."""
+    source = inspect.getsource(RecurrentPPO.collect_rollouts)
+    order = [source.find(s) for s in ("callback.on_rollout_start()", "callback.on_step()", "rollout_buffer.add(",
+                                      "self._last_obs = new_obs", "compute_returns_and_advantage",
+                                      "callback.on_rollout_end()")]
+    _check(-1 not in order and order == sorted(order), "RecurrentPPO.collect_rollouts' order of callbacks and buffer")
+    get = inspect.getsource(RecurrentDictRolloutBuffer.get)
+    for text in ("self.generator_ready = True", '"actions"', "self.swap_and_flatten", "np.random.randint"):
+        _check(text in get, f"RecurrentDictRolloutBuffer.get ({text})")
+
+
 def test_wrapper_state_that_resume_saves() -> None:
     """resume.py saves VecNormalize's running return and VecMonitor's unfinished episodes."""
     source = inspect.getsource(VecNormalize)

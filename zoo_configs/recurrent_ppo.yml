@@ -369,6 +369,16 @@ walls-quick-rays-ft-gentle:
     - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
     - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 20}
 
+# PPO after the clone with a fading cloning term (issue 41 §2): orca-full labels every rollout's states and the
+# policy is pulled toward its actions before each PPO update, the term falling to 0 over 250 updates (about 400k
+# agent-steps); the critic alone for the first 10 updates as walls-quick-rays-ft
+walls-quick-rays-ft-bc:
+  <<: *walls_quick_rays
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
+    - sb3_multisoc.run.imitation.ImitationTermCallback: {expert: orca-full, coef: 1.0, anneal_updates: 250}
+
 # Ablations of walls-quick-rays (docs/GENERALIST.md, "Perception"): the rays without the look-ahead, and the rays
 # with the obstacle nodes kept as Edge-Selector candidates
 walls-quick-rays-only: &walls_quick_rays_only

@@ -210,6 +210,12 @@ class BatchedMultiCrowdNav:
     def rngs(self, value: list[np.random.Generator]) -> None:
         self._rngs = value
 
+    @property
+    def has_reset(self) -> bool:
+        """Whether :meth:`reset` has been called (stepping needs it). Stored as ``_has_reset``, the attribute
+        pickled states hold."""
+        return self._has_reset
+
     # ------------------------------------------------------------------ API
     def reset(self, seeds: Sequence[int | None] | None = None) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
         """Reset every copy; copy ``c`` is reseeded with ``seeds[c]`` unless that is None.
@@ -246,15 +252,18 @@ class BatchedMultiCrowdNav:
         truncations = np.repeat(result.truncated, self.n_robots)
         return result.observations, rewards, terminations, truncations, result.infos
 
-    def advance(self, velocity: np.ndarray) -> Advance:
+    def advance(self, velocity: np.ndarray, copy: bool = True) -> Advance:
         """Advance every copy by one step with the robots' commanded velocities.
 
         :param velocity: (n_copies, n_robots, 2) float64 finite velocities [m/s], clipped here to v_pref (unicycle
             robots: ``(speed [m/s], rotation [rad])`` commands, clipped to the action space); the rows of robots
             that are not active are ignored (they move as ``finished_robot_motion`` says)
+        :param copy: work on a float64 copy, leaving the caller's array alone; False: ``velocity`` must be a
+            (n_copies, n_robots, 2) float64 array of the caller's that the engine may clip in place (saves the
+            copy of a fresh array)
         :return: the step's :class:`Advance`
         """
-        return self._advance(np.array(velocity, dtype=np.float64))  # a copy: the caller's array is left alone
+        return self._advance(np.array(velocity, dtype=np.float64) if copy else velocity)
 
     def _advance(self, velocity: np.ndarray) -> Advance:
         """:meth:`advance` with a (n_copies, n_robots, 2) float64 array of its own, clipped in place."""
@@ -320,9 +329,37 @@ class BatchedMultiCrowdNav:
                 self._end_copy(int(c), finished[c], obs, infos)
         return Advance(obs, rewards, active, finished, truncated, infos)
 
-    def sense(self) -> None:
-        """Recompute visibility and predictions from the current state (after editing the state by hand)."""
-        self._sense(slice(None))
+    def sense(self, copies: slice = slice(None)) -> None:
+        """Recompute visibility, predictions and waypoints from the current state (after editing the state by hand).
+
+        :param copies: the copies to sense (all by default)
+        """
+        batch = self.batch
+        # with obstacles, walls block lines of sight (an empty map runs the plain kernel)
+        visibility_matrices(batch.position[copies], batch.heading[copies], batch.radius[copies], self._sensor_range,
+                            self._fov, self._sees[copies], obstacles=batch.obstacles)
+        if not batch.obstacles.empty:
+            if getattr(self, "_obstacle_nodes", None) is None:  # made on first use (engines pickled before it)
+                self._obstacle_nodes = ObstacleNodes(batch.obstacles, self.n_copies, self.n_robots)
+            self._obstacle_nodes.sense(batch.position[copies], batch.heading[copies], batch.radius[copies],
+                                       self._sensor_range, self._fov, copies)
+        batch.predict(self.config.n_predictions, out=self._predictions, copies=copies)
+        if getattr(self, "planner", None) is not None:
+            self._update_waypoints(copies)
+
+    def reset_copy(self, c: int, seed: int | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Reset copy ``c`` alone, as :meth:`reset` resets each copy: a new scene from its random stream, then
+        sensing; the other copies are left as they are.
+
+        :param c: the copy, in ``[0, n_copies)``
+        :param seed: reseed the copy's stream with it first; None: continue the stream
+        :return: ``(obs, n_unobserved)`` of the copy's robots, as :meth:`observe` returns them
+        """
+        if seed is not None:
+            self._rngs[c] = np.random.default_rng(seed)
+        self._reset_world(c)
+        self.sense(slice(c, c + 1))
+        return self.observe(slice(c, c + 1))
 
     def observe(self, copies: slice = slice(None)) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Observations of every robot of ``copies`` from the current state and sensing.
@@ -331,7 +368,7 @@ class BatchedMultiCrowdNav:
         """
         batch = self.batch
         points = count = None
-        if not batch.obstacles.empty:  # the obstacle nodes _sense found
+        if not batch.obstacles.empty:  # the obstacle nodes sense() found
             points, count = self._obstacle_nodes.points[copies], self._obstacle_nodes.count[copies]
         elif getattr(self, "obstacle_layout", False):  # the layout with obstacles, without any obstacle node
             n_copies = batch.position[copies].shape[0]
@@ -469,20 +506,6 @@ class BatchedMultiCrowdNav:
         batch.heading[:, robots] = new_heading.reshape(self.n_copies, self.n_robots)
         return velocity.reshape(self.n_copies, self.n_robots, 2)
 
-    def _sense(self, copies: slice) -> None:
-        batch = self.batch
-        # with obstacles, walls block lines of sight (an empty map runs the plain kernel)
-        visibility_matrices(batch.position[copies], batch.heading[copies], batch.radius[copies], self._sensor_range,
-                            self._fov, self._sees[copies], obstacles=batch.obstacles)
-        if not batch.obstacles.empty:
-            if getattr(self, "_obstacle_nodes", None) is None:  # made on first use (engines pickled before it)
-                self._obstacle_nodes = ObstacleNodes(batch.obstacles, self.n_copies, self.n_robots)
-            self._obstacle_nodes.sense(batch.position[copies], batch.heading[copies], batch.radius[copies],
-                                       self._sensor_range, self._fov, copies)
-        batch.predict(self.config.n_predictions, out=self._predictions, copies=copies)
-        if getattr(self, "planner", None) is not None:
-            self._update_waypoints(copies)
-
     def _plan_goals(self, c: int, robots: Sequence[int]) -> None:
         """Distances from every graph node to the new goals of ``robots`` of copy ``c`` (after a reset or respawn).
 
@@ -583,7 +606,7 @@ class BatchedMultiCrowdNav:
                 self._robot_return[c, j] = 0.0
                 info["status"] = STATUS_NAMES[ACTIVE]
         if not truncate:
-            self._sense(slice(c, c + 1))
+            self.sense(slice(c, c + 1))
 
     def _end_copy(self, c: int, finished: np.ndarray, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> None:
         """Time limit of copy ``c`` (respawn mode): close its robots' episodes; with ``auto_reset``, also reset it
@@ -596,9 +619,7 @@ class BatchedMultiCrowdNav:
                 info["terminal_observation"] = {key: value[rows.start + j].copy() for key, value in obs.items()}
         if not self.auto_reset:
             return
-        self._reset_world(c)
-        self._sense(slice(c, c + 1))
-        new_obs, n_unobserved = self.observe(slice(c, c + 1))
+        new_obs, n_unobserved = self.reset_copy(c)
         for key, value in new_obs.items():
             obs[key][rows] = value
         for info, count in zip(infos[rows], n_unobserved.tolist(), strict=True):

@@ -208,6 +208,19 @@ class SceneMixtureEngine:
             for world in engine.batch.worlds:
                 world.step_count = g * max_steps // len(self.engines)
 
+    def observe(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Every copy's observations of the current state, in the rows of :meth:`step`.
+
+        :return: ``(obs, n_unobserved)`` as :meth:`BatchedMultiCrowdNav.observe` returns them, group by group
+        """
+        parts = [engine.observe() for engine in self.engines]
+        return self._concat([obs for obs, _ in parts]), np.concatenate([count for _, count in parts])
+
+    @property
+    def rows(self) -> list[slice]:
+        """The rows of each group's copies in the returned arrays, one slice per engine of :attr:`engines`."""
+        return self._rows
+
     @staticmethod
     def _concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
         return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}

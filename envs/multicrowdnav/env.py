@@ -141,7 +141,7 @@ class MultiCrowdNavEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         live = [self._agent_index[a] for a in self.agents]
-        result = self.engine._advance(self._robot_velocities(actions)[None])  # a fresh array: no copy needed
+        result = self.engine.advance(self._robot_velocities(actions)[None], copy=False)  # a fresh array of ours
         names = [self.possible_agents[j] for j in live]
         infos = {name: result.infos[j] for name, j in zip(names, live, strict=True)}
         rewards = {name: float(result.rewards[0, j]) for name, j in zip(names, live, strict=True)}
@@ -228,7 +228,7 @@ class MultiCrowdNavEnv(ParallelEnv):
                              "actions and cannot be read ahead; allowed: human.see_robots=False")
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 0:
             raise ValueError(f"n_steps={n_steps!r} must be an integer >= 0")
-        if not self.engine._has_reset:
+        if not self.engine.has_reset:
             raise RuntimeError("human_future() called before reset()")
         engine = copy.deepcopy(self.engine)
         engine.render_mode = None  # no frames or trail in the copy
@@ -239,7 +239,7 @@ class MultiCrowdNavEnv(ParallelEnv):
         prev_position[0] = engine.batch.prev_position[0, humans]
         still = np.zeros((1, self.config.n_robots, 2))
         for k in range(1, n_steps + 1):
-            engine._advance(still.copy())
+            engine.advance(still)  # copies it: still stays zero
             position[k] = engine.batch.position[0, humans]
             prev_position[k] = engine.batch.prev_position[0, humans]
         return position, prev_position

@@ -186,19 +186,10 @@ class ModelController:
         agents = list(observations)
         batch = {key: np.stack([observations[a][key] for a in agents]) for key in observations[agents[0]]}
         ego = batch["ego"]
-        batch = self._adapt(batch)
-        if self.normalizer is not None:
-            batch = self.normalizer.normalize_obs(batch)
+        batch = self._model_input(batch)
         rows = [self._index[a] for a in agents]
         starts = np.array([self._started[a] for a in agents], dtype=bool)
-        if self.recurrent:
-            assert self._states is not None
-            state = tuple(s[:, rows] for s in self._states)
-            actions, new_state = self._predict(batch, state=state, episode_start=starts)
-            for full, part in zip(self._states, new_state, strict=True):
-                full[:, rows] = part
-        else:
-            actions, _ = self._predict(batch)
+        actions = self._predict_rows(batch, self._states, rows, starts)
         for a in agents:
             self._started[a] = False
         actions = self._to_robots(actions, ego)
@@ -220,9 +211,7 @@ class ModelController:
         :return: (m, 2) float32 actions
         """
         rows = np.asarray(rows, dtype=np.int64)
-        batch = self._adapt(dict(observations))
-        if self.normalizer is not None:
-            batch = self.normalizer.normalize_obs(batch)
+        batch = self._model_input(dict(observations))
         starts = np.asarray(episode_starts, dtype=bool)
         if self.recurrent:
             need = int(rows.max()) + 1 if rows.size else 0
@@ -238,13 +227,33 @@ class ModelController:
                 self._batch_states = tuple(grown)
             for full in self._batch_states:
                 full[:, rows[starts]] = 0.0
-            state = tuple(full[:, rows] for full in self._batch_states)
-            actions, new_state = self._predict(batch, state=state, episode_start=starts)
-            for full, part in zip(self._batch_states, new_state, strict=True):
-                full[:, rows] = part
-        else:
-            actions, _ = self._predict(batch)
+        actions = self._predict_rows(batch, self._batch_states, rows, starts)
         return self._to_robots(actions, observations["ego"])
+
+    def _model_input(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The batch as the model reads it: in its layout (:meth:`_adapt`), then normalised with its statistics."""
+        batch = self._adapt(batch)
+        if self.normalizer is not None:
+            batch = self.normalizer.normalize_obs(batch)
+        return batch
+
+    def _predict_rows(self, batch: dict[str, np.ndarray], states: tuple[np.ndarray, ...] | None,
+                      rows: Sequence[int] | np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """:meth:`_predict`'s actions for ``batch``, whose row ``i`` is slot ``rows[i]`` of ``states`` (a recurrent
+        model reads those slots' states and writes the new ones back; other models ignore ``states``).
+
+        :param states: the recurrent states, each (n_layers, n_slots, hidden), updated in place
+        :param starts: (m,) bool, True on a row's first step of its episode
+        """
+        if not self.recurrent:
+            actions, _ = self._predict(batch)
+            return actions
+        assert states is not None
+        state = tuple(full[:, rows] for full in states)
+        actions, new_state = self._predict(batch, state=state, episode_start=starts)
+        for full, part in zip(states, new_state, strict=True):
+            full[:, rows] = part
+        return actions
 
     def _predict(self, batch: dict[str, np.ndarray], **kwargs: Any) -> tuple[np.ndarray, Any]:
         """``model.predict``, batch-invariant where it applies (see the class docstring)."""

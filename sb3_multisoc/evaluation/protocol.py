@@ -240,11 +240,8 @@ def run_batched(
 
 def _reset_copy(engine: BatchedMultiCrowdNav, c: int, seed: int, obs: dict[str, np.ndarray]) -> None:
     """Reset copy ``c`` of ``engine`` alone, reseeded with ``seed``, and write its observations into ``obs``: what
-    ``engine.reset`` does for that copy (as the engine's own ``_end_copy`` resets one copy at its time limit)."""
-    engine.rngs[c] = np.random.default_rng(seed)
-    engine._reset_world(c)
-    engine._sense(slice(c, c + 1))
-    new, _ = engine.observe(slice(c, c + 1))
+    ``engine.reset`` does for that copy."""
+    new, _ = engine.reset_copy(c, seed)
     rows = slice(c * engine.n_robots, (c + 1) * engine.n_robots)
     for key, value in new.items():
         obs[key][rows] = value

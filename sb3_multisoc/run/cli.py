@@ -26,7 +26,7 @@ import json
 import math
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +37,17 @@ from ..evaluation.tables import TABLE_COLUMNS, format_row, table_header
 
 FORMATS = ("table", "json", "csv")
 
-def _positive_int(text: str) -> int:
+
+def _parse(text: str, parse: Callable[[str], Any], what: str) -> Any:
+    """``parse(text)``, with its ValueError turned into argparse's one-line error (``'x' is not an integer``)."""
     try:
-        value = int(text)
+        return parse(text)
     except ValueError as error:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from error
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from error
+
+
+def _positive_int(text: str) -> int:
+    value = _parse(text, int, "an integer")
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} must be >= 1")
     return value
@@ -57,20 +63,14 @@ def _duration(text: str) -> float:
 
 
 def _non_negative_int(text: str) -> int:
-    try:
-        value = int(float(text))
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from error
+    value = _parse(text, lambda t: int(float(t)), "a number")  # 1e6 is accepted
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value} must be >= 0")
     return value
 
 
 def _share(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from error
+    value = _parse(text, float, "a number")
     if not 0.0 <= value <= 1.0:  # NaN fails too
         raise argparse.ArgumentTypeError(f"{value} is not allowed; expected a number in [0, 1] (0: no shield, 1: the "
                                          "shield takes all of the avoidance)")

@@ -40,8 +40,10 @@ needed here is small and sits on SB3's policy API:
   and shuffles, the round and epoch reached and the record so far, all as data. Continued, the run ends with the
   same parameters, bit for bit, as a run that was not interrupted.
 
-:class:`CriticWarmupCallback` (an entry callback) is one guard for the head start during PPO: only the critic
-learns during the first PPO updates, so that the cloned actor is not moved by advantages of an unfitted critic.
+:class:`CriticWarmupCallback` and :class:`ImitationTermCallback` (entry callbacks) guard the head start during
+PPO: with the first, only the critic learns during the first PPO updates, so that the cloned actor is not moved by
+advantages of an unfitted critic; with the second, the expert labels the states of every rollout and a fading
+cloning term pulls the policy toward its actions before each PPO update.
 """
 
 from __future__ import annotations
@@ -642,9 +644,10 @@ class CriticWarmupCallback(BaseCallback):
         critic = list(policy.value_net.parameters()) + list(policy.mlp_extractor.value_net.parameters())
         return {id(p) for p in critic}
 
-    def _on_rollout_end(self) -> None:
-        # runs just before the update of this rollout: the update count so far says whether it is a warm-up one
-        updates = self.model.num_timesteps // max(1, self.model.n_steps * self.model.n_envs) - 1
+    def _on_rollout_start(self) -> None:
+        # the update count so far says whether this rollout's update is a warm-up one; deciding at the rollout's
+        # start freezes the actor before any other callback's end-of-rollout step (ImitationTermCallback's)
+        updates = self.model.num_timesteps // max(1, self.model.n_steps * self.model.n_envs)
         critic = self._critic_parameters()
         if updates < self.n_updates and not self._frozen:
             self._frozen = [p for p in self.model.policy.parameters() if id(p) not in critic and p.requires_grad]
@@ -663,6 +666,136 @@ class CriticWarmupCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class ImitationTermCallback(BaseCallback):
+    """A behaviour-cloning term during PPO, on the states PPO visits: the expert labels every state of a rollout
+    and, just before PPO's update of it, the policy takes ``n_epochs`` passes of minibatch steps that maximise the
+    log-likelihood of the expert's actions (DAgger's labels on the student's own states, without a stored data
+    set). It keeps a cloned head start from being eroded by PPO's first updates; the term fades out.
+
+    The steps run through RecurrentPPO's own minibatches of the rollout (``rollout_buffer.get``, the expert's
+    actions standing in for the executed ones, restored before PPO's update), with a fresh Adam per update at
+    ``coef`` times PPO's current learning rate, ``coef`` annealed linearly to 0 over ``anneal_updates`` updates.
+    The log-std and the critic are left to PPO; parameters frozen by :class:`CriticWarmupCallback` stay frozen.
+    Nothing is kept between updates but what the model and the env
+    hold, so a resumed run continues bit for bit. Once the term is 0 the expert no longer runs.
+
+    An entry callback::
+
+        callback:
+          - sb3_multisoc.run.imitation.ImitationTermCallback: {expert: orca-full, coef: 1.0, anneal_updates: 100}
+
+    :param expert: a name of :func:`experts`
+    :param coef: the cloning steps' learning rate as a multiple of PPO's (> 0)
+    :param anneal_updates: PPO updates over which ``coef`` falls linearly to 0; None: constant
+    :param n_epochs: passes over each rollout
+    :param batch_size: agent-steps per minibatch; None: PPO's
+    :param shield: None, or ``"orca"``: the expert's actions pass through the ORCA shield
+    :param shield_responsibility: the shield's share of the avoidance
+    """
+
+    def __init__(self, expert: str = "orca-full", coef: float = 1.0, anneal_updates: int | None = 100,
+                 n_epochs: int = 1, batch_size: int | None = None, shield: str | None = None,
+                 shield_responsibility: float = 1.0, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.labeler = ExpertLabeler(expert, shield, shield_responsibility)
+        self.coef = _check_float("coef", coef, 0.0, low_open=True)
+        self.anneal_updates = None if anneal_updates is None else _check_int("anneal_updates", anneal_updates, 1)
+        self.n_epochs = _check_int("n_epochs", n_epochs, 1)
+        self.batch_size = None if batch_size is None else _check_int("batch_size", batch_size, 1)
+        self._labels: np.ndarray | None = None
+        self._t = 0
+        self._active = False
+        self._weight = 0.0
+        #: per update the term was on: ``num_timesteps``, the term's weight and the mean NLL of the expert's actions
+        self.history: list[dict[str, float]] = []
+
+    def _base(self) -> MultiRobotVecEnv:
+        base = self.training_env.unwrapped
+        if not isinstance(base, MultiRobotVecEnv):
+            raise ValueError(f"ImitationTermCallback needs the env of make_vec_env (a MultiRobotVecEnv), "
+                             f"not {type(base).__name__}")
+        return base
+
+    def _raw_obs(self) -> dict[str, np.ndarray]:
+        # the simulators' own observation of their current state, before any VecNormalize (also right after a
+        # resume, when VecNormalize has not stepped yet)
+        return self._base().observe()
+
+    def weight(self) -> float:
+        """The term's weight for the rollout that starts now (``coef`` annealed by the updates done so far)."""
+        if self.anneal_updates is None:
+            return self.coef
+        updates = self.model.num_timesteps // max(1, self.model.n_steps * self.model.n_envs)
+        return self.coef * max(0.0, 1.0 - updates / self.anneal_updates)
+
+    def _on_training_start(self) -> None:
+        buffer = getattr(self.model, "rollout_buffer", None)
+        if buffer is None or not hasattr(buffer, "hidden_states_pi"):
+            raise ValueError(f"ImitationTermCallback needs a recurrent model (RecurrentPPO), not "
+                             f"{type(self.model).__name__}")
+        self._base().scene_rows()  # the expert needs each row's scene: the batched backend
+
+    def _on_rollout_start(self) -> None:
+        self._weight = self.weight()
+        self._active = self._weight > 0.0
+        self._t = 0
+        if not self._active:
+            return
+        buffer = self.model.rollout_buffer
+        self._labels = np.zeros((buffer.buffer_size, buffer.n_envs, *self.training_env.action_space.shape),
+                                dtype=np.float32)
+        starts = np.asarray(self.model._last_episode_starts, dtype=bool)
+        self._labels[0] = self.labeler.label(self._base(), self._raw_obs(), starts)
+
+    def _on_step(self) -> bool:
+        if self._active:
+            self._t += 1
+            if self._t < len(self._labels):  # the observation after this step is the next row's
+                dones = np.asarray(self.locals["dones"], dtype=bool)
+                self._labels[self._t] = self.labeler.label(self._base(), self._raw_obs(), dones)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if not self._active:
+            return
+        weight = self._weight
+        policy, buffer = self.model.policy, self.model.rollout_buffer
+        executed = buffer.actions
+        buffer.actions = self._labels.reshape(executed.shape)
+        parameters = [p for name, p in policy.named_parameters() if p.requires_grad and name != "log_std"]
+        learning_rate = weight * float(policy.optimizer.param_groups[0]["lr"])
+        optimizer = th.optim.Adam(parameters, lr=learning_rate)
+        batch_size = self.batch_size or int(self.model.batch_size)
+        # PPO's own shuffles stay as they would be without the term
+        numpy_state = np.random.get_state()  # noqa: NPY002 (the legacy generator get() draws from)
+        total, count = 0.0, 0
+        policy.set_training_mode(True)
+        try:
+            for _ in range(self.n_epochs):
+                for batch in buffer.get(batch_size):
+                    mask = batch.mask > 1e-8
+                    _, log_prob, _ = policy.evaluate_actions(batch.observations, batch.actions, batch.lstm_states,
+                                                             batch.episode_starts)
+                    nll = -log_prob[mask].mean()
+                    if not nll.requires_grad:  # the actor is frozen (a critic warm-up): nothing to pull
+                        break
+                    optimizer.zero_grad()
+                    nll.backward()
+                    th.nn.utils.clip_grad_norm_(parameters, self.model.max_grad_norm)
+                    optimizer.step()
+                    total += float(nll.detach()) * int(mask.sum())
+                    count += int(mask.sum())
+        finally:
+            np.random.set_state(numpy_state)  # noqa: NPY002
+            # get() flattened the buffer: the executed actions go back in its flat layout for PPO's update
+            buffer.actions = buffer.swap_and_flatten(executed) if buffer.generator_ready else executed
+            policy.set_training_mode(False)
+        nll_mean = total / count if count else math.nan  # nan: the actor was frozen
+        self.history.append({"timesteps": float(self.num_timesteps), "weight": weight, "nll": nll_mean})
+        self.logger.record("imitation/weight", weight)
+        self.logger.record("imitation/nll", nll_mean)
 
 
 # ------------------------------------------------------------------------------------------------ the command

@@ -117,6 +117,21 @@ def statistics_path(model_path: str | Path) -> Path:
     return own if own.is_file() else path.parent / names[-1]
 
 
+def _check_digest(file: Path, card: Path, digests: dict[str, str]) -> None:
+    """Refuse ``file`` unless its SHA-256 is the one ``card`` (its folder's model card, read as ``digests``) lists."""
+    if sha256(file) != digests[file.name]:
+        raise RefusedFile(f"{file} does not match the SHA-256 in its model card ({card}): refusing to load it (the "
+                         "file was changed or damaged; reinstall the package)")
+
+
+def _check_nothing_unlisted(path: Path, card: Path, digests: dict[str, str]) -> None:
+    """Refuse to load ``path`` beside a model or pickle that its folder's card (read as ``digests``) does not list."""
+    extra = unlisted_files(path.parent, digests)
+    if extra:
+        raise RefusedFile(f"{extra[0]}: not listed in the model card ({card}); refusing to load {path.name} beside a "
+                         "model or pickle that its card does not list (remove it)")
+
+
 def check_shipped(model_path: str | Path) -> Path | None:
     """Refuse a model of a folder with a card unless the ``.zip`` and the statistics the card lists match it and
     the folder holds no other model or pickle; return the statistics to load (None: the card lists none).
@@ -134,13 +149,8 @@ def check_shipped(model_path: str | Path) -> Path | None:
         if not candidate.is_file():
             raise RefusedFile(f"{candidate}: listed in the model card ({card}) but missing: refusing to load "
                              f"{path.name} without it (reinstall the package)")
-        if sha256(candidate) != digests[candidate.name]:
-            raise RefusedFile(f"{candidate} does not match the SHA-256 in its model card ({card}): refusing to load it"
-                             " (the file was changed or damaged; reinstall the package)")
-    extra = unlisted_files(path.parent, digests)
-    if extra:
-        raise RefusedFile(f"{extra[0]}: not listed in the model card ({card}); refusing to load {path.name} beside a "
-                         "model or pickle that its card does not list (remove it)")
+        _check_digest(candidate, card, digests)
+    _check_nothing_unlisted(path, card, digests)
     return path.parent / stats_name if stats_name else None
 
 
@@ -163,13 +173,8 @@ def check_package_file(path: str | Path, root: str | Path | None = None) -> None
     digests = card_digests(path.parent)
     if path.name not in digests:
         raise RefusedFile(f"{path}: inside the package's shipped models but not listed in {card}; refusing to load it")
-    if sha256(path) != digests[path.name]:
-        raise RefusedFile(f"{path} does not match the SHA-256 in its model card ({card}): refusing to load it (the "
-                         "file was changed or damaged; reinstall the package)")
-    extra = unlisted_files(path.parent, digests)
-    if extra:
-        raise RefusedFile(f"{extra[0]}: not listed in the model card ({card}); refusing to load {path.name} beside a "
-                         "model or pickle that its card does not list (remove it)")
+    _check_digest(path, card, digests)
+    _check_nothing_unlisted(path, card, digests)
 
 
 def _normalize_setting(value: Any) -> bool:

@@ -102,45 +102,40 @@ def _towards(position: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
     return (1.0, 0.0) if norm == 0.0 else (float(delta[0] / norm), float(delta[1] / norm))
 
 
+#: JuPedSim's class of each operational model of :data:`JUPEDSIM_MODELS`; its agents' parameters are the class of
+#: the same name with ``AgentParameters`` appended
+_MODEL_CLASSES = {
+    "collision_free_speed": "CollisionFreeSpeedModel",
+    "collision_free_speed_v2": "CollisionFreeSpeedModelV2",
+    "collision_free_speed_v3": "CollisionFreeSpeedModelV3",
+    "anticipation_velocity": "AnticipationVelocityModel",
+    "generalized_centrifugal_force": "GeneralizedCentrifugalForceModel",
+    "social_force": "SocialForceModel",
+    "warp_driver": "WarpDriverModel",
+}
+#: the models whose agents start with an orientation (ours: facing the goal)
+_ORIENTED_MODELS = ("generalized_centrifugal_force", "social_force", "warp_driver")
+
+
 def _model(jps: Any, name: str, seed: int) -> Any:
     """JuPedSim's model ``name`` with its default parameters (the anticipation velocity model seeded)."""
-    if name == "collision_free_speed":
-        return jps.CollisionFreeSpeedModel()
-    if name == "collision_free_speed_v2":
-        return jps.CollisionFreeSpeedModelV2()
-    if name == "collision_free_speed_v3":
-        return jps.CollisionFreeSpeedModelV3()
-    if name == "anticipation_velocity":
-        # its default seed is drawn once per process: the episode's own keeps runs reproducible
-        return jps.AnticipationVelocityModel(rng_seed=seed)
-    if name == "generalized_centrifugal_force":
-        return jps.GeneralizedCentrifugalForceModel()
-    if name == "social_force":
-        return jps.SocialForceModel()
-    if name == "warp_driver":
-        return jps.WarpDriverModel()
-    raise ValueError(f"human.jupedsim_model={name!r} is not allowed; choose one of {list(JUPEDSIM_MODELS)}")
+    if name not in _MODEL_CLASSES:
+        raise ValueError(f"human.jupedsim_model={name!r} is not allowed; choose one of {list(JUPEDSIM_MODELS)}")
+    # the anticipation model's default seed is drawn once per process: the episode's own keeps runs reproducible
+    kwargs = {"rng_seed": seed} if name == "anticipation_velocity" else {}
+    return getattr(jps, _MODEL_CLASSES[name])(**kwargs)
 
 
 def _agent_parameters(jps: Any, name: str, position: tuple[float, float], goal: np.ndarray, radius: float,
                       v_pref: float, journey: int, stage: int) -> Any:
     """The agent parameters of model ``name``: our radius and preferred speed where the model has them, JuPedSim's
     defaults for the rest (the generalized centrifugal force model's ellipse included: it has no radius)."""
-    common = {"position": position, "journey_id": journey, "stage_id": stage, "desired_speed": v_pref}
-    facing = _towards(np.asarray(position), goal)
-    if name == "collision_free_speed":
-        return jps.CollisionFreeSpeedModelAgentParameters(radius=radius, **common)
-    if name == "collision_free_speed_v2":
-        return jps.CollisionFreeSpeedModelV2AgentParameters(radius=radius, **common)
-    if name == "collision_free_speed_v3":
-        return jps.CollisionFreeSpeedModelV3AgentParameters(radius=radius, **common)
-    if name == "anticipation_velocity":
-        return jps.AnticipationVelocityModelAgentParameters(radius=radius, **common)
-    if name == "generalized_centrifugal_force":
-        return jps.GeneralizedCentrifugalForceModelAgentParameters(orientation=facing, **common)
-    if name == "social_force":
-        return jps.SocialForceModelAgentParameters(radius=radius, orientation=facing, **common)
-    return jps.WarpDriverModelAgentParameters(radius=radius, orientation=facing, **common)
+    params: dict[str, Any] = {"position": position, "journey_id": journey, "stage_id": stage, "desired_speed": v_pref}
+    if name != "generalized_centrifugal_force":
+        params["radius"] = radius
+    if name in _ORIENTED_MODELS:
+        params["orientation"] = _towards(np.asarray(position), goal)
+    return getattr(jps, _MODEL_CLASSES[name] + "AgentParameters")(**params)
 
 
 @register_human_policy("jupedsim")
