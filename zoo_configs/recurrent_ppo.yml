@@ -379,6 +379,14 @@ walls-quick-rays-ft-bc:
     - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
     - sb3_multisoc.run.imitation.ImitationTermCallback: {expert: orca-full, coef: 1.0, anneal_updates: 250}
 
+# the same with a constant term (it never fades: PPO improves the clone within the expert's pull)
+walls-quick-rays-ft-bc-const:
+  <<: *walls_quick_rays
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
+    - sb3_multisoc.run.imitation.ImitationTermCallback: {expert: orca-full, coef: 1.0, anneal_updates: null}
+
 # Ablations of walls-quick-rays (docs/GENERALIST.md, "Perception"): the rays without the look-ahead, and the rays
 # with the obstacle nodes kept as Edge-Selector candidates
 walls-quick-rays-only: &walls_quick_rays_only

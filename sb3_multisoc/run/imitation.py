@@ -677,6 +677,10 @@ class ImitationTermCallback(BaseCallback):
     The steps run through RecurrentPPO's own minibatches of the rollout (``rollout_buffer.get``, the expert's
     actions standing in for the executed ones, restored before PPO's update), with a fresh Adam per update at
     ``coef`` times PPO's current learning rate, ``coef`` annealed linearly to 0 over ``anneal_updates`` updates.
+    A fresh Adam takes steps of about its learning rate on every parameter, whatever its gradient's size: the
+    term must fade: kept constant, it wrecks a clone within a few hundred updates (docs/GENERALIST.md, "A cloning
+    term during PPO"). PPO's own Adam would share its moments with PPO's gradients instead, and its momentum
+    leaves the cloning steps little effect (and the gradient clipping makes ``coef`` irrelevant).
     The log-std and the critic are left to PPO; parameters frozen by :class:`CriticWarmupCallback` stay frozen.
     Nothing is kept between updates but what the model and the env
     hold, so a resumed run continues bit for bit. Once the term is 0 the expert no longer runs.
