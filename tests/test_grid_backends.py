@@ -341,3 +341,25 @@ def test_ray_without_its_token_is_one_line_and_no_table(ray_cluster: str, tmp_pa
     assert last.startswith("sb3-multisoc grid: error: could not connect to the Ray cluster at address="), last
     assert ray_cluster in last and "AuthenticationError" in last and "token" in last, last
     assert not out.exists()
+
+
+def test_model_entries_set_the_env_of_their_cells(tmp_path: Path) -> None:
+    """``env_kwargs`` of a model entry overrides its cells' config (what a model trained with wall rays needs)."""
+    grid = tmp_path / "grid.yml"
+
+    def write(entry: object) -> None:
+        grid.write_text(yaml.safe_dump({
+            "episodes": 2, "models": {"plain": "orca-full", "slow": entry},
+            "conditions": {"R1H3": {"robots": 1, "humans": 3}}}))
+
+    write({"model": "orca-full", "env_kwargs": {"robot.v_pref": 0.5}})
+    table = rows(run_grid(grid))
+    plain, slow = table[("R1H3 (orca)", "plain")], table[("R1H3 (orca)", "slow")]
+    assert plain != slow  # the slower robots take longer: another row
+    for entry, words in (({"model": "orca-full", "env_kwargs": ["robot.v_pref"]}, ["'slow'", "env_kwargs"]),
+                         ({"model": "orca-full", "env_kwargs": {"robot.v_prf": 0.5}},
+                          ["'slow'", "v_prf", "Did you mean"])):
+        write(entry)
+        with pytest.raises(ValueError) as error:
+            run_grid(grid)
+        assert all(word in str(error.value) for word in words), str(error.value)

@@ -411,7 +411,7 @@ walls-quick-rays-nodes:
 # obstacle nodes hidden, the 1.5 m look-ahead), lr 3e-4 as the quick loop, to be started from a clone of orca-full
 # (`sb3-multisoc pretrain --env generalist-v2 --demo-noise 0.4 ...`, docs/GENERALIST.md); the critic learns alone for
 # the first 10 PPO updates
-generalist-v2:
+generalist-v2: &generalist_v2
   <<: *generalist_cpu
   learning_rate: !!float 3e-4
   callback:
@@ -434,3 +434,13 @@ generalist-v2:
         - {scenario: intersection, weight: 1.5, n_humans: [0, 10], human_policies: [orca, sf, orca+sf],
            geometry: {corridor_width: [3.0, 5.0]}}
         - {scenario: random_obstacles, weight: 2, n_humans: [0, 9], human_policies: [orca, sf, orca+sf]}
+
+# PPO after a DAgger clone of orca-full (issue 41 §2, issue 42 §2) at lr 1e-4, with a cloning term on the states
+# PPO visits, fading over 500 updates (about 1.9M agent-steps); the critic alone for the first 10 updates
+generalist-v2-bc:
+  <<: *generalist_v2
+  learning_rate: !!float 1e-4
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+    - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
+    - sb3_multisoc.run.imitation.ImitationTermCallback: {expert: orca-full, coef: 1.0, anneal_updates: 500}

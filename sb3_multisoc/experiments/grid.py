@@ -215,10 +215,11 @@ def _evaluate_cell(args: dict[str, Any], trained: dict[str, Any] | None = None) 
 
 #: the keys of a grid's model entry written as a mapping (``{model: multisoc_r1h20, robots_as_humans: true}``,
 #: ``{model: multisoc_r5h20, shield: orca, shield_responsibility: 0.5}``)
-MODEL_ENTRY_KEYS = ("model", "robots_as_humans", "shield", "shield_responsibility", "waypoints")
+MODEL_ENTRY_KEYS = ("model", "robots_as_humans", "shield", "shield_responsibility", "waypoints", "env_kwargs")
 #: the keys of a model entry that set the env of its cells, not the controller (``waypoints: true``: the robots plan on
-#: the scene's map, ``robot.waypoints``)
-ENV_ENTRY_KEYS = ("waypoints",)
+#: the scene's map, ``robot.waypoints``; ``env_kwargs: {robot.wall_rays: 72}``: dotted overrides of the cells'
+#: config for what the model observes, as ``--env-kwargs``)
+ENV_ENTRY_KEYS = ("waypoints", "env_kwargs")
 
 
 def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
@@ -234,6 +235,10 @@ def _model_entry(label: str, entry: Any) -> tuple[str, dict[str, Any]]:
     for key in ("robots_as_humans", "waypoints"):
         if not isinstance(options.get(key, False), bool):
             raise ValueError(f"models entry {label!r}: {key}={options[key]!r} must be true or false")
+    env_kwargs = options.get("env_kwargs", {})
+    if not isinstance(env_kwargs, Mapping) or not all(isinstance(key, str) for key in env_kwargs):
+        raise ValueError(f"models entry {label!r}: env_kwargs={env_kwargs!r} must be a mapping of config keys "
+                         f"(dotted, e.g. robot.wall_rays) to values")
     from ..evaluation.shield import check_shield
 
     try:
@@ -404,6 +409,14 @@ def _check_grid(spec: Mapping[str, Any], grid_file: Path, n_workers: int) -> _Gr
             raise ValueError(f"condition {condition.name!r}: {error}") from error
         check_memory(config, n_copies=n_workers, what=f"condition {condition.name!r}")
     entries = {str(label): _model_entry(str(label), model) for label, model in models.items()}
+    for label, (_, options) in entries.items():  # and a model entry's own env settings, on every condition
+        if options.get("env_kwargs"):
+            for condition in conditions:
+                try:
+                    make_config(condition.env_id, **apply_overrides({**condition.overrides, "mode": "episode"},
+                                                                    dict(options["env_kwargs"])))
+                except (TypeError, ValueError) as error:
+                    raise ValueError(f"models entry {label!r} on condition {condition.name!r}: {error}") from error
     return _Grid(conditions=conditions, models=models, entries=entries, trained_on=trained_on, paper=paper,
                  episodes=episodes, seed=seed)
 
@@ -429,6 +442,8 @@ def _grid_cells(grid: _Grid, spec: Mapping[str, Any], *, n_workers: int, progres
             overrides = condition.overrides
             if options.get("waypoints"):
                 overrides = apply_overrides(overrides, {"robot.waypoints": True})
+            if options.get("env_kwargs"):
+                overrides = apply_overrides(overrides, dict(options["env_kwargs"]))
             controller_options = {k: v for k, v in options.items() if k not in ENV_ENTRY_KEYS}
             args = {"condition": condition.name, "label": label, "model": model, **controller_options,
                     "env_id": condition.env_id, "episodes": grid.episodes, "seed": grid.seed,
