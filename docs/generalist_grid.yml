@@ -2,7 +2,7 @@
 #   sb3-multisoc grid docs/generalist_grid.yml --out docs/generalist_matrix.md --n-workers 2
 # (--n-workers changes the speed only, never the numbers). The shield's row is in generalist_grid_shield.yml, on
 # the same episodes.
-title: "One policy for every scene: multisoc_generalist against the specialists and the classical robots"
+title: "One policy for every scene: multisoc_generalist_v1 against the specialists and the classical robots"
 description: |
   The paper's test protocol on every cell: 1000 episodes of at most 150 steps, seed 1000 (episode `k` uses seed
   `1000 + k`), deterministic actions, humans that ignore the robots; every robot of an episode counts as one
@@ -11,7 +11,7 @@ description: |
   and the intersection (R3H10), and R3H10 in random obstacle layouts (a new layout every episode, drawn from its
   seed).
 
-  * `multisoc_generalist` trained over the scene distribution of the zoo entry `generalist-cpu`, with waypoints
+  * `multisoc_generalist_v1` trained over the scene distribution of the zoo entry `generalist-cpu`, with waypoints
     (`robot.waypoints`), so it is tested with them. With the ORCA shield (`--shield orca`): generalist_grid_shield.yml.
   * The specialists are the shipped models of the paper's settings, as trained (no waypoints, no obstacle label:
     blind to the walls, see docs/baselines_obstacles.md); the best of them for a cell is the cell's specialist.
@@ -21,7 +21,7 @@ episodes: 1000
 seed: 1000
 max_steps: 150
 models:
-  multisoc_generalist: {model: multisoc_generalist, waypoints: true}
+  multisoc_generalist_v1: {model: multisoc_generalist_v1, waypoints: true}
   multisoc_r1h20: multisoc_r1h20
   multisoc_r5h20: multisoc_r5h20
   multisoc_r3h17: multisoc_r3h17

@@ -3,18 +3,18 @@
 # The cells of docs/generalist_grid.yml on the same 1000 episodes each (its table has the unshielded model,
 # the specialists and the classical robots); the shield plans every robot of a step in one compiled call: this
 # grid took 31 minutes on 2 cores shared with three training runs.
-title: "multisoc_generalist with the ORCA shield"
+title: "multisoc_generalist_v1 with the ORCA shield"
 description: |
   The paper's test protocol on 1000 episodes per cell (seed 1000: episode `k` uses seed `1000 + k`, the episodes of
   docs/generalist_matrix.md, where the model without the shield, the specialists and the classical
   robots are), at most 150 steps, deterministic actions, humans that ignore the robots; every robot of an episode
-  counts as one outcome. `+ shield` passes every action of `multisoc_generalist` through one ORCA step of its robot
+  counts as one outcome. `+ shield` passes every action of `multisoc_generalist_v1` through one ORCA step of its robot
   against what it perceives and the walls of the map (`--shield orca`, full responsibility).
 episodes: 1000
 seed: 1000
 max_steps: 150
 models:
-  multisoc_generalist + shield: {model: multisoc_generalist, waypoints: true, shield: orca}
+  multisoc_generalist_v1 + shield: {model: multisoc_generalist_v1, waypoints: true, shield: orca}
 conditions:
   R1H20: {robots: 1, humans: 20}
   R5H20: {robots: 5, humans: 20}

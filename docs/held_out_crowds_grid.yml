@@ -15,7 +15,7 @@ description: |
   jupedsim`, `human.jupedsim_model`; docs/scenarios.md), which no model has seen.
 
   * The shipped models as trained (no waypoints; those trained without obstacles are blind to the walls:
-    docs/baselines_obstacles.md). `multisoc_generalist`, `orca-full` and `sf` with waypoints (`robot.waypoints`).
+    docs/baselines_obstacles.md). `multisoc_generalist_v1`, `orca-full` and `sf` with waypoints (`robot.waypoints`).
   * `multisoc_r3h0` and `multisoc_r10h0` were trained without humans.
 episodes: 1000
 seed: 1000
@@ -33,7 +33,7 @@ models:
   attngraph_r1h20: attngraph_r1h20
   attngraph_r1h20_base: attngraph_r1h20_base
   attngraph_r3h5: attngraph_r3h5
-  multisoc_generalist, waypoints: {model: multisoc_generalist, waypoints: true}
+  multisoc_generalist_v1, waypoints: {model: multisoc_generalist_v1, waypoints: true}
   orca-full, waypoints: {model: orca-full, waypoints: true}
   sf, waypoints: {model: sf, waypoints: true}
 trained_on:

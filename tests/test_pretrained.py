@@ -30,7 +30,7 @@ SHIPPED = {
                               MultiSocPolicy),
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
     "attngraph_r1h20_base": (PRETRAINED / "attngraph_r1h20_base" / "attngraph_r1h20_base.zip", AttnGraphPolicy),
-    "multisoc_generalist": (PRETRAINED / "multisoc_generalist" / "multisoc_generalist.zip", MultiSocPolicy),
+    "multisoc_generalist_v1": (PRETRAINED / "multisoc_generalist_v1" / "multisoc_generalist_v1.zip", MultiSocPolicy),
 }
 
 
