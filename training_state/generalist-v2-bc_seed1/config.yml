@@ -3,6 +3,10 @@ callback:
 - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
 - sb3_multisoc.run.imitation.CriticWarmupCallback:
     n_updates: 10
+- sb3_multisoc.run.imitation.ImitationTermCallback:
+    anneal_updates: 500
+    coef: 1.0
+    expert: orca-full
 clip_range: 0.2
 ent_coef: 0.0
 env_kwargs:
@@ -115,6 +119,10 @@ run_callbacks:
 - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
 - sb3_multisoc.run.imitation.CriticWarmupCallback:
     n_updates: 10
+- sb3_multisoc.run.imitation.ImitationTermCallback:
+    anneal_updates: 500
+    coef: 1.0
+    expert: orca-full
 - sb3_multisoc.policies.buffers.BatchedSequencesCallback
 - sb3_multisoc.run.training.PaperEvalCallback:
     env_id: R3H10
@@ -123,7 +131,7 @@ run_callbacks:
     seed: 1000000
 - sb3_multisoc.run.resume.StopCallback:
     stop_at: null
-    time_limit_s: 2668.0
+    time_limit_s: 5700.0
 - sb3_multisoc.run.callbacks.TimeLimitBootstrapCallback
 train_env_kwargs:
   reward:

@@ -1,6 +1,6 @@
 algo: recurrent_ppo
 config_file: null
-env: generalist-v2
+env: generalist-v2-bc
 env_id: R3H10
 eval_episodes: 100
 eval_freq: 250000
@@ -10,7 +10,7 @@ num_cpus: 0
 num_threads: 1
 rollout_threads: 0
 save_freq: 0
-seed: 0
+seed: 1
 tensorboard: false
-trained_agent: /tmp/runs/gv2/recurrent_ppo/generalist-v2_pretrain_1/R3H10.zip
+trained_agent: /tmp/s3/gv2dag_s1/recurrent_ppo/generalist-v2_pretrain_1/R3H10.zip
 update_workers: 0
