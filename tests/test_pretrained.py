@@ -31,7 +31,10 @@ SHIPPED = {
     "attngraph_r1h20": (PRETRAINED / "attngraph_r1h20" / "attngraph_r1h20.zip", AttnGraphPolicy),
     "attngraph_r1h20_base": (PRETRAINED / "attngraph_r1h20_base" / "attngraph_r1h20_base.zip", AttnGraphPolicy),
     "multisoc_generalist_v1": (PRETRAINED / "multisoc_generalist_v1" / "multisoc_generalist_v1.zip", MultiSocPolicy),
+    "multisoc_generalist": (PRETRAINED / "multisoc_generalist" / "multisoc_generalist.zip", MultiSocPolicy),
 }
+#: what a model observes beyond the paper's observation, set on its test env (the model refuses an env without it)
+OBSERVES = {"multisoc_generalist": {"robot": {"waypoints": True, "wall_rays": 72, "waypoint_look_ahead": 1.5}}}
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +54,8 @@ def test_shipped_model_loads_and_beats_straight_to_goal(name: str, straight_to_g
         saved_kwargs = json.loads(archive.read("data"))["policy_kwargs"]
     assert set(policy_class.architectures["compact"]) <= set(saved_kwargs), saved_kwargs
     # seeds 2000+ are not the 1000+ that selected the checkpoint
-    metrics = evaluate(lambda: ModelController.from_path(path), "R3H5", n_episodes=20, seed=2000).metrics
+    metrics = evaluate(lambda: ModelController.from_path(path), "R3H5", n_episodes=20, seed=2000,
+                       **OBSERVES.get(name, {})).metrics
     assert metrics["collision_rate"] < straight_to_goal["collision_rate"] - 0.1, (metrics, straight_to_goal)
     assert metrics["success_rate"] > 0.5, metrics
 
