@@ -68,7 +68,7 @@ from sb3_contrib.common.recurrent.buffers import create_sequencers
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize, unwrap_vec_normalize
 
 from multicrowdnav import make_config
 
@@ -625,6 +625,11 @@ def action_error(model: Any, data: Demonstrations, normalizer: VecNormalize | No
 
 
 # ------------------------------------------------------------------------------------------ keeping the head start
+def updates_done(model: Any) -> int:
+    """PPO updates (whole rollouts) done so far, from the model's step count: what a resumed run restores."""
+    return int(model.num_timesteps) // max(1, model.n_steps * model.n_envs)
+
+
 class CriticWarmupCallback(BaseCallback):
     """For the first ``n_updates`` PPO updates only the critic learns (the value MLP and head): the extractor, the
     shared RNN and the actor are frozen, so that the advantages of a critic still fitting the new returns do not
@@ -647,7 +652,7 @@ class CriticWarmupCallback(BaseCallback):
     def _on_rollout_start(self) -> None:
         # the update count so far says whether this rollout's update is a warm-up one; deciding at the rollout's
         # start freezes the actor before any other callback's end-of-rollout step (ImitationTermCallback's)
-        updates = self.model.num_timesteps // max(1, self.model.n_steps * self.model.n_envs)
+        updates = updates_done(self.model)
         critic = self._critic_parameters()
         if updates < self.n_updates and not self._frozen:
             self._frozen = [p for p in self.model.policy.parameters() if id(p) not in critic and p.requires_grad]
@@ -712,34 +717,36 @@ class ImitationTermCallback(BaseCallback):
         self._t = 0
         self._active = False
         self._weight = 0.0
+        self._env: MultiRobotVecEnv | None = None
+        self._normalizer: VecNormalize | None = None
         #: per update the term was on: ``num_timesteps``, the term's weight and the mean NLL of the expert's actions
         self.history: list[dict[str, float]] = []
 
-    def _base(self) -> MultiRobotVecEnv:
-        base = self.training_env.unwrapped
-        if not isinstance(base, MultiRobotVecEnv):
-            raise ValueError(f"ImitationTermCallback needs the env of make_vec_env (a MultiRobotVecEnv), "
-                             f"not {type(base).__name__}")
-        return base
-
-    def _raw_obs(self) -> dict[str, np.ndarray]:
-        # the simulators' own observation of their current state, before any VecNormalize (also right after a
-        # resume, when VecNormalize has not stepped yet)
-        return self._base().observe()
+    def _raw_obs(self, after_step: bool = False) -> dict[str, np.ndarray]:
+        # after a step, what the simulators returned (VecNormalize keeps it); at a rollout's start the simulators'
+        # own observation of their state (also right after a resume, when VecNormalize has not stepped yet)
+        if after_step:
+            return self._normalizer.get_original_obs() if self._normalizer is not None else self.locals["new_obs"]
+        return self._env.observe()
 
     def weight(self) -> float:
         """The term's weight for the rollout that starts now (``coef`` annealed by the updates done so far)."""
         if self.anneal_updates is None:
             return self.coef
-        updates = self.model.num_timesteps // max(1, self.model.n_steps * self.model.n_envs)
-        return self.coef * max(0.0, 1.0 - updates / self.anneal_updates)
+        return self.coef * max(0.0, 1.0 - updates_done(self.model) / self.anneal_updates)
 
     def _on_training_start(self) -> None:
         buffer = getattr(self.model, "rollout_buffer", None)
         if buffer is None or not hasattr(buffer, "hidden_states_pi"):
             raise ValueError(f"ImitationTermCallback needs a recurrent model (RecurrentPPO), not "
                              f"{type(self.model).__name__}")
-        self._base().scene_rows()  # the expert needs each row's scene: the batched backend
+        base = self.training_env.unwrapped
+        if not isinstance(base, MultiRobotVecEnv):
+            raise ValueError(f"ImitationTermCallback needs the env of make_vec_env (a MultiRobotVecEnv), "
+                             f"not {type(base).__name__}")
+        base.scene_rows()  # the expert needs each row's scene: the batched backend
+        self._env = base
+        self._normalizer = unwrap_vec_normalize(self.training_env)
 
     def _on_rollout_start(self) -> None:
         self._weight = self.weight()
@@ -751,14 +758,14 @@ class ImitationTermCallback(BaseCallback):
         self._labels = np.zeros((buffer.buffer_size, buffer.n_envs, *self.training_env.action_space.shape),
                                 dtype=np.float32)
         starts = np.asarray(self.model._last_episode_starts, dtype=bool)
-        self._labels[0] = self.labeler.label(self._base(), self._raw_obs(), starts)
+        self._labels[0] = self.labeler.label(self._env, self._raw_obs(), starts)
 
     def _on_step(self) -> bool:
         if self._active:
             self._t += 1
             if self._t < len(self._labels):  # the observation after this step is the next row's
                 dones = np.asarray(self.locals["dones"], dtype=bool)
-                self._labels[self._t] = self.labeler.label(self._base(), self._raw_obs(), dones)
+                self._labels[self._t] = self.labeler.label(self._env, self._raw_obs(after_step=True), dones)
         return True
 
     def _on_rollout_end(self) -> None:
@@ -776,14 +783,18 @@ class ImitationTermCallback(BaseCallback):
         numpy_state = np.random.get_state()  # noqa: NPY002 (the legacy generator get() draws from)
         total, count = 0.0, 0
         policy.set_training_mode(True)
+        frozen = False
         try:
             for _ in range(self.n_epochs):
+                if frozen:
+                    break
                 for batch in buffer.get(batch_size):
                     mask = batch.mask > 1e-8
                     _, log_prob, _ = policy.evaluate_actions(batch.observations, batch.actions, batch.lstm_states,
                                                              batch.episode_starts)
                     nll = -log_prob[mask].mean()
-                    if not nll.requires_grad:  # the actor is frozen (a critic warm-up): nothing to pull
+                    frozen = not nll.requires_grad  # the actor is frozen (a critic warm-up): nothing to pull
+                    if frozen:
                         break
                     optimizer.zero_grad()
                     nll.backward()
