@@ -77,7 +77,7 @@ def head_selections(extractor: Any, observations: dict[str, Any]) -> np.ndarray:
     with th.no_grad(), extractor.deterministic_edges():
         mask = observations["node_mask"]
         visibility = observations["visibility"] * mask.unsqueeze(1) * mask.unsqueeze(2)
-        embedded = extractor.node_mlp(observations["nodes"])
+        embedded = extractor.embed_nodes(observations["nodes"])
         _, _, hard = extractor.edge_selector(embedded, visibility, slice(0, 1), extractor.temperature,
                                              extractor.stochastic_edges)
     return (hard[:, 0] > 0.5).cpu().numpy()

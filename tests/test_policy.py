@@ -450,3 +450,35 @@ def test_ego_position_false_makes_the_policy_translation_invariant_and_is_saved(
         assert loaded.policy.extractor.ego_position is ego_position
     with pytest.raises(ValueError, match="ego_position"):
         RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact", "ego_position": 1})
+
+
+def test_node_position_scale_divides_the_node_positions_only_and_is_saved(tmp_path) -> None:
+    from envs.multicrowdnav.observation import ObservationLayout
+
+    obs = collect_observations("R4H12", n_steps=6)
+    space = MultiCrowdNavEnv("R4H12", mode="respawn").observation_space("robot_0")
+    columns = ObservationLayout.from_space(space).columns
+    plain, scaled = make_extractor(space), make_extractor(space, node_position_scale=4.0)
+    assert plain.state_dict().keys() == scaled.state_dict().keys()  # no new parameter or buffer
+    by_hand = dict(obs)
+    factors = th.ones(obs["nodes"].shape[-1])
+    factors[columns.trajectory_start:columns.trajectory_stop] = 1.0 / 4.0
+    by_hand["nodes"] = obs["nodes"] * factors  # positions and predictions scaled, labels untouched
+    with plain.deterministic_edges(), scaled.deterministic_edges():  # no Gumbel noise: one graph per input
+        assert th.equal(scaled(obs), plain(by_hand))
+        assert not th.allclose(scaled(obs), plain(obs))
+        assert th.allclose(scaled.forward_rows(obs, slice(0, 1))[:, 0], scaled.forward_ego(obs), atol=1e-6)
+
+    venv = sb3_multisoc.make_vec_env("R2H3", n_copies=2, seed=0)
+    for value in (None, 5.0):
+        kwargs = {"architecture": "compact"} if value is None else {"architecture": "compact",
+                                                                    "node_position_scale": value}
+        model = RecurrentPPO("MultiSocPolicy", venv, n_steps=8, batch_size=32, seed=0, policy_kwargs=kwargs)
+        model.save(tmp_path / "m.zip")
+        loaded = RecurrentPPO.load(tmp_path / "m.zip")
+        assert loaded.policy.extractor.node_position_scale == value
+        # a model without the option saves no such key: it loads with code from before the option
+        assert ("node_position_scale" in loaded.policy._get_constructor_parameters()) == (value is not None)
+    for bad in (0.0, -1.0, float("inf"), float("nan"), True, "5"):
+        with pytest.raises(ValueError, match=r"node_position_scale=.*allowed"):
+            RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact", "node_position_scale": bad})

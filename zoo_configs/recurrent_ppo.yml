@@ -444,3 +444,23 @@ generalist-v2-bc:
     - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
     - sb3_multisoc.run.imitation.CriticWarmupCallback: {n_updates: 10}
     - sb3_multisoc.run.imitation.ImitationTermCallback: {expert: orca-full, coef: 1.0, anneal_updates: 500}
+
+# Issue 40 §5 with humans: generalist-v2's perception (rays, obstacle nodes hidden, the 1.5 m look-ahead) trained
+# by PPO from scratch at lr 3e-4, no clone and no critic warm-up: against generalist-cpu from scratch at lr 3e-4 (the
+# obstacle nodes, docs/curves/generalist_scratch_nopos_lr3e-4_seed*.csv) on equal agent-step budgets
+generalist-v2-scratch: &generalist_v2_scratch
+  <<: *generalist_v2
+  callback:
+    - sb3_multisoc.run.callbacks.GumbelTemperatureCallback
+
+# the same with the node positions divided by the robot's sensor range (5 m) before the node MLP
+generalist-v2-scratch-scaled:
+  <<: *generalist_v2_scratch
+  policy_kwargs:
+    architecture: compact
+    log_std_init: -0.5
+    gumbel_schedule:
+      start: 0.05
+    edge_sampling: argmax
+    ego_position: false
+    node_position_scale: 5.0

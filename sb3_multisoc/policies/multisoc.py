@@ -13,6 +13,7 @@ actor and critic, trained by both losses, and runs each minibatch's sequences in
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -69,6 +70,15 @@ DEFAULT_GUMBEL_SCHEDULE = {"start": 5.0, "base": 0.05, "min": 0.03}
 EGO_ROW = slice(0, 1)
 
 
+def check_node_position_scale(value: object) -> None:
+    """ValueError unless ``value`` is None or a finite length > 0 [m] (``node_position_scale``)."""
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"node_position_scale={value!r} is not allowed; allowed: None (positions in metres) or a "
+                         "finite length > 0 [m], e.g. the sensor range")
+
+
 def check_observation_space(observation_space: spaces.Space) -> ObservationLayout:
     """The layout of a MultiCrowdNav observation space; ValueError naming what is wrong for another space."""
     return ObservationLayout.from_space(observation_space)
@@ -102,6 +112,9 @@ class MultiSocExtractor(BaseFeaturesExtractor):
     :param wall_nodes: with a ``wall_rays`` key in the observations (``robot.wall_rays``), whether the obstacle
         nodes stay candidates of the Edge-Selector; False (the default there): the walls reach the policy through
         the rays only, and the selector and the GAT choose among robots and humans. Without rays: must be True
+    :param node_position_scale: a length [m] the node positions (current and predicted, relative to the robot)
+        are divided by before the node MLP, e.g. the sensor range, so that they enter the network in about
+        [-1, 1]; None (the paper's input): in metres. The labels are not scaled
 
     Walls as their own input: when the observation space has ``wall_rays`` (the range profile of the static
     obstacles), a :class:`~sb3_multisoc.policies.layers.RayEncoder` (a circular 1-D convolution) turns it into
@@ -123,8 +136,10 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         temperature: float = DEFAULT_GUMBEL_SCHEDULE["start"],
         ego_position: bool = True,
         wall_nodes: bool | None = None,
+        node_position_scale: float | None = None,
     ) -> None:
         layout = check_observation_space(observation_space)
+        check_node_position_scale(node_position_scale)
         kernels_enabled()  # a bad SB3_MULTISOC_KERNELS value fails here, not in the middle of a rollout
         super().__init__(observation_space, features_dim=2 * embed_size)
         node_features = observation_space["nodes"].shape[-1]
@@ -153,6 +168,11 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             mask = th.ones(ego_features)
             mask[ObservationLayout.EGO_POSITION] = 0.0
             self._ego_mask = mask
+        self.node_position_scale = node_position_scale
+        if node_position_scale is not None:  # not a buffer: models saved before the option keep their state dict
+            factors = th.ones(node_features)
+            factors[layout.columns.trajectory_start:layout.columns.trajectory_stop] = 1.0 / node_position_scale
+            self._node_factors = factors
         #: sample edges with Gumbel noise (training and rollouts); False: argmax edges (evaluation)
         self.stochastic_edges = True
 
@@ -189,7 +209,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         """
         node_mask = self._node_mask(observations)
         visibility = observations["visibility"] * node_mask.unsqueeze(1) * node_mask.unsqueeze(2)
-        embedded = self.node_mlp(observations["nodes"])
+        embedded = self.embed_nodes(observations["nodes"])
         attended, weights, _ = self.edge_selector.forward_ego(
             embedded, visibility, self.temperature, self.stochastic_edges
         )
@@ -198,6 +218,12 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             attended = F.pad(attended, (0, 0, 0, missing))
             weights = F.pad(weights, (0, missing))
         return attended, weights, self._intrinsic_inputs(observations)
+
+    def embed_nodes(self, nodes: th.Tensor) -> th.Tensor:
+        """The node MLP on (..., N, F) node rows, their positions first divided by ``node_position_scale``."""
+        if self.node_position_scale is not None:
+            nodes = nodes * self._node_factors.to(nodes.device, nodes.dtype)
+        return self.node_mlp(nodes)
 
     def _node_mask(self, observations: dict[str, th.Tensor]) -> th.Tensor:
         """The node mask, without the obstacle nodes when they are not the selector's candidates (``wall_nodes``)."""
@@ -243,7 +269,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
             nodes, node_mask, visibility = nodes[:, :n_keep], node_mask[:, :n_keep], visibility[:, :n_keep, :n_keep]
         # padded slots see nothing and are seen by nothing
         visibility = visibility * node_mask.unsqueeze(1) * node_mask.unsqueeze(2)
-        embedded = self.node_mlp(nodes)
+        embedded = self.embed_nodes(nodes)
         attended, adjacency, _ = self.edge_selector(
             embedded, visibility, rows, self.temperature, self.stochastic_edges
         )
@@ -256,7 +282,7 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         """(B, R, N) 0/1 adjacency the selector samples for ``rows`` (for tests and visualisation)."""
         visibility = observations["visibility"] * observations["node_mask"].unsqueeze(1)
         visibility = visibility * observations["node_mask"].unsqueeze(2)
-        embedded = self.node_mlp(observations["nodes"])
+        embedded = self.embed_nodes(observations["nodes"])
         _, adjacency, _ = self.edge_selector(embedded, visibility, rows, self.temperature, self.stochastic_edges)
         return adjacency.detach()
 
@@ -533,8 +559,11 @@ class MultiSocPolicy(RecurrentGraphPolicy):
         edge_sampling: str = "gumbel",
         ego_position: bool = True,
         wall_nodes: bool | None = None,
+        node_position_scale: float | None = None,
         **kwargs: Any,
     ) -> None:
+        check_node_position_scale(node_position_scale)
+        self.node_position_scale = None if node_position_scale is None else float(node_position_scale)
         if not isinstance(ego_position, bool):
             raise ValueError(f"ego_position={ego_position!r} must be True or False")
         self.ego_position = ego_position
@@ -559,7 +588,7 @@ class MultiSocPolicy(RecurrentGraphPolicy):
 
     def _extra_extractor_kwargs(self) -> dict[str, Any]:
         return {"temperature": self.gumbel_schedule["start"], "ego_position": self.ego_position,
-                "wall_nodes": self.wall_nodes}
+                "wall_nodes": self.wall_nodes, "node_position_scale": self.node_position_scale}
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -570,6 +599,8 @@ class MultiSocPolicy(RecurrentGraphPolicy):
             data["ego_position"] = False
         if self.wall_nodes is not None:
             data["wall_nodes"] = self.wall_nodes
+        if self.node_position_scale is not None:
+            data["node_position_scale"] = self.node_position_scale
         return data
 
     @property
