@@ -26,6 +26,9 @@ set of sub-envs cannot express (evaluate those on the ParallelEnv directly).
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import inspect
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -40,6 +43,7 @@ from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 from multicrowdnav.batched import BatchedMultiCrowdNav
 from multicrowdnav.distribution import SceneMixtureEngine
 from multicrowdnav.obstacles import ObstacleMap
+from multicrowdnav.schema import suggest_unknown
 
 from .baselines.shield import ShieldedController, check_responsibility, check_shield
 
@@ -48,6 +52,19 @@ SEED_STRIDE = 2**20
 
 #: how the copies are stepped (see :class:`MultiRobotVecEnv`)
 BACKENDS = ("batched", "supersuit")
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as a plain int (None stays None), refused by name unless it is an integer >= 0.
+
+    :param seed: a seed: a Python or numpy integer >= 0 (not a bool), or None
+    :raises ValueError: for anything else (numpy's ``SeedSequence`` would fail only at the first reset)
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed={seed!r} is not allowed; allowed: integers >= 0 (or None)")
+    return int(seed)
 
 
 def copy_seed(seed: int, copy_index: int) -> int:
@@ -215,8 +232,12 @@ class MultiRobotVecEnv(VecEnv):
 
     # -------------------------------------------------------------- VecEnv API
     def seed(self, seed: int | None = None) -> Sequence[None | int]:
-        """Seed the next :meth:`reset`; copies draw distinct streams from ``SeedSequence([seed, copy])``."""
-        self._base_seed = None if seed is None else int(seed)
+        """Seed the next :meth:`reset`; copies draw distinct streams from ``SeedSequence([seed, copy])``.
+
+        :param seed: an integer >= 0, or None for an unseeded reset
+        :raises ValueError: for any other seed
+        """
+        self._base_seed = check_seed(seed)
         return [self._base_seed] * self.num_envs
 
     def reset(self) -> VecEnvObs:
@@ -359,6 +380,8 @@ def make_vec_env(
     :param shield_responsibility: the shield's share of the avoidance, in [0, 1] (only with a shield)
     :param env_kwargs: config overrides, e.g. ``human={"policy": "sf"}``
     """
+    seed = check_seed(seed)
+    _check_env_keywords(env_kwargs)
     shield, shield_responsibility = check_shield(shield, shield_responsibility)
     env_kwargs.setdefault("mode", "respawn")
     config = make_config(env_id, **env_kwargs)
@@ -375,6 +398,28 @@ def make_vec_env(
 
         venv = VecMonitor(venv, info_keywords=("final_status",))
     return venv
+
+
+def _check_env_keywords(env_kwargs: dict[str, Any]) -> None:
+    """Refuse a keyword of :func:`make_vec_env` that is no config key, with make_vec_env's own parameters among
+    the suggestions: a typo of ``seed`` or ``n_copies`` lands in ``env_kwargs``, where the config's names alone
+    would suggest an unrelated key.
+
+    :param env_kwargs: the keywords :func:`make_vec_env` passes on to :func:`~multicrowdnav.make_config`
+    :raises ValueError: for an unknown top-level key (of a dotted key: its first part), with a suggestion
+    """
+    config_keys = [f.name for f in dataclasses.fields(MultiCrowdNavConfig)]
+    unknown = {key.split(".", 1)[0] for key in env_kwargs} - set(config_keys)
+    if not unknown:
+        return
+    own = [name for name in inspect.signature(make_vec_env).parameters if name not in ("env_id", "env_kwargs")]
+    key = sorted(unknown)[0]
+    hint = difflib.get_close_matches(key, own + config_keys, n=1)
+    if hint and hint[0] in config_keys:  # a config key is the closest name: the config's own message
+        suggest_unknown(MultiCrowdNavConfig, unknown, "")
+    extra = f" Did you mean {hint[0]!r}?" if hint else ""
+    raise ValueError(f"unknown keyword {key!r} for make_vec_env: neither one of its parameters nor a key of "
+                     f"MultiCrowdNavConfig.{extra} make_vec_env's parameters: {own}; config keys: {config_keys}")
 
 
 class ShieldedVecEnv(VecEnvWrapper):

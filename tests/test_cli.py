@@ -135,6 +135,21 @@ def test_grid_writes_a_markdown_table(tmp_path: Path) -> None:
         (["evaluate", "sb3_multisoc/pretrained/demo.zip", "--episodes", "1", "--device", "tpu"], "device='tpu'"),
         (["train", "--env", "R2H0-tiny", "--time-limit", "soon"], "time limit 'soon'"),
         (["train", "--env", "R2H0-tiny", "--stop-at", "-3"], "--stop-at"),
+        # seeds are refused when the arguments are parsed, naming the flag and the value (not numpy's SeedSequence)
+        (["evaluate", "orca", "--robots", "1", "--humans", "2", "--seed", "-1", "--no-save"],
+         "argument --seed: -1 is not allowed; expected an integer >= 0"),
+        (["render", "orca", "--robots", "1", "--humans", "2", "--seed", "1.5"], "argument --seed: '1.5' is not an"),
+        (["demo", "--seed", "-3"], "argument --seed: -3 is not allowed"),
+        # a value that is not YAML names its flag and its key
+        (["evaluate", "orca", "--robots", "1", "--humans", "2", "--env-kwargs", "robot:{a", "--no-save"],
+         "--env-kwargs key 'robot': cannot parse value '{a' as YAML"),
+        (["train", "--env", "R2H0-tiny", "-params", "policy_kwargs.net_arch:[64"],
+         "-params key 'policy_kwargs.net_arch': cannot parse value '[64' as YAML"),
+        # --n-head checks a trained model; a built-in controller has no Edge Selector to check
+        (["evaluate", "orca", "--robots", "2", "--humans", "3", "--episodes", "1", "--n-head", "4", "--no-save"],
+         "--n-head 4 checks a trained model's Edge-Selector density; 'orca' is a built-in controller"),
+        (["evaluate", "multisoc_r1h20", "--robots", "1", "--humans", "2", "--episodes", "1", "--n-head", "99",
+          "--no-save"], "--n-head 99 does not match the model, trained with n_head=4"),
     ],
 )
 def test_bad_arguments_give_clear_errors(tmp_path: Path, args: list[str], message: str) -> None:
@@ -166,7 +181,9 @@ def test_every_zoo_entry_builds_its_model(algo: str, entry: str) -> None:
     env_id, params = load_hyperparams(algo, entry)
     env_kwargs = dict(params.get("env_kwargs") or {})
     env_id = "R2H3" if entry == "default" else env_id
-    venv = make_vec_env(env_id, n_copies=1, **env_kwargs)
+    # a scene distribution needs a copy per robot count (copy c runs scenes.robots[c % len(robots)])
+    n_copies = len((env_kwargs.get("scenes") or {}).get("robots") or [1])
+    venv = make_vec_env(env_id, n_copies=n_copies, **env_kwargs)
     model = algo_class(algo)(params["policy"], venv, **model_kwargs(params))
     assert type(model.policy) is model.policy_aliases.get(params["policy"], params["policy"])
     for key in ("n_steps", "batch_size", "n_epochs", "gamma", "ent_coef"):
@@ -328,3 +345,26 @@ def test_checkpoints_find_their_own_normalization(tmp_path: Path) -> None:
     # runs written before checkpoints had their own statistics: the latest ones, beside them
     assert normalization_path(tmp_path / "model_1024_steps.zip") == tmp_path / "vecnormalize.pkl"
     assert normalization_path(tmp_path / "R2H0.zip") == tmp_path / "vecnormalize.pkl"
+
+
+def test_a_run_from_a_model_records_its_network_and_refuses_a_contradicting_policy_kwargs(tmp_path: Path) -> None:
+    """``-i model.zip`` trains the model's network: a ``-params policy_kwargs`` value it contradicts would be
+    ignored, so it is refused before anything is written; ``config.yml`` records the network that trains."""
+    cli("train", "--env", "R1H0-quick", "-n", "512", "--seed", "0", "-params", "n_envs:4", "n_steps:32",
+        "batch_size:128", "policy_kwargs.n_head:2", "-f", "first", cwd=tmp_path)
+    model = tmp_path / "first" / "recurrent_ppo" / "R1H0-quick_1" / "R1H0.zip"
+    common = ("train", "--env", "R1H0-quick", "-n", "128", "-i", str(model), "-params", "n_envs:4", "n_steps:32",
+              "batch_size:128")
+    refused = cli(*common, "policy_kwargs.n_head:4", "-f", "second", cwd=tmp_path, check=False)
+    assert refused.returncode != 0 and "Traceback" not in refused.stderr
+    assert "policy_kwargs.n_head=4 is not allowed with -i" in refused.stderr and "whose n_head is 2" in refused.stderr
+    assert not (tmp_path / "second").exists()
+    result = cli(*common, "policy_kwargs.n_head:2", "-f", "second", cwd=tmp_path)  # the model's own value
+    assert "n_head" not in result.stderr  # consistent: no note
+    config = yaml.safe_load((tmp_path / "second" / "recurrent_ppo" / "R1H0-quick_1" / "config.yml").read_text())
+    assert config["policy_kwargs"]["n_head"] == 2
+    conf = tmp_path / "other.yml"  # an entry whose network differs from the model's: said, not used
+    conf.write_text(yaml.safe_dump({"R1H0-other": {**yaml.safe_load((CONFIG_DIR / "recurrent_ppo.yml").read_text())[
+        "R1H0-quick"], "policy_kwargs": {"architecture": "compact", "log_std_init": -1.0}}}))
+    noted = cli("train", "--env", "R1H0-other", "-conf", str(conf), *common[3:], "-f", "third", cwd=tmp_path)
+    assert "the entry's policy_kwargs log_std_init=-1.0 differ from it and are not used" in noted.stderr

@@ -233,17 +233,31 @@ def test_a_run_over_a_distribution_stopped_and_continued_ends_as_the_whole_run(t
 ])
 def test_the_lower_end_of_every_geometry_range_is_built(scenario: str, field: str, low: float, high: float,
                                                         n_humans: int) -> None:
-    """A range whose upper end builds but whose lower end cannot is refused, naming the lower ends (a check of
-    the upper ends alone lets ``corridor_width: [0.5, 4.0]`` with 40 humans through)."""
+    """A range whose upper end builds but whose lower end cannot is refused, naming that end (a check of the upper
+    ends alone lets ``corridor_width: [0.5, 4.0]`` with 40 humans through)."""
     def config(bounds: list[float]):
         return multicrowdnav.make_config("R3H10", scenes={"scenes": [
             {"scenario": scenario, "n_humans": [0, n_humans], "geometry": {field: bounds}}]})
 
     check_distribution(config([high, high]))  # the upper end alone builds
     with pytest.raises(ValueError, match=rf"scenes\.scenes\[0\] \({scenario}, 3 robots, {n_humans} humans, "
-                                         rf"geometry at the lower ends of its ranges\) cannot be built: "
+                                         rf"{field}={low:g}: a corner of its geometry ranges\) cannot be built: "
                                          rf".*geometry\.{field}={low!r}"):
         check_distribution(config([low, high]))
+
+
+def test_a_mixed_corner_of_the_geometry_ranges_is_built() -> None:
+    """Two ranges whose low ends build together, and whose high ends do, but not a wide door in a narrow room: the
+    distribution is refused when it is built (naming that corner), not at the draw that hits it hours later."""
+    def scenes(door: list[float], room: list[float]) -> dict:
+        return {"scenes": [{"scenario": "doorway", "n_humans": [0, 2],
+                            "geometry": {"door_width": door, "room_width": room}}]}
+
+    multicrowdnav.MultiCrowdNavEnv("R1H2", scenes=scenes([1.2, 2.8], [3.0, 8.0]))  # every corner builds
+    with pytest.raises(ValueError, match=r"scenes\.scenes\[0\] \(doorway, 1 robots, 2 humans, door_width=4, "
+                                         r"room_width=3: a corner of its geometry ranges\) cannot be built: "
+                                         r".*door_width"):
+        multicrowdnav.MultiCrowdNavEnv("R1H2", scenes=scenes([1.2, 4.0], [3.0, 8.0]))
 
 
 def test_each_group_draws_its_scenes_from_the_documented_stream() -> None:
@@ -269,3 +283,47 @@ def test_each_group_draws_its_scenes_from_the_documented_stream() -> None:
         engine.step(np.zeros((engine.n_envs, 2)))
     assert [e.config for e in engine.engines] == [draw_scene(config.replace(n_robots=n), rng=rng)
                                                   for (n, _), rng in zip(engine.groups, streams, strict=True)]
+
+
+def test_unseeded_resets_after_a_seeded_one_draw_the_same_scenes_in_two_envs() -> None:
+    """Gymnasium's contract: ``reset(seed=s)`` seeds what follows, the scene draws of the unseeded resets too."""
+    scenes = {"scenes": [{"scenario": name} for name in ("circle_crossing", "corridor", "doorway", "intersection")]}
+
+    def draws(seed: int) -> list[tuple[str, int]]:
+        env = multicrowdnav.MultiCrowdNavEnv("R1H5", scenes=scenes)
+        env.reset(seed=seed)
+        out = []
+        for _ in range(8):
+            obs, _ = env.reset()
+            out.append((env.config.scenario, env.config.n_humans, obs["robot_0"]["ego"].tobytes()))
+        return out
+
+    assert draws(3) == draws(3)
+    assert [d[:2] for d in draws(3)] != [d[:2] for d in draws(4)]
+
+
+@pytest.mark.parametrize("override", [{"scenario": "doorway"}, {"human.policy": "sf"}, {"human": {"policy": "sf"}}])
+def test_what_the_distribution_draws_cannot_also_be_set(override: dict) -> None:
+    """An explicit scenario or human policy beside ``scenes`` would be ignored by every draw: it is refused."""
+    name = next(iter(override)).split(".")[0]
+    with pytest.raises(ValueError, match=rf"{name}.*is not allowed with scenes=.*scenes\.scenes\[i\]"):
+        multicrowdnav.make_config("R1H3", scenes={"scenes": [{"scenario": "corridor"}]}, **override)
+    multicrowdnav.make_config("R1H3", **override)  # alone, each is fine
+
+
+@pytest.mark.parametrize(("scenario", "field"), [("corridor", "door_width"), ("circle_crossing", "corridor_width"),
+                                                 ("doorway", "arena_size")])
+def test_a_geometry_range_the_scenario_does_not_read_is_refused(scenario: str, field: str) -> None:
+    with pytest.raises(ValueError, match=rf"scenes\.scenes\[0\]: scene\.geometry has \['{field}'\] for "
+                                         rf"scenario='{scenario}', which does not read them; allowed: "):
+        multicrowdnav.make_config("R1H3", scenes={"scenes": [{"scenario": scenario, "geometry": {field: [1, 2]}}]})
+
+
+def test_fewer_copies_than_robot_counts_are_refused() -> None:
+    """Copy ``c`` runs ``robots[c % len(robots)]``: with 2 copies, 5 and 10 robots would never be trained on."""
+    config = multicrowdnav.make_config("R1H2", scenes={"robots": [1, 3, 5, 10], "scenes": [
+        {"scenario": "circle_crossing", "n_humans": [0, 2]}]}, mode="respawn")
+    with pytest.raises(ValueError, match=r"n_copies=2 is not allowed with scenes\.robots=\[1, 3, 5, 10\].*"
+                                         r"allowed: integers >= 4"):
+        SceneMixtureEngine(config, n_copies=2)
+    assert [n for n, _ in SceneMixtureEngine(config, n_copies=4).groups] == [1, 3, 5, 10]

@@ -63,6 +63,17 @@ def test_bad_actions_raise_clear_errors() -> None:
     env.step(good)
 
 
+def test_bad_reset_seeds_raise_clear_errors() -> None:
+    env = multicrowdnav.MultiCrowdNavEnv("R1H2")
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match=rf"seed={bad!r} is not allowed; allowed: integers >= 0 \(or None\)"):
+            env.reset(seed=bad)
+    # numpy integers are seeds, the same as the Python int
+    first, _ = env.reset(seed=np.int64(4))
+    again, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(first["robot_0"]["ego"], again["robot_0"]["ego"])
+
+
 def test_actions_are_clipped_to_v_pref() -> None:
     env = multicrowdnav.parallel_env("R1H0", robot={"v_pref": 0.7})
     env.reset(seed=0)

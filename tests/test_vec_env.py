@@ -186,6 +186,28 @@ def test_bad_arguments() -> None:
     assert make_vec_env("R2H2", n_copies=2, monitor=False).backend == "batched"
 
 
+def test_bad_seeds_and_keyword_typos_are_refused_by_name() -> None:
+    # refused when the env is built or seeded, not at the first reset by numpy's SeedSequence
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match=rf"seed={bad!r} is not allowed; allowed: integers >= 0 \(or None\)"):
+            make_vec_env("R1H2", n_copies=2, seed=bad)
+    venv = make_vec_env("R1H2", n_copies=2, seed=np.int64(3), monitor=False)  # numpy integers are seeds
+    for bad in (1.5, -2, False):
+        with pytest.raises(ValueError, match=rf"seed={bad!r} is not allowed"):
+            venv.seed(bad)
+    assert venv.seed(np.uint32(5)) == [5, 5]
+    venv.reset()
+    # a typo of make_vec_env's own keywords is suggested as such, not as a config key
+    with pytest.raises(ValueError, match="unknown keyword 'sead' for make_vec_env.*Did you mean 'seed'"):
+        make_vec_env("R1H2", sead=3)
+    with pytest.raises(ValueError, match="unknown keyword 'n_copy' for make_vec_env.*Did you mean 'n_copies'"):
+        make_vec_env("R1H2", n_copy=4)
+    with pytest.raises(ValueError, match="unknown config key 'rewardd' for MultiCrowdNavConfig. Did you mean 'reward'"):
+        make_vec_env("R1H2", rewardd={})
+    with pytest.raises(ValueError, match="unknown config key 'humn'.*Did you mean 'human'"):
+        make_vec_env("R1H2", **{"humn.policy": "sf"})
+
+
 def test_batched_backend_rejects_bad_actions_by_name() -> None:
     venv = make_vec_env("R2H2", n_copies=2, monitor=False)
     venv.reset()

@@ -80,6 +80,16 @@ def test_wall_nodes_false_without_rays_is_refused():
         RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact", "wall_nodes": False})
 
 
+@pytest.mark.parametrize("n_rays", [1, 3, 4])
+def test_fewer_rays_than_the_encoders_window_are_refused_naming_the_env_option(n_rays: int):
+    venv = sb3_multisoc.make_vec_env("R1H0", n_copies=1, seed=0, scenario="doorway", robot={"wall_rays": n_rays})
+    with pytest.raises(ValueError, match=rf"robot\.wall_rays={n_rays} is too few for MultiSocPolicy.*allowed: 0 "
+                                         r"\(no rays\) or >= 5"):
+        RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact"})
+    venv = sb3_multisoc.make_vec_env("R1H0", n_copies=1, seed=0, scenario="doorway", robot={"wall_rays": 5})
+    RecurrentPPO("MultiSocPolicy", venv, policy_kwargs={"architecture": "compact"})  # the fewest it takes
+
+
 def test_a_model_with_rays_is_evaluated_only_where_the_robots_observe_them(tmp_path):
     from sb3_multisoc.evaluation import evaluate
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .obstacles import Obstacle
-from .registry import HUMAN_POLICIES, SCENARIOS
+from .registry import HUMAN_POLICIES, SCENARIO_CLASSES, SCENARIOS
 from .scenarios import (
     CorridorGeometry,
     DoorwayGeometry,
@@ -289,6 +289,12 @@ class SceneSpec:
         if self.scenario == "multi_robot" and self.n_humans != (0, 0):
             raise ValueError(f"scene.n_humans={list(self.n_humans)} is not allowed with scenario='multi_robot'; "
                              "use [0, 0]")
+        # a range of a field the scenario never reads would have no effect
+        read = {f.name for f in dataclasses.fields(SCENARIO_CLASSES[self.scenario].geometry_class)}
+        unread = [name for name, _ in self.geometry if name not in read]
+        if unread:
+            raise ValueError(f"scene.geometry has {unread} for scenario={self.scenario!r}, which does not read "
+                             f"them; allowed: {sorted(read) or 'none (it has no geometry of its own)'}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -421,6 +427,17 @@ def parse_env_id(env_id: str) -> tuple[int, int]:
     return int(match.group(1)), int(match.group(2))
 
 
+def _refuse_what_the_scenes_draw(top: Mapping[str, Any], human_policy: Any) -> None:
+    """ValueError for an explicit ``scenario`` or ``human.policy`` beside a scene distribution, which draws both
+    for every episode (the explicit value would be ignored, and a run's labels would name it)."""
+    given = {"scenario": top.get("scenario"), "human.policy": human_policy}
+    for name, value in given.items():
+        if value is not None:
+            where = "scenes.scenes[i].scenario" if name == "scenario" else "scenes.scenes[i].human_policies"
+            raise ValueError(f"{name}={value!r} is not allowed with scenes=...: a scene distribution draws the "
+                             f"{name} of every episode ({where}); set it there, or drop scenes")
+
+
 def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any) -> MultiCrowdNavConfig:
     """Build a config from an env id (or a config) and keyword overrides.
 
@@ -447,6 +464,10 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
             nested.setdefault(head, {})[tail] = value
         else:
             top[key] = value
+    human_override = top.get("human")
+    nested_policy = nested.get("human", {}).get("policy")
+    if nested_policy is None and isinstance(human_override, Mapping):
+        nested_policy = human_override.get("policy")
     unknown = (set(top) | set(nested)) - {f.name for f in dataclasses.fields(MultiCrowdNavConfig)}
     if unknown:
         suggest_unknown(MultiCrowdNavConfig, unknown, "")
@@ -471,6 +492,8 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
     if nested:
         suggest_unknown(MultiCrowdNavConfig, set(nested), "")
     fields.update(top)
+    if fields.get("scenes") is not None:
+        _refuse_what_the_scenes_draw(top, nested_policy)
     if "n_humans" in top:
         check_int("n_humans", top["n_humans"], 0, 5000)
     if "n_humans" in top and top["n_humans"] > 0 and "scenario" not in top:

@@ -17,6 +17,7 @@ there are some), so that the observation space is the same for every scene.
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -62,8 +63,12 @@ def draw_scene(config: MultiCrowdNavConfig, seed: int | None = None,
 
 @functools.lru_cache(maxsize=16)
 def check_distribution(config: MultiCrowdNavConfig, n_robots: int | None = None) -> None:
-    """Build the extreme scenes of each kind (the most humans and robots, the geometry at both ends of its ranges)
-    and raise a ``ValueError`` naming the scene when one cannot be built.
+    """Build the extreme scenes of each kind (the most humans and robots, the geometry at every corner of its
+    ranges: each range at either end, in every combination) and raise a ``ValueError`` naming the scene when one
+    cannot be built.
+
+    Every constraint between geometry fields is a comparison of sums of them (a door narrower than its room), so a
+    box of ranges whose corners all build has only draws that build.
 
     :param config: a config with a scene distribution
     :param n_robots: the most robots of a copy (default: the largest of ``scenes.robots`` and ``n_robots``)
@@ -76,18 +81,20 @@ def check_distribution(config: MultiCrowdNavConfig, n_robots: int | None = None)
     if n_robots is None:
         n_robots = max((config.n_robots, *dist.robots))
     for i, spec in enumerate(dist.scenes):
-        for end in (0, 1):
-            geometry = {name: bounds[end] for name, bounds in spec.geometry}
+        names = [name for name, _ in spec.geometry]
+        ends = [sorted(set(bounds)) for _, bounds in spec.geometry]
+        for corner in itertools.product(*ends):
+            geometry = dict(zip(names, corner, strict=True))
             try:
                 for policy in spec.human_policies:
                     scene = _scene_config(config.replace(n_robots=n_robots), spec, spec.n_humans[1], policy,
                                           geometry)
-                make_scenario(scene)
+                    make_scenario(scene)
             except ValueError as error:
-                where = "lower" if end == 0 else "upper"
+                at = ", ".join(f"{name}={value:g}" for name, value in geometry.items()) or "default geometry"
                 raise ValueError(
-                    f"scenes.scenes[{i}] ({spec.scenario}, {n_robots} robots, {spec.n_humans[1]} humans, geometry at "
-                    f"the {where} ends of its ranges) cannot be built: {error}"
+                    f"scenes.scenes[{i}] ({spec.scenario}, {n_robots} robots, {spec.n_humans[1]} humans, {at}: a "
+                    f"corner of its geometry ranges) cannot be built: {error}"
                 ) from None
 
 
@@ -124,6 +131,10 @@ class SceneMixtureEngine:
         self.n_copies = n_copies
         self.render_mode = render_mode
         counts = dist.robots or (config.n_robots,)
+        if isinstance(n_copies, bool) or not isinstance(n_copies, (int, np.integer)) or n_copies < len(counts):
+            raise ValueError(f"n_copies={n_copies!r} is not allowed with scenes.robots={list(counts)}: copy c has "
+                             f"robots[c % {len(counts)}] robot slots, so fewer copies never run some of the counts; "
+                             f"allowed: integers >= {len(counts)}")
         by_count: dict[int, int] = {}
         for c in range(n_copies):
             by_count[counts[c % len(counts)]] = by_count.get(counts[c % len(counts)], 0) + 1

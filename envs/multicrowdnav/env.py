@@ -10,7 +10,7 @@ from pettingzoo import ParallelEnv
 
 from .batched import RENDER_MODES, BatchedMultiCrowdNav
 from .config import MultiCrowdNavConfig, make_config
-from .distribution import check_distribution, draw_scene
+from .distribution import SCENE_STREAM, check_distribution, draw_scene
 from .humans import HumanPolicy
 from .observation import ObservationLayout
 from .scenarios import Scenario
@@ -38,7 +38,8 @@ class MultiCrowdNavEnv(ParallelEnv):
 
     With a scene distribution (``scenes=...``, :mod:`multicrowdnav.distribution`), each :meth:`reset` draws the
     episode's scene from its seed and :attr:`config` is that scene's plain config until the next reset;
-    :attr:`scene_config` keeps the distribution. The spaces are the same for every scene.
+    :attr:`scene_config` keeps the distribution. A reset without a seed draws from the stream of the last seeded
+    one (``SeedSequence([seed, SCENE_STREAM, 1])``; unseeded before any). The spaces are the same for every scene.
 
     The info of each robot holds ``status``, ``path_length`` [m], ``travel_time`` [s], ``intrusion``
     (this step), ``min_human_distance`` [m] (surface distance; None without humans), ``n_unobserved``
@@ -124,9 +125,14 @@ class MultiCrowdNavEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        # a bad seed fails here, by name, not in numpy's SeedSequence (bool is an int subclass: refused too)
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed={seed!r} is not allowed; allowed: integers >= 0 (or None)")
         if self.scene_config.scenes is not None:
             rng = self._scene_rng if seed is None else None
             config = draw_scene(self.scene_config, seed=seed, rng=rng)
+            if seed is not None:  # the unseeded resets that follow draw their scenes from this seed too
+                self._scene_rng = np.random.default_rng(np.random.SeedSequence([seed, SCENE_STREAM, 1]))
             if config != self.config:
                 rngs = self.engine.rngs  # an unseeded reset continues the episode stream across scenes
                 self.config = config

@@ -155,6 +155,10 @@ def _cut(observations: dict[str, th.Tensor], index: slice | th.Tensor, n_keep: i
     return cut
 
 
+#: the window of :class:`RayEncoder`'s convolution [rays]: a profile needs at least this many rays
+RAY_KERNEL = 5
+
+
 class RayEncoder(nn.Module):
     """A range profile (rays over 360 degrees) -> features: a circular 1-D convolution, then a linear layer.
 
@@ -169,7 +173,8 @@ class RayEncoder(nn.Module):
     :param out_size: width of the output features
     """
 
-    def __init__(self, n_rays: int, channels: int = 8, kernel: int = 5, stride: int = 2, out_size: int = 32) -> None:
+    def __init__(self, n_rays: int, channels: int = 8, kernel: int = RAY_KERNEL, stride: int = 2,
+                 out_size: int = 32) -> None:
         super().__init__()
         if kernel < 1 or kernel % 2 == 0 or kernel > n_rays:
             raise ValueError(f"kernel={kernel!r} must be an odd number of rays in [1, n_rays={n_rays}]")

@@ -30,7 +30,7 @@ from torch import nn
 from multicrowdnav.observation import ObservationLayout
 
 from .kernels import kernels_enabled
-from .layers import CrowdCoordinator, EdgeSelector, RayEncoder, forward_in_size_buckets, mlp
+from .layers import RAY_KERNEL, CrowdCoordinator, EdgeSelector, RayEncoder, forward_in_size_buckets, mlp
 from .rnn import gru_sequence, gru_sequence_applies
 
 #: Architecture presets. ``paper`` follows the paper's sizes (about 2M parameters); ``compact`` is for CPUs.
@@ -159,6 +159,9 @@ class MultiSocExtractor(BaseFeaturesExtractor):
         self._hidden_label = -1 if wall_nodes or not layout.has_obstacles else layout.label_column("is_obstacle")
         ray_features = 0
         if self.n_wall_rays:
+            if self.n_wall_rays < RAY_KERNEL:
+                raise ValueError(f"robot.wall_rays={self.n_wall_rays} is too few for MultiSocPolicy, whose ray encoder "
+                                 f"convolves windows of {RAY_KERNEL} rays; allowed: 0 (no rays) or >= {RAY_KERNEL}")
             self.ray_encoder = RayEncoder(self.n_wall_rays)
             ray_features = self.ray_encoder.out[0].out_features
         self.intrinsic_coordinator = mlp([ego_features + ray_features, ego_hidden, embed_size])

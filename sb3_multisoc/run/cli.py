@@ -69,6 +69,17 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    """A ``--seed``: an integer >= 0 (argparse prefixes the flag: ``argument --seed: -1 is not allowed; ...``).
+
+    Strict, unlike :func:`_non_negative_int`: ``1.5`` or ``1e3`` is refused, not truncated to another seed.
+    """
+    value = _parse(text, int, "an integer")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed; expected an integer >= 0")
+    return value
+
+
 def _share(text: str) -> float:
     value = _parse(text, float, "a number")
     if not 0.0 <= value <= 1.0:  # NaN fails too
@@ -158,11 +169,20 @@ def _env_id(args: argparse.Namespace) -> str:
 
 
 def _check_n_head(model: str, n_head: int | None) -> None:
-    if n_head is None or not model.endswith(".zip"):
-        return
-    from ..evaluation.controllers import load_model
+    """``--n-head``: the model (a ``.zip`` or a shipped model's name) was trained with this Edge-Selector density.
 
-    policy = load_model(model).policy
+    :raises ValueError: for another density, or for a built-in controller, which has none (the flag would be
+        ignored)
+    """
+    if n_head is None:
+        return
+    from ..evaluation.controllers import load_model, shipped_models
+
+    path = shipped_models().get(model, model)
+    if not str(path).endswith(".zip"):
+        raise ValueError(f"--n-head {n_head} checks a trained model's Edge-Selector density; {model!r} is a built-in "
+                         "controller, which has none (allowed: --n-head with a .zip model or a shipped model's name)")
+    policy = load_model(path).policy
     trained = getattr(policy, "sizes", {}).get("n_head")
     if trained is not None and trained != n_head:
         raise ValueError(f"--n-head {n_head} does not match the model, trained with n_head={trained}")
@@ -508,7 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--humans", type=_non_negative_int, default=20)
         p.add_argument("--human-policy", default=None, choices=HUMAN_POLICIES,
                        help="the humans' policy (default: --env-kwargs' human.policy, else orca)")
-        p.add_argument("--seed", type=int, default=1000)
+        p.add_argument("--seed", type=_seed, default=1000)
         p.add_argument("--max-steps", type=_positive_int, default=None,
                        help="time limit in steps (default: --env-kwargs' max_steps, else the paper's 150)")
         p.add_argument("--env-kwargs", nargs="*", default=None, metavar="K:V", help="other env config overrides")
@@ -661,7 +681,7 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("demo", help="the built-in default: evaluate (or quickly train) a model, table and GIF")
     de.set_defaults(func=cmd_demo)
     de.add_argument("--out", default="demo_episode.gif")
-    de.add_argument("--seed", type=int, default=1000)
+    de.add_argument("--seed", type=_seed, default=1000)
     de.add_argument("--episodes", type=_positive_int, default=50)
     de.add_argument("--no-progress", action="store_true", help="no progress bars (off anyway off a terminal)")
     return parser

@@ -512,6 +512,7 @@ def _read_spec(options: TrainOptions, env: str, *, config_file: str | None, hype
             check_model_file(trained_agent)
         except ValueError as error:
             raise ValueError(f"-i {trained_agent!r}: {error}") from None
+        params["policy_kwargs"] = _network_of(algo, params, hyperparams, trained_agent)
     run_dir = next_run_dir(Path(log_folder), algo, env.replace("/", "_"))
     recorded = {key: value for key, value in dataclasses.asdict(options.settings).items()
                 if key not in UNRECORDED_SETTINGS}
@@ -523,6 +524,56 @@ def _read_spec(options: TrainOptions, env: str, *, config_file: str | None, hype
         print("note: no --eval-freq, so this run has no periodic evaluation and no best_model.zip", file=sys.stderr)
     return _RunSpec(run_dir=run_dir, env_id=env_id, params=params, options=options, total=total,
                     trained_agent=trained_agent)
+
+
+_UNSET = object()
+
+
+def _network_of(algo: str, params: Mapping[str, Any], hyperparams: Mapping[str, Any] | None,
+                trained_agent: str) -> dict[str, Any]:
+    """The ``policy_kwargs`` that a run from ``-i model.zip`` trains with: the model's, which ``config.yml`` then
+    records. A ``-params policy_kwargs`` value that the model's network contradicts is refused (it would be
+    ignored); where only the entry's differ, a note says so.
+    """
+    from .safe_load import read_zip_data
+
+    saved = dict(read_zip_data(trained_agent).get("policy_kwargs") or {})
+    explicit: dict[str, Any] = {}
+    for key, value in (hyperparams or {}).items():
+        if key == "policy_kwargs" and isinstance(value, Mapping):
+            explicit.update(value)
+        elif key.startswith("policy_kwargs."):
+            explicit[key.split(".", 1)[1]] = value
+    policy = policy_class(algo, params.get("policy", "MultiSocPolicy"))
+
+    def model_value(path: str) -> Any:
+        head, *rest = path.split(".")
+        value = saved.get(head, _UNSET)
+        if value is _UNSET:  # not saved: the policy's default
+            for cls in getattr(policy, "__mro__", ()):
+                parameter = inspect.signature(cls.__init__).parameters.get(head) if "__init__" in vars(cls) else None
+                if parameter is not None and parameter.default is not inspect.Parameter.empty:
+                    value = parameter.default
+                    break
+        for part in rest:
+            value = value.get(part, _UNSET) if isinstance(value, Mapping) else _UNSET
+        return value
+
+    for path, value in explicit.items():
+        if not isinstance(value, Mapping) and model_value(path) != value:
+            shown = model_value(path)
+            raise ValueError(f"-params policy_kwargs.{path}={value!r} is not allowed with -i {trained_agent!r}: a run "
+                             f"from a model trains that model's network, whose {path} is "
+                             f"{'not set' if shown is _UNSET else repr(shown)}; drop it, or train a new model "
+                             "without -i")
+    differ = sorted(key for key, value in (params.get("policy_kwargs") or {}).items()
+                    if key not in explicit and not isinstance(value, Mapping) and model_value(key) != value)
+    if differ:
+        entry = params["policy_kwargs"]
+        shown = ", ".join(f"{key}={entry[key]!r}" for key in differ)
+        print(f"note: -i {trained_agent} trains its own network; the entry's policy_kwargs {shown} differ from it "
+              "and are not used", file=sys.stderr)
+    return saved
 
 
 def check_run_size(algo: str, env_id: str, params: Mapping[str, Any], where: str) -> None:

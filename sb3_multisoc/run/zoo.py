@@ -134,12 +134,30 @@ def validate_keys(algo: str, params: Mapping[str, Any], where: str = "hyperparam
     return spec.check_entry(algo, params, where)
 
 
-def parse_value(text: str) -> Any:
-    """A command-line value ``k:v`` -> YAML scalar/list/mapping (``0.1``, ``true``, ``[64, 64]``, ``{a: 1}``)."""
+def parse_value(text: str, key: str | None = None, what: str | None = None) -> Any:
+    """A command-line value ``k:v`` -> YAML scalar/list/mapping (``0.1``, ``true``, ``[64, 64]``, ``{a: 1}``).
+
+    :param text: the value (after the first ``:``)
+    :param key: its key, named in the error
+    :param what: the flag it came with (``--env-kwargs``, ``-params``), named in the error
+    :raises ValueError: for text that is not YAML, naming the flag, the key and the value
+    """
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as error:
-        raise ValueError(f"cannot parse value {text!r}: {error}") from error
+        where = " ".join(part for part in (what, f"key {key!r}" if key is not None else None) if part)
+        raise ValueError(f"{where + ': ' if where else ''}cannot parse value {text!r} as YAML: "
+                         f"{_yaml_problem(error)}") from error
+
+
+def _yaml_problem(error: yaml.YAMLError) -> str:
+    """YAML's error on one line (its own message spans lines, with a caret under the spot)."""
+    problem = getattr(error, "problem", None)
+    if not problem:
+        return " ".join(str(error).split())
+    context = getattr(error, "context", None)
+    mark = getattr(error, "problem_mark", None)
+    return (f"{context}, " if context else "") + problem + (f" (column {mark.column + 1})" if mark else "")
 
 
 def parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
@@ -154,7 +172,7 @@ def parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
         if not all(parts):
             raise ValueError(f"{what} {pair!r}: the key {key!r} has an empty part")
         out.pop(".".join(parts), None)  # a key given twice: the later one, in its place in the order
-        out[".".join(parts)] = parse_value(value)
+        out[".".join(parts)] = parse_value(value, key=".".join(parts), what=what)
     return out
 
 
