@@ -72,7 +72,7 @@ def test_draws_are_deterministic_for_a_seed() -> None:
         ({"robots": [0]}, r"robots\[0\]=0"),
         ({"scenes": [{"weight": 0}]}, "weight=0"),
         ({"scenes": [{"scenario": "multi_robot", "n_humans": [0, 3]}]}, "multi_robot"),
-        ({"scenez": []}, "Did you mean scenes.'scenes'"),
+        ({"scenez": []}, "Did you mean 'scenes.scenes'"),
     ],
 )
 def test_bad_distributions_fail_when_built(scenes: dict, message: str) -> None:
@@ -327,3 +327,16 @@ def test_fewer_copies_than_robot_counts_are_refused() -> None:
                                          r"allowed: integers >= 4"):
         SceneMixtureEngine(config, n_copies=2)
     assert [n for n, _ in SceneMixtureEngine(config, n_copies=4).groups] == [1, 3, 5, 10]
+
+
+def test_dotted_keys_update_a_distribution_and_a_value_has_no_dotted_keys() -> None:
+    base = multicrowdnav.make_config("R1H5", scenes={"scenes": [{"scenario": "corridor"}], "robots": [1, 3]})
+    updated = multicrowdnav.make_config(base, **{"scenes.robots": [2], "scenes.copies_per_engine": 1})
+    assert updated.scenes.robots == (2,) and updated.scenes.copies_per_engine == 1
+    assert updated.scenes.scenes == base.scenes.scenes
+    assert multicrowdnav.make_config("R1H5", **{"scenes.robots": [1, 3]}).scenes.robots == (1, 3)
+    with pytest.raises(ValueError, match=r"unknown config key 'scenes\.robot' for SceneDistribution\. "
+                                         r"Did you mean 'scenes\.robots'\?"):
+        multicrowdnav.make_config("R1H5", **{"scenes.robot": [1]})
+    with pytest.raises(ValueError, match=r"config key 'n_robots\.x' is not allowed: n_robots is a value"):
+        multicrowdnav.make_config("R1H5", **{"n_robots.x": 3})

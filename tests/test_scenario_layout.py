@@ -76,7 +76,7 @@ def test_geometry_config_keeps_its_checks_and_messages() -> None:
         GeometryConfig(door_width=-1)
     with pytest.raises(ValueError, match=r"geometry.n_obstacles=51 is out of range; allowed: integers in \[0, 50\]"):
         make_config("R1H2", geometry={"n_obstacles": 51})
-    with pytest.raises(ValueError, match=r"Did you mean geometry.'door_width'\? Known keys: \['corridor_length', "
+    with pytest.raises(ValueError, match=r"Did you mean 'geometry.door_width'\? Known keys: \['corridor_length', "
                                          r"'corridor_width', 'room_length'"):
         make_config("R1H2", geometry={"door_widht": 1.5})
     with pytest.raises(TypeError):

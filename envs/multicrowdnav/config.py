@@ -471,7 +471,22 @@ def make_config(base: str | MultiCrowdNavConfig | None = None, **overrides: Any)
     unknown = (set(top) | set(nested)) - {f.name for f in dataclasses.fields(MultiCrowdNavConfig)}
     if unknown:
         suggest_unknown(MultiCrowdNavConfig, unknown, "")
-    nested_classes = [(name, check.low) for name, check in config_schema(MultiCrowdNavConfig) if check.kind == "nested"]
+    schema = dict(config_schema(MultiCrowdNavConfig))
+    for head in nested:
+        if head in schema and schema[head].kind not in ("nested", "optional_nested"):
+            tail = next(iter(nested[head]))
+            raise ValueError(f"config key {head + '.' + tail!r} is not allowed: {head} is a value, not a nested "
+                             f"config; set {head}=... itself")
+    if "scenes" in nested:  # scenes.robots: [1, 3] updates the distribution given (or the base's)
+        current = top.pop("scenes", fields.get("scenes"))
+        if current is None:
+            start: dict[str, Any] = {}
+        elif isinstance(current, Mapping):
+            start = dict(current)
+        else:
+            start = {f.name: getattr(current, f.name) for f in dataclasses.fields(current)}
+        top["scenes"] = {**start, **nested.pop("scenes")}
+    nested_classes = [(name, check.low) for name, check in schema.items() if check.kind == "nested"]
     for name, cls in nested_classes:
         current = fields.get(name)
         update = dict(nested.pop(name, {}))

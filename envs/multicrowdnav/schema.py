@@ -235,8 +235,8 @@ def suggest_unknown(cls: type, keys: set[str], prefix: str) -> None:
     names = [f.name for f in dataclasses.fields(cls)]
     for key in sorted(keys):
         hint = difflib.get_close_matches(key, names, n=1)
-        extra = f" Did you mean {prefix}{hint[0]!r}?" if hint else ""
-        raise ValueError(f"unknown config key {prefix}{key!r} for {cls.__name__}.{extra} Known keys: {names}")
+        extra = f" Did you mean {prefix + hint[0]!r}?" if hint else ""
+        raise ValueError(f"unknown config key {prefix + key!r} for {cls.__name__}.{extra} Known keys: {names}")
 
 
 def config_from_dict(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
