@@ -340,3 +340,20 @@ def test_dotted_keys_update_a_distribution_and_a_value_has_no_dotted_keys() -> N
         multicrowdnav.make_config("R1H5", **{"scenes.robot": [1]})
     with pytest.raises(ValueError, match=r"config key 'n_robots\.x' is not allowed: n_robots is a value"):
         multicrowdnav.make_config("R1H5", **{"n_robots.x": 3})
+
+
+def test_a_layout_seed_range_draws_layouts_from_it_only() -> None:
+    """Training on layouts 0-49 and testing on 50-99 is two ranges: every draw is in its range, both ends occur."""
+    def config(seeds: list[int]):
+        return multicrowdnav.make_config("R1H3", scenes={"scenes": [
+            {"scenario": "random_obstacles", "n_humans": [0, 3], "geometry": {"layout_seed": seeds}}]})
+
+    train = {draw_scene(config([0, 49]), seed=s).geometry.layout_seed for s in range(2000)}
+    test = {draw_scene(config([50, 99]), seed=s).geometry.layout_seed for s in range(2000)}
+    assert train == set(range(50)) and test == set(range(50, 100))
+    unbounded = multicrowdnav.make_config("R1H3", scenes={"scenes": [{"scenario": "random_obstacles",
+                                                                      "n_humans": [0, 3]}]})
+    assert max(draw_scene(unbounded, seed=s).geometry.layout_seed for s in range(50)) > 10**6
+    with pytest.raises(ValueError, match=r"scene\.geometry\.layout_seed=\[1\.5, 9\] is not allowed; allowed: a "
+                                         r"range of integers"):
+        config([1.5, 9])

@@ -274,8 +274,10 @@ class SceneSpec:
     :param human_policies: the humans' policies, one drawn uniformly per episode (``orca``, ``sf``, ``orca+sf``,
         ``orca+fov``); ``orca+sf`` mixes them per human
     :param geometry: ranges ``{field: [min, max]}`` of :class:`GeometryConfig` fields, each drawn uniformly per
-        episode (``door_width: [1.0, 2.0]``); the other fields keep the config's values. A ``random_obstacles``
-        scene also draws a new ``layout_seed`` every episode
+        episode (``door_width: [1.0, 2.0]``; an integer field among its integers, both ends included); the other
+        fields keep the config's values. A ``random_obstacles`` scene also draws a new ``layout_seed`` every
+        episode: among all seeds, or within a ``layout_seed: [first, last]`` range, so that training and a held-out
+        test can use disjoint sets of layouts
     """
 
     scenario: str = choice_field("circle_crossing", SCENARIOS)

@@ -55,9 +55,12 @@ def draw_scene(config: MultiCrowdNavConfig, seed: int | None = None,
     spec = dist.scenes[int(rng.choice(len(weights), p=weights / weights.sum()))]
     n_humans = int(rng.integers(spec.n_humans[0], spec.n_humans[1] + 1))
     policy = spec.human_policies[int(rng.integers(len(spec.human_policies)))]
-    geometry = {name: float(rng.uniform(low, high)) for name, (low, high) in spec.geometry}
+    geometry = {name: int(rng.integers(low, high + 1)) if isinstance(low, int) else float(rng.uniform(low, high))
+                for name, (low, high) in spec.geometry if name != "layout_seed"}
     if spec.scenario == "random_obstacles":
-        geometry["layout_seed"] = int(rng.integers(2**31 - 1))
+        seeds = dict(spec.geometry).get("layout_seed")  # a range of layouts (a held-out set: a range of its own)
+        geometry["layout_seed"] = (int(rng.integers(2**31 - 1)) if seeds is None
+                                   else int(rng.integers(int(seeds[0]), int(seeds[1]) + 1)))
     return _scene_config(config, spec, n_humans, policy, geometry)
 
 

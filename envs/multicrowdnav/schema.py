@@ -151,18 +151,26 @@ class Check:
                 raise ValueError(f"{name}={value!r} must be a mapping of {self.low.__name__} fields to "
                                  "[min, max] ranges") from None
             reals = {f for f, check in config_schema(self.low) if check.kind == "real"}
+            ints = {f for f, check in config_schema(self.low) if check.kind == "int"}  # drawn as integers
             out = []
             for key, pair in items:
-                if key not in reals:
-                    hint = difflib.get_close_matches(key, sorted(reals), n=1)
+                if key not in reals | ints:
+                    hint = difflib.get_close_matches(key, sorted(reals | ints), n=1)
                     extra = f" Did you mean {hint[0]!r}?" if hint else ""
-                    raise ValueError(f"{name} has no range {key!r}.{extra} Allowed: {sorted(reals)}")
+                    raise ValueError(f"{name} has no range {key!r}.{extra} Allowed: {sorted(reals | ints)}")
                 field_check = dict(config_schema(self.low))[key]
                 _check_pair(f"{name}.{key}", pair, -math.inf if field_check.low is None else field_check.low,
                             field_check.high)
+                if key in ints:
+                    if not all(float(bound).is_integer() for bound in pair):
+                        raise ValueError(f"{name}.{key}={list(pair)} is not allowed; allowed: a range of integers "
+                                         "[first, last], both included")
+                    pair = (int(pair[0]), int(pair[1]))
+                else:
+                    pair = (float(pair[0]), float(pair[1]))
                 for bound in pair:
-                    field_check.validate(f"{name}.{key}", float(bound))
-                out.append((key, (float(pair[0]), float(pair[1]))))
+                    field_check.validate(f"{name}.{key}", bound)
+                out.append((key, pair))
             return tuple(out)
         elif self.kind == "specs":  # a non-empty list of self.low configs (or mappings of their fields)
             if not isinstance(value, (tuple, list)) or not value:
