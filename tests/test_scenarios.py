@@ -223,7 +223,7 @@ def test_geometry_fields_are_range_checked_by_the_config() -> None:
         make_config("R2H4", geometry={"door_width": -1.0})
     with pytest.raises(ValueError, match="geometry.wall_thickness"):
         make_config("R2H4", **{"geometry.wall_thickness": math.nan})
-    with pytest.raises(ValueError, match=r"geometry\.'door_widht'.*door_width"):
+    with pytest.raises(ValueError, match=r"'geometry\.door_widht'.*door_width"):
         make_config("R2H4", geometry={"door_widht": 1.0})
 
 
