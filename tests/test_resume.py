@@ -120,9 +120,27 @@ def test_run_split_at_a_boundary_ends_where_the_uninterrupted_run_ends(tmp_path:
     # the continued run takes its settings from the run directory, not from the command line
     continued = train(trained_agent=str(split), verbose=0, num_threads=1)
     assert continued == split
-    assert not (split / RESUME_DIR).exists(), "a finished run keeps no resumable state"
+    assert RecurrentPPO.load(split / RESUME_DIR / "model.zip").num_timesteps == 640  # the state at its end
     assert_same_end(whole_run, split)
     assert len((split / "command.txt").read_text().splitlines()) == 2
+
+
+@pytest.mark.slow
+def test_a_finished_run_trained_further_ends_where_the_longer_run_ends(tmp_path: Path, config_file: str) -> None:
+    """A run that reached its budget keeps its resumable state: ``-i RUN -n TOTAL`` goes on as a run to ``TOTAL``
+    would have. With constant schedules: a schedule over the budget (``lin_`` rates, the Gumbel temperature) runs over
+    the budget each part was given."""
+    constant = {**COMMON, "hyperparams": {"learning_rate": 1e-3, "policy_kwargs.gumbel_schedule": {
+        "start": 0.05, "base": 0.05, "min": 0.05}}}
+    whole = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path / "w"), **constant)
+    short = train(env="resume-test", config_file=config_file, log_folder=str(tmp_path / "c"),
+                  **{**constant, "n_timesteps": 384})
+    assert (short / "R2H3.zip").exists() and RecurrentPPO.load(short / "R2H3.zip").num_timesteps == 384
+    assert RecurrentPPO.load(short / RESUME_DIR / "model.zip").num_timesteps == 384
+    again = train(trained_agent=str(short), verbose=0, num_threads=1)  # no -n: complete, nothing trained
+    assert again == short and RecurrentPPO.load(short / "R2H3.zip").num_timesteps == 384
+    assert train(trained_agent=str(short), n_timesteps=640, verbose=0, num_threads=1) == short
+    assert_same_end(whole, short)
 
 
 @pytest.mark.slow
@@ -298,7 +316,7 @@ def test_cli_time_limit_saves_resumable_state_and_the_continued_run_ends_where_t
     assert RecurrentPPO.load(run / RESUME_DIR / "model.zip").num_timesteps == steps + 128
     result = _cli("-i", str(run), "--num-threads", "1", "--verbose", "0", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert not (run / RESUME_DIR).exists()
+    assert RecurrentPPO.load(run / RESUME_DIR / "model.zip").num_timesteps == 640  # kept at the end
     assert_same_end(whole_run, run)
     assert len((run / "command.txt").read_text().splitlines()) == 3
 

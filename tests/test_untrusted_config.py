@@ -89,7 +89,7 @@ def test_trust_run_lets_a_run_directory_name_any_class(stopped_run, tmp_path, ca
     run = _copy(stopped_run, tmp_path / "b", config={
         "policy_kwargs": {"architecture": "compact", "activation_fn": "torch.nn.ReLU"}})
     assert main(["train", "-i", str(run), "--verbose", "0", "--num-threads", "1"]) == 0
-    assert (run / "R2H0.zip").is_file() and not (run / "resume").exists()
+    assert (run / "R2H0.zip").is_file() and (run / "resume" / "model.zip").is_file()  # its state at the end
 
 
 def test_a_conf_file_keeps_the_zoos_convention(tmp_path, capsys) -> None:

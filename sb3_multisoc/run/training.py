@@ -57,6 +57,7 @@ from .resume import (
     parse_duration,
     refuse_pickled_state,
     resume_dir,
+    save_resume_state,
 )
 from .spec import (
     ALGOS,
@@ -657,6 +658,9 @@ def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback],
     """Step 5: learn to the budget; False when the run stopped at a rollout boundary with its resumable state."""
     # a continued run (like a resumed model) keeps its step count, and learn() counts its budget on top of it
     remaining = spec.total - model.num_timesteps if spec.continued else spec.total
+    if spec.continued and remaining <= 0:
+        print(f"the run is complete at {model.num_timesteps} agent-steps (its budget: {spec.total}); train it further "
+              f"with: sb3-multisoc train -i {spec.run_dir} -n TOTAL", file=sys.stderr)
     try:
         # SIGTERM and Ctrl-C stop at the next rollout boundary (a second one at once); outside this block a
         # signal acts as usual (the saves below are atomic, so even a kill during them leaves complete files)
@@ -681,11 +685,15 @@ def _learn(spec: _RunSpec, model: Any, venv: Any, callbacks: list[BaseCallback],
 
 
 def _save(spec: _RunSpec, model: Any, venv: Any) -> None:
-    """Step 6: the final model and its statistics; a finished run keeps no resumable state."""
+    """Step 6: the final model and its statistics, and the resumable state at its end, so that ``train -i RUN -n
+    TOTAL`` trains it further exactly as a run to ``TOTAL`` would have gone on (between an update and the next
+    rollout, where a stop saves it)."""
     final_path = spec.run_dir / f"{spec.env_id}.zip"
     atomic_save(model, final_path)
     save_normalization(venv, spec.run_dir / "vecnormalize.pkl")
-    if (spec.run_dir / RESUME_DIR).exists():  # finished: the resumable state is spent
+    if _resumable(venv):
+        save_resume_state(model, spec.run_dir)
+    elif (spec.run_dir / RESUME_DIR).exists():  # a state this run cannot renew would be a stale one
         shutil.rmtree(spec.run_dir / RESUME_DIR)
     venv.close()
     if spec.options.verbose:
