@@ -43,7 +43,7 @@ from multicrowdnav import MultiCrowdNavConfig, MultiCrowdNavEnv, make_config
 from multicrowdnav.batched import BatchedMultiCrowdNav
 from multicrowdnav.distribution import SceneMixtureEngine
 from multicrowdnav.obstacles import ObstacleMap
-from multicrowdnav.schema import suggest_unknown
+from multicrowdnav.schema import check_seed, suggest_unknown
 
 from .baselines.shield import ShieldedController, check_responsibility, check_shield
 
@@ -52,19 +52,6 @@ SEED_STRIDE = 2**20
 
 #: how the copies are stepped (see :class:`MultiRobotVecEnv`)
 BACKENDS = ("batched", "supersuit")
-
-
-def check_seed(seed: Any) -> int | None:
-    """``seed`` as a plain int (None stays None), refused by name unless it is an integer >= 0.
-
-    :param seed: a seed: a Python or numpy integer >= 0 (not a bool), or None
-    :raises ValueError: for anything else (numpy's ``SeedSequence`` would fail only at the first reset)
-    """
-    if seed is None:
-        return None
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed={seed!r} is not allowed; allowed: integers >= 0 (or None)")
-    return int(seed)
 
 
 def copy_seed(seed: int, copy_index: int) -> int:

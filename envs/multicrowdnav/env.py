@@ -14,6 +14,7 @@ from .distribution import SCENE_STREAM, check_distribution, draw_scene
 from .humans import HumanPolicy
 from .observation import ObservationLayout
 from .scenarios import Scenario
+from .schema import check_seed
 from .world import World
 
 
@@ -125,9 +126,7 @@ class MultiCrowdNavEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
-        # a bad seed fails here, by name, not in numpy's SeedSequence (bool is an int subclass: refused too)
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-            raise ValueError(f"seed={seed!r} is not allowed; allowed: integers >= 0 (or None)")
+        check_seed(seed)  # by name, not in numpy's SeedSequence
         if self.scene_config.scenes is not None:
             rng = self._scene_rng if seed is None else None
             config = draw_scene(self.scene_config, seed=seed, rng=rng)

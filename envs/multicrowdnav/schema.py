@@ -18,6 +18,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .obstacles import obstacles_from_value
 
 
@@ -53,6 +55,19 @@ def check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
     if value < low or (high is not None and value > high):
         hi = "inf" if high is None else str(high)
         raise ValueError(f"{name}={value!r} is out of range; allowed: integers in [{low}, {hi}]")
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as a plain int (None stays None), refused by name unless it is an integer >= 0.
+
+    :param seed: a seed: a Python or numpy integer >= 0 (not a bool), or None
+    :raises ValueError: for anything else (numpy's ``SeedSequence`` would fail only at the first reset)
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed={seed!r} is not allowed; allowed: integers >= 0 (or None)")
+    return int(seed)
 
 
 def _check_choice(name: str, value: Any, choices: Sequence[str]) -> None:
